@@ -1,0 +1,129 @@
+//! Embedding fields: a lattice of window embeddings over the map, sampled bilinearly.
+//!
+//! Every field — in memory, memory-mapped from an `.emf` file, or a region of many
+//! tiles — implements [`EmbeddingField`], so MEA and the optimisers never know where
+//! the vectors live.
+
+mod grid;
+mod memory;
+
+pub use grid::{CellCoord, Grid, Stencil};
+pub use memory::InMemoryField;
+
+use crate::geom::Point;
+
+#[derive(Debug, thiserror::Error)]
+pub enum FieldError {
+    #[error("invalid field grid: {0}")]
+    InvalidGrid(String),
+    #[error("field data has {got} values, the grid needs {expected}")]
+    DataLength { expected: usize, got: usize },
+    #[error("cell ({row}, {col}) is outside the {rows}×{cols} grid")]
+    CellOutOfRange {
+        row: usize,
+        col: usize,
+        rows: usize,
+        cols: usize,
+    },
+    #[error("vector for cell ({row}, {col}) is not finite")]
+    NotFinite { row: usize, col: usize },
+}
+
+/// A map point where the field holds no data (outside the grid, or next to a cell
+/// without an embedding). Sampling never clamps such a point to the nearest edge.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+#[error("no field coverage at ({x:.2}, {y:.2})")]
+pub struct NoCoverage {
+    pub x: f64,
+    pub y: f64,
+}
+
+impl NoCoverage {
+    pub fn at(p: Point) -> Self {
+        Self { x: p.x, y: p.y }
+    }
+}
+
+/// A lattice of window embeddings that can be sampled anywhere inside its coverage.
+///
+/// Implementors supply only cell access; bilinear sampling and its gradient are
+/// shared, so every storage backend interpolates identically.
+pub trait EmbeddingField: Send + Sync {
+    /// The lattice. For a multi-tile region, the lattice spanning all its tiles.
+    fn grid(&self) -> &Grid;
+
+    /// For every `(weight, out)` term adds `weight ×` the vector of cell
+    /// (row, col) to `out`, decoding the stored vector once. Returns `false`, leaving
+    /// `out` untouched, when the cell holds no embedding (outside the lattice, a
+    /// missing tile, nodata in the source raster).
+    fn accumulate_cell(&self, row: usize, col: usize, terms: &mut [(f32, &mut [f32])]) -> bool;
+
+    fn dims(&self) -> usize {
+        self.grid().dims
+    }
+
+    /// Bilinearly interpolated (not renormalised) vector at `p`, written to `out`
+    /// (length = dims). Corners with zero weight are not needed, so sampling exactly
+    /// at a node next to a hole still succeeds.
+    fn sample(&self, p: Point, out: &mut [f32]) -> Result<(), NoCoverage> {
+        let s = self.grid().stencil(p).ok_or(NoCoverage::at(p))?;
+        out.fill(0.0);
+        let (fc, fr) = (s.frac_col as f32, s.frac_row as f32);
+        let corners = [
+            (0, 0, (1.0 - fc) * (1.0 - fr)),
+            (0, 1, fc * (1.0 - fr)),
+            (1, 0, (1.0 - fc) * fr),
+            (1, 1, fc * fr),
+        ];
+        for (dr, dc, w) in corners {
+            if w == 0.0 {
+                continue;
+            }
+            if !self.accumulate_cell(s.row + dr, s.col + dc, &mut [(w, &mut *out)]) {
+                return Err(NoCoverage::at(p));
+            }
+        }
+        Ok(())
+    }
+
+    /// The interpolated vector and its derivatives with respect to map x and y
+    /// (per metre). The bilinear surface has kinks on cell edges; there the
+    /// derivative of the cell to the south-east of the edge is returned.
+    fn sample_with_gradient(
+        &self,
+        p: Point,
+        value: &mut [f32],
+        d_dx: &mut [f32],
+        d_dy: &mut [f32],
+    ) -> Result<(), NoCoverage> {
+        let grid = self.grid();
+        let s = grid.stencil(p).ok_or(NoCoverage::at(p))?;
+        value.fill(0.0);
+        d_dx.fill(0.0);
+        d_dy.fill(0.0);
+        let (fc, fr) = (s.frac_col as f32, s.frac_row as f32);
+        let inv = (1.0 / grid.cell_m) as f32;
+        // d/dx = (d/dcol)/cell; d/dy = −(d/drow)/cell because rows run south.
+        let corners = [
+            (0, 0, (1.0 - fc) * (1.0 - fr), -(1.0 - fr) * inv, (1.0 - fc) * inv),
+            (0, 1, fc * (1.0 - fr), (1.0 - fr) * inv, fc * inv),
+            (1, 0, (1.0 - fc) * fr, -fr * inv, -(1.0 - fc) * inv),
+            (1, 1, fc * fr, fr * inv, -fc * inv),
+        ];
+        for (dr, dc, w, wx, wy) in corners {
+            let mut terms = [(w, &mut *value), (wx, &mut *d_dx), (wy, &mut *d_dy)];
+            if !self.accumulate_cell(s.row + dr, s.col + dc, &mut terms) {
+                return Err(NoCoverage::at(p));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Adds `w × v` to `out`; the one inner loop of every sampler.
+#[inline]
+pub fn axpy(w: f32, v: &[f32], out: &mut [f32]) {
+    for (o, x) in out.iter_mut().zip(v) {
+        *o += w * x;
+    }
+}
