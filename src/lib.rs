@@ -8,4 +8,5 @@
 
 pub mod embed;
 pub mod field;
+pub mod geo;
 pub mod geom;

@@ -1,0 +1,294 @@
+//! Coordinate reference systems and conversion to and from WGS84 latitude/longitude.
+//!
+//! proj4rs has no EPSG database of its own (only through an optional crate), so the
+//! few systems this project needs are embedded here as proj strings, copied from
+//! PROJ's definitions. Every one is compared against PROJ's `cs2cs` by
+//! `tests/geo_crs.rs` (reference points generated once with PROJ and committed).
+
+use proj4rs::proj::Proj;
+use std::fmt;
+use std::sync::Arc;
+
+pub const EPSG_WGS84: u32 = 4326;
+pub const EPSG_WEB_MERCATOR: u32 = 3857;
+/// ETRS89 geographic (identical to WGS84 to within the datum realisations' drift; PROJ
+/// also treats it as a null transformation).
+pub const EPSG_ETRS89: u32 = 4258;
+/// Poland's CS92 (ETRS89 / Poland CS92), the national orthophoto grid.
+pub const EPSG_POLAND_CS92: u32 = 2180;
+/// ETRS89-extended / LAEA Europe.
+pub const EPSG_LAEA_EUROPE: u32 = 3035;
+const UTM_NORTH_BASE: u32 = 32600;
+const UTM_SOUTH_BASE: u32 = 32700;
+const ETRS89_UTM_BASE: u32 = 25800;
+/// ETRS89 / UTM zones defined by EPSG (25828..=25838).
+const ETRS89_UTM_ZONES: std::ops::RangeInclusive<u32> = 28..=38;
+
+/// Why a CRS could not be built or a coordinate converted.
+#[derive(Debug, thiserror::Error)]
+pub enum CrsError {
+    #[error(
+        "unsupported CRS EPSG:{0} (supported: 4326, 4258, 3857, 2180, 3035, \
+         WGS84 UTM 32601-32660/32701-32760, ETRS89 UTM 25828-25838)"
+    )]
+    UnsupportedEpsg(u32),
+    #[error("cannot parse CRS {0:?}: expected EPSG:<code>")]
+    Parse(String),
+    #[error("EPSG:{epsg}: projection setup failed: {what}")]
+    Setup { epsg: u32, what: String },
+    #[error("coordinate ({a}, {b}) cannot be converted from EPSG:{from} to EPSG:{to}")]
+    Conversion {
+        a: f64,
+        b: f64,
+        from: u32,
+        to: u32,
+    },
+}
+
+/// A latitude/longitude pair in degrees on WGS84.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LatLon {
+    pub lat: f64,
+    pub lon: f64,
+}
+
+impl LatLon {
+    pub const fn new(lat: f64, lon: f64) -> Self {
+        Self { lat, lon }
+    }
+}
+
+/// A coordinate reference system known by its EPSG code.
+///
+/// Coordinates are always (x, y) = (easting, northing) in metres for projected systems
+/// and (longitude, latitude) in degrees for geographic ones, whatever axis order the
+/// EPSG registry declares: that is how GeoTIFF model space and world files store them.
+#[derive(Clone)]
+pub struct Crs {
+    epsg: u32,
+    proj: Arc<Proj>,
+}
+
+impl fmt::Debug for Crs {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "EPSG:{}", self.epsg)
+    }
+}
+
+impl fmt::Display for Crs {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "EPSG:{}", self.epsg)
+    }
+}
+
+impl PartialEq for Crs {
+    fn eq(&self, other: &Self) -> bool {
+        self.epsg == other.epsg
+    }
+}
+
+/// The proj string of a supported EPSG code.
+pub fn proj_string(epsg: u32) -> Result<String, CrsError> {
+    let s = match epsg {
+        EPSG_WGS84 => "+proj=longlat +datum=WGS84 +no_defs".to_string(),
+        EPSG_ETRS89 => "+proj=longlat +ellps=GRS80 +towgs84=0,0,0,0,0,0,0 +no_defs".to_string(),
+        EPSG_WEB_MERCATOR => "+proj=merc +a=6378137 +b=6378137 +lat_ts=0 +lon_0=0 +x_0=0 +y_0=0 \
+                              +k=1 +units=m +nadgrids=@null +no_defs"
+            .to_string(),
+        EPSG_POLAND_CS92 => "+proj=tmerc +lat_0=0 +lon_0=19 +k=0.9993 +x_0=500000 +y_0=-5300000 \
+                             +ellps=GRS80 +towgs84=0,0,0,0,0,0,0 +units=m +no_defs"
+            .to_string(),
+        EPSG_LAEA_EUROPE => "+proj=laea +lat_0=52 +lon_0=10 +x_0=4321000 +y_0=3210000 \
+                             +ellps=GRS80 +towgs84=0,0,0,0,0,0,0 +units=m +no_defs"
+            .to_string(),
+        c if (UTM_NORTH_BASE + 1..=UTM_NORTH_BASE + 60).contains(&c) => {
+            format!("+proj=utm +zone={} +datum=WGS84 +units=m +no_defs", c - UTM_NORTH_BASE)
+        }
+        c if (UTM_SOUTH_BASE + 1..=UTM_SOUTH_BASE + 60).contains(&c) => format!(
+            "+proj=utm +zone={} +south +datum=WGS84 +units=m +no_defs",
+            c - UTM_SOUTH_BASE
+        ),
+        c if c > ETRS89_UTM_BASE && ETRS89_UTM_ZONES.contains(&(c - ETRS89_UTM_BASE)) => format!(
+            "+proj=utm +zone={} +ellps=GRS80 +towgs84=0,0,0,0,0,0,0 +units=m +no_defs",
+            c - ETRS89_UTM_BASE
+        ),
+        c => return Err(CrsError::UnsupportedEpsg(c)),
+    };
+    Ok(s)
+}
+
+/// Every EPSG code this module supports, for tests and help texts.
+pub fn supported_epsg_codes() -> Vec<u32> {
+    let mut v = vec![
+        EPSG_WGS84,
+        EPSG_ETRS89,
+        EPSG_WEB_MERCATOR,
+        EPSG_POLAND_CS92,
+        EPSG_LAEA_EUROPE,
+    ];
+    v.extend((1..=60).map(|z| UTM_NORTH_BASE + z));
+    v.extend((1..=60).map(|z| UTM_SOUTH_BASE + z));
+    v.extend(ETRS89_UTM_ZONES.map(|z| ETRS89_UTM_BASE + z));
+    v
+}
+
+impl Crs {
+    pub fn from_epsg(epsg: u32) -> Result<Crs, CrsError> {
+        let s = proj_string(epsg)?;
+        let proj = Proj::from_proj_string(&s).map_err(|e| CrsError::Setup {
+            epsg,
+            what: e.to_string(),
+        })?;
+        Ok(Crs {
+            epsg,
+            proj: Arc::new(proj),
+        })
+    }
+
+    /// WGS84 latitude/longitude (EPSG:4326).
+    pub fn wgs84() -> Crs {
+        // The embedded WGS84 definition is a constant that proj4rs always accepts; a
+        // failure here would be a bug in this module, caught by its tests.
+        Crs::from_epsg(EPSG_WGS84).unwrap_or_else(|e| unreachable!("{e}"))
+    }
+
+    /// Parses `EPSG:<code>` (case-insensitive) or a bare code.
+    pub fn parse(text: &str) -> Result<Crs, CrsError> {
+        let t = text.trim();
+        let digits = match t.get(..5) {
+            Some(p) if p.eq_ignore_ascii_case("epsg:") => &t[5..],
+            _ => t,
+        };
+        let code: u32 = digits
+            .parse()
+            .map_err(|_| CrsError::Parse(text.to_string()))?;
+        Crs::from_epsg(code)
+    }
+
+    pub fn epsg(&self) -> u32 {
+        self.epsg
+    }
+
+    /// True for latitude/longitude systems (coordinates in degrees).
+    pub fn is_geographic(&self) -> bool {
+        self.proj.is_latlong()
+    }
+
+    /// True where one map unit is one metre on the ground to within the projection's
+    /// scale error (a fraction of a percent): UTM, CS92 and LAEA. Web Mercator is
+    /// false: at 60° N its metre is half a ground metre, so a GSD in it is meaningless.
+    pub fn is_ground_metric(&self) -> bool {
+        !self.is_geographic() && self.epsg != EPSG_WEB_MERCATOR
+    }
+
+    /// Converts (x, y) in this CRS to WGS84 latitude/longitude.
+    pub fn to_wgs84(&self, x: f64, y: f64) -> Result<LatLon, CrsError> {
+        let (lon, lat) = self.convert_to(&Crs::wgs84_ref(), x, y)?;
+        Ok(LatLon::new(lat, lon))
+    }
+
+    /// Converts WGS84 latitude/longitude to (x, y) in this CRS.
+    pub fn from_wgs84(&self, p: LatLon) -> Result<(f64, f64), CrsError> {
+        Crs::wgs84_ref().convert_to(self, p.lon, p.lat)
+    }
+
+    /// Converts (x, y) from this CRS to `dst`.
+    pub fn convert_to(&self, dst: &Crs, x: f64, y: f64) -> Result<(f64, f64), CrsError> {
+        if self.epsg == dst.epsg {
+            return Ok((x, y));
+        }
+        let fail = || CrsError::Conversion {
+            a: x,
+            b: y,
+            from: self.epsg,
+            to: dst.epsg,
+        };
+        if !x.is_finite() || !y.is_finite() {
+            return Err(fail());
+        }
+        let mut p = if self.is_geographic() {
+            (x.to_radians(), y.to_radians(), 0.0)
+        } else {
+            (x, y, 0.0)
+        };
+        proj4rs::transform::transform(&self.proj, &dst.proj, &mut p).map_err(|_| fail())?;
+        let (a, b) = if dst.is_geographic() {
+            (p.0.to_degrees(), p.1.to_degrees())
+        } else {
+            (p.0, p.1)
+        };
+        if a.is_finite() && b.is_finite() {
+            Ok((a, b))
+        } else {
+            Err(fail())
+        }
+    }
+
+    fn wgs84_ref() -> Crs {
+        WGS84.with(|c| c.clone())
+    }
+}
+
+thread_local! {
+    static WGS84: Crs = Crs::wgs84();
+}
+
+/// The EPSG code of the WGS84 UTM zone that contains (lat, lon), with the Norway and
+/// Svalbard exceptions of the UTM grid.
+pub fn utm_zone_for(lat: f64, lon: f64) -> u32 {
+    let lon = ((lon + 180.0).rem_euclid(360.0)) - 180.0;
+    let mut zone = (((lon + 180.0) / 6.0).floor() as i64 + 1).clamp(1, 60) as u32;
+    if (56.0..64.0).contains(&lat) && (3.0..12.0).contains(&lon) {
+        zone = 32;
+    }
+    if (72.0..=84.0).contains(&lat) {
+        zone = match lon {
+            l if (0.0..9.0).contains(&l) => 31,
+            l if (9.0..21.0).contains(&l) => 33,
+            l if (21.0..33.0).contains(&l) => 35,
+            l if (33.0..42.0).contains(&l) => 37,
+            _ => zone,
+        };
+    }
+    if lat >= 0.0 {
+        UTM_NORTH_BASE + zone
+    } else {
+        UTM_SOUTH_BASE + zone
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utm_zones_follow_the_grid_and_its_exceptions() {
+        assert_eq!(utm_zone_for(50.06, 19.94), 32634); // Kraków
+        assert_eq!(utm_zone_for(60.40, 22.47), 32634); // the Finnish tiles
+        assert_eq!(utm_zone_for(-33.9, 18.4), 32734); // Cape Town
+        assert_eq!(utm_zone_for(60.0, 5.0), 32632); // Norway exception
+        assert_eq!(utm_zone_for(78.0, 15.0), 32633); // Svalbard
+        assert_eq!(utm_zone_for(0.0, 180.0), 32601);
+        assert_eq!(utm_zone_for(0.0, -180.0), 32601);
+        assert_eq!(utm_zone_for(0.0, 179.99), 32660);
+    }
+
+    #[test]
+    fn parse_accepts_epsg_forms_and_rejects_others() {
+        assert_eq!(Crs::parse("EPSG:2180").map(|c| c.epsg()).ok(), Some(2180));
+        assert_eq!(Crs::parse("epsg:32634").map(|c| c.epsg()).ok(), Some(32634));
+        assert_eq!(Crs::parse("3035").map(|c| c.epsg()).ok(), Some(3035));
+        assert!(matches!(Crs::parse("WGS84"), Err(CrsError::Parse(_))));
+        assert!(matches!(
+            Crs::parse("EPSG:27700"),
+            Err(CrsError::UnsupportedEpsg(27700))
+        ));
+    }
+
+    #[test]
+    fn every_supported_code_builds() {
+        for code in supported_epsg_codes() {
+            assert!(Crs::from_epsg(code).is_ok(), "EPSG:{code}");
+        }
+    }
+}

@@ -1,0 +1,503 @@
+//! The pixel layout of a TIFF image and the decoding of one chunk to 8-bit RGB.
+//!
+//! A "unit" is one strip or tile position; in a planar file it spans one chunk per
+//! sample plane. Decoding works unit by unit so that memory never holds more than
+//! the units a window touches.
+
+use super::chunk::RgbChunk;
+use super::codec::{self, Compression};
+use super::error::Problem;
+use super::geotiff::{read_geo_tags, GeoTags};
+use super::tiff_file::{tag, Ifd, TiffFile};
+use std::path::Path;
+
+/// The largest decoded chunk accepted; a bigger strip or tile is refused so that one
+/// chunk cannot exhaust memory.
+pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
+const PHOTOMETRIC_MIN_IS_WHITE: u64 = 0;
+const PHOTOMETRIC_MIN_IS_BLACK: u64 = 1;
+const PHOTOMETRIC_RGB: u64 = 2;
+const PHOTOMETRIC_PALETTE: u64 = 3;
+const PHOTOMETRIC_YCBCR: u64 = 6;
+const PREDICTOR_NONE: u64 = 1;
+const PREDICTOR_HORIZONTAL: u64 = 2;
+const SAMPLE_FORMAT_UINT: u64 = 1;
+const EXTRA_SAMPLE_ASSOCIATED_ALPHA: u64 = 1;
+const EXTRA_SAMPLE_UNASSOCIATED_ALPHA: u64 = 2;
+const U16_MAX: f64 = 65535.0;
+
+#[derive(Clone, Debug, PartialEq)]
+enum Photometric {
+    MinIsWhite,
+    MinIsBlack,
+    Rgb,
+    Palette(Vec<[u8; 3]>),
+    YCbCr,
+}
+
+impl Photometric {
+    fn colour_samples(&self) -> usize {
+        match self {
+            Photometric::Rgb | Photometric::YCbCr => 3,
+            _ => 1,
+        }
+    }
+
+    fn name(&self) -> &'static str {
+        match self {
+            Photometric::MinIsWhite => "grey (min-is-white)",
+            Photometric::MinIsBlack => "grey",
+            Photometric::Rgb => "RGB",
+            Photometric::Palette(_) => "palette",
+            Photometric::YCbCr => "YCbCr",
+        }
+    }
+}
+
+/// An open TIFF image whose pixels are decoded on demand.
+#[derive(Debug)]
+pub(crate) struct TiffPixels {
+    file: TiffFile,
+    pub width: u32,
+    pub height: u32,
+    /// Chunk size: the tile size, or (width, rows per strip).
+    pub chunk_w: u32,
+    pub chunk_h: u32,
+    tiled: bool,
+    pub across: u32,
+    pub down: u32,
+    planar: bool,
+    samples: usize,
+    bits: u16,
+    photometric: Photometric,
+    alpha: Option<usize>,
+    compression: Compression,
+    predictor: u64,
+    offsets: Vec<u64>,
+    counts: Vec<u64>,
+    jpeg_tables: Option<Vec<u8>>,
+    nodata: Option<f64>,
+    sample_max: f64,
+}
+
+fn required(tf: &TiffFile, ifd: &Ifd, t: u16, name: &str) -> Result<u64, Problem> {
+    tf.unsigned_one(ifd, t)?
+        .ok_or_else(|| Problem::malformed(format!("missing required tag {name} ({t})")))
+}
+
+impl TiffPixels {
+    /// Reads the georeferencing and image layout of the file's first directory.
+    /// `sample_max` is the 16-bit value that maps to 255 (None: 65535).
+    pub fn open(path: &Path, sample_max: Option<u16>) -> Result<(TiffPixels, GeoTags), Problem> {
+        let (tf, ifd) = TiffFile::open(path)?;
+        let geo = read_geo_tags(&tf, &ifd)?;
+        let px = Self::from_ifd(tf, &ifd, geo.nodata, sample_max)?;
+        Ok((px, geo))
+    }
+
+    fn from_ifd(
+        tf: TiffFile,
+        ifd: &Ifd,
+        nodata: Option<f64>,
+        sample_max: Option<u16>,
+    ) -> Result<TiffPixels, Problem> {
+        let width = required(&tf, ifd, tag::IMAGE_WIDTH, "ImageWidth")?;
+        let height = required(&tf, ifd, tag::IMAGE_LENGTH, "ImageLength")?;
+        if width == 0 || height == 0 || width > u64::from(i32::MAX as u32) || height > u64::from(i32::MAX as u32) {
+            return Err(Problem::malformed(format!("image size {width}×{height}")));
+        }
+        let samples = tf.unsigned_one(ifd, tag::SAMPLES_PER_PIXEL)?.unwrap_or(1);
+        if samples == 0 || samples > 64 {
+            return Err(Problem::malformed(format!("{samples} samples per pixel")));
+        }
+        let samples = samples as usize;
+        let bits_v = tf.unsigned(ifd, tag::BITS_PER_SAMPLE)?.unwrap_or_else(|| vec![1]);
+        let bits = bits_v.first().copied().unwrap_or(1);
+        if bits_v.iter().any(|&b| b != bits) {
+            return Err(Problem::unsupported(format!(
+                "samples of different bit depths {bits_v:?}"
+            )));
+        }
+        if bits != 8 && bits != 16 {
+            return Err(Problem::unsupported(format!(
+                "{bits}-bit samples (8 and 16 bit are supported)"
+            )));
+        }
+        let bits = bits as u16;
+        if let Some(fmt) = tf.unsigned(ifd, tag::SAMPLE_FORMAT)? {
+            if fmt.iter().any(|&f| f != SAMPLE_FORMAT_UINT) {
+                return Err(Problem::unsupported(
+                    "signed or floating-point samples (unsigned integers are supported)",
+                ));
+            }
+        }
+        let compression =
+            Compression::from_code(tf.unsigned_one(ifd, tag::COMPRESSION)?.unwrap_or(1))?;
+        let photometric = match tf.unsigned_one(ifd, tag::PHOTOMETRIC)? {
+            Some(PHOTOMETRIC_MIN_IS_WHITE) => Photometric::MinIsWhite,
+            Some(PHOTOMETRIC_MIN_IS_BLACK) => Photometric::MinIsBlack,
+            Some(PHOTOMETRIC_RGB) => Photometric::Rgb,
+            Some(PHOTOMETRIC_YCBCR) => Photometric::YCbCr,
+            Some(PHOTOMETRIC_PALETTE) => Photometric::Palette(read_palette(&tf, ifd, bits)?),
+            None if samples >= 3 => Photometric::Rgb,
+            None => Photometric::MinIsBlack,
+            Some(p) => {
+                return Err(Problem::unsupported(format!(
+                    "photometric interpretation {p} (grey, RGB, palette and YCbCr are supported)"
+                )))
+            }
+        };
+        if samples < photometric.colour_samples() {
+            return Err(Problem::malformed(format!(
+                "{} image with {samples} sample(s) per pixel",
+                photometric.name()
+            )));
+        }
+        if photometric == Photometric::YCbCr && compression != Compression::Jpeg {
+            let sub = tf.unsigned(ifd, tag::YCBCR_SUBSAMPLING)?.unwrap_or_else(|| vec![2, 2]);
+            if sub.len() < 2 || sub[0] != 1 || sub[1] != 1 {
+                return Err(Problem::unsupported(
+                    "subsampled YCbCr outside JPEG compression",
+                ));
+            }
+        }
+        if compression == Compression::Jpeg && bits != 8 {
+            return Err(Problem::unsupported("JPEG compression with 16-bit samples"));
+        }
+        let extra = tf.unsigned(ifd, tag::EXTRA_SAMPLES)?.unwrap_or_default();
+        let alpha = extra
+            .iter()
+            .position(|&e| e == EXTRA_SAMPLE_ASSOCIATED_ALPHA || e == EXTRA_SAMPLE_UNASSOCIATED_ALPHA)
+            .map(|i| samples - extra.len() + i)
+            .filter(|&i| i < samples && i >= photometric.colour_samples());
+        let planar = match tf.unsigned_one(ifd, tag::PLANAR_CONFIGURATION)?.unwrap_or(1) {
+            1 => false,
+            2 => true,
+            p => return Err(Problem::malformed(format!("planar configuration {p}"))),
+        };
+        let predictor = tf.unsigned_one(ifd, tag::PREDICTOR)?.unwrap_or(PREDICTOR_NONE);
+        if predictor != PREDICTOR_NONE && predictor != PREDICTOR_HORIZONTAL {
+            return Err(Problem::unsupported(format!(
+                "predictor {predictor} (none and horizontal are supported)"
+            )));
+        }
+        let tiled = ifd.has(tag::TILE_WIDTH);
+        let (chunk_w, chunk_h, off_tag, cnt_tag) = if tiled {
+            let tw = required(&tf, ifd, tag::TILE_WIDTH, "TileWidth")?;
+            let th = required(&tf, ifd, tag::TILE_LENGTH, "TileLength")?;
+            (tw, th, tag::TILE_OFFSETS, tag::TILE_BYTE_COUNTS)
+        } else {
+            let rps = tf
+                .unsigned_one(ifd, tag::ROWS_PER_STRIP)?
+                .unwrap_or(height)
+                .min(height);
+            (width, rps, tag::STRIP_OFFSETS, tag::STRIP_BYTE_COUNTS)
+        };
+        if chunk_w == 0 || chunk_h == 0 {
+            return Err(Problem::malformed(format!("chunk size {chunk_w}×{chunk_h}")));
+        }
+        let spp_chunk = if planar { 1 } else { samples as u64 };
+        let chunk_bytes = chunk_w * chunk_h * spp_chunk * u64::from(bits / 8);
+        if chunk_bytes > MAX_CHUNK_BYTES {
+            return Err(Problem::TooLarge(format!(
+                "one {} holds {} MiB decoded (limit {} MiB); re-tile the file, e.g. \
+                 gdal_translate -co TILED=YES",
+                if tiled { "tile" } else { "strip" },
+                chunk_bytes >> 20,
+                MAX_CHUNK_BYTES >> 20
+            )));
+        }
+        let across = width.div_ceil(chunk_w);
+        let down = height.div_ceil(chunk_h);
+        let planes = if planar { samples as u64 } else { 1 };
+        let n_chunks = across * down * planes;
+        let offsets = tf
+            .unsigned(ifd, off_tag)?
+            .ok_or_else(|| Problem::malformed("missing chunk offsets tag"))?;
+        let counts = tf
+            .unsigned(ifd, cnt_tag)?
+            .ok_or_else(|| Problem::malformed("missing chunk byte counts tag"))?;
+        if (offsets.len() as u64) < n_chunks || (counts.len() as u64) < n_chunks {
+            return Err(Problem::malformed(format!(
+                "{} chunk offsets and {} byte counts for {n_chunks} chunks",
+                offsets.len(),
+                counts.len()
+            )));
+        }
+        let jpeg_tables = if compression == Compression::Jpeg {
+            tf.bytes(ifd, tag::JPEG_TABLES)?
+        } else {
+            None
+        };
+        Ok(TiffPixels {
+            file: tf,
+            width: width as u32,
+            height: height as u32,
+            chunk_w: chunk_w as u32,
+            chunk_h: chunk_h as u32,
+            tiled,
+            across: across as u32,
+            down: down as u32,
+            planar,
+            samples,
+            bits,
+            photometric,
+            alpha,
+            compression,
+            predictor,
+            offsets,
+            counts,
+            jpeg_tables,
+            nodata,
+            sample_max: sample_max.map_or(U16_MAX, f64::from),
+        })
+    }
+
+    pub fn unit_count(&self) -> u32 {
+        self.across * self.down
+    }
+
+    /// A one-line description of the layout, for messages and reports.
+    pub fn describe(&self) -> String {
+        format!(
+            "{}{} {}×{} {}{}-bit {}, {} {}×{}, {}{}",
+            if self.file.is_big_tiff() { "BigTIFF" } else { "TIFF" },
+            if self.file.is_little_endian() { "" } else { " (big-endian)" },
+            self.width,
+            self.height,
+            self.photometric.name(),
+            if self.alpha.is_some() { "+alpha " } else { " " }.trim_end(),
+            self.bits,
+            if self.tiled { "tiles" } else { "strips" },
+            self.chunk_w,
+            self.chunk_h,
+            if self.planar { "planar, " } else { "" },
+            self.compression.name(),
+        )
+    }
+
+    /// Decodes the unit at (col, row) of the chunk grid, cropped to the image.
+    pub fn decode_unit(&self, unit: u32) -> Result<RgbChunk, Problem> {
+        let (ucol, urow) = (unit % self.across, unit / self.across);
+        let cw = self.chunk_w as usize;
+        // Strips carry only the rows that exist; tiles are always whole.
+        let ch = if self.tiled {
+            self.chunk_h as usize
+        } else {
+            (self.height - urow * self.chunk_h).min(self.chunk_h) as usize
+        };
+        let out_w = (self.width - ucol * self.chunk_w).min(self.chunk_w) as usize;
+        let out_h = (self.height - urow * self.chunk_h).min(self.chunk_h) as usize;
+        let planes = if self.planar { self.samples } else { 1 };
+        let spp = if self.planar { 1 } else { self.samples };
+        let mut data: Vec<Vec<u16>> = Vec::with_capacity(planes);
+        let mut jpeg_colour = None;
+        for p in 0..planes {
+            let ci = p * self.unit_count() as usize + unit as usize;
+            let (off, cnt) = (self.offsets[ci], self.counts[ci]);
+            if cnt == 0 {
+                // A sparse chunk (GDAL's SPARSE_OK): nothing was written there.
+                return Ok(RgbChunk {
+                    width: out_w,
+                    height: out_h,
+                    rgb: vec![0; 3 * out_w * out_h],
+                    valid: vec![0; out_w * out_h],
+                });
+            }
+            let raw = self.file.read_at(off, cnt)?;
+            let samples = if self.compression == Compression::Jpeg {
+                let (s, cs) = self.decode_jpeg_chunk(&raw, cw, ch, spp)?;
+                jpeg_colour = Some(cs);
+                s
+            } else {
+                self.decode_plain_chunk(&raw, cw, ch, spp)?
+            };
+            data.push(samples);
+        }
+        let sample = |plane_or_pixel: usize, k: usize| -> u16 {
+            if self.planar {
+                data[k][plane_or_pixel]
+            } else {
+                data[0][plane_or_pixel * spp + k]
+            }
+        };
+        let photometric = match jpeg_colour {
+            Some(JpegColour::YCbCr) => &Photometric::YCbCr,
+            Some(JpegColour::Rgb) => &Photometric::Rgb,
+            Some(JpegColour::Grey) | None => &self.photometric,
+        };
+        let ncol = photometric.colour_samples();
+        let mut rgb = vec![0u8; 3 * out_w * out_h];
+        let mut valid = vec![1u8; out_w * out_h];
+        let to8 = |v: u16| -> u8 {
+            if self.bits == 8 {
+                v as u8
+            } else {
+                (f64::from(v) * 255.0 / self.sample_max).round().clamp(0.0, 255.0) as u8
+            }
+        };
+        for y in 0..out_h {
+            for x in 0..out_w {
+                let i = y * cw + x;
+                let o = y * out_w + x;
+                if let Some(a) = self.alpha {
+                    if sample(i, a) == 0 {
+                        valid[o] = 0;
+                    }
+                }
+                if let Some(nd) = self.nodata {
+                    if (0..ncol).all(|k| f64::from(sample(i, k)) == nd) {
+                        valid[o] = 0;
+                    }
+                }
+                let px = match photometric {
+                    Photometric::MinIsBlack => {
+                        let g = to8(sample(i, 0));
+                        [g, g, g]
+                    }
+                    Photometric::MinIsWhite => {
+                        let g = 255 - to8(sample(i, 0));
+                        [g, g, g]
+                    }
+                    Photometric::Palette(map) => map
+                        .get(usize::from(sample(i, 0)))
+                        .copied()
+                        .unwrap_or([0, 0, 0]),
+                    Photometric::Rgb => [
+                        to8(sample(i, 0)),
+                        to8(sample(i, 1)),
+                        to8(sample(i, 2)),
+                    ],
+                    Photometric::YCbCr => ycbcr_to_rgb(
+                        to8(sample(i, 0)),
+                        to8(sample(i, 1)),
+                        to8(sample(i, 2)),
+                    ),
+                };
+                rgb[3 * o..3 * o + 3].copy_from_slice(&px);
+            }
+        }
+        Ok(RgbChunk {
+            width: out_w,
+            height: out_h,
+            rgb,
+            valid,
+        })
+    }
+
+    fn decode_plain_chunk(
+        &self,
+        raw: &[u8],
+        cw: usize,
+        ch: usize,
+        spp: usize,
+    ) -> Result<Vec<u16>, Problem> {
+        let bps = usize::from(self.bits / 8);
+        let expected = cw * ch * spp * bps;
+        let bytes = codec::decompress(self.compression, raw, expected)?;
+        let row = cw * spp;
+        if self.bits == 8 {
+            let mut b = bytes;
+            if self.predictor == PREDICTOR_HORIZONTAL {
+                codec::undo_predictor_u8(&mut b, row, spp);
+            }
+            Ok(b.into_iter().map(u16::from).collect())
+        } else {
+            let le = self.file.is_little_endian();
+            let mut v: Vec<u16> = bytes
+                .chunks_exact(2)
+                .map(|c| {
+                    if le {
+                        u16::from_le_bytes([c[0], c[1]])
+                    } else {
+                        u16::from_be_bytes([c[0], c[1]])
+                    }
+                })
+                .collect();
+            if self.predictor == PREDICTOR_HORIZONTAL {
+                codec::undo_predictor_u16(&mut v, row, spp);
+            }
+            Ok(v)
+        }
+    }
+
+    fn decode_jpeg_chunk(
+        &self,
+        raw: &[u8],
+        cw: usize,
+        ch: usize,
+        spp: usize,
+    ) -> Result<(Vec<u16>, JpegColour), Problem> {
+        let jp = codec::decode_jpeg(raw, self.jpeg_tables.as_deref(), cw, ch)?;
+        if jp.width < cw || jp.height < ch {
+            return Err(Problem::malformed(format!(
+                "JPEG chunk is {}×{}, the chunk is {cw}×{ch}",
+                jp.width, jp.height
+            )));
+        }
+        if jp.components != spp {
+            return Err(Problem::unsupported(format!(
+                "JPEG chunk with {} components in a {spp}-sample image",
+                jp.components
+            )));
+        }
+        let colour = match jp.colour {
+            c @ (JpegColour::YCbCr | JpegColour::Rgb) if spp >= 3 => c,
+            _ => JpegColour::Grey,
+        };
+        let mut out = Vec::with_capacity(cw * ch * spp);
+        for y in 0..ch {
+            let start = y * jp.width * spp;
+            out.extend(jp.data[start..start + cw * spp].iter().map(|&b| u16::from(b)));
+        }
+        Ok((out, colour))
+    }
+}
+
+pub(crate) use codec::JpegColour;
+
+fn read_palette(tf: &TiffFile, ifd: &Ifd, bits: u16) -> Result<Vec<[u8; 3]>, Problem> {
+    let map = tf
+        .unsigned(ifd, tag::COLOR_MAP)?
+        .ok_or_else(|| Problem::malformed("palette image without a ColorMap"))?;
+    let n = 1usize << bits;
+    if map.len() < 3 * n {
+        return Err(Problem::malformed(format!(
+            "ColorMap has {} entries, expected {}",
+            map.len(),
+            3 * n
+        )));
+    }
+    Ok((0..n)
+        .map(|i| {
+            let c = |k: usize| (map[k * n + i] >> 8) as u8;
+            [c(0), c(1), c(2)]
+        })
+        .collect())
+}
+
+/// JFIF (full-range BT.601) YCbCr → RGB, as libjpeg does for JPEG-in-TIFF.
+pub(crate) fn ycbcr_to_rgb(y: u8, cb: u8, cr: u8) -> [u8; 3] {
+    let y = f32::from(y);
+    let cb = f32::from(cb) - 128.0;
+    let cr = f32::from(cr) - 128.0;
+    let c = |v: f32| v.round().clamp(0.0, 255.0) as u8;
+    [
+        c(y + 1.402 * cr),
+        c(y - 0.344_136 * cb - 0.714_136 * cr),
+        c(y + 1.772 * cb),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ycbcr_primaries_convert() {
+        assert_eq!(ycbcr_to_rgb(128, 128, 128), [128, 128, 128]);
+        // Pure red in JFIF YCbCr is (76, 85, 255).
+        let r = ycbcr_to_rgb(76, 85, 255);
+        assert!(r[0] >= 253 && r[1] <= 2 && r[2] <= 2, "{r:?}");
+    }
+}
