@@ -46,8 +46,9 @@ fn degrees_to_metres(lat: f64, dlon: f64, dlat: f64) -> f64 {
 fn forward_and_inverse_match_proj_to_a_tenth_of_a_millimetre() {
     let refs = references();
     assert!(refs.len() > 400, "reference file incomplete");
-    let mut worst_fwd = 0.0f64;
-    let mut worst_inv = 0.0f64;
+    // Worst (forward, inverse) error per family of systems.
+    let mut worst: std::collections::BTreeMap<String, (f64, f64)> = Default::default();
+    let mut failures = Vec::new();
     for r in &refs {
         let crs = Crs::from_epsg(r.epsg).unwrap();
         let (x, y) = crs.from_wgs84(LatLon::new(r.lat, r.lon)).unwrap();
@@ -56,29 +57,29 @@ fn forward_and_inverse_match_proj_to_a_tenth_of_a_millimetre() {
         } else {
             (x - r.x).hypot(y - r.y)
         };
+        // The inverse of PROJ's projected point must give back the input point.
         let back = crs.to_wgs84(r.x, r.y).unwrap();
         let inv = degrees_to_metres(r.lat, back.lon - r.lon, back.lat - r.lat);
-        assert!(
-            fwd < MAX_FORWARD_ERROR_M,
-            "EPSG:{} forward at ({}, {}): {fwd} m from PROJ",
-            r.epsg,
-            r.lat,
-            r.lon
-        );
-        assert!(
-            inv < MAX_FORWARD_ERROR_M,
-            "EPSG:{} inverse at ({}, {}): {inv} m from PROJ",
-            r.epsg,
-            r.x,
-            r.y
-        );
-        worst_fwd = worst_fwd.max(fwd);
-        worst_inv = worst_inv.max(inv);
+        if fwd >= MAX_FORWARD_ERROR_M || inv >= MAX_FORWARD_ERROR_M {
+            failures.push(format!(
+                "EPSG:{} at ({}, {}): forward {fwd:.2e} m, inverse {inv:.2e} m",
+                r.epsg, r.lat, r.lon
+            ));
+        }
+        let family = match r.epsg {
+            32601..=32660 => "WGS84 UTM north".to_string(),
+            32701..=32760 => "WGS84 UTM south".to_string(),
+            25828..=25838 => "ETRS89 UTM".to_string(),
+            c => format!("EPSG:{c}"),
+        };
+        let e = worst.entry(family).or_default();
+        e.0 = e.0.max(fwd);
+        e.1 = e.1.max(inv);
     }
-    println!(
-        "{} points: worst forward {worst_fwd:.3e} m, worst inverse {worst_inv:.3e} m",
-        refs.len()
-    );
+    for (family, (f, i)) in &worst {
+        println!("{family}: worst forward {f:.2e} m, worst inverse {i:.2e} m");
+    }
+    assert!(failures.is_empty(), "{} points off:\n{}", failures.len(), failures.join("\n"));
 }
 
 #[test]
@@ -113,7 +114,7 @@ fn area_of_use(epsg: u32) -> ((f64, f64), (f64, f64)) {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(2000))]
+    #![proptest_config(ProptestConfig { cases: 2000, failure_persistence: None, ..ProptestConfig::default() })]
     #[test]
     fn round_trip_under_a_millimetre(idx in 0usize..1000, u in 0.0f64..1.0, v in 0.0f64..1.0) {
         let codes = supported_epsg_codes();

@@ -70,11 +70,19 @@ impl ChunkCache {
         }
     }
 
+    pub fn clear(&self) {
+        let mut g = self.lock();
+        g.entries.clear();
+        g.by_age.clear();
+        g.bytes = 0;
+    }
+
     /// Bytes held now.
     pub fn bytes(&self) -> usize {
         self.lock().bytes
     }
 
+    #[cfg(test)]
     pub fn len(&self) -> usize {
         self.lock().entries.len()
     }

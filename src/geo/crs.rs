@@ -5,6 +5,7 @@
 //! PROJ's definitions. Every one is compared against PROJ's `cs2cs` by
 //! `tests/geo_crs.rs` (reference points generated once with PROJ and committed).
 
+use super::laea::Laea;
 use proj4rs::proj::Proj;
 use std::fmt;
 use std::sync::Arc;
@@ -66,8 +67,19 @@ impl LatLon {
 #[derive(Clone)]
 pub struct Crs {
     epsg: u32,
-    proj: Arc<Proj>,
+    projection: Projection,
 }
+
+#[derive(Clone)]
+enum Projection {
+    Proj(Arc<Proj>),
+    /// EPSG:3035 uses an exact inverse; see [`super::laea`].
+    Laea(Arc<Laea>),
+}
+
+/// GRS80 (ETRS89's ellipsoid).
+const GRS80_A: f64 = 6_378_137.0;
+const GRS80_INV_F: f64 = 298.257_222_101;
 
 impl fmt::Debug for Crs {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
@@ -91,15 +103,15 @@ impl PartialEq for Crs {
 pub fn proj_string(epsg: u32) -> Result<String, CrsError> {
     let s = match epsg {
         EPSG_WGS84 => "+proj=longlat +datum=WGS84 +no_defs".to_string(),
-        EPSG_ETRS89 => "+proj=longlat +ellps=GRS80 +towgs84=0,0,0,0,0,0,0 +no_defs".to_string(),
+        EPSG_ETRS89 => "+proj=longlat +ellps=GRS80 +no_defs".to_string(),
         EPSG_WEB_MERCATOR => "+proj=merc +a=6378137 +b=6378137 +lat_ts=0 +lon_0=0 +x_0=0 +y_0=0 \
                               +k=1 +units=m +nadgrids=@null +no_defs"
             .to_string(),
         EPSG_POLAND_CS92 => "+proj=tmerc +lat_0=0 +lon_0=19 +k=0.9993 +x_0=500000 +y_0=-5300000 \
-                             +ellps=GRS80 +towgs84=0,0,0,0,0,0,0 +units=m +no_defs"
+                             +ellps=GRS80 +units=m +no_defs"
             .to_string(),
         EPSG_LAEA_EUROPE => "+proj=laea +lat_0=52 +lon_0=10 +x_0=4321000 +y_0=3210000 \
-                             +ellps=GRS80 +towgs84=0,0,0,0,0,0,0 +units=m +no_defs"
+                             +ellps=GRS80 +units=m +no_defs"
             .to_string(),
         c if (UTM_NORTH_BASE + 1..=UTM_NORTH_BASE + 60).contains(&c) => {
             format!("+proj=utm +zone={} +datum=WGS84 +units=m +no_defs", c - UTM_NORTH_BASE)
@@ -109,7 +121,7 @@ pub fn proj_string(epsg: u32) -> Result<String, CrsError> {
             c - UTM_SOUTH_BASE
         ),
         c if c > ETRS89_UTM_BASE && ETRS89_UTM_ZONES.contains(&(c - ETRS89_UTM_BASE)) => format!(
-            "+proj=utm +zone={} +ellps=GRS80 +towgs84=0,0,0,0,0,0,0 +units=m +no_defs",
+            "+proj=utm +zone={} +ellps=GRS80 +units=m +no_defs",
             c - ETRS89_UTM_BASE
         ),
         c => return Err(CrsError::UnsupportedEpsg(c)),
@@ -135,13 +147,20 @@ pub fn supported_epsg_codes() -> Vec<u32> {
 impl Crs {
     pub fn from_epsg(epsg: u32) -> Result<Crs, CrsError> {
         let s = proj_string(epsg)?;
+        if epsg == EPSG_LAEA_EUROPE {
+            let laea = Laea::new(52.0, 10.0, 4_321_000.0, 3_210_000.0, GRS80_A, GRS80_INV_F);
+            return Ok(Crs {
+                epsg,
+                projection: Projection::Laea(Arc::new(laea)),
+            });
+        }
         let proj = Proj::from_proj_string(&s).map_err(|e| CrsError::Setup {
             epsg,
             what: e.to_string(),
         })?;
         Ok(Crs {
             epsg,
-            proj: Arc::new(proj),
+            projection: Projection::Proj(Arc::new(proj)),
         })
     }
 
@@ -171,7 +190,10 @@ impl Crs {
 
     /// True for latitude/longitude systems (coordinates in degrees).
     pub fn is_geographic(&self) -> bool {
-        self.proj.is_latlong()
+        match &self.projection {
+            Projection::Proj(p) => p.is_latlong(),
+            Projection::Laea(_) => false,
+        }
     }
 
     /// True where one map unit is one metre on the ground to within the projection's
@@ -183,56 +205,87 @@ impl Crs {
 
     /// Converts (x, y) in this CRS to WGS84 latitude/longitude.
     pub fn to_wgs84(&self, x: f64, y: f64) -> Result<LatLon, CrsError> {
-        let (lon, lat) = self.convert_to(&Crs::wgs84_ref(), x, y)?;
+        let (lon, lat) = self.to_lonlat(x, y)?;
         Ok(LatLon::new(lat, lon))
     }
 
     /// Converts WGS84 latitude/longitude to (x, y) in this CRS.
     pub fn from_wgs84(&self, p: LatLon) -> Result<(f64, f64), CrsError> {
-        Crs::wgs84_ref().convert_to(self, p.lon, p.lat)
+        self.from_lonlat(p.lon, p.lat)
     }
 
-    /// Converts (x, y) from this CRS to `dst`.
+    /// Converts (x, y) from this CRS to `dst` (through WGS84 longitude/latitude: every
+    /// supported system is WGS84 or ETRS89, between which PROJ applies no shift).
     pub fn convert_to(&self, dst: &Crs, x: f64, y: f64) -> Result<(f64, f64), CrsError> {
         if self.epsg == dst.epsg {
             return Ok((x, y));
         }
-        let fail = || CrsError::Conversion {
-            a: x,
-            b: y,
+        let (lon, lat) = self.to_lonlat(x, y)?;
+        dst.from_lonlat(lon, lat).map_err(|_| self.fail(dst.epsg, x, y))
+    }
+
+    fn fail(&self, to: u32, a: f64, b: f64) -> CrsError {
+        CrsError::Conversion {
+            a,
+            b,
             from: self.epsg,
-            to: dst.epsg,
-        };
-        if !x.is_finite() || !y.is_finite() {
-            return Err(fail());
-        }
-        let mut p = if self.is_geographic() {
-            (x.to_radians(), y.to_radians(), 0.0)
-        } else {
-            (x, y, 0.0)
-        };
-        proj4rs::transform::transform(&self.proj, &dst.proj, &mut p).map_err(|_| fail())?;
-        let (a, b) = if dst.is_geographic() {
-            (p.0.to_degrees(), p.1.to_degrees())
-        } else {
-            (p.0, p.1)
-        };
-        if a.is_finite() && b.is_finite() {
-            Ok((a, b))
-        } else {
-            Err(fail())
+            to,
         }
     }
 
-    fn wgs84_ref() -> Crs {
-        WGS84.with(|c| c.clone())
+    /// (x, y) → (lon, lat) in degrees.
+    fn to_lonlat(&self, x: f64, y: f64) -> Result<(f64, f64), CrsError> {
+        let fail = || self.fail(EPSG_WGS84, x, y);
+        if !x.is_finite() || !y.is_finite() {
+            return Err(fail());
+        }
+        let out = match &self.projection {
+            Projection::Laea(l) => l.inverse(x, y),
+            Projection::Proj(p) if p.is_latlong() => Some((x, y)),
+            Projection::Proj(p) => WGS84_PROJ.with(|w| {
+                let mut pt = (x, y, 0.0);
+                proj4rs::transform::transform(p, w, &mut pt)
+                    .ok()
+                    .map(|_| (pt.0.to_degrees(), pt.1.to_degrees()))
+            }),
+        };
+        out.filter(|(a, b)| a.is_finite() && b.is_finite())
+            .ok_or_else(fail)
+    }
+
+    /// (lon, lat) in degrees → (x, y).
+    fn from_lonlat(&self, lon: f64, lat: f64) -> Result<(f64, f64), CrsError> {
+        let fail = || CrsError::Conversion {
+            a: lon,
+            b: lat,
+            from: EPSG_WGS84,
+            to: self.epsg,
+        };
+        if !lon.is_finite() || !lat.is_finite() {
+            return Err(fail());
+        }
+        let out = match &self.projection {
+            Projection::Laea(l) => l.forward(lon, lat),
+            Projection::Proj(p) if p.is_latlong() => Some((lon, lat)),
+            Projection::Proj(p) => WGS84_PROJ.with(|w| {
+                let mut pt = (lon.to_radians(), lat.to_radians(), 0.0);
+                proj4rs::transform::transform(w, p, &mut pt)
+                    .ok()
+                    .map(|_| (pt.0, pt.1))
+            }),
+        };
+        out.filter(|(a, b)| a.is_finite() && b.is_finite())
+            .ok_or_else(fail)
     }
 }
 
 thread_local! {
-    static WGS84: Crs = Crs::wgs84();
+    static WGS84_PROJ: Proj = {
+        // A constant definition proj4rs always accepts (checked by the tests).
+        Proj::from_proj_string("+proj=longlat +datum=WGS84 +no_defs")
+            .unwrap_or_else(|e| unreachable!("{e}"))
+    };
 }
-
 /// The EPSG code of the WGS84 UTM zone that contains (lat, lon), with the Norway and
 /// Svalbard exceptions of the UTM grid.
 pub fn utm_zone_for(lat: f64, lon: f64) -> u32 {

@@ -20,6 +20,8 @@ const USER_DEFINED: u16 = 32767;
 pub(crate) struct GeoTags {
     pub transform: Option<GeoTransform>,
     pub epsg: Option<u32>,
+    /// The GeoKeys define their own CRS instead of naming an EPSG code.
+    pub user_defined_crs: bool,
     pub nodata: Option<f64>,
 }
 
@@ -40,13 +42,9 @@ pub(crate) fn read_geo_tags(tf: &TiffFile, ifd: &Ifd) -> Result<GeoTags, Problem
         Some(MODEL_TYPE_GEOGRAPHIC) => key(KEY_GEOGRAPHIC_TYPE),
         _ => key(KEY_PROJECTED_CS_TYPE).or(key(KEY_GEOGRAPHIC_TYPE)),
     };
+    let user_defined_crs = code == Some(USER_DEFINED);
     let epsg = match code {
-        Some(USER_DEFINED) => {
-            return Err(Problem::unsupported(
-                "user-defined CRS in the GeoKey directory (no EPSG code); give the CRS explicitly",
-            ))
-        }
-        Some(0) | None => None,
+        Some(0) | Some(USER_DEFINED) | None => None,
         Some(c) => Some(u32::from(c)),
     };
     let nodata = match tf.ascii(ifd, tag::GDAL_NODATA)? {
@@ -62,6 +60,7 @@ pub(crate) fn read_geo_tags(tf: &TiffFile, ifd: &Ifd) -> Result<GeoTags, Problem
     Ok(GeoTags {
         transform,
         epsg,
+        user_defined_crs,
         nodata,
     })
 }

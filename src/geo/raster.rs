@@ -95,7 +95,8 @@ pub struct RgbWindow {
 
 enum Source {
     Tiff(TiffPixels),
-    Whole(Arc<RgbChunk>),
+    /// A PNG/JPEG, decoded whole on first use into the cache (as chunk 0).
+    Whole { width: u32, height: u32, max_bytes: u64 },
 }
 
 /// An open georeferenced raster.
@@ -159,21 +160,26 @@ impl Raster {
     pub fn open(path: impl AsRef<Path>, opts: &OpenOptions) -> Result<Raster, RasterError> {
         let path = path.as_ref();
         let kind = sniff(path)?;
+        let mut user_defined_crs = false;
         let (source, tags_transform, tags_epsg, nodata, description) = match kind {
             FileKind::Tiff => {
                 let (px, geo) = TiffPixels::open(path, opts.sample_max_16bit).map_err(|p| p.at(path))?;
                 let d = px.describe();
+                user_defined_crs = geo.user_defined_crs;
                 (Source::Tiff(px), geo.transform, geo.epsg, geo.nodata, d)
             }
             FileKind::Png | FileKind::Jpeg => {
-                let chunk = decode_whole(path, opts.max_whole_image_bytes)?;
+                let (width, height) = whole_dimensions(path, opts.max_whole_image_bytes)?;
                 let d = format!(
-                    "{} {}×{}",
+                    "{} {width}×{height}",
                     if kind == FileKind::Png { "PNG" } else { "JPEG" },
-                    chunk.width,
-                    chunk.height
                 );
-                (Source::Whole(Arc::new(chunk)), None, None, None, d)
+                let src = Source::Whole {
+                    width,
+                    height,
+                    max_bytes: opts.max_whole_image_bytes,
+                };
+                (src, None, None, None, d)
             }
         };
         let transform = match tags_transform {
@@ -198,6 +204,14 @@ impl Raster {
                 path: path.to_path_buf(),
                 source,
             })?,
+            (None, None) if user_defined_crs => {
+                return Err(RasterError::Unsupported {
+                    path: path.to_path_buf(),
+                    what: "user-defined CRS in the GeoKey directory (no EPSG code); give the \
+                           CRS explicitly (e.g. --crs EPSG:2180)"
+                        .into(),
+                })
+            }
             (None, None) => {
                 return Err(RasterError::NoCrs {
                     path: path.to_path_buf(),
@@ -206,7 +220,7 @@ impl Raster {
         };
         let (width, height) = match &source {
             Source::Tiff(px) => (px.width, px.height),
-            Source::Whole(c) => (c.width as u32, c.height as u32),
+            Source::Whole { width, height, .. } => (*width, *height),
         };
         Ok(Raster {
             path: path.to_path_buf(),
@@ -267,32 +281,33 @@ impl Raster {
 
     /// Bytes held by the decoded-chunk cache now.
     pub fn cached_bytes(&self) -> usize {
-        match &self.source {
-            Source::Tiff(_) => self.cache.bytes(),
-            Source::Whole(c) => c.byte_size(),
-        }
+        self.cache.bytes()
+    }
+
+    /// Frees every decoded chunk (for example when a mosaic moves away from this raster).
+    pub fn release_cache(&self) {
+        self.cache.clear();
     }
 
     /// The chunk grid: (chunk width, chunk height, chunks across, chunks down).
     fn grid(&self) -> (u32, u32, u32, u32) {
         match &self.source {
             Source::Tiff(px) => (px.chunk_w, px.chunk_h, px.across, px.down),
-            Source::Whole(_) => (self.width, self.height, 1, 1),
+            Source::Whole { .. } => (self.width, self.height, 1, 1),
         }
     }
 
     fn unit(&self, u: u32) -> Result<Arc<RgbChunk>, RasterError> {
-        match &self.source {
-            Source::Whole(c) => Ok(c.clone()),
-            Source::Tiff(px) => {
-                if let Some(c) = self.cache.get(u) {
-                    return Ok(c);
-                }
-                let c = Arc::new(px.decode_unit(u).map_err(|p| p.at(&self.path))?);
-                self.cache.insert(u, c.clone());
-                Ok(c)
-            }
+        if let Some(c) = self.cache.get(u) {
+            return Ok(c);
         }
+        let c = match &self.source {
+            Source::Whole { max_bytes, .. } => decode_whole(&self.path, *max_bytes)?,
+            Source::Tiff(px) => px.decode_unit(u).map_err(|p| p.at(&self.path))?,
+        };
+        let c = Arc::new(c);
+        self.cache.insert(u, c.clone());
+        Ok(c)
     }
 
     /// Reads a window of pixels, decoding (in parallel) only the chunks it touches.
@@ -364,13 +379,13 @@ impl Raster {
     }
 }
 
-/// Decodes a PNG or JPEG whole, refusing it beforehand if it would exceed `max_bytes`.
-fn decode_whole(path: &Path, max_bytes: u64) -> Result<RgbChunk, RasterError> {
-    let decode_err = |e: image::ImageError| RasterError::Malformed {
+/// The size of a PNG or JPEG from its header, refused if decoding it whole would
+/// exceed `max_bytes`.
+fn whole_dimensions(path: &Path, max_bytes: u64) -> Result<(u32, u32), RasterError> {
+    let (w, h) = image::image_dimensions(path).map_err(|e| RasterError::Malformed {
         path: path.to_path_buf(),
         what: e.to_string(),
-    };
-    let (w, h) = image::image_dimensions(path).map_err(decode_err)?;
+    })?;
     let need = u64::from(w) * u64::from(h) * 4;
     if need > max_bytes {
         return Err(RasterError::TooLarge {
@@ -383,6 +398,15 @@ fn decode_whole(path: &Path, max_bytes: u64) -> Result<RgbChunk, RasterError> {
             ),
         });
     }
+    Ok((w, h))
+}
+
+/// Decodes a PNG or JPEG whole (its size was checked by [`whole_dimensions`]).
+fn decode_whole(path: &Path, max_bytes: u64) -> Result<RgbChunk, RasterError> {
+    let decode_err = |e: image::ImageError| RasterError::Malformed {
+        path: path.to_path_buf(),
+        what: e.to_string(),
+    };
     let mut reader = image::ImageReader::open(path)
         .map_err(|source| RasterError::Io {
             path: path.to_path_buf(),

@@ -15,7 +15,6 @@ const MAX_TAG_BYTES: u64 = 512 << 20;
 
 /// TIFF tags the reader uses.
 pub(crate) mod tag {
-    pub const NEW_SUBFILE_TYPE: u16 = 254;
     pub const IMAGE_WIDTH: u16 = 256;
     pub const IMAGE_LENGTH: u16 = 257;
     pub const BITS_PER_SAMPLE: u16 = 258;
@@ -40,8 +39,6 @@ pub(crate) mod tag {
     pub const MODEL_TIEPOINT: u16 = 33922;
     pub const MODEL_TRANSFORMATION: u16 = 34264;
     pub const GEO_KEY_DIRECTORY: u16 = 34735;
-    pub const GEO_DOUBLE_PARAMS: u16 = 34736;
-    pub const GEO_ASCII_PARAMS: u16 = 34737;
     pub const GDAL_NODATA: u16 = 42113;
 }
 

@@ -111,6 +111,13 @@ impl TiffPixels {
             return Err(Problem::malformed(format!("{samples} samples per pixel")));
         }
         let samples = samples as usize;
+        if let Some(fmt) = tf.unsigned(ifd, tag::SAMPLE_FORMAT)? {
+            if fmt.iter().any(|&f| f != SAMPLE_FORMAT_UINT) {
+                return Err(Problem::unsupported(
+                    "signed or floating-point samples (unsigned integers are supported)",
+                ));
+            }
+        }
         let bits_v = tf.unsigned(ifd, tag::BITS_PER_SAMPLE)?.unwrap_or_else(|| vec![1]);
         let bits = bits_v.first().copied().unwrap_or(1);
         if bits_v.iter().any(|&b| b != bits) {
@@ -124,13 +131,6 @@ impl TiffPixels {
             )));
         }
         let bits = bits as u16;
-        if let Some(fmt) = tf.unsigned(ifd, tag::SAMPLE_FORMAT)? {
-            if fmt.iter().any(|&f| f != SAMPLE_FORMAT_UINT) {
-                return Err(Problem::unsupported(
-                    "signed or floating-point samples (unsigned integers are supported)",
-                ));
-            }
-        }
         let compression =
             Compression::from_code(tf.unsigned_one(ifd, tag::COMPRESSION)?.unwrap_or(1))?;
         let photometric = match tf.unsigned_one(ifd, tag::PHOTOMETRIC)? {
@@ -260,13 +260,13 @@ impl TiffPixels {
     /// A one-line description of the layout, for messages and reports.
     pub fn describe(&self) -> String {
         format!(
-            "{}{} {}×{} {}{}-bit {}, {} {}×{}, {}{}",
+            "{}{} {}×{} {}{} {}-bit, {} {}×{}, {}{}",
             if self.file.is_big_tiff() { "BigTIFF" } else { "TIFF" },
             if self.file.is_little_endian() { "" } else { " (big-endian)" },
             self.width,
             self.height,
             self.photometric.name(),
-            if self.alpha.is_some() { "+alpha " } else { " " }.trim_end(),
+            if self.alpha.is_some() { "+alpha" } else { "" },
             self.bits,
             if self.tiled { "tiles" } else { "strips" },
             self.chunk_w,
