@@ -51,14 +51,14 @@ fn forward_and_inverse_match_proj_to_a_tenth_of_a_millimetre() {
     let mut failures = Vec::new();
     for r in &refs {
         let crs = Crs::from_epsg(r.epsg).unwrap();
-        let (x, y) = crs.from_wgs84(LatLon::new(r.lat, r.lon)).unwrap();
+        let (x, y) = crs.wgs84_to_xy(LatLon::new(r.lat, r.lon)).unwrap();
         let fwd = if crs.is_geographic() {
             degrees_to_metres(r.lat, x - r.x, y - r.y)
         } else {
             (x - r.x).hypot(y - r.y)
         };
         // The inverse of PROJ's projected point must give back the input point.
-        let back = crs.to_wgs84(r.x, r.y).unwrap();
+        let back = crs.xy_to_wgs84(r.x, r.y).unwrap();
         let inv = degrees_to_metres(r.lat, back.lon - r.lon, back.lat - r.lat);
         if fwd >= MAX_FORWARD_ERROR_M || inv >= MAX_FORWARD_ERROR_M {
             failures.push(format!(
@@ -79,7 +79,12 @@ fn forward_and_inverse_match_proj_to_a_tenth_of_a_millimetre() {
     for (family, (f, i)) in &worst {
         println!("{family}: worst forward {f:.2e} m, worst inverse {i:.2e} m");
     }
-    assert!(failures.is_empty(), "{} points off:\n{}", failures.len(), failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "{} points off:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
 }
 
 #[test]
@@ -89,7 +94,10 @@ fn every_supported_code_has_proj_reference_points() {
         if code == 4326 {
             continue; // identity
         }
-        assert!(refs.iter().any(|r| r.epsg == code), "EPSG:{code} has no reference");
+        assert!(
+            refs.iter().any(|r| r.epsg == code),
+            "EPSG:{code} has no reference"
+        );
     }
 }
 
@@ -123,8 +131,8 @@ proptest! {
         let lat = la0 + (la1 - la0) * u;
         let lon = lo0 + (lo1 - lo0) * v;
         let crs = Crs::from_epsg(epsg).unwrap();
-        let (x, y) = crs.from_wgs84(LatLon::new(lat, lon)).unwrap();
-        let back = crs.to_wgs84(x, y).unwrap();
+        let (x, y) = crs.wgs84_to_xy(LatLon::new(lat, lon)).unwrap();
+        let back = crs.xy_to_wgs84(x, y).unwrap();
         let err = degrees_to_metres(lat, back.lon - lon, back.lat - lat);
         prop_assert!(err < MAX_ROUND_TRIP_M, "EPSG:{} ({}, {}): {} m", epsg, lat, lon, err);
     }
@@ -132,7 +140,9 @@ proptest! {
 
 #[test]
 fn web_mercator_is_not_ground_metric_but_utm_is() {
-    assert!(!Crs::from_epsg(EPSG_WEB_MERCATOR).unwrap().is_ground_metric());
+    assert!(!Crs::from_epsg(EPSG_WEB_MERCATOR)
+        .unwrap()
+        .is_ground_metric());
     assert!(!Crs::wgs84().is_ground_metric());
     assert!(Crs::from_epsg(32634).unwrap().is_ground_metric());
     assert!(Crs::from_epsg(2180).unwrap().is_ground_metric());

@@ -42,11 +42,18 @@ fn two_tiles_with_a_gap(dir: &tempfile::TempDir) -> Vec<Raster> {
 fn aligned_render_reproduces_sources_and_leaves_the_gap_invalid() {
     let dir = tempfile::tempdir().unwrap();
     let m = Mosaic::new(two_tiles_with_a_gap(&dir), None).unwrap();
-    assert_eq!(m.target_crs().epsg(), 32634, "sources' own metric CRS is kept");
+    assert_eq!(
+        m.target_crs().epsg(),
+        32634,
+        "sources' own metric CRS is kept"
+    );
     let e = m.extent();
     let near = |a: f64, b: f64| (a - b).abs() < 1e-6;
     assert!(near(e.min_x, 430000.0) && near(e.max_x, 430085.0), "{e:?}");
-    assert!(near(e.min_y, 5545975.0) && near(e.max_y, 5546000.0), "{e:?}");
+    assert!(
+        near(e.min_y, 5545975.0) && near(e.max_y, 5546000.0),
+        "{e:?}"
+    );
     assert_eq!(m.footprints().len(), 2);
     assert!(near(m.footprints()[1].extent.min_x, 430050.0));
     assert!((m.finest_gsd_m() - 0.5).abs() < 1e-9);
@@ -55,17 +62,15 @@ fn aligned_render_reproduces_sources_and_leaves_the_gap_invalid() {
     assert_eq!(img.rgb.dimensions(), (170, 50));
     let src = source();
     for (x, y, v) in img.valid.enumerate_pixels() {
-        let (col, row) = (x as i64, y as i64);
-        let in_west = col < 70;
-        let in_east = col >= 100;
+        let in_west = x < 70;
+        let in_east = x >= 100;
         assert_eq!(v.0[0] == VALID, in_west || in_east, "mask at ({x}, {y})");
         if in_west || in_east {
             let sx = if in_west { x } else { x - 100 };
-            assert_eq!(img.rgb.get_pixel(x, y), src.get_pixel(sx, y as u32), "({x}, {y})");
+            assert_eq!(img.rgb.get_pixel(x, y), src.get_pixel(sx, y), "({x}, {y})");
         } else {
             assert_eq!(img.rgb.get_pixel(x, y).0, [0, 0, 0]);
         }
-        let _ = row;
     }
     let valid = img.valid_fraction();
     assert!((valid - 140.0 / 170.0).abs() < 1e-9, "{valid}");
@@ -77,7 +82,11 @@ fn geographic_source_is_resampled_where_the_projection_puts_it() {
     let src = source();
     let (src_crs, t) = (r.crs().clone(), *r.transform());
     let m = Mosaic::new(vec![r], None).unwrap();
-    assert_eq!(m.target_crs().epsg(), 32634, "UTM zone of the centre (22.46° E)");
+    assert_eq!(
+        m.target_crs().epsg(),
+        32634,
+        "UTM zone of the centre (22.46° E)"
+    );
     let gsd = 0.25;
     let img = m.render_extent(m.extent().shrunk(-5.0), gsd).unwrap();
     let (mut checked_in, mut checked_out) = (0, 0);
@@ -97,7 +106,10 @@ fn geographic_source_is_resampled_where_the_projection_puts_it() {
             let hole_edge = (4.0..16.0).contains(&u) && (4.0..11.0).contains(&w);
             if !hole_edge {
                 for k in 0..3 {
-                    assert!(got[k].abs_diff(want[k]) <= 8, "({x}, {y}): {got:?} vs {want:?}");
+                    assert!(
+                        got[k].abs_diff(want[k]) <= 8,
+                        "({x}, {y}): {got:?} vs {want:?}"
+                    );
                 }
             }
             checked_in += 1;
@@ -106,7 +118,10 @@ fn geographic_source_is_resampled_where_the_projection_puts_it() {
             checked_out += 1;
         }
     }
-    assert!(checked_in > 20_000 && checked_out > 1_000, "{checked_in} {checked_out}");
+    assert!(
+        checked_in > 20_000 && checked_out > 1_000,
+        "{checked_in} {checked_out}"
+    );
 }
 
 #[test]
@@ -114,7 +129,9 @@ fn a_small_render_decodes_only_the_tiles_it_needs() {
     let r = open("tiled_deflate.tif", &OpenOptions::default());
     let m = Mosaic::new(vec![r], None).unwrap();
     // 4 m × 4 m in the top-left corner: 8×8 source pixels, inside tile (0, 0).
-    let img = m.render(Point::new(430000.0, 5546000.0), 16, 16, 0.25).unwrap();
+    let img = m
+        .render(Point::new(430000.0, 5546000.0), 16, 16, 0.25)
+        .unwrap();
     assert_eq!(img.valid_fraction(), 1.0);
     let tile_bytes = 16 * 16 * 4;
     let cached = m.sources()[0].cached_bytes();
@@ -134,8 +151,12 @@ fn bad_requests_and_targets_are_refused() {
     ));
     assert!(matches!(Mosaic::new(vec![], None), Err(MosaicError::Empty)));
     let m = Mosaic::new(vec![r()], None).unwrap();
-    assert!(m.render(Point::new(430000.0, 5546000.0), 0, 5, 0.5).is_err());
-    assert!(m.render(Point::new(430000.0, 5546000.0), 5, 5, -1.0).is_err());
+    assert!(m
+        .render(Point::new(430000.0, 5546000.0), 0, 5, 0.5)
+        .is_err());
+    assert!(m
+        .render(Point::new(430000.0, 5546000.0), 5, 5, -1.0)
+        .is_err());
     let huge = Extent {
         min_x: 0.0,
         min_y: 0.0,

@@ -30,8 +30,7 @@ fn source() -> image::RgbImage {
 }
 
 fn open(name: &str) -> Raster {
-    Raster::open(fixture(name), &OpenOptions::default())
-        .unwrap_or_else(|e| panic!("{name}: {e}"))
+    Raster::open(fixture(name), &OpenOptions::default()).unwrap_or_else(|e| panic!("{name}: {e}"))
 }
 
 fn in_hole(x: u32, y: u32) -> bool {
@@ -97,8 +96,13 @@ fn jpeg_layouts_decode_within_jpeg_tolerance() {
         let r = open(&format!("{name}.tif"));
         let got = r.read_all().unwrap().rgb;
         let (mean, max) = diff(&got, &want);
-        assert!(mean < JPEG_MEAN_TOL, "{name} vs source: mean {mean:.2}, max {max}");
-        let gdal = image::open(fixture(&format!("{name}.gdal.png"))).unwrap().to_rgb8();
+        assert!(
+            mean < JPEG_MEAN_TOL,
+            "{name} vs source: mean {mean:.2}, max {max}"
+        );
+        let gdal = image::open(fixture(&format!("{name}.gdal.png")))
+            .unwrap()
+            .to_rgb8();
         let (gmean, gmax) = diff(&got, &gdal);
         assert!(
             gmean < JPEG_VS_GDAL_MEAN_TOL && gmax <= JPEG_VS_GDAL_MAX_TOL,
@@ -140,7 +144,11 @@ fn palette_image_maps_through_its_colour_table() {
 #[test]
 fn alpha_and_nodata_become_invalid_pixels() {
     let want = source();
-    for name in ["rgba_deflate.tif", "rgba_tiled_planar.tif", "nodata_deflate.tif"] {
+    for name in [
+        "rgba_deflate.tif",
+        "rgba_tiled_planar.tif",
+        "nodata_deflate.tif",
+    ] {
         let r = open(name);
         let got = r.read_all().unwrap();
         assert_eq!(got.rgb, want, "{name}");
@@ -185,7 +193,9 @@ fn chunk_cache_stays_within_its_budget() {
     let want = source();
     for row in (0..H).step_by(8) {
         for col in (0..W).step_by(8) {
-            let win = r.read_window(PixelWindow::new(i64::from(col), i64::from(row), 8, 8)).unwrap();
+            let win = r
+                .read_window(PixelWindow::new(i64::from(col), i64::from(row), 8, 8))
+                .unwrap();
             for (x, y, p) in win.rgb.enumerate_pixels() {
                 let (sx, sy) = (col + x, row + y);
                 if sx < W && sy < H {
@@ -231,11 +241,19 @@ fn world_files_georeference_png_jpeg_and_plain_tiff() {
     let crs = Crs::from_epsg(32634).unwrap();
     let opts = OpenOptions::with_crs(crs);
     let want = source();
-    for name in ["worldfile.png", "worldfile.jpg", "worldfile_plain.tif", "worldfile_rgba.png"] {
+    for name in [
+        "worldfile.png",
+        "worldfile.jpg",
+        "worldfile_plain.tif",
+        "worldfile_rgba.png",
+    ] {
         let r = Raster::open(fixture(name), &opts).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(r.crs().epsg(), 32634);
         let tl = r.transform().pixel_to_map(0.0, 0.0);
-        assert!((tl.x - 430000.0).abs() < 1e-6 && (tl.y - 5546000.0).abs() < 1e-6, "{name}: {tl:?}");
+        assert!(
+            (tl.x - 430000.0).abs() < 1e-6 && (tl.y - 5546000.0).abs() < 1e-6,
+            "{name}: {tl:?}"
+        );
         let got = r.read_all().unwrap();
         let (mean, max) = diff(&got.rgb, &want);
         if name.ends_with(".jpg") {
@@ -250,7 +268,10 @@ fn world_files_georeference_png_jpeg_and_plain_tiff() {
     // Without a CRS, a world-file raster is refused with a message naming the file.
     let e = Raster::open(fixture("worldfile.png"), &OpenOptions::default()).unwrap_err();
     assert!(matches!(e, RasterError::NoCrs { .. }), "{e}");
-    assert!(e.to_string().contains("worldfile.png") && e.to_string().contains("--crs"), "{e}");
+    assert!(
+        e.to_string().contains("worldfile.png") && e.to_string().contains("--crs"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -302,7 +323,10 @@ fn malformed_and_unsupported_files_give_clear_errors() {
         ("does_not_exist.tif", "cannot read"),
     ] {
         let e = open_err(name).to_string();
-        assert!(e.contains(name), "{name}: error does not name the file: {e}");
+        assert!(
+            e.contains(name),
+            "{name}: error does not name the file: {e}"
+        );
         assert!(e.contains(expect), "{name}: expected {expect:?} in: {e}");
         assert!(!e.contains('\n'), "{name}: not one line: {e}");
         println!("{e}");

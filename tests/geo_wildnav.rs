@@ -79,10 +79,14 @@ fn wildnav_mosaic_in_utm_has_invalid_holes_where_tiles_are_missing() {
     );
     let utm = m.target_crs().clone();
     let probe = |lat: f64, lon: f64| -> Option<bool> {
-        let (x, y) = utm.from_wgs84(LatLon::new(lat, lon)).unwrap();
+        let (x, y) = utm.wgs84_to_xy(LatLon::new(lat, lon)).unwrap();
         let col = ((x - img.top_left.x) / img.gsd_m).floor();
         let row = ((img.top_left.y - y) / img.gsd_m).floor();
-        if col < 0.0 || row < 0.0 || col >= f64::from(img.rgb.width()) || row >= f64::from(img.rgb.height()) {
+        if col < 0.0
+            || row < 0.0
+            || col >= f64::from(img.rgb.width())
+            || row >= f64::from(img.rgb.height())
+        {
             return None;
         }
         Some(img.valid.get_pixel(col as u32, row as u32).0[0] == VALID)
@@ -96,8 +100,10 @@ fn wildnav_mosaic_in_utm_has_invalid_holes_where_tiles_are_missing() {
         let mut total = 0;
         for i in 0..20 {
             for j in 0..20 {
-                let lat = lat1 + margin_lat + (lat0 - lat1 - 2.0 * margin_lat) * f64::from(i) / 19.0;
-                let lon = lon0 + margin_lon + (lon1 - lon0 - 2.0 * margin_lon) * f64::from(j) / 19.0;
+                let lat =
+                    lat1 + margin_lat + (lat0 - lat1 - 2.0 * margin_lat) * f64::from(i) / 19.0;
+                let lon =
+                    lon0 + margin_lon + (lon1 - lon0 - 2.0 * margin_lon) * f64::from(j) / 19.0;
                 if let Some(v) = probe(lat, lon) {
                     total += 1;
                     valid += usize::from(v);
@@ -106,20 +112,35 @@ fn wildnav_mosaic_in_utm_has_invalid_holes_where_tiles_are_missing() {
         }
         assert_eq!(total, 400, "tile {n:02} lies inside the mosaic extent");
         if missing {
-            assert_eq!(valid, 0, "missing tile {n:02}: {valid} of {total} probes valid");
+            assert_eq!(
+                valid, 0,
+                "missing tile {n:02}: {valid} of {total} probes valid"
+            );
             hole_probes += total;
         } else {
-            assert_eq!(valid, total, "tile {n:02}: only {valid} of {total} probes valid");
+            assert_eq!(
+                valid, total,
+                "tile {n:02}: only {valid} of {total} probes valid"
+            );
             data_probes += total;
         }
     }
-    println!("{hole_probes} probes in the 3 holes all invalid, {data_probes} in the 12 tiles all valid");
+    println!(
+        "{hole_probes} probes in the 3 holes all invalid, {data_probes} in the 12 tiles all valid"
+    );
     // The valid share of the render is the tiles' area (their outlines, slightly
     // rotated in UTM by meridian convergence) over the extent's, to within the few
     // pixels by which neighbouring tiles overlap or miss each other.
-    let tiles_area: f64 = m.footprints().iter().map(|f| polygon_area(&f.outline)).sum();
+    let tiles_area: f64 = m
+        .footprints()
+        .iter()
+        .map(|f| polygon_area(&f.outline))
+        .sum();
     let expected = tiles_area / (e.width() * e.height());
     let f = img.valid_fraction();
     println!("valid fraction {f:.4}, tile area / extent area {expected:.4}");
-    assert!((f - expected).abs() < 0.01, "valid fraction {f}, expected {expected}");
+    assert!(
+        (f - expected).abs() < 0.01,
+        "valid fraction {f}, expected {expected}"
+    );
 }

@@ -176,7 +176,9 @@ pub(crate) fn decode_jpeg(
     max_width: usize,
     max_height: usize,
 ) -> Result<JpegPixels, Problem> {
-    guarded("JPEG", || decode_jpeg_unguarded(raw, tables, max_width, max_height))
+    guarded("JPEG", || {
+        decode_jpeg_unguarded(raw, tables, max_width, max_height)
+    })
 }
 
 fn decode_jpeg_unguarded(

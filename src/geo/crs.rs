@@ -38,12 +38,7 @@ pub enum CrsError {
     #[error("EPSG:{epsg}: projection setup failed: {what}")]
     Setup { epsg: u32, what: String },
     #[error("coordinate ({a}, {b}) cannot be converted from EPSG:{from} to EPSG:{to}")]
-    Conversion {
-        a: f64,
-        b: f64,
-        from: u32,
-        to: u32,
-    },
+    Conversion { a: f64, b: f64, from: u32, to: u32 },
 }
 
 /// A latitude/longitude pair in degrees on WGS84.
@@ -114,7 +109,10 @@ pub fn proj_string(epsg: u32) -> Result<String, CrsError> {
                              +ellps=GRS80 +units=m +no_defs"
             .to_string(),
         c if (UTM_NORTH_BASE + 1..=UTM_NORTH_BASE + 60).contains(&c) => {
-            format!("+proj=utm +zone={} +datum=WGS84 +units=m +no_defs", c - UTM_NORTH_BASE)
+            format!(
+                "+proj=utm +zone={} +datum=WGS84 +units=m +no_defs",
+                c - UTM_NORTH_BASE
+            )
         }
         c if (UTM_SOUTH_BASE + 1..=UTM_SOUTH_BASE + 60).contains(&c) => format!(
             "+proj=utm +zone={} +south +datum=WGS84 +units=m +no_defs",
@@ -204,14 +202,14 @@ impl Crs {
     }
 
     /// Converts (x, y) in this CRS to WGS84 latitude/longitude.
-    pub fn to_wgs84(&self, x: f64, y: f64) -> Result<LatLon, CrsError> {
-        let (lon, lat) = self.to_lonlat(x, y)?;
+    pub fn xy_to_wgs84(&self, x: f64, y: f64) -> Result<LatLon, CrsError> {
+        let (lon, lat) = self.xy_to_lonlat(x, y)?;
         Ok(LatLon::new(lat, lon))
     }
 
     /// Converts WGS84 latitude/longitude to (x, y) in this CRS.
-    pub fn from_wgs84(&self, p: LatLon) -> Result<(f64, f64), CrsError> {
-        self.from_lonlat(p.lon, p.lat)
+    pub fn wgs84_to_xy(&self, p: LatLon) -> Result<(f64, f64), CrsError> {
+        self.lonlat_to_xy(p.lon, p.lat)
     }
 
     /// Converts (x, y) from this CRS to `dst` (through WGS84 longitude/latitude: every
@@ -220,8 +218,9 @@ impl Crs {
         if self.epsg == dst.epsg {
             return Ok((x, y));
         }
-        let (lon, lat) = self.to_lonlat(x, y)?;
-        dst.from_lonlat(lon, lat).map_err(|_| self.fail(dst.epsg, x, y))
+        let (lon, lat) = self.xy_to_lonlat(x, y)?;
+        dst.lonlat_to_xy(lon, lat)
+            .map_err(|_| self.fail(dst.epsg, x, y))
     }
 
     fn fail(&self, to: u32, a: f64, b: f64) -> CrsError {
@@ -234,7 +233,7 @@ impl Crs {
     }
 
     /// (x, y) → (lon, lat) in degrees.
-    fn to_lonlat(&self, x: f64, y: f64) -> Result<(f64, f64), CrsError> {
+    fn xy_to_lonlat(&self, x: f64, y: f64) -> Result<(f64, f64), CrsError> {
         let fail = || self.fail(EPSG_WGS84, x, y);
         if !x.is_finite() || !y.is_finite() {
             return Err(fail());
@@ -254,7 +253,7 @@ impl Crs {
     }
 
     /// (lon, lat) in degrees → (x, y).
-    fn from_lonlat(&self, lon: f64, lat: f64) -> Result<(f64, f64), CrsError> {
+    fn lonlat_to_xy(&self, lon: f64, lat: f64) -> Result<(f64, f64), CrsError> {
         let fail = || CrsError::Conversion {
             a: lon,
             b: lat,

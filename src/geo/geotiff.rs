@@ -51,9 +51,9 @@ pub(crate) fn read_geo_tags(tf: &TiffFile, ifd: &Ifd) -> Result<GeoTags, Problem
         None => None,
         Some(s) => {
             let t = s.trim();
-            let v: f64 = t
-                .parse()
-                .map_err(|_| Problem::malformed(format!("GDAL_NODATA value {t:?} is not a number")))?;
+            let v: f64 = t.parse().map_err(|_| {
+                Problem::malformed(format!("GDAL_NODATA value {t:?} is not a number"))
+            })?;
             v.is_finite().then_some(v)
         }
     };
@@ -101,7 +101,9 @@ fn read_model_transform(tf: &TiffFile, ifd: &Ifd) -> Result<Option<GeoTransform>
         (None, Some(_)) => Err(Problem::malformed("ModelPixelScale without ModelTiepoint")),
         (Some(tp), Some(s)) => {
             if tp.len() < 6 || s.len() < 2 {
-                return Err(Problem::malformed("ModelTiepoint or ModelPixelScale too short"));
+                return Err(Problem::malformed(
+                    "ModelTiepoint or ModelPixelScale too short",
+                ));
             }
             let (i, j, x, y) = (tp[0], tp[1], tp[3], tp[4]);
             let t = GeoTransform {

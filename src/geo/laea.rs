@@ -8,7 +8,6 @@
 /// Parameters of one oblique ellipsoidal LAEA projection, precomputed.
 #[derive(Clone, Debug)]
 pub(crate) struct Laea {
-    a: f64,
     e: f64,
     e2: f64,
     lon0: f64,
@@ -39,7 +38,6 @@ impl Laea {
         let m1 = phi1.cos() / (1.0 - e2 * phi1.sin().powi(2)).sqrt();
         let d = a * m1 / (rq * beta1.cos());
         Self {
-            a,
             e,
             e2,
             lon0: lon0.to_radians(),
@@ -57,7 +55,9 @@ impl Laea {
     pub(crate) fn forward(&self, lon: f64, lat: f64) -> Option<(f64, f64)> {
         let phi = lat.to_radians();
         let dl = lon.to_radians() - self.lon0;
-        let beta = (q_of(phi, self.e, self.e2) / self.qp).clamp(-1.0, 1.0).asin();
+        let beta = (q_of(phi, self.e, self.e2) / self.qp)
+            .clamp(-1.0, 1.0)
+            .asin();
         let (sb, cb) = beta.sin_cos();
         let denom = 1.0 + self.sin_b1 * sb + self.cos_b1 * cb * dl.cos();
         if denom <= 0.0 {
@@ -84,13 +84,15 @@ impl Laea {
         let (sce, cce) = ce.sin_cos();
         let q = self.qp * (cce * self.sin_b1 + self.d * y * sce * self.cos_b1 / rho);
         let lam = self.lon0
-            + (x * sce).atan2(self.d * rho * self.cos_b1 * cce - self.d * self.d * y * self.sin_b1 * sce);
+            + (x * sce)
+                .atan2(self.d * rho * self.cos_b1 * cce - self.d * self.d * y * self.sin_b1 * sce);
         let phi = self.phi_of_q(q)?;
         Some((lam.to_degrees(), phi.to_degrees()))
     }
 
     fn origin_lat(&self) -> f64 {
-        self.phi_of_q(self.qp * self.sin_b1).map_or(0.0, f64::to_degrees)
+        self.phi_of_q(self.qp * self.sin_b1)
+            .map_or(0.0, f64::to_degrees)
     }
 
     /// Solves q(φ) = q for φ (Snyder eq. 3-16).
@@ -112,11 +114,6 @@ impl Laea {
         }
         phi.is_finite().then_some(phi)
     }
-
-    #[cfg(test)]
-    fn semi_major(&self) -> f64 {
-        self.a
-    }
 }
 
 /// Snyder eq. 3-12.
@@ -136,6 +133,5 @@ mod tests {
         assert!((x - 4321000.0).abs() < 1e-6 && (y - 3210000.0).abs() < 1e-6);
         let (lon, lat) = p.inverse(x, y).unwrap();
         assert!((lon - 10.0).abs() < 1e-12 && (lat - 52.0).abs() < 1e-12);
-        assert_eq!(p.semi_major(), 6378137.0);
     }
 }

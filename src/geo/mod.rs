@@ -23,6 +23,6 @@ pub mod world_file;
 
 pub use crs::{utm_zone_for, Crs, CrsError, LatLon};
 pub use error::RasterError;
+pub use mosaic::{Mosaic, MosaicError, MosaicImage, SourceFootprint};
 pub use raster::{OpenOptions, PixelWindow, Raster, RgbWindow};
 pub use transform::GeoTransform;
-pub use mosaic::{Mosaic, MosaicError, MosaicImage, SourceFootprint};

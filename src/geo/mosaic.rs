@@ -28,9 +28,7 @@ pub enum MosaicError {
     Empty,
     #[error(transparent)]
     Raster(#[from] RasterError),
-    #[error(
-        "target CRS {0} is not ground-metric: render into a UTM zone, EPSG:2180 or EPSG:3035"
-    )]
+    #[error("target CRS {0} is not ground-metric: render into a UTM zone, EPSG:2180 or EPSG:3035")]
     NotMetric(Crs),
     #[error("{}: its outline cannot be converted to {target}: {source}", path.display())]
     Footprint {
@@ -99,11 +97,14 @@ pub fn default_target_crs(sources: &[Raster]) -> Result<Crs, MosaicError> {
     let (mut lat0, mut lat1, mut lon0, mut lon1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for s in sources {
         for c in s.corners() {
-            let ll = s.crs().to_wgs84(c.x, c.y).map_err(|source| MosaicError::Footprint {
-                path: s.path().to_path_buf(),
-                target: Crs::wgs84(),
-                source,
-            })?;
+            let ll = s
+                .crs()
+                .xy_to_wgs84(c.x, c.y)
+                .map_err(|source| MosaicError::Footprint {
+                    path: s.path().to_path_buf(),
+                    target: Crs::wgs84(),
+                    source,
+                })?;
             lat0 = lat0.min(ll.lat);
             lat1 = lat1.max(ll.lat);
             lon0 = lon0.min(ll.lon);
@@ -255,7 +256,12 @@ impl Mosaic {
                 "{w}×{h} px is more than {MAX_WINDOW_PIXELS} pixels; render in tiles"
             )));
         }
-        self.render(Point::new(extent.min_x, extent.max_y), w as u32, h as u32, gsd_m)
+        self.render(
+            Point::new(extent.min_x, extent.max_y),
+            w as u32,
+            h as u32,
+            gsd_m,
+        )
     }
 
     /// Renders `width`×`height` pixels of `gsd_m` metres whose outer top-left corner is
@@ -456,6 +462,32 @@ mod tests {
             }
         }
         RgbWindow { rgb, valid }
+    }
+
+    /// The interpolated grid against exact conversion of every pixel, for the case
+    /// with the most curvature: a geographic source under a metric target.
+    #[test]
+    fn interpolated_source_coordinates_match_exact_conversion() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/geotiff/epsg4326.tif");
+        let src = Raster::open(&path, &OpenOptions::default()).unwrap();
+        let target = Crs::from_epsg(32634).unwrap();
+        let (x0, y0) = target.wgs84_to_xy(LatLon::new(60.404, 22.46)).unwrap();
+        let (w, h, gsd) = (400u32, 600u32, 0.1);
+        let top_left = Point::new(x0 - 2.0, y0 + 2.0);
+        let grid = SourceGrid::new(&src, &target, top_left, w, h, gsd);
+        let mut worst = 0.0f64;
+        for r in 0..h as usize {
+            for c in 0..w as usize {
+                let x = top_left.x + (c as f64 + 0.5) * gsd;
+                let y = top_left.y - (r as f64 + 0.5) * gsd;
+                let (lon, lat) = target.convert_to(src.crs(), x, y).unwrap();
+                let (u, v) = src.transform().map_to_pixel(Point::new(lon, lat)).unwrap();
+                let (gu, gv) = grid.source_pixel(c, r).unwrap();
+                worst = worst.max((gu - u).hypot(gv - v));
+            }
+        }
+        assert!(worst < 1e-4, "worst interpolation error {worst} source px");
     }
 
     #[test]

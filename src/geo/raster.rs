@@ -96,7 +96,11 @@ pub struct RgbWindow {
 enum Source {
     Tiff(TiffPixels),
     /// A PNG/JPEG, decoded whole on first use into the cache (as chunk 0).
-    Whole { width: u32, height: u32, max_bytes: u64 },
+    Whole {
+        width: u32,
+        height: u32,
+        max_bytes: u64,
+    },
 }
 
 /// An open georeferenced raster.
@@ -140,7 +144,11 @@ fn sniff(path: &Path) -> Result<FileKind, RasterError> {
     let mut head = [0u8; 8];
     let n = f.read(&mut head).map_err(io)?;
     let h = &head[..n];
-    if h.starts_with(b"II*\0") || h.starts_with(b"MM\0*") || h.starts_with(b"II+\0") || h.starts_with(b"MM\0+") {
+    if h.starts_with(b"II*\0")
+        || h.starts_with(b"MM\0*")
+        || h.starts_with(b"II+\0")
+        || h.starts_with(b"MM\0+")
+    {
         Ok(FileKind::Tiff)
     } else if h.starts_with(b"\x89PNG") {
         Ok(FileKind::Png)
@@ -163,7 +171,8 @@ impl Raster {
         let mut user_defined_crs = false;
         let (source, tags_transform, tags_epsg, nodata, description) = match kind {
             FileKind::Tiff => {
-                let (px, geo) = TiffPixels::open(path, opts.sample_max_16bit).map_err(|p| p.at(path))?;
+                let (px, geo) =
+                    TiffPixels::open(path, opts.sample_max_16bit).map_err(|p| p.at(path))?;
                 let d = px.describe();
                 user_defined_crs = geo.user_defined_crs;
                 (Source::Tiff(px), geo.transform, geo.epsg, geo.nodata, d)
@@ -355,7 +364,10 @@ impl Raster {
                     let src = (y - y0) as usize * chunk.width + (xa - x0) as usize;
                     let dst = (y - win.row) as usize * w + (xa - win.col) as usize;
                     rgb[3 * dst..3 * (dst + n)].copy_from_slice(&chunk.rgb[3 * src..3 * (src + n)]);
-                    for (d, s) in valid[dst..dst + n].iter_mut().zip(&chunk.valid[src..src + n]) {
+                    for (d, s) in valid[dst..dst + n]
+                        .iter_mut()
+                        .zip(&chunk.valid[src..src + n])
+                    {
                         *d = if *s != 0 { VALID } else { 0 };
                     }
                 }
@@ -366,7 +378,9 @@ impl Raster {
             what: "buffer size mismatch".into(),
         };
         Ok(RgbWindow {
-            rgb: RgbImage::from_raw(win.width, win.height, rgb).ok_or(()).map_err(bad)?,
+            rgb: RgbImage::from_raw(win.width, win.height, rgb)
+                .ok_or(())
+                .map_err(bad)?,
             valid: GrayImage::from_raw(win.width, win.height, valid)
                 .ok_or(())
                 .map_err(bad)?,

@@ -106,7 +106,9 @@ impl TiffFile {
                     return Err(Problem::malformed("BigTIFF header truncated"));
                 }
                 if tf.u16_from(&head[4..6]) != 8 {
-                    return Err(Problem::unsupported("BigTIFF with offset size other than 8"));
+                    return Err(Problem::unsupported(
+                        "BigTIFF with offset size other than 8",
+                    ));
                 }
                 tf.big_tiff = true;
                 tf.u64_from(&head[8..16])
@@ -238,11 +240,10 @@ impl TiffFile {
             .checked_mul(e.count)
             .filter(|&l| l <= MAX_TAG_BYTES)
             .ok_or_else(|| Problem::malformed(format!("tag {tag} claims {} values", e.count)))?;
-        self.read_at(e.offset, len)
-            .map_err(|p| match p {
-                Problem::Malformed(w) => Problem::malformed(format!("tag {tag}: {w}")),
-                other => other,
-            })
+        self.read_at(e.offset, len).map_err(|p| match p {
+            Problem::Malformed(w) => Problem::malformed(format!("tag {tag}: {w}")),
+            other => other,
+        })
     }
 
     /// The tag's values as unsigned integers; `None` when the tag is absent.
@@ -253,8 +254,14 @@ impl TiffFile {
         let b = self.entry_bytes(tag, e)?;
         let v: Vec<u64> = match e.field_type {
             1 | 7 => b.iter().map(|&x| u64::from(x)).collect(),
-            3 => b.chunks_exact(2).map(|c| u64::from(self.u16_from(c))).collect(),
-            4 | 13 => b.chunks_exact(4).map(|c| u64::from(self.u32_from(c))).collect(),
+            3 => b
+                .chunks_exact(2)
+                .map(|c| u64::from(self.u16_from(c)))
+                .collect(),
+            4 | 13 => b
+                .chunks_exact(4)
+                .map(|c| u64::from(self.u32_from(c)))
+                .collect(),
             16 | 18 => b.chunks_exact(8).map(|c| self.u64_from(c)).collect(),
             t => {
                 return Err(Problem::malformed(format!(

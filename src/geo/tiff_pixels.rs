@@ -103,7 +103,11 @@ impl TiffPixels {
     ) -> Result<TiffPixels, Problem> {
         let width = required(&tf, ifd, tag::IMAGE_WIDTH, "ImageWidth")?;
         let height = required(&tf, ifd, tag::IMAGE_LENGTH, "ImageLength")?;
-        if width == 0 || height == 0 || width > u64::from(i32::MAX as u32) || height > u64::from(i32::MAX as u32) {
+        if width == 0
+            || height == 0
+            || width > u64::from(i32::MAX as u32)
+            || height > u64::from(i32::MAX as u32)
+        {
             return Err(Problem::malformed(format!("image size {width}×{height}")));
         }
         let samples = tf.unsigned_one(ifd, tag::SAMPLES_PER_PIXEL)?.unwrap_or(1);
@@ -118,7 +122,9 @@ impl TiffPixels {
                 ));
             }
         }
-        let bits_v = tf.unsigned(ifd, tag::BITS_PER_SAMPLE)?.unwrap_or_else(|| vec![1]);
+        let bits_v = tf
+            .unsigned(ifd, tag::BITS_PER_SAMPLE)?
+            .unwrap_or_else(|| vec![1]);
         let bits = bits_v.first().copied().unwrap_or(1);
         if bits_v.iter().any(|&b| b != bits) {
             return Err(Problem::unsupported(format!(
@@ -154,7 +160,9 @@ impl TiffPixels {
             )));
         }
         if photometric == Photometric::YCbCr && compression != Compression::Jpeg {
-            let sub = tf.unsigned(ifd, tag::YCBCR_SUBSAMPLING)?.unwrap_or_else(|| vec![2, 2]);
+            let sub = tf
+                .unsigned(ifd, tag::YCBCR_SUBSAMPLING)?
+                .unwrap_or_else(|| vec![2, 2]);
             if sub.len() < 2 || sub[0] != 1 || sub[1] != 1 {
                 return Err(Problem::unsupported(
                     "subsampled YCbCr outside JPEG compression",
@@ -167,15 +175,22 @@ impl TiffPixels {
         let extra = tf.unsigned(ifd, tag::EXTRA_SAMPLES)?.unwrap_or_default();
         let alpha = extra
             .iter()
-            .position(|&e| e == EXTRA_SAMPLE_ASSOCIATED_ALPHA || e == EXTRA_SAMPLE_UNASSOCIATED_ALPHA)
+            .position(|&e| {
+                e == EXTRA_SAMPLE_ASSOCIATED_ALPHA || e == EXTRA_SAMPLE_UNASSOCIATED_ALPHA
+            })
             .map(|i| samples - extra.len() + i)
             .filter(|&i| i < samples && i >= photometric.colour_samples());
-        let planar = match tf.unsigned_one(ifd, tag::PLANAR_CONFIGURATION)?.unwrap_or(1) {
+        let planar = match tf
+            .unsigned_one(ifd, tag::PLANAR_CONFIGURATION)?
+            .unwrap_or(1)
+        {
             1 => false,
             2 => true,
             p => return Err(Problem::malformed(format!("planar configuration {p}"))),
         };
-        let predictor = tf.unsigned_one(ifd, tag::PREDICTOR)?.unwrap_or(PREDICTOR_NONE);
+        let predictor = tf
+            .unsigned_one(ifd, tag::PREDICTOR)?
+            .unwrap_or(PREDICTOR_NONE);
         if predictor != PREDICTOR_NONE && predictor != PREDICTOR_HORIZONTAL {
             return Err(Problem::unsupported(format!(
                 "predictor {predictor} (none and horizontal are supported)"
@@ -194,7 +209,9 @@ impl TiffPixels {
             (width, rps, tag::STRIP_OFFSETS, tag::STRIP_BYTE_COUNTS)
         };
         if chunk_w == 0 || chunk_h == 0 {
-            return Err(Problem::malformed(format!("chunk size {chunk_w}×{chunk_h}")));
+            return Err(Problem::malformed(format!(
+                "chunk size {chunk_w}×{chunk_h}"
+            )));
         }
         let spp_chunk = if planar { 1 } else { samples as u64 };
         let chunk_bytes = chunk_w * chunk_h * spp_chunk * u64::from(bits / 8);
@@ -261,8 +278,16 @@ impl TiffPixels {
     pub fn describe(&self) -> String {
         format!(
             "{}{} {}×{} {}{} {}-bit, {} {}×{}, {}{}",
-            if self.file.is_big_tiff() { "BigTIFF" } else { "TIFF" },
-            if self.file.is_little_endian() { "" } else { " (big-endian)" },
+            if self.file.is_big_tiff() {
+                "BigTIFF"
+            } else {
+                "TIFF"
+            },
+            if self.file.is_little_endian() {
+                ""
+            } else {
+                " (big-endian)"
+            },
             self.width,
             self.height,
             self.photometric.name(),
@@ -333,7 +358,9 @@ impl TiffPixels {
             if self.bits == 8 {
                 v as u8
             } else {
-                (f64::from(v) * 255.0 / self.sample_max).round().clamp(0.0, 255.0) as u8
+                (f64::from(v) * 255.0 / self.sample_max)
+                    .round()
+                    .clamp(0.0, 255.0) as u8
             }
         };
         for y in 0..out_h {
@@ -363,16 +390,10 @@ impl TiffPixels {
                         .get(usize::from(sample(i, 0)))
                         .copied()
                         .unwrap_or([0, 0, 0]),
-                    Photometric::Rgb => [
-                        to8(sample(i, 0)),
-                        to8(sample(i, 1)),
-                        to8(sample(i, 2)),
-                    ],
-                    Photometric::YCbCr => ycbcr_to_rgb(
-                        to8(sample(i, 0)),
-                        to8(sample(i, 1)),
-                        to8(sample(i, 2)),
-                    ),
+                    Photometric::Rgb => [to8(sample(i, 0)), to8(sample(i, 1)), to8(sample(i, 2))],
+                    Photometric::YCbCr => {
+                        ycbcr_to_rgb(to8(sample(i, 0)), to8(sample(i, 1)), to8(sample(i, 2)))
+                    }
                 };
                 rgb[3 * o..3 * o + 3].copy_from_slice(&px);
             }
@@ -448,7 +469,11 @@ impl TiffPixels {
         let mut out = Vec::with_capacity(cw * ch * spp);
         for y in 0..ch {
             let start = y * jp.width * spp;
-            out.extend(jp.data[start..start + cw * spp].iter().map(|&b| u16::from(b)));
+            out.extend(
+                jp.data[start..start + cw * spp]
+                    .iter()
+                    .map(|&b| u16::from(b)),
+            );
         }
         Ok((out, colour))
     }

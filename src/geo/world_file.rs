@@ -16,7 +16,9 @@ pub fn parse_world_file(text: &str) -> Result<GeoTransform, String> {
     if values.len() != 6 {
         return Err(format!("expected 6 numbers, found {}", values.len()));
     }
-    let [a, d, b, e, c, f] = [values[0], values[1], values[2], values[3], values[4], values[5]];
+    let [a, d, b, e, c, f] = [
+        values[0], values[1], values[2], values[3], values[4], values[5],
+    ];
     // (c, f) is the centre of pixel (0, 0), i.e. pixel coordinate (0.5, 0.5).
     let t = GeoTransform {
         coeffs: [c - 0.5 * a - 0.5 * b, a, b, f - 0.5 * d - 0.5 * e, d, e],
@@ -55,7 +57,9 @@ pub fn world_file_candidates(image: &Path) -> Vec<PathBuf> {
 
 /// The first existing world file beside `image`.
 pub fn find_world_file(image: &Path) -> Option<PathBuf> {
-    world_file_candidates(image).into_iter().find(|p| p.is_file())
+    world_file_candidates(image)
+        .into_iter()
+        .find(|p| p.is_file())
 }
 
 #[cfg(test)]
