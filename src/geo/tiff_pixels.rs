@@ -14,6 +14,8 @@ use std::path::Path;
 /// The largest decoded chunk accepted; a bigger strip or tile is refused so that one
 /// chunk cannot exhaust memory.
 pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
+/// Image and chunk sides beyond this are taken as corruption.
+const MAX_SIDE: u64 = i32::MAX as u64;
 const PHOTOMETRIC_MIN_IS_WHITE: u64 = 0;
 const PHOTOMETRIC_MIN_IS_BLACK: u64 = 1;
 const PHOTOMETRIC_RGB: u64 = 2;
@@ -103,11 +105,7 @@ impl TiffPixels {
     ) -> Result<TiffPixels, Problem> {
         let width = required(&tf, ifd, tag::IMAGE_WIDTH, "ImageWidth")?;
         let height = required(&tf, ifd, tag::IMAGE_LENGTH, "ImageLength")?;
-        if width == 0
-            || height == 0
-            || width > u64::from(i32::MAX as u32)
-            || height > u64::from(i32::MAX as u32)
-        {
+        if width == 0 || height == 0 || width > MAX_SIDE || height > MAX_SIDE {
             return Err(Problem::malformed(format!("image size {width}×{height}")));
         }
         let samples = tf.unsigned_one(ifd, tag::SAMPLES_PER_PIXEL)?.unwrap_or(1);
@@ -208,13 +206,16 @@ impl TiffPixels {
                 .min(height);
             (width, rps, tag::STRIP_OFFSETS, tag::STRIP_BYTE_COUNTS)
         };
-        if chunk_w == 0 || chunk_h == 0 {
+        if chunk_w == 0 || chunk_h == 0 || chunk_w > MAX_SIDE || chunk_h > MAX_SIDE {
             return Err(Problem::malformed(format!(
                 "chunk size {chunk_w}×{chunk_h}"
             )));
         }
         let spp_chunk = if planar { 1 } else { samples as u64 };
-        let chunk_bytes = chunk_w * chunk_h * spp_chunk * u64::from(bits / 8);
+        let chunk_bytes = chunk_w
+            .saturating_mul(chunk_h)
+            .saturating_mul(spp_chunk)
+            .saturating_mul(u64::from(bits / 8));
         if chunk_bytes > MAX_CHUNK_BYTES {
             return Err(Problem::TooLarge(format!(
                 "one {} holds {} MiB decoded (limit {} MiB); re-tile the file, e.g. \
@@ -227,7 +228,7 @@ impl TiffPixels {
         let across = width.div_ceil(chunk_w);
         let down = height.div_ceil(chunk_h);
         let planes = if planar { samples as u64 } else { 1 };
-        let n_chunks = across * down * planes;
+        let n_chunks = across.saturating_mul(down).saturating_mul(planes);
         let offsets = tf
             .unsigned(ifd, off_tag)?
             .ok_or_else(|| Problem::malformed("missing chunk offsets tag"))?;
