@@ -13,7 +13,6 @@ mod codec;
 pub mod crs;
 mod error;
 mod geotiff;
-mod laea;
 pub mod mosaic;
 pub mod raster;
 mod tiff_file;
