@@ -6,6 +6,9 @@
 //! in flight only the frame is embedded ([`embed`]) and its mean embedding alignment
 //! ([`mea`]) is maximised over position ([`align`]).
 
+pub mod align;
 pub mod embed;
 pub mod field;
 pub mod geom;
+pub mod mea;
+pub mod synth;

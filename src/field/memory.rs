@@ -1,6 +1,6 @@
 //! A field held in memory: the reference backend, and what synthetic fields use.
 
-use super::{axpy, EmbeddingField, FieldError, Grid};
+use super::{axpy, dot, EmbeddingField, FieldError, Grid};
 use crate::geom::Point;
 use rayon::prelude::*;
 
@@ -11,6 +11,9 @@ pub struct InMemoryField {
     data: Vec<f32>,
     /// `None`: every cell holds an embedding.
     valid: Option<Vec<bool>>,
+    /// Squared norm of every cell's vector, so that a lattice scan needs one dot
+    /// product per window instead of two.
+    norms2: Vec<f32>,
 }
 
 impl InMemoryField {
@@ -30,10 +33,15 @@ impl InMemoryField {
                 col: cell % grid.cols,
             });
         }
+        let norms2 = data
+            .chunks_exact(grid.dims)
+            .map(|v| v.iter().map(|x| x * x).sum())
+            .collect();
         Ok(Self {
             grid,
             data,
             valid: None,
+            norms2,
         })
     }
 
@@ -105,6 +113,15 @@ impl EmbeddingField for InMemoryField {
             axpy(*w, v, out);
         }
         true
+    }
+
+    fn dot_cell(&self, row: usize, col: usize, v: &[f32]) -> Option<(f32, f32)> {
+        self.is_valid(row, col).then(|| {
+            (
+                dot(v, self.vector(row, col)),
+                self.norms2[row * self.grid.cols + col],
+            )
+        })
     }
 }
 

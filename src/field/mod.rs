@@ -5,9 +5,11 @@
 //! the vectors live.
 
 mod grid;
+pub mod kernels;
 mod memory;
 
 pub use grid::{CellCoord, Grid, Stencil};
+pub use kernels::{axpy, dot, dot_and_norm2};
 pub use memory::InMemoryField;
 
 use crate::geom::Point;
@@ -62,6 +64,15 @@ pub trait EmbeddingField: Send + Sync {
         self.grid().dims
     }
 
+    /// `(v·c, c·c)` for the vector `c` of cell (row, col), or `None` when the cell
+    /// holds no embedding. MEA on lattice nodes needs only this, so backends that
+    /// can compute it without materialising `c` make a dense scan cheaper.
+    fn dot_cell(&self, row: usize, col: usize, v: &[f32]) -> Option<(f32, f32)> {
+        let mut c = vec![0.0f32; v.len()];
+        self.accumulate_cell(row, col, &mut [(1.0, &mut c)])
+            .then(|| dot_and_norm2(v, &c))
+    }
+
     /// Bilinearly interpolated (not renormalised) vector at `p`, written to `out`
     /// (length = dims). Corners with zero weight are not needed, so sampling exactly
     /// at a node next to a hole still succeeds.
@@ -105,7 +116,13 @@ pub trait EmbeddingField: Send + Sync {
         let inv = (1.0 / grid.cell_m) as f32;
         // d/dx = (d/dcol)/cell; d/dy = −(d/drow)/cell because rows run south.
         let corners = [
-            (0, 0, (1.0 - fc) * (1.0 - fr), -(1.0 - fr) * inv, (1.0 - fc) * inv),
+            (
+                0,
+                0,
+                (1.0 - fc) * (1.0 - fr),
+                -(1.0 - fr) * inv,
+                (1.0 - fc) * inv,
+            ),
             (0, 1, fc * (1.0 - fr), (1.0 - fr) * inv, fc * inv),
             (1, 0, (1.0 - fc) * fr, -fr * inv, -(1.0 - fc) * inv),
             (1, 1, fc * fr, fr * inv, -fc * inv),
@@ -117,13 +134,5 @@ pub trait EmbeddingField: Send + Sync {
             }
         }
         Ok(())
-    }
-}
-
-/// Adds `w × v` to `out`; the one inner loop of every sampler.
-#[inline]
-pub fn axpy(w: f32, v: &[f32], out: &mut [f32]) {
-    for (o, x) in out.iter_mut().zip(v) {
-        *o += w * x;
     }
 }

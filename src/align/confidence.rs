@@ -1,0 +1,172 @@
+//! How much to trust a fix. A flat MEA surface (uniform fields, snow) or a second
+//! peak of nearly equal height means the position is ambiguous; a maximum on the
+//! rim of the e_max disk means the truth may lie outside it. Either must be
+//! rejectable, or the SLAM loop would pull a good estimate onto a wrong one.
+
+use super::{Prior, TraceStep};
+use crate::geom::Point;
+use serde::{Deserialize, Serialize};
+
+/// Peaks closer than this fraction of the window size belong to the same hill:
+/// windows shifted by half their size still share half their ground.
+pub const EXCLUSION_RADIUS_WINDOW_FRACTION: f64 = 0.5;
+
+/// The acceptance rule: a fix is accepted when its margin over the best score
+/// outside the exclusion radius and its z-score against the e_max surface both
+/// clear these bars, and its peak is not on the rim of the e_max disk.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AcceptRule {
+    pub min_margin: f64,
+    pub min_z: f64,
+}
+
+/// Calibrated with `embedmatch bench-synth --outside-share 0.3 --json --records` at
+/// 30°, 60° and 75° noise (README, "Confidence"): correct fixes had z ≥ 3.2 and
+/// margin ≥ 0.09, wrong ones off the rim z ≤ 2.8 and margin ≤ 0.045.
+pub const DEFAULT_MIN_MARGIN: f64 = 0.02;
+pub const DEFAULT_MIN_Z: f64 = 3.0;
+/// A fix closer than this many cells to the e_max rim counts as on the rim: the
+/// scan's outermost nodes lie within one cell of it.
+pub const RIM_BAND_CELLS: f64 = 0.5;
+/// A fix scoring below the best surface sample by more than this share of the
+/// surface's contrast (peak − mean) has not reached the top of its hill: a local
+/// optimiser stopped early. It is not accepted, even on the right hill.
+pub const MAX_PEAK_GAP_FRACTION: f64 = 0.05;
+
+impl Default for AcceptRule {
+    fn default() -> Self {
+        Self {
+            min_margin: DEFAULT_MIN_MARGIN,
+            min_z: DEFAULT_MIN_Z,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Confidence {
+    /// MEA at the fix.
+    pub peak: f64,
+    /// Best MEA found farther than the exclusion radius from the fix.
+    pub second: Option<f64>,
+    /// `peak − second`; negative when a better position exists elsewhere.
+    pub margin: f64,
+    /// `(peak − mean) / std` over the surface samples.
+    pub z: f64,
+    /// The fix lies within half a cell of the e_max rim.
+    pub on_rim: bool,
+    /// Best surface sample minus the fix's score (> 0: the optimiser stopped short).
+    pub peak_gap: f64,
+    /// How many surface samples the statistics used.
+    pub samples: usize,
+    pub accepted: bool,
+}
+
+impl Confidence {
+    /// Assesses a fix against surface samples (positions with their MEA).
+    pub fn assess(
+        fix: Point,
+        peak: f64,
+        samples: &[(Point, f64)],
+        prior: Option<Prior>,
+        window_m: f64,
+        cell_m: f64,
+        rule: &AcceptRule,
+    ) -> Confidence {
+        let radius = EXCLUSION_RADIUS_WINDOW_FRACTION * window_m;
+        let second = samples
+            .iter()
+            .filter(|(p, _)| p.distance(fix) > radius)
+            .map(|&(_, s)| s)
+            .fold(None, |m: Option<f64>, s| Some(m.map_or(s, |m| m.max(s))));
+        let n = samples.len() as f64;
+        let (mean, std) = if samples.is_empty() {
+            (peak, 0.0)
+        } else {
+            let mean = samples.iter().map(|s| s.1).sum::<f64>() / n;
+            let var = samples.iter().map(|s| (s.1 - mean).powi(2)).sum::<f64>() / n;
+            (mean, var.sqrt())
+        };
+        let z = if std > 0.0 { (peak - mean) / std } else { 0.0 };
+        let margin = second.map_or(0.0, |s| peak - s);
+        let best = samples.iter().map(|s| s.1).fold(peak, f64::max);
+        let peak_gap = best - peak;
+        let converged = peak_gap <= MAX_PEAK_GAP_FRACTION * (best - mean).max(0.0);
+        let on_rim =
+            prior.is_some_and(|p| fix.distance(p.position) > p.emax_m - RIM_BAND_CELLS * cell_m);
+        let accepted = second.is_some()
+            && converged
+            && !on_rim
+            && margin >= rule.min_margin
+            && z >= rule.min_z;
+        Confidence {
+            peak,
+            second,
+            margin,
+            z,
+            on_rim,
+            peak_gap,
+            samples: samples.len(),
+            accepted,
+        }
+    }
+}
+
+/// The best-scoring step of a trace.
+pub(crate) fn best_of(trace: &[TraceStep]) -> Option<(Point, f64)> {
+    trace
+        .iter()
+        .filter_map(|t| t.score.map(|s| (t.position, s)))
+        .fold(None, |best, (p, s)| match best {
+            Some((_, bs)) if bs >= s => best,
+            _ => Some((p, s)),
+        })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ring(peak_at: Point, peak: f64, other: f64) -> Vec<(Point, f64)> {
+        let mut v = vec![(peak_at, peak)];
+        for i in 0..40 {
+            let a = i as f64 * 0.157;
+            v.push((
+                peak_at + Point::new(a.cos(), a.sin()) * 15.0,
+                other + 0.001 * (i % 7) as f64,
+            ));
+        }
+        v
+    }
+
+    #[test]
+    fn a_clear_peak_is_accepted_and_an_ambiguous_one_is_not() {
+        let rule = AcceptRule::default();
+        let o = Point::new(0.0, 0.0);
+        let clear = Confidence::assess(o, 0.9, &ring(o, 0.9, 0.5), None, 16.0, 4.0, &rule);
+        assert!(clear.accepted, "{clear:?}");
+        let flat = Confidence::assess(o, 0.9, &ring(o, 0.9, 0.895), None, 16.0, 4.0, &rule);
+        assert!(!flat.accepted && flat.margin < rule.min_margin, "{flat:?}");
+    }
+
+    #[test]
+    fn a_peak_on_the_rim_is_rejected() {
+        let rule = AcceptRule::default();
+        let o = Point::new(0.0, 0.0);
+        let prior = Prior {
+            position: Point::new(-18.0, 0.0),
+            emax_m: 19.0,
+        };
+        let c = Confidence::assess(o, 0.9, &ring(o, 0.9, 0.5), Some(prior), 16.0, 4.0, &rule);
+        assert!(c.on_rim && !c.accepted);
+    }
+
+    #[test]
+    fn a_fix_below_the_top_of_its_hill_is_rejected() {
+        let rule = AcceptRule::default();
+        let o = Point::new(0.0, 0.0);
+        let mut surface = ring(o, 0.9, 0.5);
+        surface.push((Point::new(2.0, 0.0), 0.95));
+        let c = Confidence::assess(o, 0.9, &surface, None, 16.0, 4.0, &rule);
+        assert!(c.peak_gap > 0.04 && !c.accepted, "{c:?}");
+    }
+}

@@ -1,0 +1,21 @@
+//! Synthetic worlds for tests, benchmarks and the demo: smooth random embedding
+//! fields, frames sampled from them with controllable noise, occlusion and domain
+//! shift, and the robustness run built on both. Library code outside tests, tools
+//! and the demo does not depend on this module.
+
+mod field;
+mod frame;
+pub mod robustness;
+
+pub use field::RandomField;
+pub use frame::{DomainShift, FrameNoise, FrameSynth};
+
+#[derive(Debug, thiserror::Error)]
+pub enum SynthError {
+    #[error("invalid synthetic setting: {0}")]
+    Invalid(String),
+    #[error(transparent)]
+    Field(#[from] crate::field::FieldError),
+    #[error(transparent)]
+    Windows(#[from] crate::mea::WindowSetError),
+}

@@ -1,0 +1,153 @@
+//! Regression tests of Embed Match on synthetic embedding fields with fixed seeds:
+//! the paper's Fig. 4 experiment, the optimisers' success rates, global search and
+//! the rejection of wrong priors.
+
+use embedmatch::align::Method;
+use embedmatch::field::Grid;
+use embedmatch::geom::Point;
+use embedmatch::mea::{square_layout, Mea};
+use embedmatch::synth::robustness::{self, RobustnessConfig};
+use embedmatch::synth::{FrameNoise, FrameSynth, RandomField};
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+
+/// "Moderate noise": every window vector turned by 45°, a tenth of the frame
+/// occluded, a domain shift of 0.2.
+fn moderate() -> FrameNoise {
+    FrameNoise {
+        noise_deg: 45.0,
+        dropout: 0.1,
+        shift: 0.2,
+    }
+}
+
+fn config(methods: Vec<Method>) -> RobustnessConfig {
+    RobustnessConfig {
+        trials: 200,
+        seed: 11,
+        dims: 256,
+        noise: moderate(),
+        methods,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn mea_peaks_at_the_truth_on_a_5x5_grid_of_5m_cells() {
+    // Paper Fig. 4: MEA of the frame evaluated at the truth and 24 positions around
+    // it on a 5 m lattice; the truth must score highest.
+    let world = RandomField::new(256, 8.0, 5).unwrap();
+    let grid = Grid {
+        crs: "LOCAL".into(),
+        origin_x: 0.0,
+        origin_y: 200.0,
+        cell_m: 4.0,
+        rows: 51,
+        cols: 51,
+        dims: 256,
+        window_m: 16.0,
+    };
+    let field = world.rasterize(grid).unwrap();
+    let synth =
+        FrameSynth::new(256, square_layout(64.0, 16.0, 4.0).unwrap(), moderate(), 5).unwrap();
+    let mut rng = StdRng::seed_from_u64(5);
+    for k in 0..10 {
+        let truth = Point::new(70.0 + 6.3 * k as f64, 130.0 - 5.1 * k as f64);
+        let frame = synth
+            .frame(
+                |p, out: &mut [f32]| {
+                    world.eval(p, out);
+                    true
+                },
+                truth,
+                &mut rng,
+            )
+            .unwrap();
+        let mea = Mea::new(&field, &frame);
+        let at_truth = mea.score(truth).unwrap().score;
+        for i in -2..=2 {
+            for j in -2..=2 {
+                if i == 0 && j == 0 {
+                    continue;
+                }
+                let p = truth + Point::new(5.0 * i as f64, 5.0 * j as f64);
+                let s = mea.score(p).unwrap().score;
+                assert!(
+                    s < at_truth,
+                    "trial {k}: MEA {s} at ({i},{j}) ≥ {at_truth} at the truth"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn paper_and_search_recover_the_truth_from_30_percent_errors() {
+    let report = robustness::run(&config(vec![Method::Paper, Method::Search]), None).unwrap();
+    let paper = &report.methods[0];
+    let search = &report.methods[1];
+    assert_eq!(report.init_error_m, 0.3 * 64.0);
+    assert!(
+        paper.success_rate_1m >= 0.90,
+        "paper: {:.3} within 1 m",
+        paper.success_rate_1m
+    );
+    assert!(
+        search.success_rate_1m >= 0.99,
+        "search: {:.3} within 1 m",
+        search.success_rate_1m
+    );
+    // A fix the confidence accepts should almost always be right.
+    assert!(search.accepted_precision >= 0.99, "{:?}", search);
+}
+
+#[test]
+fn adam_recovers_the_truth_from_30_percent_errors() {
+    let report = robustness::run(&config(vec![Method::Adam]), None).unwrap();
+    let adam = &report.methods[0];
+    assert!(
+        adam.success_rate_1m >= 0.95,
+        "adam: {:.3} within 1 m",
+        adam.success_rate_1m
+    );
+}
+
+#[test]
+fn truth_outside_emax_is_never_accepted() {
+    let mut cfg = config(vec![Method::Paper, Method::Adam, Method::Search]);
+    cfg.trials = 120;
+    cfg.outside_share = 0.5;
+    let report = robustness::run(&cfg, None).unwrap();
+    for m in &report.methods {
+        assert_eq!(m.outside_trials, 60);
+        assert_eq!(
+            m.outside_accepted, 0,
+            "{}: accepted a fix with the truth beyond e_max",
+            m.method
+        );
+        // The inside trials still get accepted: the rule is not just "reject all".
+        assert!(
+            m.accepted >= 40,
+            "{}: only {} accepted",
+            m.method,
+            m.accepted
+        );
+    }
+}
+
+#[test]
+fn global_finds_the_truth_on_a_500m_field_without_a_prior() {
+    let cfg = RobustnessConfig {
+        trials: 6,
+        seed: 3,
+        dims: 128,
+        field_m: 500.0,
+        noise: moderate(),
+        methods: vec![Method::Global],
+        ..Default::default()
+    };
+    let report = robustness::run(&cfg, None).unwrap();
+    let g = &report.methods[0];
+    assert_eq!(g.success_rate_1m, 1.0, "{g:?}");
+    assert_eq!(g.accepted, 6, "{g:?}");
+}
