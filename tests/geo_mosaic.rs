@@ -171,3 +171,27 @@ fn bad_requests_and_targets_are_refused() {
     let far = m.render(Point::new(0.0, 0.0), 4, 4, 1.0).unwrap();
     assert_eq!(far.valid_fraction(), 0.0);
 }
+
+#[test]
+fn coarse_render_averages_the_source_instead_of_aliasing() {
+    let m = Mosaic::new(
+        vec![open("tiled_deflate.tif", &OpenOptions::default())],
+        None,
+    )
+    .unwrap();
+    // 2 m pixels over 0.5 m source pixels: each output pixel is a 4×4 block's mean.
+    let img = m
+        .render(Point::new(430000.0, 5546000.0), 17, 12, 2.0)
+        .unwrap();
+    let src = source();
+    for (x, y, p) in img.rgb.enumerate_pixels() {
+        for k in 0..3 {
+            let sum: u32 = (0..16)
+                .map(|i| u32::from(src.get_pixel(4 * x + i % 4, 4 * y + i / 4).0[k]))
+                .sum();
+            let mean = (f64::from(sum) / 16.0).round() as u8;
+            assert_eq!(p.0[k], mean, "({x}, {y}) channel {k}");
+        }
+    }
+    assert_eq!(img.valid_fraction(), 1.0);
+}

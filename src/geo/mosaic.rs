@@ -1,9 +1,10 @@
 //! One or more georeferenced rasters seen as one map in a metric target CRS.
 //!
 //! Sources may be in any supported CRS (e.g. EPSG:4326 tiles) and may leave gaps;
-//! [`Mosaic::render`] resamples them on the fly (bilinear) into a north-up image at
-//! a chosen ground sample distance, reading only the source chunks it needs, with a
-//! validity mask that is 0 wherever no source has data.
+//! [`Mosaic::render`] resamples them on the fly (bilinear, supersampled when an
+//! output pixel spans several source pixels) into a north-up image at a chosen
+//! ground sample distance, reading only the source chunks it needs, with a validity
+//! mask that is 0 wherever no source has data.
 
 use super::crs::{utm_zone_for, Crs, CrsError, LatLon};
 use super::error::RasterError;
@@ -21,6 +22,8 @@ const OUTLINE_POINTS_PER_EDGE: usize = 16;
 const GRID_STEP_PX: u32 = 16;
 /// Source pixels read beyond the projected bounding box, for bilinear neighbours.
 const WINDOW_MARGIN_PX: i64 = 2;
+/// Most sub-samples per axis when an output pixel covers many source pixels.
+const MAX_SUPERSAMPLING: usize = 8;
 
 #[derive(Debug, thiserror::Error)]
 pub enum MosaicError {
@@ -312,6 +315,8 @@ impl Mosaic {
                 )));
             }
             let pixels = src.read_window(win)?;
+            let k = supersampling(gsd_m, fp.gsd_m);
+            let origin = (win.col as f64, win.row as f64);
             rgb.par_chunks_mut(3 * w)
                 .zip(valid.par_chunks_mut(w))
                 .enumerate()
@@ -320,11 +325,7 @@ impl Mosaic {
                         if valid_row[c] == VALID {
                             continue;
                         }
-                        let Some((u, v)) = grid.source_pixel(c, r) else {
-                            continue;
-                        };
-                        let (u, v) = (u - win.col as f64, v - win.row as f64);
-                        if let Some(px) = sample_bilinear(&pixels, u, v) {
+                        if let Some(px) = sample_pixel(&grid, &pixels, origin, c, r, k) {
                             rgb_row[3 * c..3 * c + 3].copy_from_slice(&px);
                             valid_row[c] = VALID;
                         }
@@ -375,10 +376,20 @@ impl SourceGrid {
         }
     }
 
+    /// Source pixel coordinates of the centre of output pixel (c, r).
+    #[cfg(test)]
     fn source_pixel(&self, c: usize, r: usize) -> Option<(f64, f64)> {
-        let (gi, gj) = (c / self.step as usize, r / self.step as usize);
-        let fx = (c as f64 - gi as f64 * self.step) / self.step;
-        let fy = (r as f64 - gj as f64 * self.step) / self.step;
+        self.source_at(c as f64, r as f64)
+    }
+
+    /// Source pixel coordinates at output position (cx, cy), in output pixels with
+    /// the centre of pixel (c, r) at (c, r); slightly outside the grid it extrapolates.
+    fn source_at(&self, cx: f64, cy: f64) -> Option<(f64, f64)> {
+        let rows = self.nodes.len() / self.cols;
+        let gi = ((cx / self.step).floor().max(0.0) as usize).min(self.cols - 2);
+        let gj = ((cy / self.step).floor().max(0.0) as usize).min(rows - 2);
+        let fx = cx / self.step - gi as f64;
+        let fy = cy / self.step - gj as f64;
         let n = |i: usize, j: usize| self.nodes[j * self.cols + i];
         let (a, b, cc, d) = (n(gi, gj), n(gi + 1, gj), n(gi, gj + 1), n(gi + 1, gj + 1));
         let lerp = |p: f64, q: f64, t: f64| p + (q - p) * t;
@@ -410,10 +421,61 @@ impl SourceGrid {
     }
 }
 
+/// Sub-samples per axis for an output pixel of `out_gsd` over source pixels of
+/// `src_gsd`: one when not downsampling, else about one per source pixel, so coarse
+/// renders average the source instead of aliasing it.
+fn supersampling(out_gsd: f64, src_gsd: f64) -> usize {
+    let ratio = out_gsd / src_gsd;
+    if ratio.is_finite() {
+        (ratio.round() as usize).clamp(1, MAX_SUPERSAMPLING)
+    } else {
+        1
+    }
+}
+
+/// The colour of output pixel (c, r): valid when the source is valid under its
+/// centre; the mean of the valid bilinear sub-samples of a k×k grid over the pixel.
+fn sample_pixel(
+    grid: &SourceGrid,
+    win: &RgbWindow,
+    origin: (f64, f64),
+    c: usize,
+    r: usize,
+    k: usize,
+) -> Option<[u8; 3]> {
+    let at = |cx: f64, cy: f64| {
+        grid.source_at(cx, cy)
+            .and_then(|(u, v)| sample_bilinear(win, u - origin.0, v - origin.1))
+    };
+    let centre = at(c as f64, r as f64)?;
+    let mut acc = [0.0f64; 3];
+    let mut n = 0usize;
+    if k > 1 {
+        for j in 0..k {
+            for i in 0..k {
+                let dx = (i as f64 + 0.5) / k as f64 - 0.5;
+                let dy = (j as f64 + 0.5) / k as f64 - 0.5;
+                if let Some(p) = at(c as f64 + dx, r as f64 + dy) {
+                    for ch in 0..3 {
+                        acc[ch] += p[ch];
+                    }
+                    n += 1;
+                }
+            }
+        }
+    }
+    let mean = if n > 0 {
+        acc.map(|a| a / n as f64)
+    } else {
+        centre
+    };
+    Some(mean.map(|a| a.round().clamp(0.0, 255.0) as u8))
+}
+
 /// Bilinear sample at continuous pixel (u, v) of the window (pixel centres at
 /// i + 0.5). Valid only where the pixel under (u, v) is valid; invalid neighbours
 /// are left out of the weights, so holes neither darken nor bleed into the colour.
-fn sample_bilinear(win: &RgbWindow, u: f64, v: f64) -> Option<[u8; 3]> {
+fn sample_bilinear(win: &RgbWindow, u: f64, v: f64) -> Option<[f64; 3]> {
     let (w, h) = (i64::from(win.rgb.width()), i64::from(win.rgb.height()));
     let (pu, pv) = (u.floor() as i64, v.floor() as i64);
     let is_valid = |x: i64, y: i64| {
@@ -442,9 +504,9 @@ fn sample_bilinear(win: &RgbWindow, u: f64, v: f64) -> Option<[u8; 3]> {
         }
     }
     if wsum <= 0.0 {
-        return Some(win.rgb.get_pixel(pu as u32, pv as u32).0);
+        return Some(win.rgb.get_pixel(pu as u32, pv as u32).0.map(f64::from));
     }
-    Some(acc.map(|a| (a / wsum).round().clamp(0.0, 255.0) as u8))
+    Some(acc.map(|a| a / wsum))
 }
 
 #[cfg(test)]
@@ -493,9 +555,9 @@ mod tests {
     #[test]
     fn bilinear_interpolates_between_pixel_centres() {
         let win = window(4, 1, |x, _| ([(x * 100) as u8, 0, 0], true));
-        assert_eq!(sample_bilinear(&win, 0.5, 0.5).unwrap()[0], 0);
-        assert_eq!(sample_bilinear(&win, 1.0, 0.5).unwrap()[0], 50);
-        assert_eq!(sample_bilinear(&win, 2.25, 0.5).unwrap()[0], 175);
+        assert_eq!(sample_bilinear(&win, 0.5, 0.5).unwrap()[0], 0.0);
+        assert_eq!(sample_bilinear(&win, 1.0, 0.5).unwrap()[0], 50.0);
+        assert_eq!(sample_bilinear(&win, 2.25, 0.5).unwrap()[0], 175.0);
         assert!(sample_bilinear(&win, 4.01, 0.5).is_none());
         assert!(sample_bilinear(&win, -0.01, 0.5).is_none());
     }
@@ -504,7 +566,7 @@ mod tests {
     fn invalid_neighbours_neither_darken_nor_validate() {
         let win = window(4, 1, |x, _| ([200, 0, 0], x < 2));
         // Between the last valid pixel and an invalid one: colour of the valid one.
-        assert_eq!(sample_bilinear(&win, 1.9, 0.5).unwrap()[0], 200);
+        assert_eq!(sample_bilinear(&win, 1.9, 0.5).unwrap()[0], 200.0);
         // Over the invalid pixel: invalid.
         assert!(sample_bilinear(&win, 2.1, 0.5).is_none());
     }
