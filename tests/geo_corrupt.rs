@@ -25,6 +25,7 @@ fn corrupted_files_never_panic() {
         "bigtiff_tiled_deflate.tif",
         "rgb16_bigendian_planar_tiled.tif",
         "palette_deflate.tif",
+        "jpeg_ycbcr_internal_mask.tif",
     ];
     for name in files {
         let clean = std::fs::read(fixture(name)).unwrap();

@@ -161,6 +161,29 @@ fn alpha_and_nodata_become_invalid_pixels() {
 }
 
 #[test]
+fn gdal_internal_masks_become_invalid_pixels() {
+    let want = source();
+    for name in ["strip_internal_mask.tif", "jpeg_ycbcr_internal_mask.tif"] {
+        let r = open(name);
+        let got = r.read_all().unwrap();
+        let (mean, _) = diff(&got.rgb, &want);
+        let lossless = !name.starts_with("jpeg");
+        assert!(
+            if lossless {
+                mean == 0.0
+            } else {
+                mean < JPEG_MEAN_TOL
+            },
+            "{name}: {mean}"
+        );
+        for (x, y, v) in got.valid.enumerate_pixels() {
+            let expect = if in_hole(x, y) { 0 } else { VALID };
+            assert_eq!(v.0[0], expect, "{name} mask at ({x}, {y})");
+        }
+    }
+}
+
+#[test]
 fn windows_straddling_the_edge_are_invalid_outside() {
     let want = source();
     for name in ["tiled_deflate.tif", "strip_lzw.tif", "tiled_planar_lzw.tif"] {

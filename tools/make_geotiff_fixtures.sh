@@ -74,6 +74,13 @@ t grey16_tiled_zstd -b 1 -ot UInt16 -scale 0 255 0 65535 -co TILED=YES -co BLOCK
 # RGBA: alpha is band 1 again, so it is 0 exactly in the black rectangle.
 t rgba_deflate      -b 1 -b 2 -b 3 -b 1 -co ALPHA=YES -co COMPRESS=DEFLATE
 t rgba_tiled_planar -b 1 -b 2 -b 3 -b 1 -co ALPHA=YES -co TILED=YES -co BLOCKXSIZE=16 -co BLOCKYSIZE=16 -co INTERLEAVE=BAND
+# JPEG YCbCr with GDAL's internal 1-bit mask (from the alpha band): the usual
+# orthophoto layout, where nodata cannot survive lossy compression.
+gdal_translate -q --config GDAL_TIFF_INTERNAL_MASK YES -of GTiff -b 1 -b 2 -b 3 -mask 4 \
+  -co TILED=YES -co BLOCKXSIZE=16 -co BLOCKYSIZE=16 -co COMPRESS=JPEG -co PHOTOMETRIC=YCBCR \
+  -co JPEG_QUALITY=90 "$OUT/rgba_deflate.tif" "$OUT/jpeg_ycbcr_internal_mask.tif"
+gdal_translate -q --config GDAL_TIFF_INTERNAL_MASK YES -of GTiff -b 1 -b 2 -b 3 -mask 4 \
+  -co COMPRESS=DEFLATE -co BLOCKYSIZE=16 "$OUT/rgba_deflate.tif" "$OUT/strip_internal_mask.tif"
 # Nodata 0: the black rectangle is nodata.
 t nodata_deflate    -a_nodata 0 -co COMPRESS=DEFLATE
 # Georeferencing variants.

@@ -15,6 +15,7 @@ const MAX_TAG_BYTES: u64 = 512 << 20;
 
 /// TIFF tags the reader uses.
 pub(crate) mod tag {
+    pub const NEW_SUBFILE_TYPE: u16 = 254;
     pub const IMAGE_WIDTH: u16 = 256;
     pub const IMAGE_LENGTH: u16 = 257;
     pub const BITS_PER_SAMPLE: u16 = 258;
@@ -64,6 +65,8 @@ struct Entry {
 #[derive(Clone, Debug, Default)]
 pub(crate) struct Ifd {
     entries: BTreeMap<u16, Entry>,
+    /// Offset of the next directory in the chain (0: none).
+    next: u64,
 }
 
 fn type_size(field_type: u16) -> Option<u64> {
@@ -125,6 +128,14 @@ impl TiffFile {
 
     pub(crate) fn is_little_endian(&self) -> bool {
         self.little_endian
+    }
+
+    /// The directory after `ifd` in the chain, if any.
+    pub(crate) fn next_ifd(&self, ifd: &Ifd) -> Result<Option<Ifd>, Problem> {
+        if ifd.next == 0 {
+            return Ok(None);
+        }
+        self.read_ifd(ifd.next).map(Some)
     }
 
     /// Reads `len` bytes at `offset`, refusing ranges outside the file.
@@ -228,7 +239,13 @@ impl TiffFile {
             };
             entries.insert(tag, entry);
         }
-        Ok(Ifd { entries })
+        let tail = self.read_at(offset + count_size + count * entry_size, inline_size)?;
+        let next = if self.big_tiff {
+            self.u64_from(&tail)
+        } else {
+            u64::from(self.u32_from(&tail))
+        };
+        Ok(Ifd { entries, next })
     }
 
     fn entry_bytes(&self, tag: u16, e: &Entry) -> Result<Vec<u8>, Problem> {

@@ -21,6 +21,11 @@ const PHOTOMETRIC_MIN_IS_BLACK: u64 = 1;
 const PHOTOMETRIC_RGB: u64 = 2;
 const PHOTOMETRIC_PALETTE: u64 = 3;
 const PHOTOMETRIC_YCBCR: u64 = 6;
+const PHOTOMETRIC_MASK: u64 = 4;
+/// NewSubfileType bit of a transparency mask (GDAL's internal nodata mask).
+const SUBFILE_MASK: u64 = 4;
+/// Directories searched for an internal mask after the image's own.
+const MAX_DIRECTORIES: usize = 64;
 const PREDICTOR_NONE: u64 = 1;
 const PREDICTOR_HORIZONTAL: u64 = 2;
 const SAMPLE_FORMAT_UINT: u64 = 1;
@@ -30,6 +35,8 @@ const U16_MAX: f64 = 65535.0;
 
 #[derive(Clone, Debug, PartialEq)]
 enum Photometric {
+    /// A 1-bit transparency mask: 1 = data.
+    Mask,
     MinIsWhite,
     MinIsBlack,
     Rgb,
@@ -47,6 +54,7 @@ impl Photometric {
 
     fn name(&self) -> &'static str {
         match self {
+            Photometric::Mask => "mask",
             Photometric::MinIsWhite => "grey (min-is-white)",
             Photometric::MinIsBlack => "grey",
             Photometric::Rgb => "RGB",
@@ -80,6 +88,8 @@ pub(crate) struct TiffPixels {
     jpeg_tables: Option<Vec<u8>>,
     nodata: Option<f64>,
     sample_max: f64,
+    /// GDAL's internal mask (a 1-bit directory with the same chunk grid), if any.
+    mask: Option<Box<TiffPixels>>,
 }
 
 fn required(tf: &TiffFile, ifd: &Ifd, t: u16, name: &str) -> Result<u64, Problem> {
@@ -93,7 +103,31 @@ impl TiffPixels {
     pub fn open(path: &Path, sample_max: Option<u16>) -> Result<(TiffPixels, GeoTags), Problem> {
         let (tf, ifd) = TiffFile::open(path)?;
         let geo = read_geo_tags(&tf, &ifd)?;
-        let px = Self::from_ifd(tf, &ifd, geo.nodata, sample_max)?;
+        let mask_ifd = find_mask_ifd(&tf, &ifd)?;
+        let mut px = Self::from_ifd(tf, &ifd, geo.nodata, sample_max)?;
+        if px.photometric == Photometric::Mask {
+            return Err(Problem::unsupported(
+                "the first image is a transparency mask",
+            ));
+        }
+        if let Some(m) = mask_ifd {
+            let (mtf, _) = TiffFile::open(path)?;
+            let mask = Self::from_ifd(mtf, &m, None, None)?;
+            if mask.photometric != Photometric::Mask
+                || (
+                    mask.width,
+                    mask.height,
+                    mask.chunk_w,
+                    mask.chunk_h,
+                    mask.tiled,
+                ) != (px.width, px.height, px.chunk_w, px.chunk_h, px.tiled)
+            {
+                return Err(Problem::unsupported(
+                    "an internal mask whose size or chunking differs from the image's",
+                ));
+            }
+            px.mask = Some(Box::new(mask));
+        }
         Ok((px, geo))
     }
 
@@ -129,7 +163,13 @@ impl TiffPixels {
                 "samples of different bit depths {bits_v:?}"
             )));
         }
-        if bits != 8 && bits != 16 {
+        let is_mask = tf.unsigned_one(ifd, tag::PHOTOMETRIC)? == Some(PHOTOMETRIC_MASK);
+        if is_mask && (bits != 1 || samples != 1) {
+            return Err(Problem::unsupported(format!(
+                "a transparency mask of {samples}×{bits}-bit samples"
+            )));
+        }
+        if bits != 8 && bits != 16 && !is_mask {
             return Err(Problem::unsupported(format!(
                 "{bits}-bit samples (8 and 16 bit are supported)"
             )));
@@ -143,6 +183,7 @@ impl TiffPixels {
             Some(PHOTOMETRIC_RGB) => Photometric::Rgb,
             Some(PHOTOMETRIC_YCBCR) => Photometric::YCbCr,
             Some(PHOTOMETRIC_PALETTE) => Photometric::Palette(read_palette(&tf, ifd, bits)?),
+            Some(PHOTOMETRIC_MASK) => Photometric::Mask,
             None if samples >= 3 => Photometric::Rgb,
             None => Photometric::MinIsBlack,
             Some(p) => {
@@ -215,7 +256,7 @@ impl TiffPixels {
         let chunk_bytes = chunk_w
             .saturating_mul(chunk_h)
             .saturating_mul(spp_chunk)
-            .saturating_mul(u64::from(bits / 8));
+            .saturating_mul(u64::from(bits.max(8) / 8));
         if chunk_bytes > MAX_CHUNK_BYTES {
             return Err(Problem::TooLarge(format!(
                 "one {} holds {} MiB decoded (limit {} MiB); re-tile the file, e.g. \
@@ -268,6 +309,7 @@ impl TiffPixels {
             jpeg_tables,
             nodata,
             sample_max: sample_max.map_or(U16_MAX, f64::from),
+            mask: None,
         })
     }
 
@@ -379,7 +421,8 @@ impl TiffPixels {
                     }
                 }
                 let px = match photometric {
-                    Photometric::MinIsBlack => {
+                    // Refused as a main image in `open`; shown as grey if ever reached.
+                    Photometric::Mask | Photometric::MinIsBlack => {
                         let g = to8(sample(i, 0));
                         [g, g, g]
                     }
@@ -399,12 +442,47 @@ impl TiffPixels {
                 rgb[3 * o..3 * o + 3].copy_from_slice(&px);
             }
         }
+        if let Some(mask) = &self.mask {
+            let m = mask.decode_mask_unit(unit)?;
+            for (v, m) in valid.iter_mut().zip(&m) {
+                if *m == 0 {
+                    *v = 0;
+                }
+            }
+        }
         Ok(RgbChunk {
             width: out_w,
             height: out_h,
             rgb,
             valid,
         })
+    }
+
+    /// Decodes one unit of a 1-bit mask to 0/1 per pixel, cropped to the image.
+    fn decode_mask_unit(&self, unit: u32) -> Result<Vec<u8>, Problem> {
+        let (ucol, urow) = (unit % self.across, unit / self.across);
+        let cw = self.chunk_w as usize;
+        let ch = if self.tiled {
+            self.chunk_h as usize
+        } else {
+            (self.height - urow * self.chunk_h).min(self.chunk_h) as usize
+        };
+        let out_w = (self.width - ucol * self.chunk_w).min(self.chunk_w) as usize;
+        let out_h = (self.height - urow * self.chunk_h).min(self.chunk_h) as usize;
+        let ci = unit as usize;
+        let (off, cnt) = (self.offsets[ci], self.counts[ci]);
+        if cnt == 0 {
+            return Ok(vec![0; out_w * out_h]);
+        }
+        let raw = self.file.read_at(off, cnt)?;
+        let row_bytes = cw.div_ceil(8);
+        let bytes = codec::decompress(self.compression, &raw, row_bytes * ch)?;
+        let mut out = Vec::with_capacity(out_w * out_h);
+        for y in 0..out_h {
+            let row = &bytes[y * row_bytes..(y + 1) * row_bytes];
+            out.extend((0..out_w).map(|x| (row[x / 8] >> (7 - x % 8)) & 1));
+        }
+        Ok(out)
     }
 
     fn decode_plain_chunk(
@@ -481,6 +559,27 @@ impl TiffPixels {
 }
 
 pub(crate) use codec::JpegColour;
+
+/// The first directory after the image's that is a full-size transparency mask.
+fn find_mask_ifd(tf: &TiffFile, image: &Ifd) -> Result<Option<Ifd>, Problem> {
+    let width = tf.unsigned_one(image, tag::IMAGE_WIDTH)?;
+    let height = tf.unsigned_one(image, tag::IMAGE_LENGTH)?;
+    let mut current = image.clone();
+    for _ in 0..MAX_DIRECTORIES {
+        let Some(next) = tf.next_ifd(&current)? else {
+            return Ok(None);
+        };
+        let subfile = tf.unsigned_one(&next, tag::NEW_SUBFILE_TYPE)?.unwrap_or(0);
+        if subfile & SUBFILE_MASK != 0
+            && tf.unsigned_one(&next, tag::IMAGE_WIDTH)? == width
+            && tf.unsigned_one(&next, tag::IMAGE_LENGTH)? == height
+        {
+            return Ok(Some(next));
+        }
+        current = next;
+    }
+    Ok(None)
+}
 
 fn read_palette(tf: &TiffFile, ifd: &Ifd, bits: u16) -> Result<Vec<[u8; 3]>, Problem> {
     let map = tf
