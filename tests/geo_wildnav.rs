@@ -6,8 +6,8 @@ use embedmatch::geo::{Crs, LatLon, Mosaic, OpenOptions};
 use std::path::PathBuf;
 
 /// Metres kept clear of each tile's edge when probing it (tiles overlap by a few px).
-const EDGE_MARGIN_M: f64 = 3.0;
-const RENDER_GSD_M: f64 = 1.0;
+const EDGE_MARGIN_M: f64 = 4.0;
+const RENDER_GSD_M: f64 = 2.0;
 const PRESENT: [u32; 12] = [0, 1, 2, 3, 4, 5, 6, 8, 11, 12, 13, 14];
 const MISSING: [u32; 3] = [7, 9, 10];
 
