@@ -73,7 +73,7 @@ t grey8_lzw         -b 1 -co COMPRESS=LZW
 t grey16_tiled_zstd -b 1 -ot UInt16 -scale 0 255 0 65535 -co TILED=YES -co BLOCKXSIZE=16 -co BLOCKYSIZE=16 -co COMPRESS=ZSTD
 # RGBA: alpha is band 1 again, so it is 0 exactly in the black rectangle.
 t rgba_deflate      -b 1 -b 2 -b 3 -b 1 -co ALPHA=YES -co COMPRESS=DEFLATE
-t rgba_tiled_planar -b 1 -b 2 -b 3 -b 1 -co ALPHA=YES -co TILED=YES -co BLOCKXSIZE=16 -co BLOCKYSIZE=16 -co INTERLEAVE=BAND
+t rgba_tiled_planar -b 1 -b 2 -b 3 -b 1 -co ALPHA=YES -co TILED=YES -co BLOCKXSIZE=16 -co BLOCKYSIZE=16 -co INTERLEAVE=BAND -co COMPRESS=DEFLATE
 # JPEG YCbCr with GDAL's internal 1-bit mask (from the alpha band): the usual
 # orthophoto layout, where nodata cannot survive lossy compression.
 gdal_translate -q --config GDAL_TIFF_INTERNAL_MASK YES -of GTiff -b 1 -b 2 -b 3 -mask 4 \
@@ -131,7 +131,7 @@ gdal_translate -q -of GTiff -co PROFILE=BASELINE "$TMP/base.tif" "$OUT/no_georef
 head -c 2000 "$OUT/tiled_deflate.tif" > "$OUT/truncated.tif"
 head -c 6 "$OUT/strip_none.tif" > "$OUT/truncated_header.tif"
 printf 'this is not an image\n' > "$OUT/not_an_image.tif"
-gdal_translate -q -of GTiff -ot Float32 "$TMP/base.tif" "$OUT/unsupported_float32.tif"
+gdal_translate -q -of GTiff -ot Float32 -co COMPRESS=DEFLATE "$TMP/base.tif" "$OUT/unsupported_float32.tif"
 gdal_translate -q -of GTiff -co NBITS=1 -b 1 "$TMP/base.tif" "$OUT/unsupported_1bit.tif"
 gdal_translate -q -of GTiff -co PHOTOMETRIC=CMYK -b 1 -b 2 -b 3 -b 1 "$TMP/base.tif" "$OUT/unsupported_cmyk.tif"
 gdal_translate -q -of GTiff -a_srs "+proj=tmerc +lat_0=0 +lon_0=17.3 +k=1 +x_0=0 +y_0=0 +ellps=GRS80 +units=m" "$TMP/base.tif" "$OUT/unsupported_user_crs.tif"
