@@ -16,12 +16,15 @@ struct Cli {
 enum Command {
     /// Robustness run of the optimisers on synthetic embedding fields.
     BenchSynth(cli::bench_synth::Args),
+    /// Describe an embedding field file or region; --verify checks every checksum.
+    Inspect(cli::inspect::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::BenchSynth(args) => cli::bench_synth::run(args),
+        Command::Inspect(args) => cli::inspect::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -4,13 +4,29 @@
 //! tiles — implements [`EmbeddingField`], so MEA and the optimisers never know where
 //! the vectors live.
 
+mod dtype;
+mod format;
 mod grid;
 mod memory;
+mod mmap;
+mod region;
+mod writer;
 
+pub use dtype::{StorageDtype, F16_MAX};
+pub use format::{
+    is_sha256_hex, partial_path, utc_now_rfc3339, EmfInfo, FieldMetadata, Layout, SourceRaster, DATA_ALIGN,
+    DEFAULT_BLOCK_ROWS, FIXED_HEADER_LEN, FORMAT_VERSION, MAGIC, PARTIAL_SUFFIX,
+};
 pub use grid::{CellCoord, Grid, Stencil};
 pub use memory::InMemoryField;
+pub use mmap::{verify_file, BadBlock, MmapField};
+pub use region::{
+    open_field, write_region, Region, RegionManifest, TileEntry, MANIFEST_NAME, REGION_FORMAT_VERSION,
+};
+pub use writer::{fill_field, write_zero_field, FieldWriter, WriterOptions};
 
 use crate::geom::Point;
+use std::path::{Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
 pub enum FieldError {
@@ -27,6 +43,78 @@ pub enum FieldError {
     },
     #[error("vector for cell ({row}, {col}) is not finite")]
     NotFinite { row: usize, col: usize },
+    #[error("vector for cell ({row}, {col}) has a component {value} outside the range of {dtype}")]
+    OutOfDtypeRange {
+        row: usize,
+        col: usize,
+        value: f32,
+        dtype: StorageDtype,
+    },
+    #[error("{}: {op}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        op: &'static str,
+        source: std::io::Error,
+    },
+    #[error("{}: not an embedding field file (wrong magic)", path.display())]
+    NotEmf { path: PathBuf },
+    #[error("{}: format version {found} is newer than this build reads (up to {supported}); upgrade embedmatch", path.display())]
+    NewerVersion {
+        path: PathBuf,
+        found: u32,
+        supported: u32,
+    },
+    #[error("{}: damaged: {what}", path.display())]
+    Corrupt { path: PathBuf, what: String },
+    #[error("{}: truncated: {actual} bytes, the header needs {expected}", path.display())]
+    Truncated {
+        path: PathBuf,
+        expected: u64,
+        actual: u64,
+    },
+    #[error("{}: incomplete: {done} of {total} row blocks written (resume the writer to finish it)", path.display())]
+    Incomplete {
+        path: PathBuf,
+        done: usize,
+        total: usize,
+    },
+    #[error("{}: row block {block} (rows {first_row}..{end_row}) fails its checksum", path.display())]
+    ChecksumMismatch {
+        path: PathBuf,
+        block: usize,
+        first_row: usize,
+        end_row: usize,
+    },
+    #[error("{}: invalid metadata: {what}", path.display())]
+    InvalidMetadata { path: PathBuf, what: String },
+    #[error("{}: cannot resume: the partial file was started with a different {field}; delete it to start over", path.display())]
+    MetadataMismatch { path: PathBuf, field: String },
+    #[error("{}: already exists", path.display())]
+    AlreadyExists { path: PathBuf },
+    #[error("{}: another writer has it open", path.display())]
+    Locked { path: PathBuf },
+    #[error("row {row} is outside the field's {rows} rows")]
+    RowOutOfRange { row: usize, rows: usize },
+    #[error("row {row} has {got} values, expected {expected}")]
+    RowLength {
+        row: usize,
+        expected: usize,
+        got: usize,
+    },
+    #[error("row {row} is already written (its row block is finished)")]
+    RowAlreadyWritten { row: usize },
+    #[error("{}: region: {what}", path.display())]
+    Region { path: PathBuf, what: String },
+}
+
+impl FieldError {
+    pub(crate) fn io(path: &Path, op: &'static str, source: std::io::Error) -> FieldError {
+        FieldError::Io {
+            path: path.to_path_buf(),
+            op,
+            source,
+        }
+    }
 }
 
 /// A map point where the field holds no data (outside the grid, or next to a cell
