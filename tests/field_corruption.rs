@@ -10,7 +10,10 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn fixture(dir: &Path) -> PathBuf {
-    write_field(&dir.join("good.emf"), &meta(grid(20, 7, 5), StorageDtype::F32, 4))
+    write_field(
+        &dir.join("good.emf"),
+        &meta(grid(20, 7, 5), StorageDtype::F32, 4),
+    )
 }
 
 fn damaged(dir: &Path, name: &str, edit: impl FnOnce(&mut Vec<u8>)) -> PathBuf {
@@ -31,7 +34,11 @@ fn fixture_path(dir: &Path) -> PathBuf {
 
 /// Runs `embedmatch inspect ARGS…`; returns (success, stdout, stderr).
 fn inspect(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_embedmatch")).arg("inspect").args(args).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_embedmatch"))
+        .arg("inspect")
+        .args(args)
+        .output()
+        .unwrap();
     (
         out.status.success(),
         String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -43,9 +50,19 @@ fn assert_one_line_cli_error(path: &Path, expect: &str) {
     let (ok, _, stderr) = inspect(&[path.to_str().unwrap()]);
     assert!(!ok, "{}: inspect must fail", path.display());
     assert!(!stderr.contains("panicked"), "{stderr}");
-    assert_eq!(stderr.trim_end().lines().count(), 1, "one line expected: {stderr}");
-    assert!(stderr.contains(expect), "{stderr:?} should mention {expect:?}");
-    assert!(stderr.contains(path.file_name().unwrap().to_str().unwrap()), "{stderr:?} names the file");
+    assert_eq!(
+        stderr.trim_end().lines().count(),
+        1,
+        "one line expected: {stderr}"
+    );
+    assert!(
+        stderr.contains(expect),
+        "{stderr:?} should mention {expect:?}"
+    );
+    assert!(
+        stderr.contains(path.file_name().unwrap().to_str().unwrap()),
+        "{stderr:?} names the file"
+    );
 }
 
 #[test]
@@ -61,7 +78,12 @@ fn a_flipped_data_byte_is_found_by_verify_and_named() {
     let field = MmapField::open(&bad).unwrap();
     // ...and verification finds the block.
     match field.verify() {
-        Err(FieldError::ChecksumMismatch { block, first_row, end_row, .. }) => {
+        Err(FieldError::ChecksumMismatch {
+            block,
+            first_row,
+            end_row,
+            ..
+        }) => {
             assert_eq!((block, first_row, end_row), (3, 12, 16));
         }
         other => panic!("expected a checksum mismatch, got {other:?}"),
@@ -83,24 +105,64 @@ fn damaged_headers_each_give_one_clear_error() {
     let json_at = embedmatch::field::FIXED_HEADER_LEN + 10;
     let state_at = (EmfInfo::read(&good).unwrap().layout.index_offset + 8) as usize;
 
-    let cases: Vec<(PathBuf, &str, fn(&FieldError) -> bool)> = vec![
-        (damaged(dir.path(), "reserved.emf", |b| b[61] = 1), "reserved", |e| matches!(e, FieldError::Corrupt { .. })),
-        (damaged(dir.path(), "magic.emf", |b| b[1] = b'X'), "wrong magic", |e| matches!(e, FieldError::NotEmf { .. })),
+    type IsKind = fn(&FieldError) -> bool;
+    let cases: Vec<(PathBuf, &str, IsKind)> = vec![
         (
-            damaged(dir.path(), "newer.emf", |b| b[8..12].copy_from_slice(&2u32.to_le_bytes())),
-            "format version 2 is newer",
-            |e| matches!(e, FieldError::NewerVersion { found: 2, supported: 1, .. }),
+            damaged(dir.path(), "reserved.emf", |b| b[61] = 1),
+            "reserved",
+            |e| matches!(e, FieldError::Corrupt { .. }),
         ),
-        (damaged(dir.path(), "json.emf", |b| b[json_at] ^= 0x20), "header checksum", |e| matches!(e, FieldError::Corrupt { .. })),
+        (
+            damaged(dir.path(), "magic.emf", |b| b[1] = b'X'),
+            "wrong magic",
+            |e| matches!(e, FieldError::NotEmf { .. }),
+        ),
+        (
+            damaged(dir.path(), "newer.emf", |b| {
+                b[8..12].copy_from_slice(&2u32.to_le_bytes())
+            }),
+            "format version 2 is newer",
+            |e| {
+                matches!(
+                    e,
+                    FieldError::NewerVersion {
+                        found: 2,
+                        supported: 1,
+                        ..
+                    }
+                )
+            },
+        ),
+        (
+            damaged(dir.path(), "json.emf", |b| b[json_at] ^= 0x20),
+            "header checksum",
+            |e| matches!(e, FieldError::Corrupt { .. }),
+        ),
         (
             damaged(dir.path(), "offsets.emf", |b| b[26] ^= 0x01),
             "header checksum",
             |e| matches!(e, FieldError::Corrupt { .. }),
         ),
-        (damaged(dir.path(), "truncated.emf", |b| b.truncate(len - 100)), "truncated", |e| matches!(e, FieldError::Truncated { .. })),
-        (damaged(dir.path(), "stub.emf", |b| b.truncate(30)), "truncated", |e| matches!(e, FieldError::Truncated { .. })),
-        (damaged(dir.path(), "empty.emf", |b| b.clear()), "wrong magic", |e| matches!(e, FieldError::NotEmf { .. })),
-        (damaged(dir.path(), "longer.emf", |b| b.extend_from_slice(&[0; 8])), "trailing data", |e| matches!(e, FieldError::Corrupt { .. })),
+        (
+            damaged(dir.path(), "truncated.emf", |b| b.truncate(len - 100)),
+            "truncated",
+            |e| matches!(e, FieldError::Truncated { .. }),
+        ),
+        (
+            damaged(dir.path(), "stub.emf", |b| b.truncate(30)),
+            "truncated",
+            |e| matches!(e, FieldError::Truncated { .. }),
+        ),
+        (
+            damaged(dir.path(), "empty.emf", |b| b.clear()),
+            "wrong magic",
+            |e| matches!(e, FieldError::NotEmf { .. }),
+        ),
+        (
+            damaged(dir.path(), "longer.emf", |b| b.extend_from_slice(&[0; 8])),
+            "trailing data",
+            |e| matches!(e, FieldError::Corrupt { .. }),
+        ),
         (
             damaged(dir.path(), "state.emf", move |b| b[state_at] = 0x55),
             "state word",
@@ -130,12 +192,22 @@ fn a_partial_file_renamed_to_look_complete_is_refused() {
     assert!(ok);
     let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(v["complete"], false);
-    assert_eq!((v["blocks_done"].as_u64(), v["blocks_total"].as_u64()), (Some(1), Some(4)));
+    assert_eq!(
+        (v["blocks_done"].as_u64(), v["blocks_total"].as_u64()),
+        (Some(1), Some(4))
+    );
     let (ok, _, stderr) = inspect(&[partial_path(&path).to_str().unwrap(), "--verify"]);
     assert!(!ok && stderr.contains("incomplete"), "{stderr}");
     let renamed = dir.path().join("looks_complete.emf");
     std::fs::rename(partial_path(&path), &renamed).unwrap();
-    assert!(matches!(MmapField::open(&renamed), Err(FieldError::Incomplete { done: 1, total: 4, .. })));
+    assert!(matches!(
+        MmapField::open(&renamed),
+        Err(FieldError::Incomplete {
+            done: 1,
+            total: 4,
+            ..
+        })
+    ));
     assert_one_line_cli_error(&renamed, "incomplete: 1 of 4 row blocks");
 }
 

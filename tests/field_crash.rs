@@ -5,7 +5,10 @@
 
 mod field_common;
 
-use embedmatch::field::{fill_field, partial_path, EmfInfo, FieldError, FieldMetadata, FieldWriter, MmapField, StorageDtype};
+use embedmatch::field::{
+    fill_field, partial_path, EmfInfo, FieldError, FieldMetadata, FieldWriter, MmapField,
+    StorageDtype,
+};
 use field_common::*;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -24,6 +27,8 @@ const PRODUCERS: usize = 4;
 /// Per-row pause in the child, so that the kill lands while rows are in flight.
 const ROW_DELAY: Duration = Duration::from_millis(3);
 const TRIALS: u64 = 5;
+/// Rows are shuffled within windows of this many rows.
+const SHUFFLE_WINDOW: usize = 8;
 
 fn crash_meta() -> FieldMetadata {
     meta(grid(ROWS, 24, 12), StorageDtype::F16, BLOCK_ROWS)
@@ -34,8 +39,13 @@ fn crash_meta() -> FieldMetadata {
 fn produce(path: &Path, seed: u64, delay: Duration, announce: bool) -> Result<PathBuf, FieldError> {
     let writer = FieldWriter::create(path, crash_meta())?;
     let g = writer.metadata().grid.clone();
+    // Rows in a locally shuffled order (the threads add their own disorder), so
+    // that blocks complete while others are still open, as in a real prep.
     let mut rows = writer.missing_rows();
-    rows.shuffle(&mut rand::rngs::StdRng::seed_from_u64(seed));
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    rows.chunks_mut(SHUFFLE_WINDOW)
+        .for_each(|w| w.shuffle(&mut rng));
+    rows.reverse();
     let queue = Mutex::new(rows);
     std::thread::scope(|s| {
         let workers: Vec<_> = (0..PRODUCERS)
@@ -58,7 +68,9 @@ fn produce(path: &Path, seed: u64, delay: Duration, announce: bool) -> Result<Pa
                 })
             })
             .collect();
-        workers.into_iter().try_for_each(|w| w.join().unwrap_or(Ok(())))
+        workers
+            .into_iter()
+            .try_for_each(|w| w.join().unwrap_or(Ok(())))
     })?;
     writer.finish()
 }
@@ -69,7 +81,10 @@ fn produce(path: &Path, seed: u64, delay: Duration, announce: bool) -> Result<Pa
 #[ignore = "child process of crash_mid_write_then_resume_gives_identical_data"]
 fn crash_child_writer() {
     let path = std::env::var(CHILD_PATH_ENV).expect("run only as the crash test's child process");
-    let seed: u64 = std::env::var(CHILD_SEED_ENV).ok().and_then(|s| s.parse().ok()).unwrap_or(0);
+    let seed: u64 = std::env::var(CHILD_SEED_ENV)
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
     produce(Path::new(&path), seed, ROW_DELAY, true).expect("child writer failed");
 }
 
@@ -78,7 +93,13 @@ fn crash_child_writer() {
 fn run_child_and_kill(path: &Path, seed: u64, kill_after: usize) -> usize {
     let exe = std::env::current_exe().unwrap();
     let mut child = Command::new(exe)
-        .args(["--exact", "crash_child_writer", "--ignored", "--nocapture", "--test-threads=1"])
+        .args([
+            "--exact",
+            "crash_child_writer",
+            "--ignored",
+            "--nocapture",
+            "--test-threads=1",
+        ])
         .env(CHILD_PATH_ENV, path)
         .env(CHILD_SEED_ENV, seed.to_string())
         .stdout(Stdio::piped())
@@ -99,7 +120,10 @@ fn run_child_and_kill(path: &Path, seed: u64, kill_after: usize) -> usize {
     // Child::kill sends SIGKILL on Unix: no destructor, no flush, no finish().
     child.kill().unwrap();
     let status = child.wait().unwrap();
-    assert!(!status.success(), "the child must have been killed, not finished");
+    assert!(
+        !status.success(),
+        "the child must have been killed, not finished"
+    );
     reported
 }
 
@@ -118,9 +142,15 @@ fn crash_mid_write_then_resume_gives_identical_data() {
             let kill_after = rng.random_range(1..ROWS / 2);
             let reported = run_child_and_kill(&path, trial * 10 + k as u64, kill_after);
             assert_eq!(reported, kill_after, "trial {trial}: child stopped early");
-            assert!(!path.exists(), "trial {trial}: a killed writer must not leave a complete-looking file");
+            assert!(
+                !path.exists(),
+                "trial {trial}: a killed writer must not leave a complete-looking file"
+            );
             let partial = partial_path(&path);
-            assert!(matches!(MmapField::open(&partial), Err(FieldError::Incomplete { .. })));
+            assert!(matches!(
+                MmapField::open(&partial),
+                Err(FieldError::Incomplete { .. })
+            ));
             let info = EmfInfo::read(&partial).unwrap();
             assert!(!info.complete);
         }
@@ -138,9 +168,19 @@ fn crash_mid_write_then_resume_gives_identical_data() {
         let done = writer.finish().unwrap();
         let field = MmapField::open(&done).unwrap();
         field.verify().unwrap();
-        assert_eq!(EmfInfo::read(&done).unwrap().block_crc, ref_crc, "trial {trial}");
-        assert!(data_section(&done) == ref_data, "trial {trial}: data section differs from the uninterrupted write");
+        assert_eq!(
+            EmfInfo::read(&done).unwrap().block_crc,
+            ref_crc,
+            "trial {trial}"
+        );
+        assert!(
+            data_section(&done) == ref_data,
+            "trial {trial}: data section differs from the uninterrupted write"
+        );
     }
     // The resumes must have kept work, or this test would not exercise resuming.
-    assert!(resumed_blocks_seen > 0, "no trial resumed any finished block");
+    assert!(
+        resumed_blocks_seen > 0,
+        "no trial resumed any finished block"
+    );
 }

@@ -5,8 +5,8 @@
 mod field_common;
 
 use embedmatch::field::{
-    open_field, write_region, EmbeddingField, FieldError, FieldMetadata, Grid, Region, StorageDtype,
-    MANIFEST_NAME,
+    open_field, write_region, EmbeddingField, FieldError, FieldMetadata, Grid, Region,
+    StorageDtype, MANIFEST_NAME,
 };
 use embedmatch::geom::Point;
 use field_common::*;
@@ -44,13 +44,25 @@ fn seam_points(g: &Grid, seed: u64) -> Vec<Point> {
         for j in (TILE_CELLS..g.rows).step_by(TILE_CELLS) {
             // The boundary between tiles lies between cells k-1 and k.
             let corner = g.cell_center(j, k);
-            for (dx, dy) in [(-0.5, 0.5), (0.0, 0.0), (-1.0, 1.0), (-0.25, 0.75), (0.3, -0.2), (-0.999, 0.001)] {
+            for (dx, dy) in [
+                (-0.5, 0.5),
+                (0.0, 0.0),
+                (-1.0, 1.0),
+                (-0.25, 0.75),
+                (0.3, -0.2),
+                (-0.999, 0.001),
+            ] {
                 pts.push(Point::new(corner.x + dx * s, corner.y + dy * s));
             }
         }
     }
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    pts.extend((0..400).map(|_| Point::new(rng.random_range(e.min_x..=e.max_x), rng.random_range(e.min_y..=e.max_y))));
+    pts.extend((0..400).map(|_| {
+        Point::new(
+            rng.random_range(e.min_x..=e.max_x),
+            rng.random_range(e.min_y..=e.max_y),
+        )
+    }));
     pts.retain(|p| e.contains(*p));
     pts
 }
@@ -60,8 +72,10 @@ fn assert_samples_equal(a: &dyn EmbeddingField, b: &dyn EmbeddingField, pts: &[P
     let (mut va, mut xa, mut ya) = (vec![0.0; d], vec![0.0; d], vec![0.0; d]);
     let (mut vb, mut xb, mut yb) = (vec![0.0; d], vec![0.0; d], vec![0.0; d]);
     for &p in pts {
-        a.sample_with_gradient(p, &mut va, &mut xa, &mut ya).unwrap();
-        b.sample_with_gradient(p, &mut vb, &mut xb, &mut yb).unwrap();
+        a.sample_with_gradient(p, &mut va, &mut xa, &mut ya)
+            .unwrap();
+        b.sample_with_gradient(p, &mut vb, &mut xb, &mut yb)
+            .unwrap();
         assert_eq!((&va, &xa, &ya), (&vb, &xb, &yb), "at {p:?}");
     }
 }
@@ -71,9 +85,13 @@ fn tiled_region_samples_bit_identically_to_the_uncut_field() {
     let dir = tempfile::tempdir().unwrap();
     let m = region_meta();
     let region = write_test_region(dir.path(), &m, None);
-    assert_eq!(region.grid(), &m.grid, "the region's lattice is the union lattice");
-    // 30 rows, 25 cols in tiles of 7: 4 × 3 tiles (single-cell tails merged).
-    assert_eq!(region.tiles().count(), 4 * 3);
+    assert_eq!(
+        region.grid(),
+        &m.grid,
+        "the region's lattice is the union lattice"
+    );
+    // 30 rows in tiles of 7: 7+7+7+7+2; 25 cols: 7+7+7+4.
+    assert_eq!(region.tiles().count(), 5 * 4);
     let uncut = memory_field(&m.grid);
     let pts = seam_points(&m.grid, 11);
     assert!(pts.len() > 400);
@@ -115,7 +133,10 @@ fn a_missing_tile_is_not_covered_and_its_neighbours_still_are() {
     // Inside the hole, and straddling its edge: no coverage, not a number.
     let inside = g.cell_center(r0 + 3, c0 + 3);
     assert!(region.sample(inside, &mut out).is_err());
-    let straddle = Point::new(g.cell_center(r0, c0).x - 0.5 * g.cell_m, g.cell_center(r0 + 2, c0).y);
+    let straddle = Point::new(
+        g.cell_center(r0, c0).x - 0.5 * g.cell_m,
+        g.cell_center(r0 + 2, c0).y,
+    );
     assert!(region.sample(straddle, &mut out).is_err());
     // Everywhere else, the region agrees with the uncut field that has the same hole,
     // including which points are covered.
@@ -172,14 +193,18 @@ fn broken_regions_are_refused_with_the_reason() {
     };
     let edit_manifest = |dir: &Path, f: &dyn Fn(&mut serde_json::Value)| {
         let p = dir.join(MANIFEST_NAME);
-        let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
         f(&mut v);
         std::fs::write(&p, serde_json::to_string(&v).unwrap()).unwrap();
     };
     let e = err_of(&|d| std::fs::remove_file(d.join(MANIFEST_NAME)).unwrap());
     assert!(e.contains("no manifest"), "{e}");
     let e = err_of(&|d| std::fs::remove_file(d.join("tile_r001_c001.emf")).unwrap());
-    assert!(e.contains("tile_r001_c001.emf") && e.contains("cannot open"), "{e}");
+    assert!(
+        e.contains("tile_r001_c001.emf") && e.contains("cannot open"),
+        "{e}"
+    );
     let e = err_of(&|d| edit_manifest(d, &|v| v["tiles"][0]["col0"] = 1.into()));
     assert!(e.contains("is not at cell (0, 1)"), "{e}");
     let e = err_of(&|d| edit_manifest(d, &|v| v["tiles"][0]["file"] = "../x.emf".into()));
@@ -194,7 +219,14 @@ fn broken_regions_are_refused_with_the_reason() {
     // Rewriting into a finished region is refused rather than mixed.
     let dir = tempfile::tempdir().unwrap();
     write_test_region(dir.path(), &m, None);
-    let again = write_region(dir.path(), &m, TILE_CELLS, |_, _| true, |_, _, _| true, &|_| {});
+    let again = write_region(
+        dir.path(),
+        &m,
+        TILE_CELLS,
+        |_, _| true,
+        |_, _, _| true,
+        &|_| {},
+    );
     assert!(matches!(again, Err(FieldError::AlreadyExists { .. })));
 }
 
@@ -222,14 +254,33 @@ fn an_interrupted_region_write_keeps_finished_tiles_and_refuses_foreign_ones() {
         &|_| {},
     )
     .unwrap();
-    assert_eq!(calls.into_inner(), 0, "finished tiles must not be recomputed");
-    assert_eq!(std::fs::metadata(&tile).unwrap().modified().unwrap(), before);
+    assert_eq!(
+        calls.into_inner(),
+        0,
+        "finished tiles must not be recomputed"
+    );
+    assert_eq!(
+        std::fs::metadata(&tile).unwrap().modified().unwrap(),
+        before
+    );
     let uncut = memory_field(&m.grid);
-    assert_samples_equal(&uncut, &Region::open(dir.path()).unwrap(), &seam_points(&m.grid, 1));
+    assert_samples_equal(
+        &uncut,
+        &Region::open(dir.path()).unwrap(),
+        &seam_points(&m.grid, 1),
+    );
     // A rerun with other metadata must not adopt the old tiles.
     std::fs::remove_file(dir.path().join(MANIFEST_NAME)).unwrap();
     let mut other = m.clone();
     other.embedder.preprocessing = "something else".into();
-    let err = write_region(dir.path(), &other, TILE_CELLS, |_, _| true, |_, _, _| true, &|_| {}).unwrap_err();
+    let err = write_region(
+        dir.path(),
+        &other,
+        TILE_CELLS,
+        |_, _| true,
+        |_, _, _| true,
+        &|_| {},
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("embedder.preprocessing"), "{err}");
 }

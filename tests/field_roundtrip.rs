@@ -3,7 +3,8 @@
 mod field_common;
 
 use embedmatch::field::{
-    fill_field, partial_path, EmbeddingField, EmfInfo, FieldError, FieldWriter, MmapField, StorageDtype,
+    fill_field, partial_path, EmbeddingField, EmfInfo, FieldError, FieldWriter, MmapField,
+    StorageDtype,
 };
 use embedmatch::geom::Point;
 use field_common::*;
@@ -15,7 +16,12 @@ fn random_points(grid: &embedmatch::field::Grid, n: usize, seed: u64) -> Vec<Poi
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let e = grid.extent();
     (0..n)
-        .map(|_| Point::new(rng.random_range(e.min_x..=e.max_x), rng.random_range(e.min_y..=e.max_y)))
+        .map(|_| {
+            Point::new(
+                rng.random_range(e.min_x..=e.max_x),
+                rng.random_range(e.min_y..=e.max_y),
+            )
+        })
         .collect()
 }
 
@@ -26,7 +32,10 @@ fn every_dtype_samples_like_the_in_memory_field_within_its_bound() {
     let reference = memory_field(&g);
     let points = random_points(&g, 500, 7);
     for dtype in StorageDtype::ALL {
-        let path = write_field(&dir.path().join(format!("f_{dtype}.emf")), &meta(g.clone(), dtype, 5));
+        let path = write_field(
+            &dir.path().join(format!("f_{dtype}.emf")),
+            &meta(g.clone(), dtype, 5),
+        );
         let field = MmapField::open(&path).unwrap();
         assert_eq!(field.grid(), &g);
         assert_eq!(field.metadata().dtype, dtype);
@@ -34,13 +43,22 @@ fn every_dtype_samples_like_the_in_memory_field_within_its_bound() {
         // Unit vectors: every component is at most 1 in magnitude.
         let bound = dtype.error_bound(1.0) + 1e-6;
         let (mut a, mut b) = (vec![0.0; g.dims], vec![0.0; g.dims]);
-        let (mut ax, mut ay, mut bx, mut by) = (vec![0.0; g.dims], vec![0.0; g.dims], vec![0.0; g.dims], vec![0.0; g.dims]);
+        let (mut ax, mut ay, mut bx, mut by) = (
+            vec![0.0; g.dims],
+            vec![0.0; g.dims],
+            vec![0.0; g.dims],
+            vec![0.0; g.dims],
+        );
         let mut worst = 0.0f32;
         for &p in &points {
             reference.sample(p, &mut a).unwrap();
             field.sample(p, &mut b).unwrap();
-            reference.sample_with_gradient(p, &mut a, &mut ax, &mut ay).unwrap();
-            field.sample_with_gradient(p, &mut b, &mut bx, &mut by).unwrap();
+            reference
+                .sample_with_gradient(p, &mut a, &mut ax, &mut ay)
+                .unwrap();
+            field
+                .sample_with_gradient(p, &mut b, &mut bx, &mut by)
+                .unwrap();
             if dtype == StorageDtype::F32 {
                 assert_eq!(a, b, "f32 must sample bit-identically at {p:?}");
                 assert_eq!((&ax, &ay), (&bx, &by));
@@ -49,9 +67,15 @@ fn every_dtype_samples_like_the_in_memory_field_within_its_bound() {
                 worst = worst.max((x - y).abs());
             }
         }
-        assert!(worst <= bound, "{dtype}: worst error {worst} exceeds bound {bound}");
+        assert!(
+            worst <= bound,
+            "{dtype}: worst error {worst} exceeds bound {bound}"
+        );
         if dtype != StorageDtype::F32 {
-            assert!(worst > 0.0, "{dtype}: lossy storage that loses nothing is suspicious");
+            assert!(
+                worst > 0.0,
+                "{dtype}: lossy storage that loses nothing is suspicious"
+            );
         }
         let file_len = std::fs::metadata(&path).unwrap().len();
         assert_eq!(field.layout().cell_bytes as usize, dtype.cell_bytes(g.dims));
@@ -78,13 +102,24 @@ fn nodata_cells_are_not_covered() {
         .unwrap();
         let field = MmapField::open(&writer.finish().unwrap()).unwrap();
         let mut out = vec![0.0; 8];
-        assert!(!field.accumulate_cell(hole.0, hole.1, &mut [(1.0, &mut out)]), "{dtype}");
-        assert!(field.accumulate_cell(hole.0, hole.1 + 1, &mut [(1.0, &mut out)]), "{dtype}");
+        assert!(
+            !field.accumulate_cell(hole.0, hole.1, &mut [(1.0, &mut out)]),
+            "{dtype}"
+        );
+        assert!(
+            field.accumulate_cell(hole.0, hole.1 + 1, &mut [(1.0, &mut out)]),
+            "{dtype}"
+        );
         let centre = g.cell_center(hole.0, hole.1);
         let near = Point::new(centre.x + 0.3 * g.cell_m, centre.y - 0.2 * g.cell_m);
-        assert!(field.sample(near, &mut out).is_err(), "{dtype}: a hole corner must not be interpolated");
+        assert!(
+            field.sample(near, &mut out).is_err(),
+            "{dtype}: a hole corner must not be interpolated"
+        );
         let far = g.cell_center(1, 1);
-        assert!(field.sample(Point::new(far.x + 1.0, far.y - 1.0), &mut out).is_ok());
+        assert!(field
+            .sample(Point::new(far.x + 1.0, far.y - 1.0), &mut out)
+            .is_ok());
     }
 }
 
@@ -102,7 +137,9 @@ fn rows_in_any_order_from_many_threads_give_the_same_file() {
     std::thread::scope(|s| {
         for _ in 0..8 {
             s.spawn(|| loop {
-                let Some(r) = queue.lock().unwrap().pop() else { break };
+                let Some(r) = queue.lock().unwrap().pop() else {
+                    break;
+                };
                 let mut v = vec![0.0; g.cols * g.dims];
                 for (c, cell) in v.chunks_exact_mut(g.dims).enumerate() {
                     cell_vector(r, c, cell);
@@ -113,7 +150,10 @@ fn rows_in_any_order_from_many_threads_give_the_same_file() {
     });
     let path = writer.finish().unwrap();
     assert_eq!(data_section(&path), data_section(&sequential));
-    assert_eq!(EmfInfo::read(&path).unwrap().block_crc, EmfInfo::read(&sequential).unwrap().block_crc);
+    assert_eq!(
+        EmfInfo::read(&path).unwrap().block_crc,
+        EmfInfo::read(&sequential).unwrap().block_crc
+    );
 }
 
 #[test]
@@ -123,16 +163,32 @@ fn writer_refuses_bad_rows_and_unfinished_files_stay_partial() {
     let path = dir.path().join("w.emf");
     let writer = FieldWriter::create(&path, meta(g.clone(), StorageDtype::F32, 4)).unwrap();
     let row = vec![0.5f32; 15];
-    assert!(matches!(writer.write_row(8, &row), Err(FieldError::RowOutOfRange { row: 8, rows: 8 })));
-    assert!(matches!(writer.write_row(0, &row[..14]), Err(FieldError::RowLength { expected: 15, got: 14, .. })));
+    assert!(matches!(
+        writer.write_row(8, &row),
+        Err(FieldError::RowOutOfRange { row: 8, rows: 8 })
+    ));
+    assert!(matches!(
+        writer.write_row(0, &row[..14]),
+        Err(FieldError::RowLength {
+            expected: 15,
+            got: 14,
+            ..
+        })
+    ));
     let mut nan = row.clone();
     nan[7] = f32::NAN;
-    assert!(matches!(writer.write_row(0, &nan), Err(FieldError::NotFinite { row: 0, col: 2 })));
+    assert!(matches!(
+        writer.write_row(0, &nan),
+        Err(FieldError::NotFinite { row: 0, col: 2 })
+    ));
     for r in 0..4 {
         writer.write_row(r, &row).unwrap();
     }
     // Block 0 is finished: its rows are closed.
-    assert!(matches!(writer.write_row(2, &row), Err(FieldError::RowAlreadyWritten { row: 2 })));
+    assert!(matches!(
+        writer.write_row(2, &row),
+        Err(FieldError::RowAlreadyWritten { row: 2 })
+    ));
     assert_eq!(writer.missing_rows(), vec![4, 5, 6, 7]);
     // A second writer on the same file is locked out.
     assert!(matches!(
@@ -140,12 +196,26 @@ fn writer_refuses_bad_rows_and_unfinished_files_stay_partial() {
         Err(FieldError::Locked { .. })
     ));
     let partial = partial_path(&path);
-    assert!(matches!(writer.finish(), Err(FieldError::Incomplete { done: 1, total: 2, .. })));
+    assert!(matches!(
+        writer.finish(),
+        Err(FieldError::Incomplete {
+            done: 1,
+            total: 2,
+            ..
+        })
+    ));
     assert!(!path.exists() && partial.exists());
     let info = EmfInfo::read(&partial).unwrap();
     assert!(!info.complete);
     assert_eq!(info.missing_rows(), vec![4, 5, 6, 7]);
-    assert!(matches!(MmapField::open(&partial), Err(FieldError::Incomplete { done: 1, total: 2, .. })));
+    assert!(matches!(
+        MmapField::open(&partial),
+        Err(FieldError::Incomplete {
+            done: 1,
+            total: 2,
+            ..
+        })
+    ));
 
     // Different metadata: refused, naming the field.
     let mut other = meta(g.clone(), StorageDtype::F16, 4);
@@ -171,7 +241,9 @@ fn writer_refuses_bad_rows_and_unfinished_files_stay_partial() {
     let field = MmapField::open(&done).unwrap();
     field.verify().unwrap();
     let mut out = [0.0; 3];
-    field.sample(field.grid().cell_center(7, 4), &mut out).unwrap();
+    field
+        .sample(field.grid().cell_center(7, 4), &mut out)
+        .unwrap();
     assert_eq!(out, [0.5; 3]);
     assert!(matches!(
         FieldWriter::create(&done, meta(field.grid().clone(), StorageDtype::F32, 4)),
@@ -203,14 +275,21 @@ fn resume_rewrites_a_block_whose_bytes_no_longer_match() {
     for r in 0..6 {
         writer.write_row(r, &row).unwrap();
     }
-    MmapField::open(&writer.finish().unwrap()).unwrap().verify().unwrap();
+    MmapField::open(&writer.finish().unwrap())
+        .unwrap()
+        .verify()
+        .unwrap();
 }
 
 #[test]
 fn zero_field_is_sparse_complete_and_verifies() {
     let dir = tempfile::tempdir().unwrap();
     let g = grid(37, 20, 16);
-    let path = embedmatch::field::write_zero_field(&dir.path().join("z.emf"), meta(g.clone(), StorageDtype::Int8, 8)).unwrap();
+    let path = embedmatch::field::write_zero_field(
+        &dir.path().join("z.emf"),
+        meta(g.clone(), StorageDtype::Int8, 8),
+    )
+    .unwrap();
     let field = MmapField::open(&path).unwrap();
     field.verify().unwrap();
     let mut out = vec![1.0; 16];

@@ -2,10 +2,11 @@
 //! directory holds, whether it is complete, and (with `--verify`) whether every row
 //! block still matches its checksum.
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use embedmatch::embed::EmbedderIdentity;
 use embedmatch::field::{
-    verify_file, EmbeddingField, EmfInfo, FieldError, Grid, Region, SourceRaster, StorageDtype, PARTIAL_SUFFIX,
+    verify_file, EmbeddingField, EmfInfo, FieldError, Grid, Region, SourceRaster, StorageDtype,
+    PARTIAL_SUFFIX,
 };
 use embedmatch::geom::Extent;
 use serde::Serialize;
@@ -73,7 +74,10 @@ fn lat_lon_note(grid: &Grid) -> String {
     if grid.crs.eq_ignore_ascii_case("LOCAL") {
         "none: LOCAL coordinates are not georeferenced".into()
     } else {
-        format!("not shown: this build has no conversion from {} to WGS84", grid.crs)
+        format!(
+            "not shown: this build has no conversion from {} to WGS84",
+            grid.crs
+        )
     }
 }
 
@@ -119,7 +123,10 @@ fn inspect_file(args: &Args) -> anyhow::Result<()> {
     let mut report = file_report(&info)?;
     report.checksums = bad.map(|b| match b {
         None => "ok".to_string(),
-        Some(b) => format!("row block {} (rows {}..{}) is bad", b.block, b.first_row, b.end_row),
+        Some(b) => format!(
+            "row block {} (rows {}..{}) is bad",
+            b.block, b.first_row, b.end_row
+        ),
     });
     print_file(&report, args.json)?;
     if let Some(Some(b)) = bad {
@@ -190,8 +197,16 @@ fn inspect_region(args: &Args) -> anyhow::Result<()> {
             100.0 * report.cells_covered as f64 / total as f64
         );
         for t in &report.tiles {
-            let name = t.path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-            let check = t.checksums.as_deref().map(|c| format!(", checksums {c}")).unwrap_or_default();
+            let name = t
+                .path
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let check = t
+                .checksums
+                .as_deref()
+                .map(|c| format!(", checksums {c}"))
+                .unwrap_or_default();
             println!(
                 "  {name}: {}×{} cells at ({:.3}, {:.3}), {}, {} bytes{check}",
                 t.grid.rows, t.grid.cols, t.grid.origin_x, t.grid.origin_y, t.dtype, t.file_bytes

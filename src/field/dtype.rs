@@ -51,7 +51,9 @@ impl std::str::FromStr for StorageDtype {
             "f32" => Ok(StorageDtype::F32),
             "f16" => Ok(StorageDtype::F16),
             "int8" | "i8" => Ok(StorageDtype::Int8),
-            _ => Err(format!("unknown storage dtype {s:?} (expected f32, f16 or int8)")),
+            _ => Err(format!(
+                "unknown storage dtype {s:?} (expected f32, f16 or int8)"
+            )),
         }
     }
 }
@@ -96,7 +98,9 @@ impl StorageDtype {
         let Some(v) = v else {
             out.fill(0);
             match self {
-                StorageDtype::F32 | StorageDtype::Int8 => out[..4].copy_from_slice(&f32::NAN.to_le_bytes()),
+                StorageDtype::F32 | StorageDtype::Int8 => {
+                    out[..4].copy_from_slice(&f32::NAN.to_le_bytes())
+                }
                 StorageDtype::F16 => out[..2].copy_from_slice(&f16::NAN.to_bits().to_le_bytes()),
             }
             return Ok(());
@@ -113,7 +117,10 @@ impl StorageDtype {
             }
             StorageDtype::F16 => {
                 if let Some(index) = v.iter().position(|x| x.abs() > F16_MAX) {
-                    return Err(EncodeError::OutOfRange { index, value: v[index] });
+                    return Err(EncodeError::OutOfRange {
+                        index,
+                        value: v[index],
+                    });
                 }
                 for (o, x) in out.chunks_exact_mut(2).zip(v) {
                     o.copy_from_slice(&f16::from_f32(*x).to_bits().to_le_bytes());
@@ -256,7 +263,9 @@ mod tests {
         assert_eq!(round_trip(StorageDtype::F32, &v), v);
         // Shift by one byte so the slice cannot be cast in place.
         let mut bytes = vec![0u8; 1 + 4 * v.len()];
-        StorageDtype::F32.encode(Some(&v), v.len(), &mut bytes[1..]).unwrap();
+        StorageDtype::F32
+            .encode(Some(&v), v.len(), &mut bytes[1..])
+            .unwrap();
         let mut out = vec![0.0; v.len()];
         assert!(StorageDtype::F32.decode(&bytes[1..], &mut out));
         assert_eq!(out, v);
@@ -283,7 +292,10 @@ mod tests {
         let mut bytes = vec![0u8; 6];
         assert_eq!(
             StorageDtype::F16.encode(Some(&[0.0, 1.0, 1e6]), 3, &mut bytes),
-            Err(EncodeError::OutOfRange { index: 2, value: 1e6 })
+            Err(EncodeError::OutOfRange {
+                index: 2,
+                value: 1e6
+            })
         );
     }
 

@@ -64,7 +64,12 @@ pub struct FieldMetadata {
 
 impl FieldMetadata {
     /// Metadata for a new file created now.
-    pub fn new(grid: Grid, embedder: EmbedderIdentity, sources: Vec<SourceRaster>, dtype: StorageDtype) -> Self {
+    pub fn new(
+        grid: Grid,
+        embedder: EmbedderIdentity,
+        sources: Vec<SourceRaster>,
+        dtype: StorageDtype,
+    ) -> Self {
         Self {
             grid,
             embedder,
@@ -88,7 +93,10 @@ impl FieldMetadata {
         }
         for s in &self.sources {
             if !is_sha256_hex(&s.sha256) {
-                return Err(format!("source raster {} has a malformed sha256 {:?}", s.path, s.sha256));
+                return Err(format!(
+                    "source raster {} has a malformed sha256 {:?}",
+                    s.path, s.sha256
+                ));
             }
         }
         self.grid
@@ -108,7 +116,11 @@ impl FieldMetadata {
     }
 }
 
-fn first_json_difference(a: &serde_json::Value, b: &serde_json::Value, path: &str) -> Option<String> {
+fn first_json_difference(
+    a: &serde_json::Value,
+    b: &serde_json::Value,
+    path: &str,
+) -> Option<String> {
     use serde_json::Value;
     match (a, b) {
         (Value::Object(x), Value::Object(y)) => {
@@ -119,7 +131,11 @@ fn first_json_difference(a: &serde_json::Value, b: &serde_json::Value, path: &st
                 if path.is_empty() && k == "created_utc" {
                     continue;
                 }
-                let sub = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
+                let sub = if path.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{path}.{k}")
+                };
                 match (x.get(k), y.get(k)) {
                     (Some(p), Some(q)) => {
                         if let Some(d) = first_json_difference(p, q, &sub) {
@@ -132,12 +148,18 @@ fn first_json_difference(a: &serde_json::Value, b: &serde_json::Value, path: &st
             None
         }
         _ if a == b => None,
-        _ => Some(if path.is_empty() { "metadata".into() } else { path.into() }),
+        _ => Some(if path.is_empty() {
+            "metadata".into()
+        } else {
+            path.into()
+        }),
     }
 }
 
 pub fn is_sha256_hex(s: &str) -> bool {
-    s.len() == 64 && s.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
+    s.len() == 64
+        && s.bytes()
+            .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
 }
 
 /// Where each section of a file lies; a pure function of the metadata.
@@ -306,7 +328,8 @@ impl EmfInfo {
             });
         }
         let mut magic = [0u8; 8];
-        read_exact_at(file, &mut magic, 0).map_err(|e| FieldError::io(path, "cannot read header", e))?;
+        read_exact_at(file, &mut magic, 0)
+            .map_err(|e| FieldError::io(path, "cannot read header", e))?;
         if magic != MAGIC {
             return Err(FieldError::NotEmf {
                 path: path.to_path_buf(),
@@ -320,7 +343,8 @@ impl EmfInfo {
             });
         }
         let mut fixed = [0u8; FIXED_HEADER_LEN];
-        read_exact_at(file, &mut fixed, 0).map_err(|e| FieldError::io(path, "cannot read header", e))?;
+        read_exact_at(file, &mut fixed, 0)
+            .map_err(|e| FieldError::io(path, "cannot read header", e))?;
         let h = FixedHeader {
             version: u32_at(&fixed, 8),
             header_len: u32_at(&fixed, 12),
@@ -353,7 +377,10 @@ impl EmfInfo {
             return Err(corrupt("header: reserved bytes are not zero".into()));
         }
         if h.json_len > MAX_JSON_LEN {
-            return Err(corrupt(format!("header: metadata length {} is implausible", h.json_len)));
+            return Err(corrupt(format!(
+                "header: metadata length {} is implausible",
+                h.json_len
+            )));
         }
         let json_end = FIXED_HEADER_LEN as u64 + h.json_len;
         if file_len < json_end {
@@ -367,14 +394,23 @@ impl EmfInfo {
         read_exact_at(file, &mut json, FIXED_HEADER_LEN as u64)
             .map_err(|e| FieldError::io(path, "cannot read metadata", e))?;
         if header_crc(&fixed[..56], &json) != h.header_crc {
-            return Err(corrupt("header checksum mismatch (header or metadata damaged)".into()));
+            return Err(corrupt(
+                "header checksum mismatch (header or metadata damaged)".into(),
+            ));
         }
         let meta: FieldMetadata =
             serde_json::from_slice(&json).map_err(|e| corrupt(format!("metadata JSON: {e}")))?;
-        meta.validate().map_err(|e| corrupt(format!("metadata: {e}")))?;
-        let layout = Layout::new(&meta, h.json_len).ok_or_else(|| corrupt("metadata: file size overflows".into()))?;
+        meta.validate()
+            .map_err(|e| corrupt(format!("metadata: {e}")))?;
+        let layout = Layout::new(&meta, h.json_len)
+            .ok_or_else(|| corrupt("metadata: file size overflows".into()))?;
         let stored = (h.data_offset, h.data_len, h.index_offset, h.index_len);
-        let expected = (layout.data_offset, layout.data_len, layout.index_offset, layout.index_len);
+        let expected = (
+            layout.data_offset,
+            layout.data_len,
+            layout.index_offset,
+            layout.index_len,
+        );
         if stored != expected {
             return Err(corrupt(format!(
                 "header section offsets {stored:?} disagree with the metadata {expected:?}"
@@ -396,15 +432,19 @@ impl EmfInfo {
         // The padding is not covered by the header checksum; it must be zeros so that
         // every byte before the data is accounted for.
         let mut padding = vec![0u8; (layout.data_offset - json_end) as usize];
-        read_exact_at(file, &mut padding, json_end).map_err(|e| FieldError::io(path, "cannot read header", e))?;
+        read_exact_at(file, &mut padding, json_end)
+            .map_err(|e| FieldError::io(path, "cannot read header", e))?;
         if padding.iter().any(|b| *b != 0) {
-            return Err(corrupt("header padding before the data section is not zero".into()));
+            return Err(corrupt(
+                "header padding before the data section is not zero".into(),
+            ));
         }
         // Read from the end of the data, so the alignment gap before the index is
         // checked too.
         let data_end = layout.data_offset + layout.data_len;
         let mut tail = vec![0u8; (layout.file_len() - data_end) as usize];
-        read_exact_at(file, &mut tail, data_end).map_err(|e| FieldError::io(path, "cannot read index", e))?;
+        read_exact_at(file, &mut tail, data_end)
+            .map_err(|e| FieldError::io(path, "cannot read index", e))?;
         let (gap, index) = tail.split_at((layout.index_offset - data_end) as usize);
         if gap.iter().any(|b| *b != 0) {
             return Err(corrupt("padding before the index is not zero".into()));
@@ -412,22 +452,34 @@ impl EmfInfo {
         if index[..8] != INDEX_MAGIC {
             return Err(corrupt("index section has no index magic".into()));
         }
-        let state = u64_at(&index, STATE_OFFSET_IN_INDEX as usize);
+        let state = u64_at(index, STATE_OFFSET_IN_INDEX as usize);
         let complete = match state {
             STATE_COMPLETE => true,
             STATE_PARTIAL => false,
-            other => return Err(corrupt(format!("index state word {other:#x} is neither partial nor complete"))),
+            other => {
+                return Err(corrupt(format!(
+                    "index state word {other:#x} is neither partial nor complete"
+                )))
+            }
         };
         let blocks = layout.blocks as usize;
         let crc_start = INDEX_HEADER_LEN as usize;
-        let block_crc = (0..blocks).map(|b| u32_at(&index, crc_start + 4 * b)).collect();
+        let block_crc = (0..blocks)
+            .map(|b| u32_at(index, crc_start + 4 * b))
+            .collect();
         let bitmap = &index[crc_start + 4 * blocks..];
-        let done: Vec<bool> = (0..blocks).map(|b| bitmap[b / 8] & (1 << (b % 8)) != 0).collect();
+        let done: Vec<bool> = (0..blocks)
+            .map(|b| bitmap[b / 8] & (1 << (b % 8)) != 0)
+            .collect();
         if bitmap_has_stray_bits(bitmap, blocks) {
-            return Err(corrupt("completion bitmap has bits set past the last block".into()));
+            return Err(corrupt(
+                "completion bitmap has bits set past the last block".into(),
+            ));
         }
         if complete && !done.iter().all(|d| *d) {
-            return Err(corrupt("marked complete but the completion bitmap has missing blocks".into()));
+            return Err(corrupt(
+                "marked complete but the completion bitmap has missing blocks".into(),
+            ));
         }
         Ok(EmfInfo {
             path: path.to_path_buf(),
@@ -472,7 +524,11 @@ pub(crate) fn write_all_at(file: &File, buf: &[u8], offset: u64) -> std::io::Res
 }
 
 #[cfg(windows)]
-pub(crate) fn read_exact_at(file: &File, mut buf: &mut [u8], mut offset: u64) -> std::io::Result<()> {
+pub(crate) fn read_exact_at(
+    file: &File,
+    mut buf: &mut [u8],
+    mut offset: u64,
+) -> std::io::Result<()> {
     use std::os::windows::fs::FileExt;
     while !buf.is_empty() {
         match file.seek_read(buf, offset)? {

@@ -46,7 +46,8 @@ impl MmapField {
         // complete file (it writes only under the `.partial` name). Another program
         // truncating the file while it is mapped would fault the reader; that is the
         // documented contract of memory-mapped fields (docs/FORMAT.md).
-        let mmap = unsafe { Mmap::map(&file) }.map_err(|e| FieldError::io(path, "cannot map", e))?;
+        let mmap =
+            unsafe { Mmap::map(&file) }.map_err(|e| FieldError::io(path, "cannot map", e))?;
         if (mmap.len() as u64) < info.layout.file_len() {
             return Err(FieldError::Truncated {
                 path: path.to_path_buf(),
@@ -100,7 +101,12 @@ impl MmapField {
 
 /// The first block (in row order) whose bytes do not match `block_crc`; only
 /// blocks with `done[b]` are checked when `done` is given.
-pub(crate) fn first_bad_block(file: &[u8], layout: &Layout, block_crc: &[u32], done: Option<&[bool]>) -> Option<BadBlock> {
+pub(crate) fn first_bad_block(
+    file: &[u8],
+    layout: &Layout,
+    block_crc: &[u32],
+    done: Option<&[bool]>,
+) -> Option<BadBlock> {
     let data = &file[layout.data_offset as usize..(layout.data_offset + layout.data_len) as usize];
     (0..layout.blocks as usize)
         .into_par_iter()

@@ -14,14 +14,15 @@ mod writer;
 
 pub use dtype::{StorageDtype, F16_MAX};
 pub use format::{
-    is_sha256_hex, partial_path, utc_now_rfc3339, EmfInfo, FieldMetadata, Layout, SourceRaster, DATA_ALIGN,
-    DEFAULT_BLOCK_ROWS, FIXED_HEADER_LEN, FORMAT_VERSION, MAGIC, PARTIAL_SUFFIX,
+    is_sha256_hex, partial_path, utc_now_rfc3339, EmfInfo, FieldMetadata, Layout, SourceRaster,
+    DATA_ALIGN, DEFAULT_BLOCK_ROWS, FIXED_HEADER_LEN, FORMAT_VERSION, MAGIC, PARTIAL_SUFFIX,
 };
 pub use grid::{CellCoord, Grid, Stencil};
 pub use memory::InMemoryField;
 pub use mmap::{verify_file, BadBlock, MmapField};
 pub use region::{
-    open_field, write_region, Region, RegionManifest, TileEntry, MANIFEST_NAME, REGION_FORMAT_VERSION,
+    open_field, write_region, Region, RegionManifest, TileEntry, MANIFEST_NAME,
+    REGION_FORMAT_VERSION,
 };
 pub use writer::{fill_field, write_zero_field, FieldWriter, WriterOptions};
 
@@ -193,7 +194,13 @@ pub trait EmbeddingField: Send + Sync {
         let inv = (1.0 / grid.cell_m) as f32;
         // d/dx = (d/dcol)/cell; d/dy = −(d/drow)/cell because rows run south.
         let corners = [
-            (0, 0, (1.0 - fc) * (1.0 - fr), -(1.0 - fr) * inv, (1.0 - fc) * inv),
+            (
+                0,
+                0,
+                (1.0 - fc) * (1.0 - fr),
+                -(1.0 - fr) * inv,
+                (1.0 - fc) * inv,
+            ),
             (0, 1, fc * (1.0 - fr), (1.0 - fr) * inv, fc * inv),
             (1, 0, (1.0 - fc) * fr, -fr * inv, -(1.0 - fc) * inv),
             (1, 1, fc * fr, fr * inv, -fc * inv),

@@ -93,13 +93,19 @@ impl Region {
         let text = match std::fs::read_to_string(&manifest_path) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                return Err(bad("no manifest: not a region, or its writing did not finish".into()))
+                return Err(bad(
+                    "no manifest: not a region, or its writing did not finish".into(),
+                ))
             }
             Err(e) => return Err(FieldError::io(&manifest_path, "cannot read", e)),
         };
-        let manifest: RegionManifest = serde_json::from_str(&text).map_err(|e| bad(format!("manifest JSON: {e}")))?;
+        let manifest: RegionManifest =
+            serde_json::from_str(&text).map_err(|e| bad(format!("manifest JSON: {e}")))?;
         if manifest.format != REGION_FORMAT_TAG {
-            return Err(bad(format!("format is {:?}, expected {REGION_FORMAT_TAG:?}", manifest.format)));
+            return Err(bad(format!(
+                "format is {:?}, expected {REGION_FORMAT_TAG:?}",
+                manifest.format
+            )));
         }
         if manifest.version > REGION_FORMAT_VERSION {
             return Err(bad(format!(
@@ -116,7 +122,10 @@ impl Region {
         for entry in &manifest.tiles {
             check_tile_name(&entry.file).map_err(&bad)?;
             if entry.row0 + entry.rows > union.rows || entry.col0 + entry.cols > union.cols {
-                return Err(bad(format!("tile {} reaches outside the region lattice", entry.file)));
+                return Err(bad(format!(
+                    "tile {} reaches outside the region lattice",
+                    entry.file
+                )));
             }
             let field = MmapField::open(&dir.join(&entry.file))?;
             check_tile_lattice(union, &manifest.embedder, entry, field.metadata()).map_err(&bad)?;
@@ -131,7 +140,10 @@ impl Region {
             .enumerate()
             .map(|(i, t)| {
                 let e = t.field.grid().extent();
-                let rect = Rectangle::from_corners([e.min_x - half, e.min_y - half], [e.max_x + half, e.max_y + half]);
+                let rect = Rectangle::from_corners(
+                    [e.min_x - half, e.min_y - half],
+                    [e.max_x + half, e.max_y + half],
+                );
                 GeomWithData::new(rect, i)
             })
             .collect();
@@ -190,7 +202,8 @@ impl EmbeddingField for Region {
         match self.tile_of(row, col) {
             Some(i) => {
                 let t = &self.tiles[i];
-                t.field.accumulate_cell(row - t.entry.row0, col - t.entry.col0, terms)
+                t.field
+                    .accumulate_cell(row - t.entry.row0, col - t.entry.col0, terms)
             }
             None => false,
         }
@@ -199,19 +212,30 @@ impl EmbeddingField for Region {
 
 fn check_tile_name(name: &str) -> Result<(), String> {
     let p = Path::new(name);
-    let plain = p.components().count() == 1 && matches!(p.components().next(), Some(std::path::Component::Normal(_)));
+    let plain = p.components().count() == 1
+        && matches!(p.components().next(), Some(std::path::Component::Normal(_)));
     if plain {
         Ok(())
     } else {
-        Err(format!("tile file {name:?} must be a plain file name inside the region directory"))
+        Err(format!(
+            "tile file {name:?} must be a plain file name inside the region directory"
+        ))
     }
 }
 
-fn check_tile_lattice(union: &Grid, embedder: &EmbedderIdentity, entry: &TileEntry, meta: &FieldMetadata) -> Result<(), String> {
+fn check_tile_lattice(
+    union: &Grid,
+    embedder: &EmbedderIdentity,
+    entry: &TileEntry,
+    meta: &FieldMetadata,
+) -> Result<(), String> {
     let g = &meta.grid;
     let name = &entry.file;
     if g.crs != union.crs {
-        return Err(format!("tile {name} is in CRS {} but the region in {}", g.crs, union.crs));
+        return Err(format!(
+            "tile {name} is in CRS {} but the region in {}",
+            g.crs, union.crs
+        ));
     }
     if g.cell_m != union.cell_m || g.window_m != union.window_m || g.dims != union.dims {
         return Err(format!(
@@ -220,7 +244,10 @@ fn check_tile_lattice(union: &Grid, embedder: &EmbedderIdentity, entry: &TileEnt
         ));
     }
     if &meta.embedder != embedder {
-        return Err(format!("tile {name} was made by embedder {:?}, the region by {:?}", meta.embedder.name, embedder.name));
+        return Err(format!(
+            "tile {name} was made by embedder {:?}, the region by {:?}",
+            meta.embedder.name, embedder.name
+        ));
     }
     if g.rows != entry.rows || g.cols != entry.cols {
         return Err(format!(
@@ -273,13 +300,16 @@ where
     F: Fn(usize, usize, &mut [f32]) -> bool + Sync,
     K: Fn(usize, usize) -> bool,
 {
-    meta.validate().map_err(|what| FieldError::InvalidMetadata {
-        path: dir.to_path_buf(),
-        what,
-    })?;
+    meta.validate()
+        .map_err(|what| FieldError::InvalidMetadata {
+            path: dir.to_path_buf(),
+            what,
+        })?;
     let manifest_path = dir.join(MANIFEST_NAME);
     if manifest_path.exists() {
-        return Err(FieldError::AlreadyExists { path: manifest_path });
+        return Err(FieldError::AlreadyExists {
+            path: manifest_path,
+        });
     }
     std::fs::create_dir_all(dir).map_err(|e| FieldError::io(dir, "cannot create directory", e))?;
     let union = &meta.grid;
@@ -332,7 +362,8 @@ where
     std::fs::File::open(&tmp)
         .and_then(|f| f.sync_all())
         .map_err(|e| FieldError::io(&tmp, "cannot sync", e))?;
-    std::fs::rename(&tmp, &manifest_path).map_err(|e| FieldError::io(&manifest_path, "cannot rename", e))?;
+    std::fs::rename(&tmp, &manifest_path)
+        .map_err(|e| FieldError::io(&manifest_path, "cannot rename", e))?;
     Ok(dir.to_path_buf())
 }
 

@@ -9,13 +9,13 @@
 //! to its final name, so a file under the final name is always whole.
 
 use super::format::{
-    empty_index, encode_header, partial_path, read_exact_at, write_all_at, EmfInfo, FieldMetadata, Layout,
-    STATE_COMPLETE, STATE_OFFSET_IN_INDEX,
+    empty_index, encode_header, partial_path, read_exact_at, write_all_at, EmfInfo, FieldMetadata,
+    Layout, STATE_COMPLETE, STATE_OFFSET_IN_INDEX,
 };
 use super::{dtype::EncodeError, FieldError};
+use rayon::prelude::*;
 use std::fs::{File, OpenOptions};
 use std::path::{Path, PathBuf};
-use rayon::prelude::*;
 use std::sync::Mutex;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -46,7 +46,9 @@ pub struct WriterOptions {
 
 impl Default for WriterOptions {
     fn default() -> Self {
-        Self { reserve_space: true }
+        Self {
+            reserve_space: true,
+        }
     }
 }
 
@@ -68,7 +70,11 @@ impl FieldWriter {
         Self::create_with(path, meta, WriterOptions::default())
     }
 
-    pub fn create_with(path: &Path, meta: FieldMetadata, options: WriterOptions) -> Result<FieldWriter, FieldError> {
+    pub fn create_with(
+        path: &Path,
+        meta: FieldMetadata,
+        options: WriterOptions,
+    ) -> Result<FieldWriter, FieldError> {
         if path.exists() {
             return Err(FieldError::AlreadyExists {
                 path: path.to_path_buf(),
@@ -82,11 +88,17 @@ impl FieldWriter {
         }
     }
 
-    fn start(path: &Path, partial: &Path, meta: FieldMetadata, options: WriterOptions) -> Result<FieldWriter, FieldError> {
-        let (header, layout) = encode_header(&meta).map_err(|what| FieldError::InvalidMetadata {
-            path: path.to_path_buf(),
-            what,
-        })?;
+    fn start(
+        path: &Path,
+        partial: &Path,
+        meta: FieldMetadata,
+        options: WriterOptions,
+    ) -> Result<FieldWriter, FieldError> {
+        let (header, layout) =
+            encode_header(&meta).map_err(|what| FieldError::InvalidMetadata {
+                path: path.to_path_buf(),
+                what,
+            })?;
         let file = OpenOptions::new()
             .read(true)
             .write(true)
@@ -100,7 +112,8 @@ impl FieldWriter {
             reserve_space(&file, layout.file_len()).map_err(io("cannot reserve disk space for"))?;
         }
         write_all_at(&file, &header, 0).map_err(io("cannot write header of"))?;
-        write_all_at(&file, &empty_index(&layout), layout.index_offset).map_err(io("cannot write index of"))?;
+        write_all_at(&file, &empty_index(&layout), layout.index_offset)
+            .map_err(io("cannot write index of"))?;
         file.sync_all().map_err(io("cannot sync"))?;
         sync_parent_dir(partial)?;
         let blocks = layout.blocks as usize;
@@ -119,7 +132,11 @@ impl FieldWriter {
         })
     }
 
-    fn resume(path: &Path, partial: &Path, meta: &FieldMetadata) -> Result<FieldWriter, FieldError> {
+    fn resume(
+        path: &Path,
+        partial: &Path,
+        meta: &FieldMetadata,
+    ) -> Result<FieldWriter, FieldError> {
         let file = OpenOptions::new()
             .read(true)
             .write(true)
@@ -154,7 +171,8 @@ impl FieldWriter {
             }
         }
         // Drop bits of blocks that failed the check, so the file on disk agrees.
-        write_all_at(&file, &bitmap, layout.bitmap_offset()).map_err(|e| FieldError::io(partial, "cannot write", e))?;
+        write_all_at(&file, &bitmap, layout.bitmap_offset())
+            .map_err(|e| FieldError::io(partial, "cannot write", e))?;
         Ok(FieldWriter {
             final_path: path.to_path_buf(),
             partial_path: partial.to_path_buf(),
@@ -189,7 +207,10 @@ impl FieldWriter {
     pub fn missing_rows(&self) -> Vec<usize> {
         let state = self.lock_state();
         (0..self.meta.grid.rows)
-            .filter(|&r| state.blocks[r / self.layout.block_rows as usize] == BlockState::Open && state.row_crc[r].is_none())
+            .filter(|&r| {
+                state.blocks[r / self.layout.block_rows as usize] == BlockState::Open
+                    && state.row_crc[r].is_none()
+            })
             .collect()
     }
 
@@ -200,7 +221,12 @@ impl FieldWriter {
 
     /// Writes row `row`; cells with `valid[c] == false` are stored as holding no
     /// embedding (their values are ignored).
-    pub fn write_row_masked(&self, row: usize, values: &[f32], valid: Option<&[bool]>) -> Result<(), FieldError> {
+    pub fn write_row_masked(
+        &self,
+        row: usize,
+        values: &[f32],
+        valid: Option<&[bool]>,
+    ) -> Result<(), FieldError> {
         let g = &self.meta.grid;
         if row >= g.rows {
             return Err(FieldError::RowOutOfRange { row, rows: g.rows });
@@ -224,13 +250,22 @@ impl FieldWriter {
         let dtype = self.meta.dtype;
         let cell_bytes = self.layout.cell_bytes as usize;
         let mut bytes = vec![0u8; self.layout.row_bytes as usize];
-        for (col, (cell, v)) in bytes.chunks_exact_mut(cell_bytes).zip(values.chunks_exact(g.dims)).enumerate() {
+        for (col, (cell, v)) in bytes
+            .chunks_exact_mut(cell_bytes)
+            .zip(values.chunks_exact(g.dims))
+            .enumerate()
+        {
             let present = valid.is_none_or(|m| m[col]);
             dtype
                 .encode(present.then_some(v), g.dims, cell)
                 .map_err(|e| match e {
                     EncodeError::NotFinite { .. } => FieldError::NotFinite { row, col },
-                    EncodeError::OutOfRange { value, .. } => FieldError::OutOfDtypeRange { row, col, value, dtype },
+                    EncodeError::OutOfRange { value, .. } => FieldError::OutOfDtypeRange {
+                        row,
+                        col,
+                        value,
+                        dtype,
+                    },
                 })?;
         }
         let crc = crc32fast::hash(&bytes);
@@ -242,8 +277,12 @@ impl FieldWriter {
             }
             // Under the lock, so that the recorded checksum is that of the bytes
             // that ended up on disk even if a row is written twice concurrently.
-            write_all_at(&self.file, &bytes, self.layout.data_offset + row as u64 * self.layout.row_bytes)
-                .map_err(|e| FieldError::io(&self.partial_path, "cannot write", e))?;
+            write_all_at(
+                &self.file,
+                &bytes,
+                self.layout.data_offset + row as u64 * self.layout.row_bytes,
+            )
+            .map_err(|e| FieldError::io(&self.partial_path, "cannot write", e))?;
             state.row_crc[row] = Some(crc);
             let (first, end) = self.layout.block_row_range(block as u64);
             if !(first..end).all(|r| state.row_crc[r as usize].is_some()) {
@@ -273,13 +312,26 @@ impl FieldWriter {
                 state.blocks[block] = BlockState::Open;
                 return Ok(());
             };
-            crc.combine(&crc32fast::Hasher::new_with_initial_len(row_crc, self.layout.row_bytes));
+            crc.combine(&crc32fast::Hasher::new_with_initial_len(
+                row_crc,
+                self.layout.row_bytes,
+            ));
         }
         let crc = crc.finalize();
-        write_all_at(&self.file, &crc.to_le_bytes(), self.layout.crc_offset(block as u64)).map_err(io)?;
+        write_all_at(
+            &self.file,
+            &crc.to_le_bytes(),
+            self.layout.crc_offset(block as u64),
+        )
+        .map_err(io)?;
         state.bitmap[block / 8] |= 1 << (block % 8);
         let byte = state.bitmap[block / 8];
-        write_all_at(&self.file, &[byte], self.layout.bitmap_offset() + (block / 8) as u64).map_err(io)?;
+        write_all_at(
+            &self.file,
+            &[byte],
+            self.layout.bitmap_offset() + (block / 8) as u64,
+        )
+        .map_err(io)?;
         state.blocks[block] = BlockState::Done;
         for r in first..end {
             state.row_crc[r as usize] = None;
@@ -292,7 +344,11 @@ impl FieldWriter {
     pub fn finish(self) -> Result<PathBuf, FieldError> {
         let missing = {
             let state = self.lock_state();
-            state.blocks.iter().filter(|b| **b != BlockState::Done).count()
+            state
+                .blocks
+                .iter()
+                .filter(|b| **b != BlockState::Done)
+                .count()
         };
         if missing > 0 {
             return Err(FieldError::Incomplete {
@@ -324,14 +380,20 @@ impl FieldWriter {
     fn lock_state(&self) -> std::sync::MutexGuard<'_, WriterState> {
         // A panicking producer cannot leave the state half-updated in a way that
         // matters: every update is a single assignment after the I/O succeeded.
-        self.state.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+        self.state
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 }
 
 /// Writes every missing row of `writer` in parallel (rayon), `cell(row, col, out)`
 /// filling one cell's vector and returning `false` for a cell without data;
 /// `progress(1)` after each row.
-pub fn fill_field<F>(writer: &FieldWriter, cell: F, progress: &(dyn Fn(usize) + Sync)) -> Result<(), FieldError>
+pub fn fill_field<F>(
+    writer: &FieldWriter,
+    cell: F,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<(), FieldError>
 where
     F: Fn(usize, usize, &mut [f32]) -> bool + Sync,
 {
@@ -360,7 +422,13 @@ pub fn write_zero_field(path: &Path, meta: FieldMetadata) -> Result<PathBuf, Fie
             path: partial_path(path),
         });
     }
-    let writer = FieldWriter::create_with(path, meta, WriterOptions { reserve_space: false })?;
+    let writer = FieldWriter::create_with(
+        path,
+        meta,
+        WriterOptions {
+            reserve_space: false,
+        },
+    )?;
     let layout = writer.layout;
     let full_block_crc = zero_crc(layout.block_rows * layout.row_bytes);
     let mut crcs = Vec::with_capacity(4 * layout.blocks as usize);
@@ -403,7 +471,9 @@ fn zero_crc(len: u64) -> u32 {
 fn lock(file: &File, path: &Path) -> Result<(), FieldError> {
     match file.try_lock() {
         Ok(()) => Ok(()),
-        Err(std::fs::TryLockError::WouldBlock) => Err(FieldError::Locked { path: path.to_path_buf() }),
+        Err(std::fs::TryLockError::WouldBlock) => Err(FieldError::Locked {
+            path: path.to_path_buf(),
+        }),
         Err(std::fs::TryLockError::Error(e)) => Err(FieldError::io(path, "cannot lock", e)),
     }
 }

@@ -3,7 +3,9 @@
 #![allow(dead_code)]
 
 use embedmatch::embed::EmbedderIdentity;
-use embedmatch::field::{fill_field, FieldMetadata, FieldWriter, Grid, InMemoryField, SourceRaster, StorageDtype};
+use embedmatch::field::{
+    fill_field, FieldMetadata, FieldWriter, Grid, InMemoryField, SourceRaster, StorageDtype,
+};
 use std::path::{Path, PathBuf};
 
 pub fn grid(rows: usize, cols: usize, dims: usize) -> Grid {
