@@ -22,6 +22,8 @@ enum Command {
     BenchSynth(cli::bench_synth::Args),
     /// Describe an embedding field file or region; --verify checks every checksum.
     Inspect(cli::inspect::Args),
+    /// Write a synthetic embedding field (or a tiled region) to disk.
+    SynthField(cli::synth_field::Args),
 }
 
 fn main() -> ExitCode {
@@ -42,6 +44,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::BenchSynth(args) => cli::bench_synth::run(args),
         Command::Inspect(args) => cli::inspect::run(args),
+        Command::SynthField(args) => cli::synth_field::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

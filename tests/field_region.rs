@@ -284,3 +284,50 @@ fn an_interrupted_region_write_keeps_finished_tiles_and_refuses_foreign_ones() {
     .unwrap_err();
     assert!(err.to_string().contains("embedder.preprocessing"), "{err}");
 }
+
+#[test]
+fn inspect_describes_a_region_and_verify_names_a_damaged_tile() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = region_meta();
+    write_test_region(dir.path(), &m, Some((4, 3)));
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_embedmatch"))
+            .arg("inspect")
+            .arg(dir.path())
+            .args(args)
+            .output()
+            .unwrap();
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (ok, stdout, _) = run(&["--json", "--verify"]);
+    assert!(ok);
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["kind"], "region");
+    assert_eq!(v["tiles"].as_array().unwrap().len(), 19);
+    // Tile (4, 3) is the 2×4 corner: 8 cells missing of 750.
+    assert_eq!(v["cells_covered"].as_u64(), Some(750 - 8));
+    assert!(v["tiles"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|t| t["checksums"] == "ok"));
+
+    let tile = dir.path().join("tile_r002_c001.emf");
+    let info = embedmatch::field::EmfInfo::read(&tile).unwrap();
+    let mut bytes = std::fs::read(&tile).unwrap();
+    bytes[info.layout.data_offset as usize + 3 * info.layout.row_bytes as usize] ^= 0x80;
+    std::fs::write(&tile, bytes).unwrap();
+    let (ok, _, stderr) = run(&["--verify"]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("tile_r002_c001.emf") && stderr.contains("row block 1 (rows 3..6)"),
+        "{stderr}"
+    );
+    assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
+    // Without --verify the damage is not looked for: opening stays cheap.
+    assert!(run(&[]).0);
+}

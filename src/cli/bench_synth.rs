@@ -61,10 +61,21 @@ pub struct Args {
     /// One JSON object instead of the table.
     #[arg(long)]
     json: bool,
+    /// Run against this field on disk (`.emf` file or region directory) instead of a
+    /// generated one; --dims, --cell-m and --field-m are then taken from it.
+    #[arg(long)]
+    field: Option<std::path::PathBuf>,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let cfg = RobustnessConfig {
+    let field = match &a.field {
+        Some(path) => Some(
+            embedmatch::field::open_field(path)
+                .with_context(|| format!("--field {}", path.display()))?,
+        ),
+        None => None,
+    };
+    let mut cfg = RobustnessConfig {
         trials: a.trials,
         seed: a.seed,
         dims: a.dims,
@@ -89,7 +100,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         },
         keep_records: a.records,
     };
-    let report = robustness::run(&cfg, None).context("bench-synth")?;
+    if let Some(f) = &field {
+        let g = f.grid();
+        let e = g.extent();
+        cfg.dims = g.dims;
+        cfg.cell_m = g.cell_m;
+        cfg.field_m = e.width().min(e.height());
+    }
+    let report = robustness::run(&cfg, field.as_deref()).context("bench-synth")?;
     if a.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {

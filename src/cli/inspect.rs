@@ -237,9 +237,14 @@ fn print_grid(g: &Grid, e: &Extent, lat_lon: &str) {
 }
 
 fn print_embedder(id: &EmbedderIdentity) {
+    let weights = if id.weights_sha256.is_empty() {
+        "none"
+    } else {
+        &id.weights_sha256
+    };
     println!(
-        "embedder:    {} ({} dims), weights sha256 {}, preprocessing: {}",
-        id.name, id.dims, id.weights_sha256, id.preprocessing
+        "embedder:    {} ({} dims), weights sha256 {weights}, preprocessing: {}",
+        id.name, id.dims, id.preprocessing
     );
 }
 

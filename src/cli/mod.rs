@@ -2,3 +2,4 @@
 
 pub mod bench_synth;
 pub mod inspect;
+pub mod synth_field;

@@ -5,7 +5,7 @@
 //! cell itself (a NaN first component, or a NaN scale for int8), so a reader learns
 //! it from the same bytes it decodes anyway.
 
-use super::axpy;
+use super::{axpy, dot_and_norm2};
 use half::f16;
 use half::slice::HalfFloatSliceExt;
 use serde::{Deserialize, Serialize};
@@ -173,6 +173,58 @@ impl StorageDtype {
     }
 }
 
+impl StorageDtype {
+    /// `(v·c, c·c)` for the decoded cell `c`, or `None` for a nodata cell: what MEA
+    /// needs of a cell on a lattice node, without materialising `c` for f32.
+    #[inline]
+    pub fn dot_and_norm2(self, bytes: &[u8], v: &[f32]) -> Option<(f32, f32)> {
+        if !self.is_present(bytes) {
+            return None;
+        }
+        #[cfg(target_endian = "little")]
+        if self == StorageDtype::F32 {
+            if let Ok(c) = bytemuck::try_cast_slice::<u8, f32>(bytes) {
+                return Some(dot_and_norm2(v, c));
+            }
+        }
+        let (scale, payload) = match self {
+            StorageDtype::Int8 => {
+                let (s, codes) = bytes.split_at(INT8_SCALE_BYTES);
+                (f32::from_le_bytes([s[0], s[1], s[2], s[3]]), codes)
+            }
+            _ => (1.0, bytes),
+        };
+        let mut buf = [0.0f32; DECODE_CHUNK];
+        let (mut dot, mut norm2) = (0.0f32, 0.0f32);
+        for (start, vs) in (0..v.len())
+            .step_by(DECODE_CHUNK)
+            .zip(v.chunks(DECODE_CHUNK))
+        {
+            let n = vs.len();
+            let out = &mut buf[..n];
+            out.fill(0.0);
+            let chunk = match self {
+                StorageDtype::F32 => &payload[4 * start..4 * (start + n)],
+                StorageDtype::F16 => &payload[2 * start..2 * (start + n)],
+                StorageDtype::Int8 => &payload[start..start + n],
+            };
+            match self {
+                StorageDtype::F32 => accumulate_f32(chunk, &mut [(1.0, out)]),
+                StorageDtype::F16 => accumulate_f16(chunk, &mut [(1.0, out)]),
+                StorageDtype::Int8 => {
+                    for (q, x) in chunk.iter().zip(out.iter_mut()) {
+                        *x = (*q as i8) as f32;
+                    }
+                }
+            }
+            let (d, nn) = dot_and_norm2(vs, &buf[..n]);
+            dot += d;
+            norm2 += nn;
+        }
+        Some((scale * dot, scale * scale * norm2))
+    }
+}
+
 fn accumulate_f32(bytes: &[u8], terms: &mut [(f32, &mut [f32])]) {
     // The data section is page-aligned and cells are 4·D bytes, so on little-endian
     // machines the mapped bytes are the f32 values themselves.
@@ -297,6 +349,31 @@ mod tests {
                 value: 1e6
             })
         );
+    }
+
+    #[test]
+    fn dot_and_norm_match_the_decoded_vector() {
+        let v: Vec<f32> = (0..600).map(|i| (i as f32 * 0.11).cos()).collect();
+        let c: Vec<f32> = (0..600).map(|i| (i as f32 * 0.07).sin()).collect();
+        for dtype in StorageDtype::ALL {
+            let mut bytes = vec![0u8; dtype.cell_bytes(c.len())];
+            dtype.encode(Some(&c), c.len(), &mut bytes).unwrap();
+            let mut decoded = vec![0.0; c.len()];
+            dtype.decode(&bytes, &mut decoded);
+            let want_dot: f32 = v.iter().zip(&decoded).map(|(a, b)| a * b).sum();
+            let want_nn: f32 = decoded.iter().map(|x| x * x).sum();
+            let (dot, nn) = dtype.dot_and_norm2(&bytes, &v).unwrap();
+            assert!(
+                (dot - want_dot).abs() < 1e-3 * want_nn,
+                "{dtype}: {dot} vs {want_dot}"
+            );
+            assert!(
+                (nn - want_nn).abs() < 1e-4 * want_nn,
+                "{dtype}: {nn} vs {want_nn}"
+            );
+            dtype.encode(None, c.len(), &mut bytes).unwrap();
+            assert_eq!(dtype.dot_and_norm2(&bytes, &v), None);
+        }
     }
 
     #[test]

@@ -145,4 +145,15 @@ impl EmbeddingField for MmapField {
         }
         self.meta.dtype.accumulate(self.cell_bytes(row, col), terms)
     }
+
+    #[inline]
+    fn dot_cell(&self, row: usize, col: usize, v: &[f32]) -> Option<(f32, f32)> {
+        if row >= self.meta.grid.rows
+            || col >= self.meta.grid.cols
+            || v.len() != self.meta.grid.dims
+        {
+            return None;
+        }
+        self.meta.dtype.dot_and_norm2(self.cell_bytes(row, col), v)
+    }
 }

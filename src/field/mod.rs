@@ -23,7 +23,7 @@ pub use kernels::{axpy, dot, dot_and_norm2};
 pub use memory::InMemoryField;
 pub use mmap::{verify_file, BadBlock, MmapField};
 pub use region::{
-    open_field, write_region, Region, RegionManifest, TileEntry, MANIFEST_NAME,
+    open_field, tile_spans, write_region, Region, RegionManifest, TileEntry, MANIFEST_NAME,
     REGION_FORMAT_VERSION,
 };
 pub use writer::{fill_field, write_zero_field, FieldWriter, WriterOptions};
@@ -53,11 +53,13 @@ pub enum FieldError {
         value: f32,
         dtype: StorageDtype,
     },
-    #[error("{}: {op}: {source}", path.display())]
+    // The I/O error is part of the message rather than a `source`, so that the
+    // CLI's one-line chain does not repeat it.
+    #[error("{}: {op}: {error}", path.display())]
     Io {
         path: PathBuf,
         op: &'static str,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{}: not an embedding field file (wrong magic)", path.display())]
     NotEmf { path: PathBuf },
@@ -111,11 +113,11 @@ pub enum FieldError {
 }
 
 impl FieldError {
-    pub(crate) fn io(path: &Path, op: &'static str, source: std::io::Error) -> FieldError {
+    pub(crate) fn io(path: &Path, op: &'static str, error: std::io::Error) -> FieldError {
         FieldError::Io {
             path: path.to_path_buf(),
             op,
-            source,
+            error,
         }
     }
 }

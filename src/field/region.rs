@@ -208,6 +208,12 @@ impl EmbeddingField for Region {
             None => false,
         }
     }
+
+    #[inline]
+    fn dot_cell(&self, row: usize, col: usize, v: &[f32]) -> Option<(f32, f32)> {
+        let t = &self.tiles[self.tile_of(row, col)?];
+        t.field.dot_cell(row - t.entry.row0, col - t.entry.col0, v)
+    }
 }
 
 fn check_tile_name(name: &str) -> Result<(), String> {
@@ -266,9 +272,9 @@ fn check_tile_lattice(
     Ok(())
 }
 
-/// Splits `n` cells into spans of `tile` cells; a remainder too small to
+/// Splits `n` cells into `(first, len)` spans of `tile` cells; a remainder too small to
 /// interpolate in (one cell) joins the span before it.
-fn spans(n: usize, tile: usize) -> Vec<(usize, usize)> {
+pub fn tile_spans(n: usize, tile: usize) -> Vec<(usize, usize)> {
     let tile = tile.max(2);
     let mut out = Vec::new();
     let mut start = 0;
@@ -314,8 +320,8 @@ where
     std::fs::create_dir_all(dir).map_err(|e| FieldError::io(dir, "cannot create directory", e))?;
     let union = &meta.grid;
     let mut tiles = Vec::new();
-    for (tr, &(row0, rows)) in spans(union.rows, tile_cells).iter().enumerate() {
-        for (tc, &(col0, cols)) in spans(union.cols, tile_cells).iter().enumerate() {
+    for (tr, &(row0, rows)) in tile_spans(union.rows, tile_cells).iter().enumerate() {
+        for (tc, &(col0, cols)) in tile_spans(union.cols, tile_cells).iter().enumerate() {
             if !keep_tile(tr, tc) {
                 continue;
             }
@@ -395,12 +401,12 @@ mod tests {
 
     #[test]
     fn spans_cover_everything_without_single_cell_tails() {
-        assert_eq!(spans(10, 4), vec![(0, 4), (4, 4), (8, 2)]);
-        assert_eq!(spans(9, 4), vec![(0, 4), (4, 5)]);
-        assert_eq!(spans(3, 8), vec![(0, 3)]);
+        assert_eq!(tile_spans(10, 4), vec![(0, 4), (4, 4), (8, 2)]);
+        assert_eq!(tile_spans(9, 4), vec![(0, 4), (4, 5)]);
+        assert_eq!(tile_spans(3, 8), vec![(0, 3)]);
         for n in 2..40 {
             for t in 1..12 {
-                let s = spans(n, t);
+                let s = tile_spans(n, t);
                 assert_eq!(s.iter().map(|x| x.1).sum::<usize>(), n);
                 assert!(s.iter().all(|x| x.1 >= 2));
             }
