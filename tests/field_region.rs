@@ -207,6 +207,16 @@ fn broken_regions_are_refused_with_the_reason() {
     );
     let e = err_of(&|d| edit_manifest(d, &|v| v["tiles"][0]["col0"] = 1.into()));
     assert!(e.contains("is not at cell (0, 1)"), "{e}");
+    let e = err_of(&|d| {
+        edit_manifest(d, &|v| {
+            let dup = v["tiles"][1].clone();
+            v["tiles"].as_array_mut().unwrap().push(dup);
+        })
+    });
+    assert!(
+        e.contains("tile_r000_c001.emf and tile_r000_c001.emf overlap"),
+        "{e}"
+    );
     let e = err_of(&|d| edit_manifest(d, &|v| v["tiles"][0]["file"] = "../x.emf".into()));
     assert!(e.contains("plain file name"), "{e}");
     let e = err_of(&|d| edit_manifest(d, &|v| v["version"] = 9.into()));

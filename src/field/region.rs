@@ -12,7 +12,7 @@ use super::writer::{fill_field, FieldWriter};
 use super::{EmbeddingField, FieldError, Grid, MmapField};
 use crate::embed::EmbedderIdentity;
 use rstar::primitives::{GeomWithData, Rectangle};
-use rstar::RTree;
+use rstar::{RTree, RTreeObject};
 use serde::{Deserialize, Serialize};
 use std::cell::Cell;
 use std::path::{Path, PathBuf};
@@ -147,11 +147,23 @@ impl Region {
                 GeomWithData::new(rect, i)
             })
             .collect();
+        let index = RTree::bulk_load(rects);
+        // Overlapping tiles would make the answer for a cell depend on which tile a
+        // thread happened to read last.
+        for entry in index.iter() {
+            let a = &tiles[entry.data].entry;
+            for other in index.locate_in_envelope_intersecting(&entry.envelope()) {
+                let b = &tiles[other.data].entry;
+                if other.data != entry.data && blocks_overlap(a, b) {
+                    return Err(bad(format!("tiles {} and {} overlap", a.file, b.file)));
+                }
+            }
+        }
         Ok(Region {
             dir: dir.to_path_buf(),
             manifest,
             tiles,
-            index: RTree::bulk_load(rects),
+            index,
             id: NEXT_REGION_ID.fetch_add(1, Ordering::Relaxed),
         })
     }
@@ -214,6 +226,13 @@ impl EmbeddingField for Region {
         let t = &self.tiles[self.tile_of(row, col)?];
         t.field.dot_cell(row - t.entry.row0, col - t.entry.col0, v)
     }
+}
+
+fn blocks_overlap(a: &TileEntry, b: &TileEntry) -> bool {
+    a.row0 < b.row0 + b.rows
+        && b.row0 < a.row0 + a.rows
+        && a.col0 < b.col0 + b.cols
+        && b.col0 < a.col0 + a.cols
 }
 
 fn check_tile_name(name: &str) -> Result<(), String> {
