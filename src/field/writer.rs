@@ -336,7 +336,11 @@ impl FieldWriter {
         for r in first..end {
             state.row_crc[r as usize] = None;
         }
-        Ok(())
+        drop(state);
+        // Make the record itself durable, so that work recorded done stays done.
+        self.file
+            .sync_data()
+            .map_err(|e| FieldError::io(&self.partial_path, "cannot sync", e))
     }
 
     /// Marks the file complete and gives it its final name. Fails, leaving the
