@@ -128,6 +128,13 @@ pub fn verify_file(path: &Path) -> Result<(EmfInfo, Option<BadBlock>), FieldErro
     let info = EmfInfo::read_from(&file, path)?;
     // SAFETY: read-only map, see `MmapField::open`.
     let mmap = unsafe { Mmap::map(&file) }.map_err(|e| FieldError::io(path, "cannot map", e))?;
+    if (mmap.len() as u64) < info.layout.file_len() {
+        return Err(FieldError::Truncated {
+            path: path.to_path_buf(),
+            expected: info.layout.file_len(),
+            actual: mmap.len() as u64,
+        });
+    }
     let _ = mmap.advise(Advice::Sequential);
     let bad = first_bad_block(&mmap, &info.layout, &info.block_crc, Some(&info.done));
     Ok((info, bad))
