@@ -12,4 +12,5 @@ pub mod field;
 pub mod geo;
 pub mod geom;
 pub mod mea;
+pub mod prep;
 pub mod synth;

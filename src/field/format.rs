@@ -49,6 +49,21 @@ pub struct SourceRaster {
     pub sha256: String,
 }
 
+/// How a field was made, so that it can be made again: the tool and its version, an
+/// equivalent command line, and the settings that shape the vectors but live
+/// nowhere else in the metadata (render GSD, context margin, tiling).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// e.g. `embedmatch-prep`.
+    pub tool: String,
+    pub tool_version: String,
+    /// A command line that reproduces the field (arguments that only change how it
+    /// runs — threads, resume, progress — left out, so that a resume agrees).
+    pub command: Vec<String>,
+    /// Named settings, e.g. `{"gsd_m": 0.25, "context_m": 0.0}`.
+    pub settings: serde_json::Map<String, serde_json::Value>,
+}
+
 /// The JSON metadata block.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FieldMetadata {
@@ -60,6 +75,9 @@ pub struct FieldMetadata {
     pub block_rows: u32,
     /// RFC 3339 UTC time the file was first created (kept across resumes).
     pub created_utc: String,
+    /// How the field was made; absent in fields from writers that record none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<Provenance>,
 }
 
 impl FieldMetadata {
@@ -77,6 +95,7 @@ impl FieldMetadata {
             dtype,
             block_rows: DEFAULT_BLOCK_ROWS,
             created_utc: utc_now_rfc3339(),
+            provenance: None,
         }
     }
 

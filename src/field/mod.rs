@@ -15,16 +15,17 @@ mod writer;
 
 pub use dtype::{StorageDtype, F16_MAX};
 pub use format::{
-    is_sha256_hex, partial_path, utc_now_rfc3339, EmfInfo, FieldMetadata, Layout, SourceRaster,
-    DATA_ALIGN, DEFAULT_BLOCK_ROWS, FIXED_HEADER_LEN, FORMAT_VERSION, MAGIC, PARTIAL_SUFFIX,
+    is_sha256_hex, partial_path, utc_now_rfc3339, EmfInfo, FieldMetadata, Layout, Provenance,
+    SourceRaster, DATA_ALIGN, DEFAULT_BLOCK_ROWS, FIXED_HEADER_LEN, FORMAT_VERSION, MAGIC,
+    PARTIAL_SUFFIX,
 };
 pub use grid::{CellCoord, Grid, Stencil};
 pub use kernels::{axpy, dot, dot_and_norm2};
 pub use memory::InMemoryField;
 pub use mmap::{verify_file, BadBlock, MmapField};
 pub use region::{
-    open_field, tile_spans, write_region, Region, RegionManifest, TileEntry, MANIFEST_NAME,
-    REGION_FORMAT_VERSION,
+    open_field, tile_spans, write_manifest, write_region, Region, RegionManifest, TileEntry,
+    MANIFEST_NAME, REGION_FORMAT_VERSION,
 };
 pub use writer::{fill_field, write_zero_field, FieldWriter, WriterOptions};
 

@@ -371,14 +371,30 @@ where
             tiles.push(entry);
         }
     }
-    let manifest = RegionManifest {
-        format: REGION_FORMAT_TAG.into(),
-        version: REGION_FORMAT_VERSION,
-        grid: union.clone(),
-        embedder: meta.embedder.clone(),
-        tiles,
-    };
-    let json = serde_json::to_vec_pretty(&manifest).map_err(|e| FieldError::Region {
+    let manifest = RegionManifest::new(union.clone(), meta.embedder.clone(), tiles);
+    write_manifest(dir, &manifest)?;
+    Ok(dir.to_path_buf())
+}
+
+impl RegionManifest {
+    /// The manifest of a region of `tiles` on the lattice `grid`, in the current format.
+    pub fn new(grid: Grid, embedder: EmbedderIdentity, tiles: Vec<TileEntry>) -> Self {
+        Self {
+            format: REGION_FORMAT_TAG.into(),
+            version: REGION_FORMAT_VERSION,
+            grid,
+            embedder,
+            tiles,
+        }
+    }
+}
+
+/// Writes `manifest` as the manifest of the region in `dir`, atomically (temporary
+/// file, sync, rename): the last step of writing a region, after every tile listed is
+/// complete, so that a region whose manifest exists is whole.
+pub fn write_manifest(dir: &Path, manifest: &RegionManifest) -> Result<PathBuf, FieldError> {
+    let manifest_path = dir.join(MANIFEST_NAME);
+    let json = serde_json::to_vec_pretty(manifest).map_err(|e| FieldError::Region {
         path: manifest_path.clone(),
         what: e.to_string(),
     })?;
@@ -389,7 +405,7 @@ where
         .map_err(|e| FieldError::io(&tmp, "cannot sync", e))?;
     std::fs::rename(&tmp, &manifest_path)
         .map_err(|e| FieldError::io(&manifest_path, "cannot rename", e))?;
-    Ok(dir.to_path_buf())
+    Ok(manifest_path)
 }
 
 /// A tile left complete by an interrupted region write is kept only if it is the
