@@ -23,6 +23,7 @@ const DEFAULT_FIELDS_DIR: &str = "cache/fields";
 #[derive(Parser)]
 #[command(
     name = "embedmatch-prep",
+    allow_negative_numbers = true,
     version,
     about = "Embed every window of georeferenced imagery into an embedding-field region",
     long_about = "Embed every window of georeferenced imagery into an embedding-field region \
@@ -50,10 +51,10 @@ struct Args {
     stride_m: Option<f64>,
     /// Camera horizontal field of view, degrees; with --altitude gives window = 1/4
     /// and stride = 1/16 of the frame's ground width (the paper's proportions).
-    #[arg(long, requires = "altitude", conflicts_with_all = ["window_m", "stride_m"])]
+    #[arg(long, conflicts_with_all = ["window_m", "stride_m"])]
     hfov: Option<f64>,
     /// Flight altitude above ground, metres (with --hfov).
-    #[arg(long, requires = "hfov")]
+    #[arg(long)]
     altitude: Option<f64>,
     /// Render GSD, metres per pixel [default: the embedder's working GSD].
     #[arg(long)]
@@ -135,7 +136,13 @@ fn run(args: Args) -> anyhow::Result<()> {
     }
     let (window_m, stride_m) = match (args.hfov, args.altitude) {
         (Some(h), Some(a)) => window_and_stride_from_camera(h, a)?,
-        _ => (
+        (Some(_), None) => {
+            anyhow::bail!("--hfov needs --altitude (the frame's height above ground)")
+        }
+        (None, Some(_)) => {
+            anyhow::bail!("--altitude needs --hfov (the camera's horizontal field of view)")
+        }
+        (None, None) => (
             args.window_m.unwrap_or(DEFAULT_WINDOW_M),
             args.stride_m.unwrap_or(DEFAULT_STRIDE_M),
         ),

@@ -112,7 +112,7 @@ pub fn region_coverage(region: &Region) -> Coverage {
             });
         }
     }
-    holes.sort_by(|a, b| b.cells.cmp(&a.cells));
+    holes.sort_by_key(|h| std::cmp::Reverse(h.cells));
     Coverage {
         cells: rows * cols,
         present: count,

@@ -285,8 +285,15 @@ mod tests {
     #[test]
     fn lattice_sits_on_stride_multiples_with_every_window_inside() {
         let fp = square(1001.0, 2003.0, 300.0);
-        let plan =
-            PrepPlan::new(&[fp.clone()], fp.extent, "EPSG:32634", &settings(), 3, 16).unwrap();
+        let plan = PrepPlan::new(
+            std::slice::from_ref(&fp),
+            fp.extent,
+            "EPSG:32634",
+            &settings(),
+            3,
+            16,
+        )
+        .unwrap();
         let g = &plan.grid;
         assert_eq!(g.origin_x % 4.0, 0.0);
         assert_eq!(g.origin_y % 4.0, 0.0);
@@ -327,7 +334,8 @@ mod tests {
         let fp = square(0.0, 0.0, 300.0);
         let mut s = settings();
         s.context_m = 10.0;
-        let plan = PrepPlan::new(&[fp.clone()], fp.extent, "EPSG:32634", &s, 3, 4).unwrap();
+        let plan =
+            PrepPlan::new(std::slice::from_ref(&fp), fp.extent, "EPSG:32634", &s, 3, 4).unwrap();
         assert_eq!(plan.band_rows % 4, 0);
         let t = &plan.tiles[0];
         let bands = plan.bands(t);
