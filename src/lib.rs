@@ -6,6 +6,7 @@
 //! in flight only the frame is embedded ([`embed`]) and its mean embedding alignment
 //! ([`mea`]) is maximised over position ([`align`]).
 
+pub mod camera;
 pub mod embed;
 pub mod field;
 pub mod geom;

@@ -6,7 +6,11 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "embedmatch", version, about = "Align drone frames to a satellite map by window embeddings (Embed Match)")]
+#[command(
+    name = "embedmatch",
+    version,
+    about = "Align drone frames to a satellite map by window embeddings (Embed Match)"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

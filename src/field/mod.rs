@@ -105,7 +105,13 @@ pub trait EmbeddingField: Send + Sync {
         let inv = (1.0 / grid.cell_m) as f32;
         // d/dx = (d/dcol)/cell; d/dy = −(d/drow)/cell because rows run south.
         let corners = [
-            (0, 0, (1.0 - fc) * (1.0 - fr), -(1.0 - fr) * inv, (1.0 - fc) * inv),
+            (
+                0,
+                0,
+                (1.0 - fc) * (1.0 - fr),
+                -(1.0 - fr) * inv,
+                (1.0 - fc) * inv,
+            ),
             (0, 1, fc * (1.0 - fr), (1.0 - fr) * inv, fc * inv),
             (1, 0, (1.0 - fc) * fr, -fr * inv, -(1.0 - fc) * inv),
             (1, 1, fc * fr, fr * inv, -fc * inv),
