@@ -10,3 +10,4 @@ pub mod camera;
 pub mod embed;
 pub mod field;
 pub mod geom;
+pub mod synth;

@@ -20,12 +20,15 @@ struct Cli {
 enum Command {
     /// Robustness run of the optimisers on synthetic embedding fields.
     BenchSynth(cli::bench_synth::Args),
+    /// Synthetic data: procedural aerial scenes.
+    Synth(cli::synth_scene::SynthArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::BenchSynth(args) => cli::bench_synth::run(args),
+        Command::Synth(args) => cli::synth_scene::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
