@@ -3,7 +3,10 @@
 
 use anyhow::{bail, Context};
 use embedmatch::geom::Point;
-use embedmatch::synth::scene::{Domain, Preview, Scene, SceneSpec, DEFAULT_GSD_M, DEFAULT_SIZE_M, DEFAULT_TOP_LEFT, EPSG_UTM_34N};
+use embedmatch::synth::scene::{
+    Domain, Preview, Scene, SceneSpec, DEFAULT_GSD_M, DEFAULT_SIZE_M, DEFAULT_TOP_LEFT,
+    EPSG_UTM_34N,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -62,7 +65,11 @@ fn parse_domain(s: &str) -> anyhow::Result<Domain> {
 }
 
 fn run_scene(a: SceneArgs) -> anyhow::Result<()> {
-    let domains: Vec<Domain> = a.domains.iter().map(|s| parse_domain(s)).collect::<anyhow::Result<_>>()?;
+    let domains: Vec<Domain> = a
+        .domains
+        .iter()
+        .map(|s| parse_domain(s))
+        .collect::<anyhow::Result<_>>()?;
     if domains.is_empty() {
         bail!("--domains is empty");
     }
@@ -90,14 +97,22 @@ fn run_scene(a: SceneArgs) -> anyhow::Result<()> {
         let path = a.out.join(format!("{}.tif", d.name()));
         let bar = ProgressBar::new(h);
         bar.set_style(
-            ProgressStyle::with_template("{msg:>7} [{bar:40}] {pos}/{len} rows {per_sec} ETA {eta}")
-                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            ProgressStyle::with_template(
+                "{msg:>7} [{bar:40}] {pos}/{len} rows {per_sec} ETA {eta}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
         bar.set_message(d.name());
-        let mut preview = (a.preview_px > 0).then(|| Preview::new(w as u32, h as u32, a.preview_px));
+        let mut preview =
+            (a.preview_px > 0).then(|| Preview::new(w as u32, h as u32, a.preview_px));
         let t = Instant::now();
         scene
-            .write_geotiff(*d, &path, &mut |done, _| bar.set_position(done), preview.as_mut())
+            .write_geotiff(
+                *d,
+                &path,
+                &mut |done, _| bar.set_position(done),
+                preview.as_mut(),
+            )
             .with_context(|| format!("writing {}", path.display()))?;
         bar.finish_and_clear();
         let secs = t.elapsed().as_secs_f64();
@@ -105,7 +120,9 @@ fn run_scene(a: SceneArgs) -> anyhow::Result<()> {
         eprintln!("{}: {w}×{h} px in {secs:.1} s", path.display());
         if let Some(p) = preview {
             let pp = a.out.join(format!("{}_preview.png", d.name()));
-            p.image().save(&pp).with_context(|| format!("writing {}", pp.display()))?;
+            p.image()
+                .save(&pp)
+                .with_context(|| format!("writing {}", pp.display()))?;
         }
     }
     let meta = serde_json::json!({
@@ -125,6 +142,7 @@ fn run_scene(a: SceneArgs) -> anyhow::Result<()> {
         "render_seconds": timings.iter().map(|(n, s)| (n.to_string(), *s)).collect::<std::collections::BTreeMap<_, _>>(),
     });
     let meta_path = a.out.join("scene.json");
-    std::fs::write(&meta_path, serde_json::to_string_pretty(&meta)?).with_context(|| format!("writing {}", meta_path.display()))?;
+    std::fs::write(&meta_path, serde_json::to_string_pretty(&meta)?)
+        .with_context(|| format!("writing {}", meta_path.display()))?;
     Ok(())
 }

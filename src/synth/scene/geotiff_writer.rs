@@ -72,7 +72,9 @@ pub fn write_rgb_geotiff(
     fill: &mut dyn FnMut(u32, u32, &mut [u8]) -> Result<(), String>,
 ) -> Result<(), GeoTiffWriteError> {
     if width == 0 || height == 0 {
-        return Err(GeoTiffWriteError::Invalid(format!("size {width}×{height} has no pixels")));
+        return Err(GeoTiffWriteError::Invalid(format!(
+            "size {width}×{height} has no pixels"
+        )));
     }
     if !(georef.gsd_m.is_finite() && georef.gsd_m > 0.0 && georef.top_left.is_finite()) {
         return Err(GeoTiffWriteError::Invalid(format!(
@@ -93,14 +95,18 @@ pub fn write_rgb_geotiff(
                 path: partial.clone(),
                 source,
             })
-            .and_then(|enc| write_tiles::<_, TiffKindBig>(enc, &partial, width, height, georef, fill))
+            .and_then(|enc| {
+                write_tiles::<_, TiffKindBig>(enc, &partial, width, height, georef, fill)
+            })
     } else {
         TiffEncoder::new(&mut out)
             .map_err(|source| GeoTiffWriteError::Tiff {
                 path: partial.clone(),
                 source,
             })
-            .and_then(|enc| write_tiles::<_, TiffKindStandard>(enc, &partial, width, height, georef, fill))
+            .and_then(|enc| {
+                write_tiles::<_, TiffKindStandard>(enc, &partial, width, height, georef, fill)
+            })
     };
     let finished = result.and_then(|()| {
         out.flush().map_err(io_err)?;
@@ -149,7 +155,8 @@ fn write_tiles<W: Write + Seek, K: TiffKind>(
         let row0 = ty * TILE_PX;
         let rows = TILE_PX.min(height - row0);
         let buf = &mut band[..w * rows as usize * 3];
-        fill(row0, rows, buf).map_err(|message| GeoTiffWriteError::Render { row: row0, message })?;
+        fill(row0, rows, buf)
+            .map_err(|message| GeoTiffWriteError::Render { row: row0, message })?;
         let compressed: Vec<Vec<u8>> = (0..tiles_x)
             .into_par_iter()
             .map(|tx| compress_tile(buf, w, rows as usize, tx as usize))
@@ -166,36 +173,67 @@ fn write_tiles<W: Write + Seek, K: TiffKind>(
     }
     dir.write_tag(Tag::ImageWidth, width).map_err(terr)?;
     dir.write_tag(Tag::ImageLength, height).map_err(terr)?;
-    dir.write_tag(Tag::BitsPerSample, &[8u16, 8, 8][..]).map_err(terr)?;
-    dir.write_tag(Tag::Compression, tiff::tags::CompressionMethod::Deflate.to_u16())
+    dir.write_tag(Tag::BitsPerSample, &[8u16, 8, 8][..])
         .map_err(terr)?;
-    dir.write_tag(Tag::PhotometricInterpretation, tiff::tags::PhotometricInterpretation::RGB.to_u16())
-        .map_err(terr)?;
+    dir.write_tag(
+        Tag::Compression,
+        tiff::tags::CompressionMethod::Deflate.to_u16(),
+    )
+    .map_err(terr)?;
+    dir.write_tag(
+        Tag::PhotometricInterpretation,
+        tiff::tags::PhotometricInterpretation::RGB.to_u16(),
+    )
+    .map_err(terr)?;
     dir.write_tag(Tag::SamplesPerPixel, 3u16).map_err(terr)?;
-    dir.write_tag(Tag::PlanarConfiguration, 1u16).map_err(terr)?;
+    dir.write_tag(Tag::PlanarConfiguration, 1u16)
+        .map_err(terr)?;
     dir.write_tag(Tag::Predictor, tiff::tags::Predictor::Horizontal.to_u16())
         .map_err(terr)?;
-    dir.write_tag(Tag::SampleFormat, &[1u16, 1, 1][..]).map_err(terr)?;
+    dir.write_tag(Tag::SampleFormat, &[1u16, 1, 1][..])
+        .map_err(terr)?;
     dir.write_tag(Tag::TileWidth, TILE_PX).map_err(terr)?;
     dir.write_tag(Tag::TileLength, TILE_PX).map_err(terr)?;
-    dir.write_tag(Tag::TileOffsets, K::convert_slice(&offsets)).map_err(terr)?;
-    dir.write_tag(Tag::TileByteCounts, K::convert_slice(&counts)).map_err(terr)?;
-    dir.write_tag(Tag::ModelPixelScaleTag, &[georef.gsd_m, georef.gsd_m, 0.0][..])
+    dir.write_tag(Tag::TileOffsets, K::convert_slice(&offsets))
         .map_err(terr)?;
+    dir.write_tag(Tag::TileByteCounts, K::convert_slice(&counts))
+        .map_err(terr)?;
+    dir.write_tag(
+        Tag::ModelPixelScaleTag,
+        &[georef.gsd_m, georef.gsd_m, 0.0][..],
+    )
+    .map_err(terr)?;
     dir.write_tag(
         Tag::ModelTiepointTag,
         &[0.0, 0.0, 0.0, georef.top_left.x, georef.top_left.y, 0.0][..],
     )
     .map_err(terr)?;
     let keys: [u16; 20] = [
-        1, 1, 0, 4, // directory version, key revision 1.0, 4 keys
-        GT_MODEL_TYPE_GEO_KEY, 0, 1, MODEL_TYPE_PROJECTED,
-        GT_RASTER_TYPE_GEO_KEY, 0, 1, RASTER_PIXEL_IS_AREA,
-        PROJECTED_CS_TYPE_GEO_KEY, 0, 1, georef.epsg,
-        PROJ_LINEAR_UNITS_GEO_KEY, 0, 1, LINEAR_UNIT_METRE,
+        1,
+        1,
+        0,
+        4, // directory version, key revision 1.0, 4 keys
+        GT_MODEL_TYPE_GEO_KEY,
+        0,
+        1,
+        MODEL_TYPE_PROJECTED,
+        GT_RASTER_TYPE_GEO_KEY,
+        0,
+        1,
+        RASTER_PIXEL_IS_AREA,
+        PROJECTED_CS_TYPE_GEO_KEY,
+        0,
+        1,
+        georef.epsg,
+        PROJ_LINEAR_UNITS_GEO_KEY,
+        0,
+        1,
+        LINEAR_UNIT_METRE,
     ];
-    dir.write_tag(Tag::GeoKeyDirectoryTag, &keys[..]).map_err(terr)?;
-    dir.write_tag(Tag::Software, "embedmatch synth scene").map_err(terr)?;
+    dir.write_tag(Tag::GeoKeyDirectoryTag, &keys[..])
+        .map_err(terr)?;
+    dir.write_tag(Tag::Software, "embedmatch synth scene")
+        .map_err(terr)?;
     dir.finish().map_err(terr)?;
     Ok(())
 }
@@ -232,7 +270,13 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("t.tif");
         let (w, h) = (300u32, 270u32);
-        let px = |x: u32, y: u32| [(x % 251) as u8, (y % 241) as u8, ((x * 7 + y * 3) % 256) as u8];
+        let px = |x: u32, y: u32| {
+            [
+                (x % 251) as u8,
+                (y % 241) as u8,
+                ((x * 7 + y * 3) % 256) as u8,
+            ]
+        };
         let georef = GeoRef {
             top_left: Point::new(430_000.0, 5_551_000.0),
             gsd_m: 0.25,
@@ -281,7 +325,10 @@ mod tests {
                 Ok(())
             }
         });
-        assert!(matches!(r, Err(GeoTiffWriteError::Render { row: 256, .. })), "{r:?}");
+        assert!(
+            matches!(r, Err(GeoTiffWriteError::Render { row: 256, .. })),
+            "{r:?}"
+        );
         assert!(!path.exists() && !partial_path(&path).exists());
     }
 }

@@ -16,7 +16,12 @@ pub struct BucketGrid {
 impl BucketGrid {
     /// Builds the grid over `[min, max]` from item bounding boxes `(min, max)`;
     /// boxes are clipped to the grid.
-    pub fn build(cell_m: f64, min: [f64; 2], max: [f64; 2], boxes: &[([f64; 2], [f64; 2])]) -> Self {
+    pub fn build(
+        cell_m: f64,
+        min: [f64; 2],
+        max: [f64; 2],
+        boxes: &[([f64; 2], [f64; 2])],
+    ) -> Self {
         let cols = (((max[0] - min[0]) / cell_m).ceil() as usize).max(1);
         let rows = (((max[1] - min[1]) / cell_m).ceil() as usize).max(1);
         let span = |lo: f64, hi: f64, origin: f64, n: usize| {
@@ -79,7 +84,11 @@ mod tests {
 
     #[test]
     fn query_finds_exactly_the_touching_boxes() {
-        let boxes = vec![([0.0, 0.0], [5.0, 5.0]), ([20.0, 20.0], [40.0, 25.0]), ([-50.0, -50.0], [-40.0, -40.0])];
+        let boxes = vec![
+            ([0.0, 0.0], [5.0, 5.0]),
+            ([20.0, 20.0], [40.0, 25.0]),
+            ([-50.0, -50.0], [-40.0, -40.0]),
+        ];
         let g = BucketGrid::build(10.0, [0.0, 0.0], [100.0, 100.0], &boxes);
         assert_eq!(g.query([2.0, 3.0]), &[0]);
         assert_eq!(g.query([35.0, 21.0]), &[1]);

@@ -92,8 +92,14 @@ impl LandModel {
     /// The lattice cell and the site (in warped space) of every district whose cell
     /// intersects the rectangle.
     pub fn sites_in(&self, min: [f64; 2], max: [f64; 2]) -> Vec<((i64, i64), [f64; 2])> {
-        let c0 = ((min[0] / DISTRICT_CELL_M).floor() as i64, (min[1] / DISTRICT_CELL_M).floor() as i64);
-        let c1 = ((max[0] / DISTRICT_CELL_M).floor() as i64, (max[1] / DISTRICT_CELL_M).floor() as i64);
+        let c0 = (
+            (min[0] / DISTRICT_CELL_M).floor() as i64,
+            (min[1] / DISTRICT_CELL_M).floor() as i64,
+        );
+        let c1 = (
+            (max[0] / DISTRICT_CELL_M).floor() as i64,
+            (max[1] / DISTRICT_CELL_M).floor() as i64,
+        );
         let mut out = Vec::new();
         for cy in c0.1..=c1.1 {
             for cx in c0.0..=c1.0 {
@@ -108,7 +114,10 @@ impl LandModel {
         let h = hash2(self.seed, cx, cy);
         let jx = 0.15 + 0.7 * unit(h);
         let jy = 0.15 + 0.7 * unit(h.rotate_left(21));
-        [(cx as f64 + jx) * DISTRICT_CELL_M, (cy as f64 + jy) * DISTRICT_CELL_M]
+        [
+            (cx as f64 + jx) * DISTRICT_CELL_M,
+            (cy as f64 + jy) * DISTRICT_CELL_M,
+        ]
     }
 
     pub fn kind_of_cell(&self, cell: (i64, i64)) -> DistrictKind {
@@ -179,10 +188,22 @@ impl LandModel {
         let b0 = -x * s + y * c;
         let h = d.id;
         let (spacing, length) = match d.kind {
-            DistrictKind::StripFarm => (14.0 + 30.0 * unit(h.rotate_left(3)), 120.0 + 260.0 * unit(h.rotate_left(9))),
-            DistrictKind::LargeFarm => (70.0 + 90.0 * unit(h.rotate_left(3)), 150.0 + 250.0 * unit(h.rotate_left(9))),
-            DistrictKind::Village => (12.0 + 12.0 * unit(h.rotate_left(3)), 25.0 + 35.0 * unit(h.rotate_left(9))),
-            _ => (35.0 + 60.0 * unit(h.rotate_left(3)), 90.0 + 200.0 * unit(h.rotate_left(9))),
+            DistrictKind::StripFarm => (
+                14.0 + 30.0 * unit(h.rotate_left(3)),
+                120.0 + 260.0 * unit(h.rotate_left(9)),
+            ),
+            DistrictKind::LargeFarm => (
+                70.0 + 90.0 * unit(h.rotate_left(3)),
+                150.0 + 250.0 * unit(h.rotate_left(9)),
+            ),
+            DistrictKind::Village => (
+                12.0 + 12.0 * unit(h.rotate_left(3)),
+                25.0 + 35.0 * unit(h.rotate_left(9)),
+            ),
+            _ => (
+                35.0 + 60.0 * unit(h.rotate_left(3)),
+                90.0 + 200.0 * unit(h.rotate_left(9)),
+            ),
         };
         // Gently curved strips, as ploughing follows the terrain.
         let b = b0 + 5.0 * fbm(h ^ 0xB, a, b0, 260.0, 2);
@@ -247,8 +268,9 @@ mod tests {
             neighbour_kind: DistrictKind::StripFarm,
             site_dist_m: 0.0,
         };
-        let ids: std::collections::HashSet<u64> =
-            (0..400).map(|i| m.parcel_at(&d, 10.0, i as f64).id).collect();
+        let ids: std::collections::HashSet<u64> = (0..400)
+            .map(|i| m.parcel_at(&d, 10.0, i as f64).id)
+            .collect();
         // 400 m across strips of 14–44 m: at least 9 distinct strips.
         assert!(ids.len() >= 9, "{} parcels", ids.len());
     }

@@ -159,7 +159,8 @@ impl SegmentSet {
             let lo = [w[0][0].min(w[1][0]), w[0][1].min(w[1][1])];
             let hi = [w[0][0].max(w[1][0]), w[0][1].max(w[1][1])];
             for cy in (lo[1] / GEN_CELL_M).floor() as i64..=(hi[1] / GEN_CELL_M).floor() as i64 {
-                for cx in (lo[0] / GEN_CELL_M).floor() as i64..=(hi[0] / GEN_CELL_M).floor() as i64 {
+                for cx in (lo[0] / GEN_CELL_M).floor() as i64..=(hi[0] / GEN_CELL_M).floor() as i64
+                {
                     self.cells.entry((cx, cy)).or_default().push(id);
                 }
             }
@@ -168,13 +169,26 @@ impl SegmentSet {
 
     /// Clearance from `p` to the nearest paved edge (distance minus half width)
     /// within `radius`, the segment, and the closest point, skipping line `skip`.
-    fn nearest(&self, p: [f64; 2], radius: f64, skip: Option<u32>) -> Option<(f64, usize, [f64; 2])> {
+    fn nearest(
+        &self,
+        p: [f64; 2],
+        radius: f64,
+        skip: Option<u32>,
+    ) -> Option<(f64, usize, [f64; 2])> {
         let mut best: Option<(f64, usize, [f64; 2])> = None;
-        let (c0, c1) = (((p[0] - radius) / GEN_CELL_M).floor() as i64, ((p[0] + radius) / GEN_CELL_M).floor() as i64);
-        let (r0, r1) = (((p[1] - radius) / GEN_CELL_M).floor() as i64, ((p[1] + radius) / GEN_CELL_M).floor() as i64);
+        let (c0, c1) = (
+            ((p[0] - radius) / GEN_CELL_M).floor() as i64,
+            ((p[0] + radius) / GEN_CELL_M).floor() as i64,
+        );
+        let (r0, r1) = (
+            ((p[1] - radius) / GEN_CELL_M).floor() as i64,
+            ((p[1] + radius) / GEN_CELL_M).floor() as i64,
+        );
         for cy in r0..=r1 {
             for cx in c0..=c1 {
-                let Some(ids) = self.cells.get(&(cx, cy)) else { continue };
+                let Some(ids) = self.cells.get(&(cx, cy)) else {
+                    continue;
+                };
                 for &id in ids {
                     let (seg, half) = &self.segs[id as usize];
                     if Some(seg.line) == skip {
@@ -183,7 +197,10 @@ impl SegmentSet {
                     let (d, t) = segment_distance(p, seg.a, seg.b);
                     let clear = d - half;
                     if clear <= radius && best.is_none_or(|b| clear < b.0) {
-                        let q = [seg.a[0] + t * (seg.b[0] - seg.a[0]), seg.a[1] + t * (seg.b[1] - seg.a[1])];
+                        let q = [
+                            seg.a[0] + t * (seg.b[0] - seg.a[0]),
+                            seg.a[1] + t * (seg.b[1] - seg.a[1]),
+                        ];
                         best = Some((clear, id as usize, q));
                     }
                 }
@@ -208,8 +225,14 @@ impl ObbSet {
     }
 
     fn cells_of(lo: [f64; 2], hi: [f64; 2]) -> impl Iterator<Item = (i64, i64)> {
-        let (c0, c1) = ((lo[0] / GEN_CELL_M).floor() as i64, (hi[0] / GEN_CELL_M).floor() as i64);
-        let (r0, r1) = ((lo[1] / GEN_CELL_M).floor() as i64, (hi[1] / GEN_CELL_M).floor() as i64);
+        let (c0, c1) = (
+            (lo[0] / GEN_CELL_M).floor() as i64,
+            (hi[0] / GEN_CELL_M).floor() as i64,
+        );
+        let (r0, r1) = (
+            (lo[1] / GEN_CELL_M).floor() as i64,
+            (hi[1] / GEN_CELL_M).floor() as i64,
+        );
         (r0..=r1).flat_map(move |r| (c0..=c1).map(move |c| (c, r)))
     }
 
@@ -218,9 +241,10 @@ impl ObbSet {
         let lo = [lo[0] - margin, lo[1] - margin];
         let hi = [hi[0] + margin, hi[1] + margin];
         Self::cells_of(lo, hi).any(|cell| {
-            self.cells
-                .get(&cell)
-                .is_some_and(|ids| ids.iter().any(|&i| self.shapes[i as usize].overlaps(o, margin)))
+            self.cells.get(&cell).is_some_and(|ids| {
+                ids.iter()
+                    .any(|&i| self.shapes[i as usize].overlaps(o, margin))
+            })
         })
     }
 
@@ -354,7 +378,11 @@ impl Builder {
         let n = (2.0 * size_km).round().max(1.0) as u32;
         for i in 0..n {
             let side = if i % 2 == 0 { 0 } else { 2 };
-            let (side, other) = if self.rng.random_bool(0.5) { (side, side + 1) } else { (side + 1, side) };
+            let (side, other) = if self.rng.random_bool(0.5) {
+                (side, side + 1)
+            } else {
+                (side + 1, side)
+            };
             let a = self.edge_point(side);
             let b = self.edge_point(other);
             let spec = Walk {
@@ -388,13 +416,20 @@ impl Builder {
                     let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
                     while s_next < s + len {
                         let t = (s_next - s) / len;
-                        let p = [w[0][0] + t * (w[1][0] - w[0][0]), w[0][1] + t * (w[1][1] - w[0][1])];
+                        let p = [
+                            w[0][0] + t * (w[1][0] - w[0][0]),
+                            w[0][1] + t * (w[1][1] - w[0][1]),
+                        ];
                         s_next += self.rng.random_range(250.0..500.0);
                         if !self.inside(p, -20.0) || !self.rng.random_bool(prob) {
                             continue;
                         }
                         let along = (w[1][1] - w[0][1]).atan2(w[1][0] - w[0][0]);
-                        let side = if self.rng.random_bool(0.5) { FRAC_PI_2 } else { -FRAC_PI_2 };
+                        let side = if self.rng.random_bool(0.5) {
+                            FRAC_PI_2
+                        } else {
+                            -FRAC_PI_2
+                        };
                         let heading = along + side + self.rng.random_range(-0.35..0.35);
                         let start = add(p, dir(heading), line.width_m / 2.0);
                         let spec = Walk {
@@ -435,8 +470,15 @@ impl Builder {
             return;
         }
         let mut taken: Vec<(i64, i64)> = Vec::new();
-        for kind in [DistrictKind::Village, DistrictKind::Forest, DistrictKind::Lake] {
-            if sites.iter().any(|(c, _)| self.land.kind_of_cell(*c) == kind) {
+        for kind in [
+            DistrictKind::Village,
+            DistrictKind::Forest,
+            DistrictKind::Lake,
+        ] {
+            if sites
+                .iter()
+                .any(|(c, _)| self.land.kind_of_cell(*c) == kind)
+            {
                 continue;
             }
             let free: Vec<_> = sites
@@ -459,7 +501,10 @@ impl Builder {
     }
 
     fn village_streets(&mut self) {
-        for (cell, site) in self.land.sites_in([-100.0, -100.0], [self.w + 100.0, self.h + 100.0]) {
+        for (cell, site) in self
+            .land
+            .sites_in([-100.0, -100.0], [self.w + 100.0, self.h + 100.0])
+        {
             if self.land.kind_of_cell(cell) != DistrictKind::Village {
                 continue;
             }
@@ -498,9 +543,15 @@ impl Builder {
     }
 
     fn tracks(&mut self) {
-        for (cell, site) in self.land.sites_in([-100.0, -100.0], [self.w + 100.0, self.h + 100.0]) {
+        for (cell, site) in self
+            .land
+            .sites_in([-100.0, -100.0], [self.w + 100.0, self.h + 100.0])
+        {
             let kind = self.land.kind_of_cell(cell);
-            if !matches!(kind, DistrictKind::StripFarm | DistrictKind::LargeFarm | DistrictKind::Meadow) {
+            if !matches!(
+                kind,
+                DistrictKind::StripFarm | DistrictKind::LargeFarm | DistrictKind::Meadow
+            ) {
                 continue;
             }
             if !self.rng.random_bool(0.85) {
@@ -564,13 +615,22 @@ impl Builder {
         let mut pts = o.corners().to_vec();
         pts.push(o.c);
         for p in &pts {
-            if self.segs.nearest(*p, margin + 2.0, None).is_some_and(|(d, _, _)| d < margin + 1.5) || self.in_water(*p) {
+            if self
+                .segs
+                .nearest(*p, margin + 2.0, None)
+                .is_some_and(|(d, _, _)| d < margin + 1.5)
+                || self.in_water(*p)
+            {
                 return false;
             }
         }
         // Long sides can straddle a road between corners.
         let r = o.hl.max(o.hw);
-        if self.segs.nearest(o.c, r + 4.0, None).is_some_and(|(d, _, _)| d < o.hw.min(o.hl) + margin) {
+        if self
+            .segs
+            .nearest(o.c, r + 4.0, None)
+            .is_some_and(|(d, _, _)| d < o.hw.min(o.hl) + margin)
+        {
             return false;
         }
         !self.solid.overlaps(o, margin)
@@ -587,8 +647,17 @@ impl Builder {
                 [176.0, 92.0, 60.0],
                 [110.0, 116.0, 110.0],
             ],
-            BuildingKind::Barn => &[[130.0, 132.0, 134.0], [150.0, 70.0, 50.0], [100.0, 104.0, 100.0], [88.0, 70.0, 60.0]],
-            BuildingKind::Hall => &[[176.0, 178.0, 180.0], [150.0, 154.0, 158.0], [120.0, 124.0, 130.0]],
+            BuildingKind::Barn => &[
+                [130.0, 132.0, 134.0],
+                [150.0, 70.0, 50.0],
+                [100.0, 104.0, 100.0],
+                [88.0, 70.0, 60.0],
+            ],
+            BuildingKind::Hall => &[
+                [176.0, 178.0, 180.0],
+                [150.0, 154.0, 158.0],
+                [120.0, 124.0, 130.0],
+            ],
             BuildingKind::Yard => &[[150.0, 148.0, 142.0], [128.0, 128.0, 124.0]],
         };
         let base = palette[self.rng.random_range(0..palette.len())];
@@ -596,20 +665,34 @@ impl Builder {
         base.map(|v| v * k)
     }
 
-    fn place_building(&mut self, kind: BuildingKind, shape: Obb, ridge_along: bool, margin: f64) -> bool {
+    fn place_building(
+        &mut self,
+        kind: BuildingKind,
+        shape: Obb,
+        ridge_along: bool,
+        margin: f64,
+    ) -> bool {
         if !self.site_free(&shape, margin) {
             return false;
         }
         let (roof, eaves, rise) = match kind {
             BuildingKind::House => {
-                let roof = if self.rng.random_bool(0.7) { RoofKind::Gable } else { RoofKind::Hip };
+                let roof = if self.rng.random_bool(0.7) {
+                    RoofKind::Gable
+                } else {
+                    RoofKind::Hip
+                };
                 let span = if ridge_along { shape.hw } else { shape.hl };
                 let eaves = self.rng.random_range(3.0..6.5);
                 (roof, eaves, span * self.rng.random_range(0.65..1.0))
             }
             BuildingKind::Barn => {
                 let span = if ridge_along { shape.hw } else { shape.hl };
-                (RoofKind::Gable, self.rng.random_range(4.0..6.5), span * self.rng.random_range(0.35..0.6))
+                (
+                    RoofKind::Gable,
+                    self.rng.random_range(4.0..6.5),
+                    span * self.rng.random_range(0.35..0.6),
+                )
             }
             BuildingKind::Hall => (RoofKind::Flat, self.rng.random_range(6.0..10.0), 0.0),
             BuildingKind::Yard => (RoofKind::Flat, 0.02, 0.0),
@@ -639,7 +722,11 @@ impl Builder {
         if self.solid.overlaps(&probe, 0.5) || self.in_water(c) || !self.inside(c, 10.0) {
             return;
         }
-        if self.segs.nearest(c, radius_m, None).is_some_and(|(d, _, _)| d < radius_m * 0.4) {
+        if self
+            .segs
+            .nearest(c, radius_m, None)
+            .is_some_and(|(d, _, _)| d < radius_m * 0.4)
+        {
             return;
         }
         let seed = self.rng.random();
@@ -666,10 +753,16 @@ impl Builder {
             let mut s = 0.0;
             for w in line.points.windows(2) {
                 let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
-                let t_dir = [(w[1][0] - w[0][0]) / len.max(1e-9), (w[1][1] - w[0][1]) / len.max(1e-9)];
+                let t_dir = [
+                    (w[1][0] - w[0][0]) / len.max(1e-9),
+                    (w[1][1] - w[0][1]) / len.max(1e-9),
+                ];
                 while s_next < s + len {
                     let t = (s_next - s) / len;
-                    let p = [w[0][0] + t * (w[1][0] - w[0][0]), w[0][1] + t * (w[1][1] - w[0][1])];
+                    let p = [
+                        w[0][0] + t * (w[1][0] - w[0][0]),
+                        w[0][1] + t * (w[1][1] - w[0][1]),
+                    ];
                     s_next += self.rng.random_range(20.0..34.0);
                     if !self.inside(p, 30.0) {
                         continue;
@@ -695,7 +788,10 @@ impl Builder {
 
     fn house_plot(&mut self, p: [f64; 2], t: [f64; 2], n: [f64; 2], road_half: f64) {
         let along = t[1].atan2(t[0]);
-        let (hl, hw) = (self.rng.random_range(4.5..7.5), self.rng.random_range(3.8..5.3));
+        let (hl, hw) = (
+            self.rng.random_range(4.5..7.5),
+            self.rng.random_range(3.8..5.3),
+        );
         let parallel = self.rng.random_bool(0.6);
         let depth_half = if parallel { hw } else { hl };
         let setback = self.rng.random_range(4.0..10.0);
@@ -706,12 +802,23 @@ impl Builder {
             return;
         }
         if self.rng.random_bool(0.55) {
-            let (bl, bw) = (self.rng.random_range(6.0..12.0), self.rng.random_range(3.5..5.0));
+            let (bl, bw) = (
+                self.rng.random_range(6.0..12.0),
+                self.rng.random_range(3.5..5.0),
+            );
             let barn_parallel = self.rng.random_bool(0.5);
             let gap = self.rng.random_range(4.0..12.0);
             let bdepth = if barn_parallel { bw } else { bl };
-            let bc = add(add(c, n, depth_half + gap + bdepth), t, self.rng.random_range(-6.0..6.0));
-            let ba = if barn_parallel { along } else { along + FRAC_PI_2 };
+            let bc = add(
+                add(c, n, depth_half + gap + bdepth),
+                t,
+                self.rng.random_range(-6.0..6.0),
+            );
+            let ba = if barn_parallel {
+                along
+            } else {
+                along + FRAC_PI_2
+            };
             let barn = Obb::new(bc, ba, bl, bw);
             self.place_building(BuildingKind::Barn, barn, true, 1.0);
         }
@@ -728,17 +835,35 @@ impl Builder {
                 TreeKind::Deciduous
             };
             let (rad, hgt) = match kind {
-                TreeKind::Fruit => (self.rng.random_range(1.8..3.0), self.rng.random_range(3.0..5.0)),
-                TreeKind::Conifer => (self.rng.random_range(1.5..2.8), self.rng.random_range(7.0..15.0)),
-                _ => (self.rng.random_range(2.5..4.8), self.rng.random_range(7.0..16.0)),
+                TreeKind::Fruit => (
+                    self.rng.random_range(1.8..3.0),
+                    self.rng.random_range(3.0..5.0),
+                ),
+                TreeKind::Conifer => (
+                    self.rng.random_range(1.5..2.8),
+                    self.rng.random_range(7.0..15.0),
+                ),
+                _ => (
+                    self.rng.random_range(2.5..4.8),
+                    self.rng.random_range(7.0..16.0),
+                ),
             };
             self.add_tree(kind, tc, rad, hgt);
         }
         if self.rng.random_bool(0.4) {
             // Parked on the drive beside the house, nose to the road.
             let side = if self.rng.random_bool(0.5) { 1.0 } else { -1.0 };
-            let cc = add(add(p, n, road_half + setback * 0.6), t, side * (hl.max(hw) + 3.0));
-            let car = Obb::new(cc, n[1].atan2(n[0]), self.rng.random_range(2.1..2.45), self.rng.random_range(0.87..0.95));
+            let cc = add(
+                add(p, n, road_half + setback * 0.6),
+                t,
+                side * (hl.max(hw) + 3.0),
+            );
+            let car = Obb::new(
+                cc,
+                n[1].atan2(n[0]),
+                self.rng.random_range(2.1..2.45),
+                self.rng.random_range(0.87..0.95),
+            );
             let domains = match self.rng.random_range(0..10) {
                 0 => 0b01,
                 1 => 0b10,
@@ -768,7 +893,11 @@ impl Builder {
             return;
         }
         let colour = self.car_colour();
-        self.cars.push(Car { shape, colour, domains });
+        self.cars.push(Car {
+            shape,
+            colour,
+            domains,
+        });
         self.solid.add(shape);
     }
 
@@ -781,15 +910,25 @@ impl Builder {
             .cloned()
             .collect();
         for line in roads {
-            let mean_gap = if line.kind == LineKind::Main { 70.0 } else { 260.0 };
+            let mean_gap = if line.kind == LineKind::Main {
+                70.0
+            } else {
+                260.0
+            };
             let mut s_next = self.rng.random_range(0.0..mean_gap);
             let mut s = 0.0;
             for w in line.points.windows(2) {
                 let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
-                let t_dir = [(w[1][0] - w[0][0]) / len.max(1e-9), (w[1][1] - w[0][1]) / len.max(1e-9)];
+                let t_dir = [
+                    (w[1][0] - w[0][0]) / len.max(1e-9),
+                    (w[1][1] - w[0][1]) / len.max(1e-9),
+                ];
                 while s_next < s + len {
                     let t = (s_next - s) / len;
-                    let p = [w[0][0] + t * (w[1][0] - w[0][0]), w[0][1] + t * (w[1][1] - w[0][1])];
+                    let p = [
+                        w[0][0] + t * (w[1][0] - w[0][0]),
+                        w[0][1] + t * (w[1][1] - w[0][1]),
+                    ];
                     let u: f64 = self.rng.random_range(0.05..1.0);
                     s_next += -mean_gap * u.ln() + 8.0;
                     if !self.inside(p, 5.0) {
@@ -798,7 +937,12 @@ impl Builder {
                     let lane = if self.rng.random_bool(0.5) { 1.0 } else { -1.0 };
                     let d = t_dir.map(|v| v * lane);
                     let c = add(p, right_of(d), line.width_m / 4.0);
-                    let shape = Obb::new(c, d[1].atan2(d[0]), self.rng.random_range(2.1..2.45), self.rng.random_range(0.87..0.95));
+                    let shape = Obb::new(
+                        c,
+                        d[1].atan2(d[0]),
+                        self.rng.random_range(2.1..2.45),
+                        self.rng.random_range(0.87..0.95),
+                    );
                     let colour = self.car_colour();
                     // Moving cars are not obstacles for each other across domains.
                     self.cars.push(Car {
@@ -816,20 +960,34 @@ impl Builder {
         if !self.rng.random_bool(0.7) {
             return;
         }
-        let mains: Vec<Line> = self.lines.iter().filter(|l| l.kind == LineKind::Main).cloned().collect();
+        let mains: Vec<Line> = self
+            .lines
+            .iter()
+            .filter(|l| l.kind == LineKind::Main)
+            .cloned()
+            .collect();
         for _ in 0..20 {
-            let Some(line) = mains.get(self.rng.random_range(0..mains.len().max(1))) else { return };
+            let Some(line) = mains.get(self.rng.random_range(0..mains.len().max(1))) else {
+                return;
+            };
             let i = self.rng.random_range(0..line.points.len() - 1);
             let (a, b) = (line.points[i], line.points[i + 1]);
             let len = (b[0] - a[0]).hypot(b[1] - a[1]).max(1e-9);
             let t = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
             let n = right_of(t).map(|v| v * if self.rng.random_bool(0.5) { 1.0 } else { -1.0 });
             let along = t[1].atan2(t[0]);
-            let (yl, yw) = (self.rng.random_range(45.0..80.0), self.rng.random_range(30.0..50.0));
+            let (yl, yw) = (
+                self.rng.random_range(45.0..80.0),
+                self.rng.random_range(30.0..50.0),
+            );
             let yc = add(a, n, line.width_m / 2.0 + 6.0 + yw);
             let yard = Obb::new(yc, along, yl, yw);
             let kind = self.land.district_at(yc[0], yc[1]).kind;
-            if matches!(kind, DistrictKind::Village | DistrictKind::Forest | DistrictKind::Lake) || !self.inside(yc, -60.0) {
+            if matches!(
+                kind,
+                DistrictKind::Village | DistrictKind::Forest | DistrictKind::Lake
+            ) || !self.inside(yc, -60.0)
+            {
                 continue;
             }
             if !self.site_free(&yard, 1.0) {
@@ -839,9 +997,16 @@ impl Builder {
             // Halls inside the yard, in a row along the road.
             let mut x = -yl + 4.0;
             while x < yl - 15.0 {
-                let hl = self.rng.random_range(8.0f64..22.0).min((yl - 4.0 - x) / 2.0);
+                let hl = self
+                    .rng
+                    .random_range(8.0f64..22.0)
+                    .min((yl - 4.0 - x) / 2.0);
                 let hw = self.rng.random_range(8.0..(yw - 6.0));
-                let c = add(add(yc, dir(along), x + hl), n, self.rng.random_range(-3.0..3.0));
+                let c = add(
+                    add(yc, dir(along), x + hl),
+                    n,
+                    self.rng.random_range(-3.0..3.0),
+                );
                 let hall = Obb::new(c, along, hl, hw);
                 self.place_building(BuildingKind::Hall, hall, true, 0.5);
                 x += 2.0 * hl + self.rng.random_range(6.0..14.0);
@@ -852,7 +1017,11 @@ impl Builder {
                 if self.rng.random_bool(0.5) {
                     let c = add(add(yc, dir(along), x), n, -yw + 3.5);
                     let car = Obb::new(c, along + FRAC_PI_2, 2.2, 0.9);
-                    let domains = if self.rng.random_bool(0.7) { 0b11 } else { 0b01 << self.rng.random_range(0..2) };
+                    let domains = if self.rng.random_bool(0.7) {
+                        0b11
+                    } else {
+                        0b01 << self.rng.random_range(0..2)
+                    };
                     self.push_car(car, domains, true);
                 }
                 x += 2.8;
@@ -879,21 +1048,33 @@ impl Builder {
                     (self.rng.random_range(6.0..12.0), 1.8, TreeKind::Shrub)
                 }
             };
-            let keep = if line.kind == LineKind::River { 0.55 } else { 0.9 };
+            let keep = if line.kind == LineKind::River {
+                0.55
+            } else {
+                0.9
+            };
             let mut s_next = self.rng.random_range(0.0..spacing);
             let mut s = 0.0;
             for w in line.points.windows(2) {
                 let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
-                let t_dir = [(w[1][0] - w[0][0]) / len.max(1e-9), (w[1][1] - w[0][1]) / len.max(1e-9)];
+                let t_dir = [
+                    (w[1][0] - w[0][0]) / len.max(1e-9),
+                    (w[1][1] - w[0][1]) / len.max(1e-9),
+                ];
                 while s_next < s + len {
                     let t = (s_next - s) / len;
-                    let p = [w[0][0] + t * (w[1][0] - w[0][0]), w[0][1] + t * (w[1][1] - w[0][1])];
+                    let p = [
+                        w[0][0] + t * (w[1][0] - w[0][0]),
+                        w[0][1] + t * (w[1][1] - w[0][1]),
+                    ];
                     s_next += spacing * self.rng.random_range(0.8..1.2);
                     if !self.inside(p, 10.0) {
                         continue;
                     }
                     let dk = self.land.district_at(p[0], p[1]).kind;
-                    if matches!(dk, DistrictKind::Village | DistrictKind::Forest) && line.kind != LineKind::River {
+                    if matches!(dk, DistrictKind::Village | DistrictKind::Forest)
+                        && line.kind != LineKind::River
+                    {
                         continue;
                     }
                     for side in [1.0, -1.0] {
@@ -901,10 +1082,17 @@ impl Builder {
                             continue;
                         }
                         let (r, h) = match kind {
-                            TreeKind::Shrub => (self.rng.random_range(1.2..2.5), self.rng.random_range(2.0..5.0)),
-                            _ => (self.rng.random_range(2.4..4.2), self.rng.random_range(9.0..18.0)),
+                            TreeKind::Shrub => (
+                                self.rng.random_range(1.2..2.5),
+                                self.rng.random_range(2.0..5.0),
+                            ),
+                            _ => (
+                                self.rng.random_range(2.4..4.2),
+                                self.rng.random_range(9.0..18.0),
+                            ),
                         };
-                        let off = line.width_m / 2.0 + offset + r * 0.6 + self.rng.random_range(0.0..1.5);
+                        let off =
+                            line.width_m / 2.0 + offset + r * 0.6 + self.rng.random_range(0.0..1.5);
                         let c = add(p, right_of(t_dir), side * off);
                         self.add_tree(kind, c, r, h);
                     }
@@ -925,14 +1113,33 @@ impl Builder {
                 let jx = x + (super::noise::unit2(hedge_seed, x as i64, y as i64) - 0.5) * 3.0;
                 let jy = y + (super::noise::unit2(hedge_seed ^ 1, x as i64, y as i64) - 0.5) * 3.0;
                 let d = self.land.district_at(jx, jy);
-                let farm = |k: DistrictKind| matches!(k, DistrictKind::StripFarm | DistrictKind::LargeFarm | DistrictKind::Meadow);
-                if d.edge_m < 1.6 && farm(d.kind) && farm(d.neighbour_kind) && self.rng.random_bool(0.45) {
+                let farm = |k: DistrictKind| {
+                    matches!(
+                        k,
+                        DistrictKind::StripFarm | DistrictKind::LargeFarm | DistrictKind::Meadow
+                    )
+                };
+                if d.edge_m < 1.6
+                    && farm(d.kind)
+                    && farm(d.neighbour_kind)
+                    && self.rng.random_bool(0.45)
+                {
                     let (r, h) = if self.rng.random_bool(0.2) {
-                        (self.rng.random_range(2.5..4.0), self.rng.random_range(8.0..15.0))
+                        (
+                            self.rng.random_range(2.5..4.0),
+                            self.rng.random_range(8.0..15.0),
+                        )
                     } else {
-                        (self.rng.random_range(1.3..2.6), self.rng.random_range(2.5..6.0))
+                        (
+                            self.rng.random_range(1.3..2.6),
+                            self.rng.random_range(2.5..6.0),
+                        )
                     };
-                    let kind = if h > 7.0 { TreeKind::Deciduous } else { TreeKind::Shrub };
+                    let kind = if h > 7.0 {
+                        TreeKind::Deciduous
+                    } else {
+                        TreeKind::Shrub
+                    };
                     self.add_tree(kind, [jx, jy], r, h);
                 }
                 x += step;
@@ -941,10 +1148,19 @@ impl Builder {
         }
         let n_solitary = (self.w * self.h / 1e6 * 6.0) as usize;
         for _ in 0..n_solitary {
-            let p = [self.rng.random_range(0.0..self.w), self.rng.random_range(0.0..self.h)];
+            let p = [
+                self.rng.random_range(0.0..self.w),
+                self.rng.random_range(0.0..self.h),
+            ];
             let d = self.land.district_at(p[0], p[1]);
-            if matches!(d.kind, DistrictKind::StripFarm | DistrictKind::LargeFarm | DistrictKind::Meadow) {
-                let (r, h) = (self.rng.random_range(3.0..5.5), self.rng.random_range(10.0..20.0));
+            if matches!(
+                d.kind,
+                DistrictKind::StripFarm | DistrictKind::LargeFarm | DistrictKind::Meadow
+            ) {
+                let (r, h) = (
+                    self.rng.random_range(3.0..5.5),
+                    self.rng.random_range(10.0..20.0),
+                );
                 self.add_tree(TreeKind::Deciduous, p, r, h);
             }
         }
@@ -1009,7 +1225,8 @@ impl Layout {
                 )
             })
             .collect();
-        let line_index = BucketGrid::build(LINE_INDEX_CELL_M, [0.0, 0.0], [width_m, height_m], &boxes);
+        let line_index =
+            BucketGrid::build(LINE_INDEX_CELL_M, [0.0, 0.0], [width_m, height_m], &boxes);
         let _ = DISTRICT_CELL_M;
         Layout {
             width_m,
@@ -1040,7 +1257,9 @@ mod tests {
         assert!(a.lines.iter().any(|l| l.kind == LineKind::Local));
         assert!(a.buildings.len() > 20, "{} buildings", a.buildings.len());
         assert!(a.trees.len() > 100, "{} trees", a.trees.len());
-        assert!(a.cars.iter().any(|c| c.domains == 0b01) && a.cars.iter().any(|c| c.domains == 0b10));
+        assert!(
+            a.cars.iter().any(|c| c.domains == 0b01) && a.cars.iter().any(|c| c.domains == 0b10)
+        );
         for (x, y) in a.buildings.iter().zip(&b.buildings) {
             assert_eq!(x.shape, y.shape);
         }
@@ -1049,10 +1268,19 @@ mod tests {
     #[test]
     fn buildings_do_not_overlap_each_other_or_roads() {
         let l = Layout::generate(800.0, 800.0, 3);
-        let solid: Vec<&Building> = l.buildings.iter().filter(|b| b.kind != BuildingKind::Yard).collect();
+        let solid: Vec<&Building> = l
+            .buildings
+            .iter()
+            .filter(|b| b.kind != BuildingKind::Yard)
+            .collect();
         for (i, a) in solid.iter().enumerate() {
             for b in &solid[i + 1..] {
-                assert!(!a.shape.overlaps(&b.shape, 0.0), "{:?} overlaps {:?}", a.shape, b.shape);
+                assert!(
+                    !a.shape.overlaps(&b.shape, 0.0),
+                    "{:?} overlaps {:?}",
+                    a.shape,
+                    b.shape
+                );
             }
             for s in &l.segments {
                 let half = l.lines[s.line as usize].width_m / 2.0;

@@ -151,7 +151,11 @@ pub fn surface(crop: Crop, domain: Domain, h: u64) -> Surface {
     match domain {
         Domain::Summer => match crop {
             Crop::Wheat => Surface::Cereal {
-                colour: if r < 0.5 { [150.0, 158.0, 78.0] } else { [182.0, 168.0, 98.0] },
+                colour: if r < 0.5 {
+                    [150.0, 158.0, 78.0]
+                } else {
+                    [182.0, 168.0, 98.0]
+                },
             },
             Crop::Barley => Surface::Cereal {
                 colour: [196.0, 178.0, 112.0],

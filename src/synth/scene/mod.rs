@@ -82,7 +82,11 @@ impl SceneSpec {
 
     pub fn validate(&self) -> Result<(), SceneError> {
         let bad = |m: String| Err(SceneError::InvalidSpec(m));
-        for (name, v) in [("width", self.width_m), ("height", self.height_m), ("ground sample distance", self.gsd_m)] {
+        for (name, v) in [
+            ("width", self.width_m),
+            ("height", self.height_m),
+            ("ground sample distance", self.gsd_m),
+        ] {
             if !v.is_finite() || v <= 0.0 {
                 return bad(format!("{name} must be a positive number, got {v}"));
             }
@@ -98,7 +102,9 @@ impl SceneSpec {
             ));
         }
         if w > MAX_SIDE_PX || h > MAX_SIDE_PX {
-            return bad(format!("{w} × {h} px exceeds the {MAX_SIDE_PX} px side limit"));
+            return bad(format!(
+                "{w} × {h} px exceeds the {MAX_SIDE_PX} px side limit"
+            ));
         }
         Ok(())
     }
@@ -166,7 +172,14 @@ impl Scene {
                 .iter()
                 .map(|d| {
                     let bit = 1u8 << d.index();
-                    (d.name().to_string(), self.layout.cars.iter().filter(|c| c.domains & bit != 0).count())
+                    (
+                        d.name().to_string(),
+                        self.layout
+                            .cars
+                            .iter()
+                            .filter(|c| c.domains & bit != 0)
+                            .count(),
+                    )
                 })
                 .collect(),
         }
@@ -180,8 +193,16 @@ impl Scene {
     /// Renders any north-up window: `width × height` pixels of `gsd_m` metres whose
     /// top-left corner is at map point `top_left`. Ground outside the scene is
     /// rendered too (the land cover continues; the road network does not).
-    pub fn render_window(&self, domain: Domain, top_left: Point, gsd_m: f64, width: u32, height: u32) -> Result<RgbImage, SceneError> {
-        if !(gsd_m.is_finite() && gsd_m > 0.0 && top_left.is_finite()) || width == 0 || height == 0 {
+    pub fn render_window(
+        &self,
+        domain: Domain,
+        top_left: Point,
+        gsd_m: f64,
+        width: u32,
+        height: u32,
+    ) -> Result<RgbImage, SceneError> {
+        if !(gsd_m.is_finite() && gsd_m > 0.0 && top_left.is_finite()) || width == 0 || height == 0
+        {
             return Err(SceneError::InvalidSpec(format!(
                 "window {width}×{height} px at {gsd_m} m/px from {top_left:?} is empty or not finite"
             )));
@@ -191,11 +212,19 @@ impl Scene {
         let x0 = top_left.x - self.spec.top_left.x;
         let y0 = self.spec.top_left.y - top_left.y;
         r.render_block(x0, y0, gsd_m, width as usize, height as usize, &mut buf);
-        RgbImage::from_raw(width, height, buf).ok_or_else(|| SceneError::InvalidSpec("window buffer size".into()))
+        RgbImage::from_raw(width, height, buf)
+            .ok_or_else(|| SceneError::InvalidSpec("window buffer size".into()))
     }
 
     /// A window as a [`MapRaster`], ready for [`crate::camera::render_frame`].
-    pub fn map_raster(&self, domain: Domain, top_left: Point, gsd_m: f64, width: u32, height: u32) -> Result<MapRaster, SceneError> {
+    pub fn map_raster(
+        &self,
+        domain: Domain,
+        top_left: Point,
+        gsd_m: f64,
+        width: u32,
+        height: u32,
+    ) -> Result<MapRaster, SceneError> {
         let rgb = self.render_window(domain, top_left, gsd_m, width, height)?;
         MapRaster::new(rgb, top_left, gsd_m).map_err(|e| SceneError::InvalidSpec(e.to_string()))
     }

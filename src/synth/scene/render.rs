@@ -4,7 +4,9 @@
 
 use super::index::BucketGrid;
 use super::landcover::{District, DistrictKind};
-use super::layout::{Building, BuildingKind, Car, Layout, LineKind, RoofKind, Tree, TreeKind, VERGE_M};
+use super::layout::{
+    Building, BuildingKind, Car, Layout, LineKind, RoofKind, Tree, TreeKind, VERGE_M,
+};
 use super::look::{self, Crop, Domain, Sun, Surface};
 use super::noise::{fbm, hash2, smoothstep, unit, unit2, value_noise};
 use super::shapes::segment_distance;
@@ -27,7 +29,11 @@ type Rgb = [f32; 3];
 
 #[inline]
 fn mix(a: Rgb, b: Rgb, t: f32) -> Rgb {
-    [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t, a[2] + (b[2] - a[2]) * t]
+    [
+        a[0] + (b[0] - a[0]) * t,
+        a[1] + (b[1] - a[1]) * t,
+        a[2] + (b[2] - a[2]) * t,
+    ]
 }
 
 #[inline]
@@ -95,7 +101,11 @@ impl<'a> Renderer<'a> {
         for (i, t) in layout.trees.iter().enumerate() {
             let r = t.radius_m * 1.25;
             objects.push(Obj::Tree(i as u32));
-            boxes.push(shadow_box([t.c[0] - r, t.c[1] - r], [t.c[0] + r, t.c[1] + r], t.height_m));
+            boxes.push(shadow_box(
+                [t.c[0] - r, t.c[1] - r],
+                [t.c[0] + r, t.c[1] + r],
+                t.height_m,
+            ));
         }
         let bit = 1u8 << domain.index();
         for (i, c) in layout.cars.iter().enumerate() {
@@ -106,7 +116,12 @@ impl<'a> Renderer<'a> {
             objects.push(Obj::Car(i as u32));
             boxes.push(shadow_box(lo, hi, CAR_HEIGHT_M));
         }
-        let index = BucketGrid::build(OBJECT_INDEX_CELL_M, [0.0, 0.0], [layout.width_m, layout.height_m], &boxes);
+        let index = BucketGrid::build(
+            OBJECT_INDEX_CELL_M,
+            [0.0, 0.0],
+            [layout.width_m, layout.height_m],
+            &boxes,
+        );
         Self {
             layout,
             domain,
@@ -119,7 +134,15 @@ impl<'a> Renderer<'a> {
 
     /// Renders `rows` rows of `width` pixels of side `gsd_m` whose first pixel's
     /// top-left corner is at scene point `(x0, y0)`, into `out` (RGB, row-major).
-    pub fn render_block(&self, x0: f64, y0: f64, gsd_m: f64, width: usize, rows: usize, out: &mut [u8]) {
+    pub fn render_block(
+        &self,
+        x0: f64,
+        y0: f64,
+        gsd_m: f64,
+        width: usize,
+        rows: usize,
+        out: &mut [u8],
+    ) {
         out[..width * rows * 3]
             .par_chunks_mut(width * 3)
             .enumerate()
@@ -141,7 +164,8 @@ impl<'a> Renderer<'a> {
 
         // Objects: ground-level ones (yards, cars) take shadows, raised ones do not.
         let mut shadow = 0.0f32;
-        let mut raised: [(f64, Rgb, f32); MAX_VISUALS_PER_PIXEL] = [(0.0, [0.0; 3], 0.0); MAX_VISUALS_PER_PIXEL];
+        let mut raised: [(f64, Rgb, f32); MAX_VISUALS_PER_PIXEL] =
+            [(0.0, [0.0; 3], 0.0); MAX_VISUALS_PER_PIXEL];
         let mut n_raised = 0;
         let p = [x, y];
         let ids = self.index.query(p);
@@ -209,7 +233,11 @@ impl<'a> Renderer<'a> {
         }
         if shadow > 0.0 {
             let tint = self.sun.shadow_tint();
-            let k = [1.0 + (tint[0] - 1.0) * shadow, 1.0 + (tint[1] - 1.0) * shadow, 1.0 + (tint[2] - 1.0) * shadow];
+            let k = [
+                1.0 + (tint[0] - 1.0) * shadow,
+                1.0 + (tint[1] - 1.0) * shadow,
+                1.0 + (tint[2] - 1.0) * shadow,
+            ];
             col = [col[0] * k[0], col[1] * k[1], col[2] * k[2]];
         }
         let raised = &mut raised[..n_raised];
@@ -241,7 +269,11 @@ impl<'a> Renderer<'a> {
             }
             DistrictKind::Meadow => {
                 let pc = land.parcel_at(d, x, y);
-                let crop = if unit(pc.id.rotate_left(2)) < 0.8 { Crop::Grass } else { Crop::Fallow };
+                let crop = if unit(pc.id.rotate_left(2)) < 0.8 {
+                    Crop::Grass
+                } else {
+                    Crop::Fallow
+                };
                 let col = self.field(d, pc.id, pc.a, pc.b, pc.edge_m, crop, x, y, g);
                 (self.district_margin(d, col, x, y, g), false)
             }
@@ -262,12 +294,24 @@ impl<'a> Renderer<'a> {
     }
 
     fn grass_tex(&self, c: Rgb, x: f64, y: f64) -> Rgb {
-        let n = 0.07 * value_noise(self.tex ^ 0x6A, x * 1.7, y * 1.7) + 0.05 * fbm(self.tex ^ 0x6B, x, y, 6.0, 2);
+        let n = 0.07 * value_noise(self.tex ^ 0x6A, x * 1.7, y * 1.7)
+            + 0.05 * fbm(self.tex ^ 0x6B, x, y, 6.0, 2);
         scale(c, 1.0 + n as f32)
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn field(&self, d: &District, id: u64, a: f64, b: f64, edge_m: f64, crop: Crop, x: f64, y: f64, g: f64) -> Rgb {
+    fn field(
+        &self,
+        d: &District,
+        id: u64,
+        a: f64,
+        b: f64,
+        edge_m: f64,
+        crop: Crop,
+        x: f64,
+        y: f64,
+        g: f64,
+    ) -> Rgb {
         let surf = look::surface(crop, self.domain, id);
         let across = unit(id.rotate_left(11)) < 0.15;
         // Rows run along `ra`; `rb` counts across them.
@@ -277,10 +321,15 @@ impl<'a> Renderer<'a> {
         let patch = fbm(t ^ id ^ 0x55, x, y, 14.0, 2);
         let mut col = match surf {
             Surface::Cereal { colour } => {
-                let period = if unit(id.rotate_left(23)) < 0.5 { 18.0 } else { 24.0 };
+                let period = if unit(id.rotate_left(23)) < 0.5 {
+                    18.0
+                } else {
+                    24.0
+                };
                 let phase = unit(id.rotate_left(31)) * period;
                 let dt = periodic_dist(rb, period, phase);
-                let tram = band(dt, 0.9, 0.45, g).max(band(-dt, 0.9, 0.45, g)) + band(dt, -0.9, 0.45, g);
+                let tram =
+                    band(dt, 0.9, 0.45, g).max(band(-dt, 0.9, 0.45, g)) + band(dt, -0.9, 0.45, g);
                 let c = scale(colour, (1.0 + 0.05 * fine + 0.06 * patch) as f32);
                 mix(c, scale(c, 0.72), tram.min(1.0))
             }
@@ -301,7 +350,10 @@ impl<'a> Renderer<'a> {
             Surface::Grass { colour, stripes } => {
                 let s = (rb * std::f64::consts::PI / 2.4).sin();
                 let stripe = s.signum() * smoothstep(0.0, 0.3, s.abs());
-                scale(colour, (1.0 + f64::from(stripes) * stripe + 0.06 * fine + 0.06 * patch) as f64 as f32)
+                scale(
+                    colour,
+                    (1.0 + f64::from(stripes) * stripe + 0.06 * fine + 0.06 * patch) as f64 as f32,
+                )
             }
             Surface::Mottled { a: ca, b: cb } => {
                 let m = smoothstep(-0.2, 0.3, fbm(t ^ id ^ 0x77, x, y, 3.0, 3));
@@ -310,7 +362,11 @@ impl<'a> Renderer<'a> {
             Surface::Soil { colour, ploughed } => {
                 let clod = value_noise(t ^ id ^ 0x99, x * 3.3, y * 3.3);
                 let k = if ploughed {
-                    let lands = if (rb / 26.0).floor() as i64 % 2 == 0 { 1.04 } else { 0.96 };
+                    let lands = if (rb / 26.0).floor() as i64 % 2 == 0 {
+                        1.04
+                    } else {
+                        0.96
+                    };
                     let att = smoothstep(2.0, 4.0, 0.4 / g);
                     let furrow = (rb * std::f64::consts::TAU / 0.4).sin() * 0.08 * att;
                     lands * (1.0 + 0.08 * clod + furrow + 0.05 * patch)
@@ -359,7 +415,10 @@ impl<'a> Renderer<'a> {
             scale(mix(soil, plant, w as f32 * 0.9), (1.0 + 0.06 * fine) as f32)
         } else if r < 0.85 {
             let m = smoothstep(-0.1, 0.4, fbm(pc.id, x, y, 4.0, 2));
-            scale(mix(lawn, [126.0, 120.0, 82.0], m as f32), (1.0 + 0.06 * fine) as f32)
+            scale(
+                mix(lawn, [126.0, 120.0, 82.0], m as f32),
+                (1.0 + 0.06 * fine) as f32,
+            )
         } else {
             scale([142.0, 138.0, 128.0], (1.0 + 0.08 * fine) as f32)
         };
@@ -386,7 +445,11 @@ impl<'a> Renderer<'a> {
         } else if depth > -7.0 {
             let tex = value_noise(self.tex ^ 0x1B, x * 2.5, y * 2.5);
             let r = scale(reeds, (1.0 + 0.12 * tex) as f32);
-            mix(r, self.grass_tex(wet_grass, x, y), smoothstep(-5.0, -7.0, depth) as f32)
+            mix(
+                r,
+                self.grass_tex(wet_grass, x, y),
+                smoothstep(-5.0, -7.0, depth) as f32,
+            )
         } else {
             self.grass_tex(wet_grass, x, y)
         }
@@ -425,7 +488,9 @@ impl<'a> Renderer<'a> {
         } else {
             look::deciduous(self.domain, h)
         };
-        let clumps = 1.0 + 0.14 * value_noise(self.tex ^ 0xF1, x * 2.2, y * 2.2) + 0.06 * fbm(d.id, x, y, 25.0, 2);
+        let clumps = 1.0
+            + 0.14 * value_noise(self.tex ^ 0xF1, x * 2.2, y * 2.2)
+            + 0.06 * fbm(d.id, x, y, 25.0, 2);
         let k = lit * clumps * (0.7 + 0.3 * top);
         (scale(base, k as f32), true)
     }
@@ -434,7 +499,8 @@ impl<'a> Renderer<'a> {
 
     fn lines(&self, mut col: Rgb, x: f64, y: f64, g: f64) -> Rgb {
         let p = [x, y];
-        let mut near: [(u32, f64, f64); MAX_LINES_PER_PIXEL] = [(u32::MAX, f64::INFINITY, 0.0); MAX_LINES_PER_PIXEL];
+        let mut near: [(u32, f64, f64); MAX_LINES_PER_PIXEL] =
+            [(u32::MAX, f64::INFINITY, 0.0); MAX_LINES_PER_PIXEL];
         let mut n = 0;
         for &si in self.layout.line_index.query(p) {
             let s = &self.layout.segments[si as usize];
@@ -472,7 +538,11 @@ impl<'a> Renderer<'a> {
                 LineKind::River => {
                     let bank = [112.0, 104.0, 78.0];
                     if dist < half + 2.5 + g {
-                        col = mix(col, self.grass_tex(bank, x, y), 0.6 * edge(half + 2.5 - dist, g));
+                        col = mix(
+                            col,
+                            self.grass_tex(bank, x, y),
+                            0.6 * edge(half + 2.5 - dist, g),
+                        );
                     }
                     if dist < half + g {
                         let depth = 1.0 - 0.25 * (1.0 - (dist / half).min(1.0));
@@ -505,14 +575,24 @@ impl<'a> Renderer<'a> {
                     let verge_out = half + VERGE_M;
                     if dist < verge_out + g {
                         let gravel = [138.0, 134.0, 118.0];
-                        let v = self.grass_tex(mix(look::verge_grass(self.domain), gravel, 0.4), x, y);
+                        let v =
+                            self.grass_tex(mix(look::verge_grass(self.domain), gravel, 0.4), x, y);
                         col = mix(col, v, edge(verge_out - dist, g) * 0.8);
                     }
-                    let crumble = if main { 0.0 } else { 0.2 * value_noise(line.seed, arc * 0.5, 0.0) };
+                    let crumble = if main {
+                        0.0
+                    } else {
+                        0.2 * value_noise(line.seed, arc * 0.5, 0.0)
+                    };
                     let h2 = half + crumble;
                     if dist < h2 + g {
-                        let base: Rgb = if main { [80.0, 82.0, 86.0] } else { [100.0, 100.0, 100.0] };
-                        let wear = 0.05 * fbm(self.tex ^ 0x4C, x, y, 3.0, 2) + 0.04 * value_noise(self.tex ^ 0x4D, x * 2.5, y * 2.5);
+                        let base: Rgb = if main {
+                            [80.0, 82.0, 86.0]
+                        } else {
+                            [100.0, 100.0, 100.0]
+                        };
+                        let wear = 0.05 * fbm(self.tex ^ 0x4C, x, y, 3.0, 2)
+                            + 0.04 * value_noise(self.tex ^ 0x4D, x * 2.5, y * 2.5);
                         let patchy = smoothstep(0.35, 0.45, fbm(line.seed, x, y, 9.0, 2));
                         let mut c = scale(base, (1.0 + wear) as f32);
                         c = mix(c, scale(c, 0.8), patchy as f32 * 0.6);
@@ -520,7 +600,11 @@ impl<'a> Renderer<'a> {
                             let paint = [222.0, 222.0, 214.0];
                             let edge_line = band(dist, half - 0.4, 0.15, g);
                             let dash_on = (arc.rem_euclid(12.0)) < 4.0;
-                            let centre = if dash_on { band(dist, 0.0, 0.15, g) + band(-dist, 0.0, 0.15, g) } else { 0.0 };
+                            let centre = if dash_on {
+                                band(dist, 0.0, 0.15, g) + band(-dist, 0.0, 0.15, g)
+                            } else {
+                                0.0
+                            };
                             c = mix(c, paint, (edge_line + centre).min(1.0));
                         }
                         col = mix(col, c, edge(h2 - dist, g));
@@ -568,7 +652,11 @@ impl<'a> Renderer<'a> {
                 }
             }
         };
-        let n = [nx * xdir[0] + ny * ydir[0], nx * xdir[1] + ny * ydir[1], 1.0];
+        let n = [
+            nx * xdir[0] + ny * ydir[0],
+            nx * xdir[1] + ny * ydir[1],
+            1.0,
+        ];
         let len = (n[0] * n[0] + n[1] * n[1] + 1.0).sqrt();
         let n = [n[0] / len, n[1] / len, n[2] / len];
         let lit = self.sun.lambert(n);
@@ -585,8 +673,14 @@ impl<'a> Renderer<'a> {
                 // Ridge and hips catch the light; eaves are a dark line.
                 let ridge = band(y, 0.0, 0.3, g);
                 c = mix(c, scale(c, 1.15), ridge * 0.6);
-                if b.solar_panels && n[1] > 0.05 && x.abs() < hx - 1.0 && y.abs() > 0.6 && y.abs() < hy - 0.5 {
-                    let grid = band(periodic_dist(x, 1.05, 0.0), 0.0, 0.06, g) + band(periodic_dist(y, 1.7, 0.0), 0.0, 0.06, g);
+                if b.solar_panels
+                    && n[1] > 0.05
+                    && x.abs() < hx - 1.0
+                    && y.abs() > 0.6
+                    && y.abs() < hy - 0.5
+                {
+                    let grid = band(periodic_dist(x, 1.05, 0.0), 0.0, 0.06, g)
+                        + band(periodic_dist(y, 1.7, 0.0), 0.0, 0.06, g);
                     let panel = scale([34.0, 42.0, 70.0], lit as f32);
                     c = mix(panel, [96.0, 100.0, 116.0], grid.min(1.0));
                 }
@@ -647,7 +741,9 @@ impl<'a> Renderer<'a> {
         };
         let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
         let lit = self.sun.lambert([n[0] / len, n[1] / len, n[2] / len]);
-        let bare = self.domain == Domain::Autumn && t.kind != TreeKind::Conifer && unit(t.seed.rotate_left(13)) > 0.85;
+        let bare = self.domain == Domain::Autumn
+            && t.kind != TreeKind::Conifer
+            && unit(t.seed.rotate_left(13)) > 0.85;
         let base = match t.kind {
             TreeKind::Conifer => look::conifer(self.domain),
             TreeKind::Fruit => scale(look::deciduous(self.domain, t.seed), 1.08),
@@ -679,7 +775,8 @@ impl<'a> Renderer<'a> {
     }
 
     fn box_shadow(&self, car: &Car, p: [f64; 2]) -> bool {
-        ray_box(&car.shape, p, self.sun.toward).is_some_and(|(t0, _)| t0 * self.sun.tan_elevation < CAR_HEIGHT_M)
+        ray_box(&car.shape, p, self.sun.toward)
+            .is_some_and(|(t0, _)| t0 * self.sun.tan_elevation < CAR_HEIGHT_M)
     }
 
     /// Shadow strength in [0, 1] of a tree's crown (an ellipsoid) at ground point `p`.
@@ -692,7 +789,11 @@ impl<'a> Renderer<'a> {
         let zc = (t.height_m - rv).max(rv * 0.5);
         // Scale z so that the crown becomes a sphere of radius r.
         let k = r / rv;
-        let dvec = [self.sun.toward[0], self.sun.toward[1], self.sun.tan_elevation * k];
+        let dvec = [
+            self.sun.toward[0],
+            self.sun.toward[1],
+            self.sun.tan_elevation * k,
+        ];
         let oc = [p[0] - t.c[0], p[1] - t.c[1], -zc * k];
         let a = dvec[0] * dvec[0] + dvec[1] * dvec[1] + dvec[2] * dvec[2];
         let bq = oc[0] * dvec[0] + oc[1] * dvec[1] + oc[2] * dvec[2];
@@ -702,7 +803,11 @@ impl<'a> Renderer<'a> {
         }
         let c2 = oc[0] * oc[0] + oc[1] * oc[1] + oc[2] * oc[2];
         let dmin = (c2 - bq * bq / a).max(0.0).sqrt();
-        let porosity = if t.kind == TreeKind::Conifer { 0.9 } else { 0.8 };
+        let porosity = if t.kind == TreeKind::Conifer {
+            0.9
+        } else {
+            0.8
+        };
         (smoothstep(r, 0.8 * r, dmin) * porosity) as f32
     }
 
@@ -720,7 +825,8 @@ impl<'a> Renderer<'a> {
             let t = reach * k as f64 / steps as f64;
             let q = [p[0] + self.sun.toward[0] * t, p[1] + self.sun.toward[1] * t];
             if self.layout.land.district_at(q[0], q[1]).kind == DistrictKind::Forest {
-                let hq = FOREST_HEIGHT_M * (0.8 + 0.2 * unit2(self.tex, (q[0] / 3.0) as i64, (q[1] / 3.0) as i64));
+                let hq = FOREST_HEIGHT_M
+                    * (0.8 + 0.2 * unit2(self.tex, (q[0] / 3.0) as i64, (q[1] / 3.0) as i64));
                 if t * te < hq {
                     return 0.9;
                 }
@@ -734,7 +840,10 @@ impl<'a> Renderer<'a> {
 /// parameters, or `None` when the ray misses.
 fn ray_box(o: &super::shapes::Obb, p: [f64; 2], dir: [f64; 2]) -> Option<(f64, f64)> {
     let l = o.local(p);
-    let dl = [dir[0] * o.u[0] + dir[1] * o.u[1], -dir[0] * o.u[1] + dir[1] * o.u[0]];
+    let dl = [
+        dir[0] * o.u[0] + dir[1] * o.u[1],
+        -dir[0] * o.u[1] + dir[1] * o.u[0],
+    ];
     let half = [o.hl, o.hw];
     let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
     for k in 0..2 {

@@ -24,7 +24,10 @@ impl Obb {
     #[inline]
     pub fn local(&self, p: [f64; 2]) -> [f64; 2] {
         let d = [p[0] - self.c[0], p[1] - self.c[1]];
-        [d[0] * self.u[0] + d[1] * self.u[1], -d[0] * self.u[1] + d[1] * self.u[0]]
+        [
+            d[0] * self.u[0] + d[1] * self.u[1],
+            -d[0] * self.u[1] + d[1] * self.u[0],
+        ]
     }
 
     /// Signed distance from `p` to the rectangle's boundary (negative inside).
@@ -38,8 +41,18 @@ impl Obb {
 
     pub fn corners(&self) -> [[f64; 2]; 4] {
         let (u, v) = (self.u, [-self.u[1], self.u[0]]);
-        let at = |a: f64, b: f64| [self.c[0] + a * u[0] + b * v[0], self.c[1] + a * u[1] + b * v[1]];
-        [at(-self.hl, -self.hw), at(self.hl, -self.hw), at(self.hl, self.hw), at(-self.hl, self.hw)]
+        let at = |a: f64, b: f64| {
+            [
+                self.c[0] + a * u[0] + b * v[0],
+                self.c[1] + a * u[1] + b * v[1],
+            ]
+        };
+        [
+            at(-self.hl, -self.hw),
+            at(self.hl, -self.hw),
+            at(self.hl, self.hw),
+            at(-self.hl, self.hw),
+        ]
     }
 
     /// Axis-aligned bounding box `(min, max)`.
@@ -58,10 +71,16 @@ impl Obb {
 
     /// Whether the two rectangles, each grown by `margin`, overlap (separating axes).
     pub fn overlaps(&self, other: &Obb, margin: f64) -> bool {
-        let axes = [self.u, [-self.u[1], self.u[0]], other.u, [-other.u[1], other.u[0]]];
+        let axes = [
+            self.u,
+            [-self.u[1], self.u[0]],
+            other.u,
+            [-other.u[1], other.u[0]],
+        ];
         let proj = |o: &Obb, ax: [f64; 2]| {
             let c = o.c[0] * ax[0] + o.c[1] * ax[1];
-            let r = o.hl * (o.u[0] * ax[0] + o.u[1] * ax[1]).abs() + o.hw * (-o.u[1] * ax[0] + o.u[0] * ax[1]).abs();
+            let r = o.hl * (o.u[0] * ax[0] + o.u[1] * ax[1]).abs()
+                + o.hw * (-o.u[1] * ax[0] + o.u[0] * ax[1]).abs();
             (c, r)
         };
         axes.iter().all(|&ax| {
@@ -99,6 +118,9 @@ mod tests {
         assert!(!r.overlaps(&far, 0.0));
         let near = Obb::new([13.0, 13.0], 0.0, 1.0, 1.0);
         assert!(r.overlaps(&near, 0.0));
-        assert_eq!(segment_distance([1.0, 1.0], [0.0, 0.0], [2.0, 0.0]), (1.0, 0.5));
+        assert_eq!(
+            segment_distance([1.0, 1.0], [0.0, 0.0], [2.0, 0.0]),
+            (1.0, 0.5)
+        );
     }
 }
