@@ -50,6 +50,9 @@ pub enum GeoTiffWriteError {
     Render { row: u32, message: String },
 }
 
+/// Fills a band of image rows: `(row0, rows, buffer)`; an `Err` aborts the write.
+pub type BandFill<'a> = dyn FnMut(u32, u32, &mut [u8]) -> Result<(), String> + 'a;
+
 /// Where the raster lies: a north-up grid of square pixels in a projected CRS.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GeoRef {
@@ -69,7 +72,7 @@ pub fn write_rgb_geotiff(
     width: u32,
     height: u32,
     georef: &GeoRef,
-    fill: &mut dyn FnMut(u32, u32, &mut [u8]) -> Result<(), String>,
+    fill: &mut BandFill<'_>,
 ) -> Result<(), GeoTiffWriteError> {
     if width == 0 || height == 0 {
         return Err(GeoTiffWriteError::Invalid(format!(
@@ -138,7 +141,7 @@ fn write_tiles<W: Write + Seek, K: TiffKind>(
     width: u32,
     height: u32,
     georef: &GeoRef,
-    fill: &mut dyn FnMut(u32, u32, &mut [u8]) -> Result<(), String>,
+    fill: &mut BandFill<'_>,
 ) -> Result<(), GeoTiffWriteError> {
     let terr = |source| GeoTiffWriteError::Tiff {
         path: path.to_path_buf(),

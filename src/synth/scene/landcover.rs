@@ -8,8 +8,10 @@ use super::noise::{derive, fbm, hash2, unit, unit2};
 /// Mean spacing of district sites, metres.
 pub const DISTRICT_CELL_M: f64 = 260.0;
 /// Largest displacement of the district domain warp (irregular boundaries), metres.
-pub const DISTRICT_WARP_M: f64 = 45.0;
-const DISTRICT_WARP_SCALE_M: f64 = 320.0;
+pub const DISTRICT_WARP_M: f64 = 70.0;
+const DISTRICT_WARP_SCALE_M: f64 = 420.0;
+const DISTRICT_FINE_WARP_M: f64 = 22.0;
+const DISTRICT_FINE_WARP_SCALE_M: f64 = 90.0;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum DistrictKind {
@@ -129,10 +131,14 @@ impl LandModel {
 
     #[inline]
     pub fn warp(&self, x: f64, y: f64) -> [f64; 2] {
-        [
-            x + DISTRICT_WARP_M * fbm(self.warp_seed_x, x, y, DISTRICT_WARP_SCALE_M, 2),
-            y + DISTRICT_WARP_M * fbm(self.warp_seed_y, x, y, DISTRICT_WARP_SCALE_M, 2),
-        ]
+        // A broad warp bends the Voronoi edges; a finer one roughens them.
+        let wx = DISTRICT_WARP_M * fbm(self.warp_seed_x, x, y, DISTRICT_WARP_SCALE_M, 3)
+            + DISTRICT_FINE_WARP_M
+                * fbm(self.warp_seed_x ^ 0xF1, x, y, DISTRICT_FINE_WARP_SCALE_M, 2);
+        let wy = DISTRICT_WARP_M * fbm(self.warp_seed_y, x, y, DISTRICT_WARP_SCALE_M, 3)
+            + DISTRICT_FINE_WARP_M
+                * fbm(self.warp_seed_y ^ 0xF1, x, y, DISTRICT_FINE_WARP_SCALE_M, 2);
+        [x + wx, y + wy]
     }
 
     /// The district at scene point (x east, y south), metres.
@@ -179,6 +185,19 @@ impl LandModel {
         }
         let r = DISTRICT_CELL_M * (0.22 + 0.12 * unit(d.id.rotate_left(29)));
         r + 28.0 * fbm(d.id ^ 0x1A4E, x, y, 140.0, 3) - d.site_dist_m
+    }
+
+    /// Depth of the ragged scrub margin inside a forest's boundary at a point,
+    /// metres: the canopy starts this far inside the district.
+    #[inline]
+    pub fn forest_margin_m(&self, x: f64, y: f64) -> f64 {
+        (5.0 + 6.0 * fbm(self.seed ^ 0xF0E, x, y, 28.0, 2)).max(0.0)
+    }
+
+    /// Whether a point is under forest canopy.
+    #[inline]
+    pub fn is_canopy(&self, d: &District, x: f64, y: f64) -> bool {
+        d.kind == DistrictKind::Forest && d.edge_m > self.forest_margin_m(x, y)
     }
 
     /// The parcel at a point of a farmland or meadow district.

@@ -524,20 +524,47 @@ impl Builder {
                     self.push_line(LineKind::Local, 5.0, pts);
                 }
             }
-            // A cross street through the village centre.
+            // A through street across the village centre, with side streets off it.
             let heading = self.rng.random_range(0.0..PI);
             for h in [heading, heading + PI] {
                 let spec = Walk {
                     start: site,
                     heading: h,
                     aim: None,
-                    max_len: self.rng.random_range(90.0..200.0),
+                    max_len: self.rng.random_range(110.0..200.0),
                     wiggle: (0.25, 150.0),
                     seed: self.rng.random(),
                     join_within: Some(3.0),
                 };
                 let pts = self.walk(&spec, &|_, _| false);
-                self.push_line(LineKind::Local, 4.8, pts);
+                self.push_line(LineKind::Local, 4.8, pts.clone());
+                let mut s_next = self.rng.random_range(30.0..60.0);
+                let mut s = 0.0;
+                for w in pts.windows(2) {
+                    let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
+                    if s + len >= s_next {
+                        s_next += self.rng.random_range(55.0..85.0);
+                        let along = (w[1][1] - w[0][1]).atan2(w[1][0] - w[0][0]);
+                        let side = if self.rng.random_bool(0.5) {
+                            FRAC_PI_2
+                        } else {
+                            -FRAC_PI_2
+                        };
+                        let spec = Walk {
+                            start: w[1],
+                            heading: along + side + self.rng.random_range(-0.2..0.2),
+                            aim: None,
+                            max_len: self.rng.random_range(50.0..120.0),
+                            wiggle: (0.2, 120.0),
+                            seed: self.rng.random(),
+                            join_within: Some(3.0),
+                        };
+                        let mut side_pts = vec![w[1]];
+                        side_pts.extend(self.walk(&spec, &|_, _| false).into_iter().skip(1));
+                        self.push_line(LineKind::Local, 4.2, side_pts);
+                    }
+                    s += len;
+                }
             }
         }
     }
@@ -763,7 +790,7 @@ impl Builder {
                         w[0][0] + t * (w[1][0] - w[0][0]),
                         w[0][1] + t * (w[1][1] - w[0][1]),
                     ];
-                    s_next += self.rng.random_range(20.0..34.0);
+                    s_next += self.rng.random_range(16.0..26.0);
                     if !self.inside(p, 30.0) {
                         continue;
                     }

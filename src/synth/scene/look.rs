@@ -294,22 +294,19 @@ pub fn verge_grass(domain: Domain) -> [f32; 3] {
     }
 }
 
-/// Crown colour of a deciduous tree (`h` picks its autumn colour).
-pub fn deciduous(domain: Domain, h: u64) -> [f32; 3] {
-    let r = unit(h);
+/// Crown colour of a deciduous tree; `r` in [0, 1) picks its autumn colour (a
+/// smooth function of position keeps species in patches, as in real stands).
+pub fn deciduous(domain: Domain, r: f64) -> [f32; 3] {
     match domain {
         Domain::Summer => {
-            if r < 0.5 {
-                [66.0, 98.0, 44.0]
-            } else {
-                [82.0, 112.0, 52.0]
-            }
+            let k = r as f32;
+            [66.0 + 16.0 * k, 98.0 + 14.0 * k, 44.0 + 8.0 * k]
         }
         Domain::Autumn => match r {
-            r if r < 0.3 => [196.0, 164.0, 58.0],
-            r if r < 0.5 => [190.0, 112.0, 42.0],
-            r if r < 0.7 => [146.0, 104.0, 60.0],
-            _ => [98.0, 112.0, 50.0],
+            r if r < 0.3 => [178.0, 150.0, 66.0],
+            r if r < 0.5 => [168.0, 108.0, 54.0],
+            r if r < 0.7 => [136.0, 102.0, 64.0],
+            _ => [98.0, 110.0, 54.0],
         },
     }
 }

@@ -18,7 +18,7 @@ mod noise;
 pub mod render;
 mod shapes;
 
-pub use geotiff_writer::{write_rgb_geotiff, GeoRef, GeoTiffWriteError, TILE_PX};
+pub use geotiff_writer::{write_rgb_geotiff, BandFill, GeoRef, GeoTiffWriteError, TILE_PX};
 pub use layout::Layout;
 pub use look::{Domain, Sun};
 

@@ -278,8 +278,37 @@ impl<'a> Renderer<'a> {
                 (self.district_margin(d, col, x, y, g), false)
             }
             DistrictKind::Village => (self.village(d, x, y, g), false),
-            DistrictKind::Forest => self.canopy(d, x, y),
-            DistrictKind::Lake => (self.lake(d, x, y, g), false),
+            DistrictKind::Forest => {
+                if land.is_canopy(d, x, y) {
+                    self.canopy(d, x, y)
+                } else {
+                    // Scrub and rough grass at the forest edge.
+                    let shrub = smoothstep(0.1, 0.35, fbm(d.id ^ 0x5C, x, y, 4.0, 2));
+                    let grass = self.grass_tex(look::verge_grass(self.domain), x, y);
+                    let bush = scale(
+                        look::deciduous(
+                            self.domain,
+                            unit2(d.id, (x / 6.0) as i64, (y / 6.0) as i64),
+                        ),
+                        0.8,
+                    );
+                    (mix(grass, bush, shrub as f32), false)
+                }
+            }
+            DistrictKind::Lake => {
+                if land.lake_depth_m(d, x, y) < -40.0 {
+                    let pc = land.parcel_at(d, x, y);
+                    let crop = if unit(pc.id.rotate_left(2)) < 0.7 {
+                        Crop::Grass
+                    } else {
+                        Crop::Fallow
+                    };
+                    let col = self.field(d, pc.id, pc.a, pc.b, pc.edge_m, crop, x, y, g);
+                    (self.district_margin(d, col, x, y, g), false)
+                } else {
+                    (self.lake(d, x, y, g), false)
+                }
+            }
         }
     }
 
@@ -352,7 +381,7 @@ impl<'a> Renderer<'a> {
                 let stripe = s.signum() * smoothstep(0.0, 0.3, s.abs());
                 scale(
                     colour,
-                    (1.0 + f64::from(stripes) * stripe + 0.06 * fine + 0.06 * patch) as f64 as f32,
+                    (1.0 + f64::from(stripes) * stripe + 0.06 * fine + 0.06 * patch) as f32,
                 )
             }
             Surface::Mottled { a: ca, b: cb } => {
@@ -401,10 +430,10 @@ impl<'a> Renderer<'a> {
         let r = unit(pc.id.rotate_left(3));
         let fine = value_noise(self.tex ^ pc.id, x * 1.8, y * 1.8);
         let lawn = look::verge_grass(self.domain);
-        let col = if r < 0.55 {
+        let col = if r < 0.6 {
             let s = ((pc.a + pc.b) * 1.3).sin();
             scale(lawn, (1.05 + 0.04 * s.signum() + 0.07 * fine) as f32)
-        } else if r < 0.72 {
+        } else if r < 0.8 {
             let soil = [128.0, 104.0, 80.0];
             let plant = match self.domain {
                 Domain::Summer => [80.0, 124.0, 56.0],
@@ -413,7 +442,7 @@ impl<'a> Renderer<'a> {
             let dr = periodic_dist(pc.b, 0.8, 0.0);
             let w = (((0.25 - dr) / g) + 0.5).clamp(0.0, 1.0);
             scale(mix(soil, plant, w as f32 * 0.9), (1.0 + 0.06 * fine) as f32)
-        } else if r < 0.85 {
+        } else if r < 0.95 {
             let m = smoothstep(-0.1, 0.4, fbm(pc.id, x, y, 4.0, 2));
             scale(
                 mix(lawn, [126.0, 120.0, 82.0], m as f32),
@@ -483,10 +512,12 @@ impl<'a> Renderer<'a> {
         };
         let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
         let lit = self.sun.lambert([n[0] / len, n[1] / len, n[2] / len]);
+        let stand =
+            0.5 + 0.6 * fbm(d.id ^ 0x57, x, y, 35.0, 2) + 0.25 * (unit(h.rotate_left(7)) - 0.5);
         let base = if unit(h.rotate_left(3)) < conifer_share {
             look::conifer(self.domain)
         } else {
-            look::deciduous(self.domain, h)
+            look::deciduous(self.domain, stand.clamp(0.0, 0.999))
         };
         let clumps = 1.0
             + 0.14 * value_noise(self.tex ^ 0xF1, x * 2.2, y * 2.2)
@@ -507,12 +538,11 @@ impl<'a> Renderer<'a> {
             let (dist, t) = segment_distance(p, s.a, s.b);
             let arc = s.s0 + t * s.len;
             match near[..n].iter_mut().find(|e| e.0 == s.line) {
-                Some(e) => {
-                    if dist < e.1 {
-                        e.1 = dist;
-                        e.2 = arc;
-                    }
+                Some(e) if dist < e.1 => {
+                    e.1 = dist;
+                    e.2 = arc;
                 }
+                Some(_) => {}
                 None if n < MAX_LINES_PER_PIXEL => {
                     near[n] = (s.line, dist, arc);
                     n += 1;
@@ -746,9 +776,9 @@ impl<'a> Renderer<'a> {
             && unit(t.seed.rotate_left(13)) > 0.85;
         let base = match t.kind {
             TreeKind::Conifer => look::conifer(self.domain),
-            TreeKind::Fruit => scale(look::deciduous(self.domain, t.seed), 1.08),
-            TreeKind::Shrub => scale(look::deciduous(self.domain, t.seed), 1.02),
-            TreeKind::Deciduous => look::deciduous(self.domain, t.seed),
+            TreeKind::Fruit => scale(look::deciduous(self.domain, unit(t.seed)), 1.08),
+            TreeKind::Shrub => scale(look::deciduous(self.domain, unit(t.seed)), 1.02),
+            TreeKind::Deciduous => look::deciduous(self.domain, unit(t.seed)),
         };
         let clumps = 1.0 + 0.16 * value_noise(t.seed ^ 0xC1, p[0] * 2.2, p[1] * 2.2);
         let mut c = scale(base, (lit * clumps * (0.75 + 0.25 * z)) as f32);
@@ -812,21 +842,23 @@ impl<'a> Renderer<'a> {
     }
 
     fn forest_edge_shadow(&self, d: &District, p: [f64; 2]) -> f32 {
-        if d.neighbour_kind != DistrictKind::Forest {
+        let land = &self.layout.land;
+        if d.neighbour_kind != DistrictKind::Forest && d.kind != DistrictKind::Forest {
             return 0.0;
         }
         let te = self.sun.tan_elevation;
         let reach = FOREST_HEIGHT_M / te;
-        if d.edge_m > reach + 12.0 {
+        if d.edge_m > reach + 25.0 && d.kind != DistrictKind::Forest {
             return 0.0;
         }
-        let steps = ((reach / 4.0).ceil() as usize).clamp(2, 10);
+        let steps = ((reach / 2.0).ceil() as usize).clamp(3, 24);
         for k in 1..=steps {
             let t = reach * k as f64 / steps as f64;
             let q = [p[0] + self.sun.toward[0] * t, p[1] + self.sun.toward[1] * t];
-            if self.layout.land.district_at(q[0], q[1]).kind == DistrictKind::Forest {
+            let dq = land.district_at(q[0], q[1]);
+            if land.is_canopy(&dq, q[0], q[1]) {
                 let hq = FOREST_HEIGHT_M
-                    * (0.8 + 0.2 * unit2(self.tex, (q[0] / 3.0) as i64, (q[1] / 3.0) as i64));
+                    * (0.85 + 0.15 * value_noise(self.tex ^ 0xF5, q[0] / 5.0, q[1] / 5.0));
                 if t * te < hq {
                     return 0.9;
                 }
