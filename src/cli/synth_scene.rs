@@ -30,18 +30,18 @@ pub struct SceneArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Side of the square scene, metres.
-    #[arg(long, default_value_t = DEFAULT_SIZE_M)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = DEFAULT_SIZE_M)]
     pub size_m: f64,
     /// Ground sample distance, metres per pixel.
-    #[arg(long, default_value_t = DEFAULT_GSD_M)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = DEFAULT_GSD_M)]
     pub gsd: f64,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Easting of the top-left corner in UTM 34N (EPSG:32634), metres.
-    #[arg(long, default_value_t = DEFAULT_TOP_LEFT.x)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = DEFAULT_TOP_LEFT.x)]
     pub origin_e: f64,
     /// Northing of the top-left corner in UTM 34N (EPSG:32634), metres.
-    #[arg(long, default_value_t = DEFAULT_TOP_LEFT.y)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = DEFAULT_TOP_LEFT.y)]
     pub origin_n: f64,
     /// Domains to render (comma-separated): summer, autumn.
     #[arg(long, value_delimiter = ',', default_value = "summer,autumn")]
@@ -78,6 +78,7 @@ fn run_scene(a: SceneArgs) -> anyhow::Result<()> {
         epsg: EPSG_UTM_34N,
         ..SceneSpec::square(a.size_m, a.gsd, a.seed)
     };
+    spec.validate().context("invalid scene options")?;
     if a.out.exists() && !a.out.is_dir() {
         bail!("{}: exists and is not a directory", a.out.display());
     }
