@@ -352,3 +352,41 @@ fn bad_rectify_inputs_are_refused() {
     assert!(rect.windows(16.0, -4.0, 1.0).is_err());
     assert!(rect.windows(16.0, 4.0, 1.5).is_err());
 }
+
+#[test]
+fn fixed_size_output_is_centred_on_the_nadir_point() {
+    let src = texture_source();
+    let cam = camera(77.0, 10.0, 5.0, (0.0, 0.0));
+    let frame = render_frame(&src, &cam, Supersample::Auto).unwrap();
+    let rect = rectify(
+        &frame.rgb,
+        Some(&frame.valid),
+        &cam,
+        &RectifyOptions::centred(0.25, 200, 160),
+    )
+    .unwrap();
+    assert_eq!(rect.image.rgb.dimensions(), (200, 160));
+    assert_eq!(rect.nadir_px, [100.0, 80.0]);
+    let p = rect.pixel_to_map([100.0, 80.0]);
+    assert!(p.distance(cam.pose().position) < 1e-9);
+    // Same ground, same pixels as the footprint-sized output.
+    let full = rectify(
+        &frame.rgb,
+        Some(&frame.valid),
+        &cam,
+        &RectifyOptions::at_gsd(0.25),
+    )
+    .unwrap();
+    let off = [full.nadir_px[0] - 100.0, full.nadir_px[1] - 80.0];
+    let mask = rect.image.valid.as_ref().unwrap();
+    let mut compared = 0;
+    for (x, y, px) in rect.image.rgb.enumerate_pixels() {
+        if mask.get_pixel(x, y)[0] == 0 {
+            continue;
+        }
+        let (fx, fy) = (x as f64 + off[0], y as f64 + off[1]);
+        assert_eq!(px, full.image.rgb.get_pixel(fx as u32, fy as u32));
+        compared += 1;
+    }
+    assert!(compared > 10_000, "{compared}");
+}

@@ -29,6 +29,10 @@ pub struct RectifyOptions {
     pub supersample: Supersample,
     /// Refuse outputs larger than this many pixels.
     pub max_pixels: u64,
+    /// `None`: the output covers the frame's whole footprint (bounding box).
+    /// `Some([w, h])`: exactly `w × h` pixels with the nadir point at the centre
+    /// (`[w/2, h/2]`), whatever part of it the frame covers.
+    pub size_px: Option<[u32; 2]>,
 }
 
 impl RectifyOptions {
@@ -37,6 +41,15 @@ impl RectifyOptions {
             gsd_m,
             supersample: Supersample::Auto,
             max_pixels: DEFAULT_MAX_RECTIFIED_PIXELS,
+            size_px: None,
+        }
+    }
+
+    /// A `width × height` output centred on the nadir point.
+    pub fn centred(gsd_m: f64, width: u32, height: u32) -> Self {
+        Self {
+            size_px: Some([width, height]),
+            ..Self::at_gsd(gsd_m)
         }
     }
 }
@@ -228,18 +241,39 @@ pub fn rectify(
         .factor(g / camera.gsd_at_principal_point_m())?;
 
     // Output grid: the footprint's bounding box, snapped to whole pixels from the
-    // nadir point.
+    // nadir point, or a fixed size centred on it.
     let pos = camera.pose().position;
-    let fp: Vec<Point> = camera.footprint().into_iter().map(|p| p - pos).collect();
-    let min_x = fp.iter().map(|p| p.x).fold(f64::INFINITY, f64::min);
-    let max_x = fp.iter().map(|p| p.x).fold(f64::NEG_INFINITY, f64::max);
-    let min_y = fp.iter().map(|p| p.y).fold(f64::INFINITY, f64::min);
-    let max_y = fp.iter().map(|p| p.y).fold(f64::NEG_INFINITY, f64::max);
-    let col0 = (min_x / g).floor();
-    let col1 = (max_x / g).ceil();
-    let row0 = (-max_y / g).floor();
-    let row1 = (-min_y / g).ceil();
-    let (wf, hf) = (col1 - col0, row1 - row0);
+    let (col0, row0, wf, hf) = match options.size_px {
+        Some([w, h]) => {
+            if w == 0 || h == 0 {
+                return Err(CameraError::EmptyImage {
+                    width: w,
+                    height: h,
+                });
+            }
+            (
+                -f64::from(w) / 2.0,
+                -f64::from(h) / 2.0,
+                f64::from(w),
+                f64::from(h),
+            )
+        }
+        None => {
+            let fp: Vec<Point> = camera.footprint().into_iter().map(|p| p - pos).collect();
+            let min_x = fp.iter().map(|p| p.x).fold(f64::INFINITY, f64::min);
+            let max_x = fp.iter().map(|p| p.x).fold(f64::NEG_INFINITY, f64::max);
+            let min_y = fp.iter().map(|p| p.y).fold(f64::INFINITY, f64::min);
+            let max_y = fp.iter().map(|p| p.y).fold(f64::NEG_INFINITY, f64::max);
+            let col0 = (min_x / g).floor();
+            let row0 = (-max_y / g).floor();
+            (
+                col0,
+                row0,
+                (max_x / g).ceil() - col0,
+                (-min_y / g).ceil() - row0,
+            )
+        }
+    };
     if !(wf.is_finite() && hf.is_finite())
         || wf * hf > options.max_pixels as f64
         || wf < 1.0
