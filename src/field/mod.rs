@@ -5,9 +5,11 @@
 //! the vectors live.
 
 mod grid;
+pub mod kernels;
 mod memory;
 
 pub use grid::{CellCoord, Grid, Stencil};
+pub use kernels::{axpy, dot, dot_and_norm2};
 pub use memory::InMemoryField;
 
 use crate::geom::Point;
@@ -60,6 +62,15 @@ pub trait EmbeddingField: Send + Sync {
 
     fn dims(&self) -> usize {
         self.grid().dims
+    }
+
+    /// `(v·c, c·c)` for the vector `c` of cell (row, col), or `None` when the cell
+    /// holds no embedding. MEA on lattice nodes needs only this, so backends that
+    /// can compute it without materialising `c` make a dense scan cheaper.
+    fn dot_cell(&self, row: usize, col: usize, v: &[f32]) -> Option<(f32, f32)> {
+        let mut c = vec![0.0f32; v.len()];
+        self.accumulate_cell(row, col, &mut [(1.0, &mut c)])
+            .then(|| dot_and_norm2(v, &c))
     }
 
     /// Bilinearly interpolated (not renormalised) vector at `p`, written to `out`
@@ -123,13 +134,5 @@ pub trait EmbeddingField: Send + Sync {
             }
         }
         Ok(())
-    }
-}
-
-/// Adds `w × v` to `out`; the one inner loop of every sampler.
-#[inline]
-pub fn axpy(w: f32, v: &[f32], out: &mut [f32]) {
-    for (o, x) in out.iter_mut().zip(v) {
-        *o += w * x;
     }
 }
