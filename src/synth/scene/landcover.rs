@@ -49,6 +49,8 @@ pub struct District {
     pub edge_m: f64,
     /// Kind of that nearest other district.
     pub neighbour_kind: DistrictKind,
+    /// Site of that nearest other district (warped space).
+    pub neighbour_site: [f64; 2],
     /// Distance from the warped point to the site, metres.
     pub site_dist_m: f64,
 }
@@ -173,6 +175,7 @@ impl LandModel {
             angle: unit(id.rotate_left(7)) * std::f64::consts::PI,
             edge_m,
             neighbour_kind: self.kind_of_cell(second.1),
+            neighbour_site: s2,
             site_dist_m: best.0.sqrt(),
         }
     }
@@ -285,6 +288,7 @@ mod tests {
             angle: 0.0,
             edge_m: 100.0,
             neighbour_kind: DistrictKind::StripFarm,
+            neighbour_site: [100.0, 0.0],
             site_dist_m: 0.0,
         };
         let ids: std::collections::HashSet<u64> = (0..400)

@@ -25,9 +25,10 @@ pub use look::{Domain, Sun};
 use crate::camera::MapRaster;
 use crate::geom::{Extent, Point};
 use image::RgbImage;
-use render::Renderer;
+use render::{DomainData, Renderer};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, OnceLock};
 
 /// EPSG code of UTM zone 34N (WGS 84), the zone of Kraków.
 pub const EPSG_UTM_34N: u16 = 32634;
@@ -141,13 +142,19 @@ pub struct SceneStats {
 pub struct Scene {
     spec: SceneSpec,
     layout: Layout,
+    /// Per-domain shadow indices, built on first use.
+    domain_data: [OnceLock<Arc<DomainData>>; 2],
 }
 
 impl Scene {
     pub fn generate(spec: SceneSpec) -> Result<Scene, SceneError> {
         spec.validate()?;
         let layout = Layout::generate(spec.width_m, spec.height_m, spec.seed);
-        Ok(Scene { spec, layout })
+        Ok(Scene {
+            spec,
+            layout,
+            domain_data: [OnceLock::new(), OnceLock::new()],
+        })
     }
 
     pub fn spec(&self) -> &SceneSpec {
@@ -187,7 +194,10 @@ impl Scene {
 
     /// A renderer of this scene in `domain` (builds the domain's shadow index).
     pub fn renderer(&self, domain: Domain) -> Renderer<'_> {
-        Renderer::new(&self.layout, domain, self.spec.seed)
+        let data = self.domain_data[usize::from(domain.index())]
+            .get_or_init(|| Arc::new(DomainData::build(&self.layout, domain)))
+            .clone();
+        Renderer::with_data(&self.layout, domain, self.spec.seed, data)
     }
 
     /// Renders any north-up window: `width × height` pixels of `gsd_m` metres whose

@@ -11,6 +11,7 @@ use super::look::{self, Crop, Domain, Sun, Surface};
 use super::noise::{fbm, hash2, smoothstep, unit, unit2, value_noise};
 use super::shapes::segment_distance;
 use rayon::prelude::*;
+use std::sync::Arc;
 
 /// Cell of the per-domain object index, metres.
 const OBJECT_INDEX_CELL_M: f64 = 8.0;
@@ -18,6 +19,12 @@ const OBJECT_INDEX_CELL_M: f64 = 8.0;
 const FOREST_HEIGHT_M: f64 = 18.0;
 /// Spacing of canopy crowns in forests, metres.
 const FOREST_CROWN_CELL_M: f64 = 3.4;
+/// Sampling step of the march towards the sun for forest shadows, metres.
+const FOREST_SHADOW_STEP_M: f64 = 3.0;
+/// Bisection steps locating where that march enters the canopy.
+const FOREST_SHADOW_REFINE: usize = 4;
+/// Cell of the forest-shadow gate, metres.
+const FOREST_GATE_CELL_M: f64 = 8.0;
 /// Height of a car body for its shadow, metres.
 const CAR_HEIGHT_M: f64 = 1.45;
 /// Most linear features (roads, river) considered at one pixel.
@@ -75,13 +82,95 @@ pub struct Renderer<'a> {
     layout: &'a Layout,
     domain: Domain,
     sun: Sun,
-    objects: Vec<Obj>,
-    index: BucketGrid,
     tex: u64,
+    data: Arc<DomainData>,
 }
 
-impl<'a> Renderer<'a> {
-    pub fn new(layout: &'a Layout, domain: Domain, seed: u64) -> Self {
+/// What a domain adds to a layout before shading: objects indexed with their
+/// shadows under this domain's sun, and where forest shadows can fall. Built once
+/// per scene and domain, shared by every render.
+pub struct DomainData {
+    objects: Vec<Obj>,
+    index: BucketGrid,
+    gate: ForestGate,
+}
+
+/// A coarse mask of where forest canopy lies within one shadow length: pixels
+/// elsewhere skip the shadow march.
+struct ForestGate {
+    cell_m: f64,
+    min: [f64; 2],
+    cols: usize,
+    rows: usize,
+    near: Vec<bool>,
+}
+
+impl ForestGate {
+    fn build(layout: &Layout, reach_m: f64, toward: [f64; 2]) -> Self {
+        let cell_m = FOREST_GATE_CELL_M;
+        let min = [-reach_m, -reach_m];
+        let cols = ((layout.width_m + 2.0 * reach_m) / cell_m).ceil() as usize + 1;
+        let rows = ((layout.height_m + 2.0 * reach_m) / cell_m).ceil() as usize + 1;
+        let land = &layout.land;
+        let canopy: Vec<bool> = (0..rows * cols)
+            .into_par_iter()
+            .map(|i| {
+                let (r, c) = (i / cols, i % cols);
+                let x0 = min[0] + c as f64 * cell_m;
+                let y0 = min[1] + r as f64 * cell_m;
+                [(0.5, 0.5), (0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)]
+                    .iter()
+                    .any(|&(fx, fy)| {
+                        let (x, y) = (x0 + fx * cell_m, y0 + fy * cell_m);
+                        land.is_canopy(&land.district_at(x, y), x, y)
+                    })
+            })
+            .collect();
+        // A cell is near when canopy lies within one reach of it towards the sun
+        // (with one cell of slack sideways).
+        let at = |c: i64, r: i64| {
+            c >= 0
+                && r >= 0
+                && (c as usize) < cols
+                && (r as usize) < rows
+                && canopy[r as usize * cols + c as usize]
+        };
+        let steps = (reach_m / cell_m).ceil() as i64 + 1;
+        let near: Vec<bool> = (0..rows * cols)
+            .into_par_iter()
+            .map(|i| {
+                let (r, c) = ((i / cols) as f64 + 0.5, (i % cols) as f64 + 0.5);
+                (0..=steps).any(|k| {
+                    let qc = (c + toward[0] * k as f64).floor() as i64;
+                    let qr = (r + toward[1] * k as f64).floor() as i64;
+                    (-1..=1).any(|dr| (-1..=1).any(|dc| at(qc + dc, qr + dr)))
+                })
+            })
+            .collect();
+        Self {
+            cell_m,
+            min,
+            cols,
+            rows,
+            near,
+        }
+    }
+
+    /// Whether canopy may lie within one shadow length of `p` (outside the mapped
+    /// area: maybe).
+    #[inline]
+    fn near(&self, p: [f64; 2]) -> bool {
+        let c = ((p[0] - self.min[0]) / self.cell_m).floor();
+        let r = ((p[1] - self.min[1]) / self.cell_m).floor();
+        if c < 0.0 || r < 0.0 || c >= self.cols as f64 || r >= self.rows as f64 {
+            return true;
+        }
+        self.near[r as usize * self.cols + c as usize]
+    }
+}
+
+impl DomainData {
+    pub fn build(layout: &Layout, domain: Domain) -> Self {
         let sun = domain.sun();
         let mut objects = Vec::new();
         let mut boxes = Vec::new();
@@ -122,13 +211,38 @@ impl<'a> Renderer<'a> {
             [layout.width_m, layout.height_m],
             &boxes,
         );
+        let gate = ForestGate::build(
+            layout,
+            FOREST_HEIGHT_M / sun.tan_elevation + 12.0,
+            sun.toward,
+        );
+        Self {
+            objects,
+            index,
+            gate,
+        }
+    }
+}
+
+impl<'a> Renderer<'a> {
+    /// A renderer with freshly built domain data.
+    pub fn new(layout: &'a Layout, domain: Domain, seed: u64) -> Self {
+        Self::with_data(
+            layout,
+            domain,
+            seed,
+            Arc::new(DomainData::build(layout, domain)),
+        )
+    }
+
+    /// A renderer reusing domain data built for this layout and domain.
+    pub fn with_data(layout: &'a Layout, domain: Domain, seed: u64, data: Arc<DomainData>) -> Self {
         Self {
             layout,
             domain,
-            sun,
-            objects,
-            index,
+            sun: domain.sun(),
             tex: hash2(seed, 0x7E7, domain.index() as i64),
+            data,
         }
     }
 
@@ -168,11 +282,11 @@ impl<'a> Renderer<'a> {
             [(0.0, [0.0; 3], 0.0); MAX_VISUALS_PER_PIXEL];
         let mut n_raised = 0;
         let p = [x, y];
-        let ids = self.index.query(p);
+        let ids = self.data.index.query(p);
         // Yards first, then cars: both sit on the ground.
         for pass in 0..2 {
             for &id in ids {
-                match self.objects[id as usize] {
+                match self.data.objects[id as usize] {
                     Obj::Building(i) if pass == 0 => {
                         let b = &self.layout.buildings[i as usize];
                         if b.kind == BuildingKind::Yard {
@@ -193,7 +307,7 @@ impl<'a> Renderer<'a> {
             }
         }
         for &id in ids {
-            match self.objects[id as usize] {
+            match self.data.objects[id as usize] {
                 Obj::Building(i) => {
                     let b = &self.layout.buildings[i as usize];
                     if b.kind == BuildingKind::Yard {
@@ -229,7 +343,7 @@ impl<'a> Renderer<'a> {
             }
         }
         if !canopy && shadow < 1.0 {
-            shadow = shadow.max(self.forest_edge_shadow(&d, p));
+            shadow = shadow.max(self.forest_edge_shadow(p));
         }
         if shadow > 0.0 {
             let tint = self.sun.shadow_tint();
@@ -841,27 +955,40 @@ impl<'a> Renderer<'a> {
         (smoothstep(r, 0.8 * r, dmin) * porosity) as f32
     }
 
-    fn forest_edge_shadow(&self, d: &District, p: [f64; 2]) -> f32 {
-        let land = &self.layout.land;
-        if d.neighbour_kind != DistrictKind::Forest && d.kind != DistrictKind::Forest {
+    fn forest_edge_shadow(&self, p: [f64; 2]) -> f32 {
+        if !self.data.gate.near(p) {
             return 0.0;
         }
+        let land = &self.layout.land;
         let te = self.sun.tan_elevation;
         let reach = FOREST_HEIGHT_M / te;
-        if d.edge_m > reach + 25.0 && d.kind != DistrictKind::Forest {
-            return 0.0;
-        }
-        let steps = ((reach / 2.0).ceil() as usize).clamp(3, 24);
-        for k in 1..=steps {
-            let t = reach * k as f64 / steps as f64;
+        let canopy_at = |t: f64| {
             let q = [p[0] + self.sun.toward[0] * t, p[1] + self.sun.toward[1] * t];
-            let dq = land.district_at(q[0], q[1]);
-            if land.is_canopy(&dq, q[0], q[1]) {
+            land.is_canopy(&land.district_at(q[0], q[1]), q[0], q[1])
+        };
+        let steps = ((reach / FOREST_SHADOW_STEP_M).ceil() as usize).clamp(3, 24);
+        let step = reach / steps as f64;
+        for k in 1..=steps {
+            let t = step * k as f64;
+            if canopy_at(t) {
+                // Refine where the ray enters the canopy, then shade softly towards
+                // the shadow's far end (crowns are rounded, not a wall).
+                let (mut lo, mut hi) = (t - step, t);
+                for _ in 0..FOREST_SHADOW_REFINE {
+                    let mid = 0.5 * (lo + hi);
+                    if canopy_at(mid) {
+                        hi = mid;
+                    } else {
+                        lo = mid;
+                    }
+                }
+                let q = [
+                    p[0] + self.sun.toward[0] * hi,
+                    p[1] + self.sun.toward[1] * hi,
+                ];
                 let hq = FOREST_HEIGHT_M
                     * (0.85 + 0.15 * value_noise(self.tex ^ 0xF5, q[0] / 5.0, q[1] / 5.0));
-                if t * te < hq {
-                    return 0.9;
-                }
+                return (0.9 * smoothstep(hq, hq - 3.0, hi * te)) as f32;
             }
         }
         0.0
