@@ -3,3 +3,4 @@
 pub mod bench_synth;
 pub mod inspect;
 pub mod synth_field;
+pub mod synth_scene;

@@ -6,6 +6,7 @@
 mod field;
 mod frame;
 pub mod robustness;
+pub mod scene;
 
 pub use field::RandomField;
 pub use frame::{DomainShift, FrameNoise, FrameSynth};
