@@ -9,8 +9,9 @@
 
 use super::format::FieldMetadata;
 use super::writer::{fill_field, FieldWriter};
-use super::{EmbeddingField, FieldError, Grid, MmapField};
+use super::{EmbeddingField, FieldError, Grid, MmapField, NoCoverage};
 use crate::embed::EmbedderIdentity;
+use crate::geom::Point;
 use rstar::primitives::{GeomWithData, Rectangle};
 use rstar::{RTree, RTreeObject};
 use serde::{Deserialize, Serialize};
@@ -204,9 +205,79 @@ impl Region {
     }
 }
 
+impl Region {
+    /// The tile holding the whole 2×2 interpolation stencil of `p`, if one does.
+    #[inline]
+    fn stencil_tile(&self, p: Point) -> Option<TileView<'_>> {
+        let s = self.manifest.grid.stencil(p)?;
+        let tile = &self.tiles[self.tile_of(s.row, s.col)?];
+        tile.contains(s.row + 1, s.col + 1).then_some(TileView {
+            grid: &self.manifest.grid,
+            tile,
+        })
+    }
+}
+
+/// One tile seen through the union lattice. The shared bilinear code runs on union
+/// coordinates either way, so sampling through the view is bit-identical to the
+/// per-cell path; it only skips looking up the tile of every corner.
+struct TileView<'a> {
+    grid: &'a Grid,
+    tile: &'a Tile,
+}
+
+impl EmbeddingField for TileView<'_> {
+    fn grid(&self) -> &Grid {
+        self.grid
+    }
+
+    #[inline]
+    fn accumulate_cell(&self, row: usize, col: usize, terms: &mut [(f32, &mut [f32])]) -> bool {
+        let t = self.tile;
+        t.contains(row, col)
+            && t.field
+                .accumulate_cell(row - t.entry.row0, col - t.entry.col0, terms)
+    }
+}
+
+/// The region with only per-cell access: the provided sampling code, for stencils
+/// that span tiles.
+struct PerCell<'a>(&'a Region);
+
+impl EmbeddingField for PerCell<'_> {
+    fn grid(&self) -> &Grid {
+        &self.0.manifest.grid
+    }
+
+    #[inline]
+    fn accumulate_cell(&self, row: usize, col: usize, terms: &mut [(f32, &mut [f32])]) -> bool {
+        self.0.accumulate_cell(row, col, terms)
+    }
+}
+
 impl EmbeddingField for Region {
     fn grid(&self) -> &Grid {
         &self.manifest.grid
+    }
+
+    fn sample(&self, p: Point, out: &mut [f32]) -> Result<(), NoCoverage> {
+        match self.stencil_tile(p) {
+            Some(view) => view.sample(p, out),
+            None => PerCell(self).sample(p, out),
+        }
+    }
+
+    fn sample_with_gradient(
+        &self,
+        p: Point,
+        value: &mut [f32],
+        d_dx: &mut [f32],
+        d_dy: &mut [f32],
+    ) -> Result<(), NoCoverage> {
+        match self.stencil_tile(p) {
+            Some(view) => view.sample_with_gradient(p, value, d_dx, d_dy),
+            None => PerCell(self).sample_with_gradient(p, value, d_dx, d_dy),
+        }
     }
 
     #[inline]
