@@ -86,8 +86,9 @@ impl StorageDtype {
             StorageDtype::F32 => 0.0,
             // Half an ulp at 2⁻¹⁰ relative spacing, plus the subnormal floor.
             StorageDtype::F16 => max_abs * f32::powi(2.0, -11) + f32::powi(2.0, -25),
-            // Half a quantisation step, plus rounding of the f32 scale itself.
-            StorageDtype::Int8 => max_abs / (2.0 * INT8_LEVELS) * (1.0 + 1e-6),
+            // Half a quantisation step, plus f32 rounding of the scale and of the
+            // decoded product (a few ulps of max|v|).
+            StorageDtype::Int8 => max_abs / (2.0 * INT8_LEVELS) + 4.0 * f32::EPSILON * max_abs,
         }
     }
 
