@@ -32,7 +32,7 @@ struct FileReport {
     grid: Grid,
     /// Rectangle of the cell centres, map metres.
     extent: Extent,
-    /// Why no lat/lon extent is given.
+    /// The extent in WGS84 lat/lon, or why it is not given.
     lat_lon: String,
     embedder: EmbedderIdentity,
     sources: Vec<SourceRaster>,
@@ -70,14 +70,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 }
 
+/// The extent's south-west and north-east corners in WGS84, or why there are none.
 fn lat_lon_note(grid: &Grid) -> String {
     if grid.crs.eq_ignore_ascii_case("LOCAL") {
-        "none: LOCAL coordinates are not georeferenced".into()
-    } else {
-        format!(
-            "not shown: this build has no conversion from {} to WGS84",
-            grid.crs
-        )
+        return "none: LOCAL coordinates are not georeferenced".into();
+    }
+    let crs = match embedmatch::geo::crs::Crs::parse(&grid.crs) {
+        Ok(c) => c,
+        Err(e) => return format!("not shown: {e}"),
+    };
+    let e = grid.extent();
+    match (
+        crs.xy_to_wgs84(e.min_x, e.min_y),
+        crs.xy_to_wgs84(e.max_x, e.max_y),
+    ) {
+        (Ok(sw), Ok(ne)) => format!(
+            "SW {:.6}, {:.6}  NE {:.6}, {:.6} (lat, lon)",
+            sw.lat, sw.lon, ne.lat, ne.lon
+        ),
+        (Err(e), _) | (_, Err(e)) => format!("not shown: {e}"),
     }
 }
 
