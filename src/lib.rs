@@ -7,6 +7,7 @@
 //! ([`mea`]) is maximised over position ([`align`]).
 
 pub mod align;
+pub mod camera;
 pub mod embed;
 pub mod field;
 pub mod geo;

@@ -24,6 +24,8 @@ enum Command {
     Inspect(cli::inspect::Args),
     /// Write a synthetic embedding field (or a tiled region) to disk.
     SynthField(cli::synth_field::Args),
+    /// Synthetic data: procedural aerial scenes.
+    Synth(cli::synth_scene::SynthArgs),
 }
 
 fn main() -> ExitCode {
@@ -45,6 +47,7 @@ fn main() -> ExitCode {
         Command::BenchSynth(args) => cli::bench_synth::run(args),
         Command::Inspect(args) => cli::inspect::run(args),
         Command::SynthField(args) => cli::synth_field::run(args),
+        Command::Synth(args) => cli::synth_scene::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
