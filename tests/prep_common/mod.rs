@@ -177,3 +177,4 @@ pub fn test_provenance() -> embedmatch::field::Provenance {
         settings: serde_json::Map::new(),
     }
 }
+pub mod scene_align;
