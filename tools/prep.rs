@@ -326,4 +326,7 @@ fn print_summary(o: &PrepOutcome, crs: &Crs) {
             o.embed_seconds
         );
     }
+    if let Some(b) = o.peak_rss_bytes {
+        println!("  memory    peak resident {:.0} MB", b as f64 / 1e6);
+    }
 }

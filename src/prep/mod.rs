@@ -20,6 +20,7 @@ pub mod coverage;
 pub mod embedders;
 pub mod inputs;
 pub mod plan;
+pub mod resources;
 pub mod run;
 pub mod settings;
 pub mod state;

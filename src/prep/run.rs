@@ -78,6 +78,8 @@ pub struct PrepOutcome {
     pub render_seconds: f64,
     /// Time spent in the embedder.
     pub embed_seconds: f64,
+    /// Peak resident memory of the process at the end of the run (VmHWM).
+    pub peak_rss_bytes: Option<u64>,
 }
 
 impl PrepOutcome {
@@ -174,6 +176,7 @@ pub fn run_prep(
         seconds: started.elapsed().as_secs_f64(),
         render_seconds: counters.render.as_secs_f64(),
         embed_seconds: counters.embed.as_secs_f64(),
+        peak_rss_bytes: super::resources::peak_rss_bytes(),
     })
 }
 
