@@ -68,3 +68,7 @@ pub trait Embedder: Send + Sync {
         windows: &WindowSpec,
     ) -> Result<Vec<f32>, EmbedError>;
 }
+
+pub mod effnet;
+pub mod pool;
+pub mod torch_pickle;
