@@ -16,12 +16,15 @@ struct Cli {
 enum Command {
     /// Robustness run of the optimisers on synthetic embedding fields.
     BenchSynth(cli::bench_synth::Args),
+    /// Import model weights into the project's safetensors format.
+    Model(cli::model::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::BenchSynth(args) => cli::bench_synth::run(args),
+        Command::Model(args) => cli::model::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
