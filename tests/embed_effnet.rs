@@ -7,7 +7,9 @@
 
 use candle_core::Device;
 use embedmatch::embed::effnet::arch::{expected_tensors, Tap};
-use embedmatch::embed::effnet::checkpoint::{load_checkpoint, KNOWN_PTH_SHA256};
+use embedmatch::embed::effnet::checkpoint::{
+    load_checkpoint, KNOWN_PTH_SHA256, KNOWN_SAFETENSORS_SHA256,
+};
 use embedmatch::embed::effnet::{
     import_checkpoint, top_k, EffnetConfig, EffnetEmbedder, EffnetError,
 };
@@ -390,6 +392,8 @@ fn import_from_wheel_reproduces_the_cached_weights() {
     assert_eq!(r.tensors, expected_tensors().len());
     let ck = load_checkpoint(&out).unwrap();
     assert_eq!(ck.sha256, r.out_sha256);
+    // The conversion is deterministic: every import writes the same bytes.
+    assert_eq!(r.out_sha256, KNOWN_SAFETENSORS_SHA256);
     if let Some(cached) = real_weights() {
         assert_eq!(load_checkpoint(&cached).unwrap().sha256, r.out_sha256);
     }

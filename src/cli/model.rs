@@ -35,7 +35,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         ModelCommand::Import(a) => {
             let report = import_checkpoint(&a.path, &a.out, a.allow_unknown_hash)
-                .with_context(|| format!("importing {}", a.path.display()))?;
+                .context("model import failed")?;
             println!(
                 "wrote {} ({} tensors, sha256 {}) from source sha256 {}{}",
                 report.out.display(),

@@ -51,17 +51,17 @@ const WINDOW_SLACK_M: f64 = 1e-6;
 pub enum EffnetError {
     #[error("weights file {path} does not exist; {hint}", hint = FETCH_HINT)]
     WeightsMissing { path: PathBuf },
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{path}: {message}")]
     BadWeights { path: PathBuf, message: String },
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Pickle {
         path: PathBuf,
-        source: TorchPickleError,
+        error: TorchPickleError,
     },
     #[error("{path}: SHA-256 {got} is not the known EfficientNet-Lite0 checkpoint ({expected}); pass --allow-unknown-hash to import it anyway")]
     HashMismatch {
