@@ -21,7 +21,8 @@ fn weights() -> Option<PathBuf> {
     let p = std::env::var_os("EMBEDMATCH_EFFNET_WEIGHTS")
         .map(PathBuf::from)
         .unwrap_or_else(|| {
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("cache/models/efficientnet-lite0.safetensors")
+            PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                .join("cache/models/efficientnet-lite0.safetensors")
         });
     p.exists().then_some(p)
 }
@@ -29,7 +30,8 @@ fn weights() -> Option<PathBuf> {
 fn frame() -> NorthUpImage {
     // Deterministic texture; speed does not depend on content.
     let rgb = image::RgbImage::from_fn(FRAME_PX, FRAME_PX, |x, y| {
-        let h = (x.wrapping_mul(73_856_093) ^ y.wrapping_mul(19_349_663)).wrapping_mul(2_654_435_761);
+        let h =
+            (x.wrapping_mul(73_856_093) ^ y.wrapping_mul(19_349_663)).wrapping_mul(2_654_435_761);
         image::Rgb([(h >> 8) as u8, (h >> 16) as u8, (h >> 24) as u8])
     });
     NorthUpImage {

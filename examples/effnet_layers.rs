@@ -24,7 +24,9 @@ use std::path::PathBuf;
 const FRAME_M: f64 = 64.0;
 const WINDOW_M: f64 = 16.0;
 const WINDOW_STRIDE_M: f64 = 4.0;
-const SEARCH_M: f64 = 16.0;
+const SEARCH_M: f64 = 20.0;
+/// Frame magnified by this factor while its GSD is taken as unchanged.
+const SCALE_ERROR: f64 = 1.06;
 const SEARCH_STEP_M: f64 = 2.0;
 const SIDELOBE_RADIUS_M: f64 = 8.0;
 const METRES_PER_DEG_LAT: f64 = 110_574.0;
@@ -35,6 +37,8 @@ enum Perturbation {
     Photometric,
     Season,
     BlurNoise,
+    /// Season, photometric and blur together, and a 6 % scale error (altitude).
+    Combined,
 }
 
 impl Perturbation {
@@ -43,6 +47,7 @@ impl Perturbation {
             Perturbation::Photometric => "photometric",
             Perturbation::Season => "season",
             Perturbation::BlurNoise => "blur+noise",
+            Perturbation::Combined => "all+6% scale",
         }
     }
 
@@ -76,6 +81,21 @@ impl Perturbation {
                     p.0 = [mix(r2) as u8, mix(g2) as u8, mix(b2) as u8];
                 }
                 out
+            }
+            Perturbation::Combined => {
+                let (w, h) = img.dimensions();
+                let zoomed = image::imageops::resize(
+                    img,
+                    (w as f64 * SCALE_ERROR).round() as u32,
+                    (h as f64 * SCALE_ERROR).round() as u32,
+                    image::imageops::FilterType::Triangle,
+                );
+                let (zw, zh) = zoomed.dimensions();
+                let centred =
+                    image::imageops::crop_imm(&zoomed, (zw - w) / 2, (zh - h) / 2, w, h).to_image();
+                let s = Perturbation::Season.apply(&centred, rng);
+                let p = Perturbation::Photometric.apply(&s, rng);
+                Perturbation::BlurNoise.apply(&p, rng)
             }
             Perturbation::BlurNoise => {
                 let mut out = image::imageops::blur(img, 1.5);
@@ -111,11 +131,19 @@ fn main() -> anyhow::Result<()> {
     let mut max_tiles = 12usize;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
-        let mut val = || args.next().ok_or_else(|| anyhow::anyhow!("{a} needs a value"));
+        let mut val = || {
+            args.next()
+                .ok_or_else(|| anyhow::anyhow!("{a} needs a value"))
+        };
         match a.as_str() {
             "--tiles" => tiles_dir = val()?.into(),
             "--weights" => weights = val()?.into(),
-            "--gsd" => gsds = val()?.split(',').map(|s| s.parse()).collect::<Result<_, _>>()?,
+            "--gsd" => {
+                gsds = val()?
+                    .split(',')
+                    .map(|s| s.parse())
+                    .collect::<Result<_, _>>()?
+            }
             "--frames-per-tile" => frames_per_tile = val()?.parse()?,
             "--max-tiles" => max_tiles = val()?.parse()?,
             other => anyhow::bail!("unknown argument {other}"),
@@ -152,6 +180,7 @@ fn main() -> anyhow::Result<()> {
         Perturbation::Photometric,
         Perturbation::Season,
         Perturbation::BlurNoise,
+        Perturbation::Combined,
     ];
 
     let mut tiles: Vec<PathBuf> = std::fs::read_dir(&tiles_dir)?
@@ -202,7 +231,10 @@ fn main() -> anyhow::Result<()> {
                 gsd_m: tile_gsd,
                 valid: None,
             })?;
-            let (ext_x, ext_y) = (rgb.width() as f64 * tile_gsd, rgb.height() as f64 * tile_gsd);
+            let (ext_x, ext_y) = (
+                rgb.width() as f64 * tile_gsd,
+                rgb.height() as f64 * tile_gsd,
+            );
             for _ in 0..frames_per_tile {
                 let margin = SEARCH_M + 1.0;
                 let fx = rng.random_range(margin..ext_x - FRAME_M - margin);
@@ -250,7 +282,11 @@ fn main() -> anyhow::Result<()> {
                                         let a = &fvec[k * d + o..k * d + o + n];
                                         let b = &mv[k * d + o..k * d + o + n];
                                         // Segments are scaled by 1/sqrt(all taps): undo.
-                                        c += a.iter().zip(b).map(|(x, y)| (x * y) as f64).sum::<f64>()
+                                        c += a
+                                            .iter()
+                                            .zip(b)
+                                            .map(|(x, y)| (x * y) as f64)
+                                            .sum::<f64>()
                                             * all_taps.len() as f64;
                                     }
                                     total += c / cand.taps.len() as f64;
@@ -267,7 +303,10 @@ fn main() -> anyhow::Result<()> {
                         let best = m
                             .iter()
                             .cloned()
-                            .fold((0.0, 0.0, f64::NEG_INFINITY), |a, b| if b.2 > a.2 { b } else { a });
+                            .fold(
+                                (0.0, 0.0, f64::NEG_INFINITY),
+                                |a, b| if b.2 > a.2 { b } else { a },
+                            );
                         let side = m
                             .iter()
                             .filter(|(x, y, _)| x.hypot(*y) >= SIDELOBE_RADIUS_M)
@@ -320,7 +359,12 @@ fn window_grid(extent: f64) -> Vec<[f64; 2]> {
     let start = (extent - (n - 1) as f64 * WINDOW_STRIDE_M) / 2.0;
     (0..n)
         .flat_map(|r| {
-            (0..n).map(move |c| [start + c as f64 * WINDOW_STRIDE_M, start + r as f64 * WINDOW_STRIDE_M])
+            (0..n).map(move |c| {
+                [
+                    start + c as f64 * WINDOW_STRIDE_M,
+                    start + r as f64 * WINDOW_STRIDE_M,
+                ]
+            })
         })
         .collect()
 }

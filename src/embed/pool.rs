@@ -115,7 +115,11 @@ impl IntegralMap {
 /// Scales `v` to unit length; returns `false` (leaving it) when its norm is not a
 /// positive finite number.
 pub fn l2_normalise(v: &mut [f32]) -> bool {
-    let n = v.iter().map(|x| (*x as f64) * (*x as f64)).sum::<f64>().sqrt();
+    let n = v
+        .iter()
+        .map(|x| (*x as f64) * (*x as f64))
+        .sum::<f64>()
+        .sqrt();
     if !(n.is_finite() && n > 0.0) {
         return false;
     }

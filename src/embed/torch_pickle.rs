@@ -162,9 +162,7 @@ pub fn read_legacy_state_dict(bytes: &[u8]) -> Result<Vec<TorchTensor>, TorchPic
 
 fn check_sys_info(v: &Value) -> Result<(), TorchPickleError> {
     let Value::Dict(items) = v else {
-        return Err(TorchPickleError::NotLegacy(
-            "sys_info is not a dict".into(),
-        ));
+        return Err(TorchPickleError::NotLegacy("sys_info is not a dict".into()));
     };
     for (k, val) in items {
         if *k == Value::Str("little_endian".into()) && *val != Value::Bool(true) {
@@ -256,7 +254,12 @@ impl TensorRef {
 fn state_dict_entries(object: Value) -> Result<Vec<(String, TensorRef)>, TorchPickleError> {
     let items = match object {
         Value::Dict(items) => items,
-        other => return Err(TorchPickleError::NotStateDict(format!("found {}", other.kind()))),
+        other => {
+            return Err(TorchPickleError::NotStateDict(format!(
+                "found {}",
+                other.kind()
+            )))
+        }
     };
     items
         .into_iter()
@@ -351,7 +354,10 @@ enum Value {
     List(Vec<Value>),
     /// Insertion-ordered (a plain dict or an `OrderedDict`).
     Dict(Vec<(Value, Value)>),
-    Global { module: String, name: String },
+    Global {
+        module: String,
+        name: String,
+    },
     /// A storage persistent id, resolved.
     Storage {
         key: String,
@@ -360,7 +366,10 @@ enum Value {
     },
     Tensor(Box<TensorRef>),
     /// Any other callable applied to arguments; kept opaque.
-    Object { module: String, name: String },
+    Object {
+        module: String,
+        name: String,
+    },
 }
 
 impl Value {
@@ -671,8 +680,8 @@ impl<'a> Unpickler<'a> {
                 }
                 b'Q' => {
                     let pid = self.pop(at)?;
-                    let storage = storage_from_persistent_id(pid)
-                        .map_err(|m| self.malformed(at, &m))?;
+                    let storage =
+                        storage_from_persistent_id(pid).map_err(|m| self.malformed(at, &m))?;
                     self.stack.push(storage);
                 }
                 b'R' => {
@@ -749,7 +758,10 @@ fn usize_tuple(v: &Value, what: &str) -> Result<Vec<usize>, String> {
     match v {
         Value::Tuple(items) => items
             .iter()
-            .map(|x| x.as_usize().ok_or_else(|| format!("{what} has a non-integer entry")))
+            .map(|x| {
+                x.as_usize()
+                    .ok_or_else(|| format!("{what} has a non-integer entry"))
+            })
             .collect(),
         _ => Err(format!("{what} is not a tuple")),
     }
@@ -878,7 +890,10 @@ mod tests {
     fn every_truncation_is_an_error_not_a_panic() {
         let f = sample();
         for n in 0..f.len() {
-            assert!(read_legacy_state_dict(&f[..n]).is_err(), "prefix of {n} bytes");
+            assert!(
+                read_legacy_state_dict(&f[..n]).is_err(),
+                "prefix of {n} bytes"
+            );
         }
     }
 
@@ -893,7 +908,13 @@ mod tests {
     #[test]
     fn zip_checkpoint_is_not_legacy() {
         let err = read_legacy_state_dict(b"PK\x03\x04rest of a zip").unwrap_err();
-        assert!(matches!(err, TorchPickleError::UnsupportedOpcode { .. } | TorchPickleError::NotLegacy(_)), "{err}");
+        assert!(
+            matches!(
+                err,
+                TorchPickleError::UnsupportedOpcode { .. } | TorchPickleError::NotLegacy(_)
+            ),
+            "{err}"
+        );
     }
 
     #[test]

@@ -89,8 +89,12 @@ pub fn load_checkpoint(path: &Path) -> Result<Checkpoint, EffnetError> {
             misshaped.push(format!("{name} is {:?}, expected {shape:?}", view.shape()));
             continue;
         }
-        let values = decode_float(view.dtype(), view.data())
-            .ok_or_else(|| bad(format!("{name} has dtype {:?}, expected F32, F16 or BF16", view.dtype())))?;
+        let values = decode_float(view.dtype(), view.data()).ok_or_else(|| {
+            bad(format!(
+                "{name} has dtype {:?}, expected F32, F16 or BF16",
+                view.dtype()
+            ))
+        })?;
         tensors.insert(name, values);
     }
     let unexpected: Vec<String> = {
@@ -124,12 +128,25 @@ pub fn load_checkpoint(path: &Path) -> Result<Checkpoint, EffnetError> {
 }
 
 fn list(names: &[String]) -> String {
-    let shown: Vec<&str> = names.iter().take(MAX_NAMES_IN_ERROR).map(String::as_str).collect();
+    let shown: Vec<&str> = names
+        .iter()
+        .take(MAX_NAMES_IN_ERROR)
+        .map(String::as_str)
+        .collect();
     let more = names.len().saturating_sub(MAX_NAMES_IN_ERROR);
     if more > 0 {
-        format!("{} tensors ({}, and {more} more)", names.len(), shown.join(", "))
+        format!(
+            "{} tensors ({}, and {more} more)",
+            names.len(),
+            shown.join(", ")
+        )
     } else {
-        format!("{} tensor{} ({})", names.len(), if names.len() == 1 { "" } else { "s" }, shown.join(", "))
+        format!(
+            "{} tensor{} ({})",
+            names.len(),
+            if names.len() == 1 { "" } else { "s" },
+            shown.join(", ")
+        )
     }
 }
 

@@ -93,7 +93,10 @@ impl CustomOp1 for DepthwiseOp {
             candle_core::bail!("depthwise: (channels, height, width) input expected");
         };
         if self.bias.len() != c || self.weights.len() != c * self.kernel * self.kernel {
-            candle_core::bail!("depthwise: {c} input channels, weights for {}", self.bias.len());
+            candle_core::bail!(
+                "depthwise: {c} input channels, weights for {}",
+                self.bias.len()
+            );
         }
         let x = &data[start..end];
         let ho = h.div_ceil(self.stride);
@@ -129,7 +132,10 @@ pub fn depthwise_generic(
     let xp = x
         .pad_with_zeros(1, pt, need_h - h - pt)?
         .pad_with_zeros(2, pl, need_w - w - pl)?;
-    let mut acc = bias.reshape((c, 1, 1))?.broadcast_as((c, ho, wo))?.contiguous()?;
+    let mut acc = bias
+        .reshape((c, 1, 1))?
+        .broadcast_as((c, ho, wo))?
+        .contiguous()?;
     for ky in 0..kernel {
         for kx in 0..kernel {
             let view = xp.narrow(1, ky, stride * ho)?.narrow(2, kx, stride * wo)?;
@@ -171,7 +177,13 @@ mod tests {
     #[test]
     fn cpu_kernel_matches_generic_ops_for_odd_and_even_sizes() {
         let dev = Device::Cpu;
-        for (k, s, h, w) in [(3, 1, 9, 8), (3, 2, 9, 8), (5, 2, 10, 7), (5, 1, 6, 11), (3, 2, 2, 2)] {
+        for (k, s, h, w) in [
+            (3, 1, 9, 8),
+            (3, 2, 9, 8),
+            (5, 2, 10, 7),
+            (5, 1, 6, 11),
+            (3, 2, 2, 2),
+        ] {
             let c = 4;
             let x = Tensor::from_vec(pseudo_random(c * h * w, 1), (c, h, w), &dev).unwrap();
             let wv = pseudo_random(c * k * k, 2);

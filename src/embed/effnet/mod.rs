@@ -117,9 +117,13 @@ impl EffnetConfig {
             return bad(format!("feature layer {t:?} does not exist"));
         }
         if !(self.working_gsd_m.is_finite() && self.working_gsd_m > 0.0) {
-            return bad(format!("working GSD {} m/px is not positive", self.working_gsd_m));
+            return bad(format!(
+                "working GSD {} m/px is not positive",
+                self.working_gsd_m
+            ));
         }
-        if self.tile_px == 0 || self.tile_px % TOTAL_STRIDE != 0 || self.halo_px % TOTAL_STRIDE != 0 {
+        if self.tile_px == 0 || self.tile_px % TOTAL_STRIDE != 0 || self.halo_px % TOTAL_STRIDE != 0
+        {
             return bad(format!(
                 "tile {} px and halo {} px must be multiples of {TOTAL_STRIDE} (tile > 0)",
                 self.tile_px, self.halo_px
@@ -196,7 +200,8 @@ impl EffnetEmbedder {
                 planes[c * w * h + i] = (p.0[c] as f32 - INPUT_MEAN) / INPUT_STD;
             }
         }
-        Tensor::from_vec(planes, (3, h, w), self.net.device()).map_err(|e| EffnetError::Model(e.to_string()))
+        Tensor::from_vec(planes, (3, h, w), self.net.device())
+            .map_err(|e| EffnetError::Model(e.to_string()))
     }
 
     /// Whole-image classification: the L2-normalised globally pooled 1280-d head
@@ -229,8 +234,9 @@ impl EffnetEmbedder {
         let nw = ((w as f64 * scale).round() as u32).max(side);
         let nh = ((h as f64 * scale).round() as u32).max(side);
         let resized = image::imageops::resize(rgb, nw, nh, image::imageops::FilterType::CatmullRom);
-        let crop = image::imageops::crop_imm(&resized, (nw - side) / 2, (nh - side) / 2, side, side)
-            .to_image();
+        let crop =
+            image::imageops::crop_imm(&resized, (nw - side) / 2, (nh - side) / 2, side, side)
+                .to_image();
         self.classify(&crop)
     }
 
@@ -265,7 +271,10 @@ impl EffnetEmbedder {
             let filter = image::imageops::FilterType::Triangle;
             (
                 image::imageops::resize(&image.rgb, w, h, filter),
-                image.valid.as_ref().map(|v| image::imageops::resize(v, w, h, filter)),
+                image
+                    .valid
+                    .as_ref()
+                    .map(|v| image::imageops::resize(v, w, h, filter)),
             )
         };
         let (w, h) = (rgb.width() as usize, rgb.height() as usize);
@@ -365,7 +374,8 @@ impl EffnetEmbedder {
                 out.extend_from_slice(&p.planes[row + x0..row + x1]);
             }
         }
-        Tensor::from_vec(out, (3, h, w), self.net.device()).map_err(|e| EffnetError::Model(e.to_string()))
+        Tensor::from_vec(out, (3, h, w), self.net.device())
+            .map_err(|e| EffnetError::Model(e.to_string()))
     }
 
     /// Fraction of imaged pixels under each feature cell's nominal footprint.
@@ -413,8 +423,14 @@ impl EffnetEmbedder {
         for (tap, map) in self.config.taps.iter().zip(&maps) {
             let weights = Self::cell_weights(&prepared, *tap, map);
             integrals.push(
-                IntegralMap::new(&map.data, map.channels, map.height, map.width, Some(&weights))
-                    .ok_or_else(|| EmbedError::Model("feature map has inconsistent size".into()))?,
+                IntegralMap::new(
+                    &map.data,
+                    map.channels,
+                    map.height,
+                    map.width,
+                    Some(&weights),
+                )
+                .ok_or_else(|| EmbedError::Model("feature map has inconsistent size".into()))?,
             );
         }
         let (w0, h0) = image.rgb.dimensions();

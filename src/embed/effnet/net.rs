@@ -245,7 +245,9 @@ impl EffnetNet {
         out.into_iter()
             .zip(taps)
             .map(|(t, tap)| {
-                t.ok_or_else(|| EffnetError::InvalidConfig(format!("no feature layer {}", tap.name())))
+                t.ok_or_else(|| {
+                    EffnetError::InvalidConfig(format!("no feature layer {}", tap.name()))
+                })
             })
             .collect()
     }
@@ -253,7 +255,10 @@ impl EffnetNet {
     /// Globally pooled head features (1280) and the 1000 ImageNet logits.
     pub fn classify(&self, input: &Tensor) -> Result<(Vec<f32>, Vec<f32>), EffnetError> {
         let head = self.features(input, &[Tap::Head])?.remove(0);
-        let pooled = head.flatten_from(1).and_then(|t| t.mean(1)).map_err(candle)?;
+        let pooled = head
+            .flatten_from(1)
+            .and_then(|t| t.mean(1))
+            .map_err(candle)?;
         let logits = pooled
             .unsqueeze(0)
             .and_then(|p| p.matmul(&self.fc_weight.t()?))
