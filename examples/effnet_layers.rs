@@ -241,7 +241,7 @@ fn main() -> anyhow::Result<()> {
                 let fy = rng.random_range(margin..ext_y - FRAME_M - margin);
                 let px = (fx / tile_gsd).round() as u32;
                 let py = (fy / tile_gsd).round() as u32;
-                let side_px = (FRAME_M / tile_gsd).round() as u32;
+                let side_px = (FRAME_M / tile_gsd).ceil() as u32;
                 let (fx, fy) = (px as f64 * tile_gsd, py as f64 * tile_gsd);
                 let crop = image::imageops::crop_imm(&rgb, px, py, side_px, side_px).to_image();
                 let frame_extent = side_px as f64 * tile_gsd;

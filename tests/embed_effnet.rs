@@ -329,7 +329,11 @@ fn synthetic_checkpoint_loads_and_embeds_unit_vectors() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("w.safetensors");
     synthetic_checkpoint(&p, |_| {});
-    let emb = EffnetEmbedder::load(&p, EffnetConfig::default(), &Device::Cpu).unwrap();
+    let cfg = EffnetConfig {
+        working_gsd_m: 0.5,
+        ..EffnetConfig::default()
+    };
+    let emb = EffnetEmbedder::load(&p, cfg, &Device::Cpu).unwrap();
     assert_eq!(emb.identity().dims, 112);
     assert_eq!(emb.identity().weights_sha256.len(), 64);
     assert!(emb.identity().preprocessing.contains("gsd 0.5000"));

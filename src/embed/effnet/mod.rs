@@ -34,8 +34,9 @@ const RECIPE_VERSION: u32 = 1;
 pub const IMAGENET_CLASSES: &str = include_str!("imagenet_classes.txt");
 /// Default feature layer (chosen by the peak-sharpness measurement in the README).
 pub const DEFAULT_TAPS: &[Tap] = &[Tap::Block(10)];
-/// Default working ground sample distance, metres per pixel.
-pub const DEFAULT_WORKING_GSD_M: f64 = 0.5;
+/// Default working ground sample distance, metres per pixel: with block 10 it gave
+/// the sharpest MEA peaks on the wildnav tiles (README, "EfficientNet layer choice").
+pub const DEFAULT_WORKING_GSD_M: f64 = 0.25;
 /// Region tiles are this many pixels square (core, without halo).
 pub const DEFAULT_TILE_PX: usize = 512;
 /// Context added around every tile so that seams do not change the features.
