@@ -349,6 +349,12 @@ fn bad_rectify_inputs_are_refused() {
     ));
     let rect = rectify(&frame, None, &cam, &RectifyOptions::at_gsd(0.5)).unwrap();
     assert!(rect.windows(0.0, 4.0, 1.0).is_err());
+    let huge = Intrinsics::from_hfov(40_000, 40_000, 60.0).unwrap();
+    let huge_cam = Camera::new(huge, *cam.pose()).unwrap();
+    assert!(matches!(
+        render_frame(&texture_source(), &huge_cam, Supersample::Auto),
+        Err(CameraError::OutputTooLarge { .. })
+    ));
     assert!(rect.windows(16.0, -4.0, 1.0).is_err());
     assert!(rect.windows(16.0, 4.0, 1.5).is_err());
 }

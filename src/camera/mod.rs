@@ -23,7 +23,9 @@ pub use model::{Camera, Homography, MIN_RAY_DEPRESSION_DEG};
 pub use pose::{Pose, MAX_TILT_DEG};
 pub use raster::MapRaster;
 pub use rectify::{rectify, FrameWindows, Rectified, RectifyOptions, DEFAULT_MAX_RECTIFIED_PIXELS};
-pub use render::{render_frame, RenderedFrame, Supersample, MAX_AUTO_SUPERSAMPLE};
+pub use render::{
+    render_frame, RenderedFrame, Supersample, MAX_AUTO_SUPERSAMPLE, MAX_FRAME_PIXELS,
+};
 
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum CameraError {
@@ -64,7 +66,7 @@ pub enum CameraError {
         width: u32,
         height: u32,
     },
-    #[error("rectified image would be {width}×{height} px, more than the {max_pixels} px allowed")]
+    #[error("output image would be {width}×{height} px, more than the {max_pixels} px allowed")]
     OutputTooLarge {
         width: f64,
         height: f64,

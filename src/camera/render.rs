@@ -7,6 +7,9 @@ use super::CameraError;
 use image::{GrayImage, RgbImage};
 use rayon::prelude::*;
 
+/// Largest frame rendered, pixels (a guard against absurd intrinsics).
+pub const MAX_FRAME_PIXELS: u64 = 1 << 28;
+
 /// Largest automatic supersampling factor per axis.
 pub const MAX_AUTO_SUPERSAMPLE: u32 = 4;
 
@@ -62,6 +65,14 @@ pub fn render_frame(
     supersample: Supersample,
 ) -> Result<RenderedFrame, CameraError> {
     let intr = *camera.intrinsics();
+    let pixels = u64::from(intr.width) * u64::from(intr.height);
+    if pixels > MAX_FRAME_PIXELS {
+        return Err(CameraError::OutputTooLarge {
+            width: f64::from(intr.width),
+            height: f64::from(intr.height),
+            max_pixels: MAX_FRAME_PIXELS,
+        });
+    }
     let ss = supersample.factor(camera.gsd_at_principal_point_m() / source.gsd_m)?;
     let (w, h) = (intr.width as usize, intr.height as usize);
     let to_ground = camera.normalised_to_ground_offset();
