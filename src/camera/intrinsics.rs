@@ -8,6 +8,8 @@ use super::CameraError;
 
 /// Iterations of Newton's method when inverting the radial distortion polynomial.
 const UNDISTORT_ITERATIONS: usize = 12;
+/// Relative radius change at which Newton's method has converged.
+const UNDISTORT_TOLERANCE: f64 = 1e-13;
 /// Radius step (normalised image units) when checking that the distortion
 /// polynomial is monotonic over the image.
 const MONOTONIC_CHECK_STEP: f64 = 1e-3;
@@ -215,7 +217,11 @@ impl Intrinsics {
             if df <= 0.0 {
                 break;
             }
-            r -= f / df;
+            let step = f / df;
+            r -= step;
+            if step.abs() <= UNDISTORT_TOLERANCE * rd {
+                break;
+            }
         }
         let s = r / rd;
         [d[0] * s, d[1] * s]
