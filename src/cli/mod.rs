@@ -1,4 +1,6 @@
 //! One module per subcommand.
 
 pub mod bench_synth;
+pub mod inspect;
+pub mod synth_field;
 pub mod synth_scene;
