@@ -135,3 +135,40 @@ fn invalid_specs_are_refused() {
         );
     }
 }
+
+#[test]
+fn the_project_geotiff_reader_reads_scene_files() {
+    use embedmatch::geo::{OpenOptions, PixelWindow, Raster};
+    let dir = tempfile::tempdir().unwrap();
+    let scene = Scene::generate(small_spec(5)).unwrap();
+    let path = dir.path().join("autumn.tif");
+    scene
+        .write_geotiff(Domain::Autumn, &path, &mut |_, _| {}, None)
+        .unwrap();
+    let raster = Raster::open(&path, &OpenOptions::default()).unwrap();
+    assert_eq!((raster.width(), raster.height()), (300, 300));
+    assert_eq!(raster.crs().epsg(), u32::from(EPSG_UTM_34N));
+    let p = raster.transform().pixel_to_map(0.0, 0.0);
+    assert_eq!((p.x, p.y), (431_000.0, 5_552_000.0));
+    let q = raster.transform().pixel_to_map(2.0, 1.0);
+    assert_eq!(
+        (q.x, q.y),
+        (431_001.0, 5_551_999.5),
+        "north-up, 0.5 m pixels"
+    );
+    // A window across a tile boundary holds the rendered pixels.
+    let win = raster
+        .read_window(PixelWindow::new(240, 250, 40, 20))
+        .unwrap();
+    let want = scene
+        .render_window(
+            Domain::Autumn,
+            Point::new(431_120.0, 5_551_875.0),
+            0.5,
+            40,
+            20,
+        )
+        .unwrap();
+    assert_eq!(win.rgb, want);
+    assert!(win.valid.pixels().all(|v| v[0] != 0));
+}
