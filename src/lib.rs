@@ -11,4 +11,5 @@ pub mod embed;
 pub mod field;
 pub mod geom;
 pub mod mea;
+pub mod slam;
 pub mod synth;

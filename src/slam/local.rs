@@ -1,0 +1,76 @@
+//! Frame-to-frame alignment: how far the camera moved between two consecutive
+//! image points, and how sure that is. The SLAM loop widens its search radius by
+//! this error, so an honest error estimate matters as much as the motion itself.
+
+use crate::embed::NorthUpImage;
+use crate::geom::Point;
+use serde::{Deserialize, Serialize};
+
+/// Motion of the camera centre from the previous image point to the current one.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Motion {
+    /// Displacement in metres, x east, y north.
+    pub delta: Point,
+    /// One-sigma error of `delta` per axis, metres.
+    pub sigma_m: f64,
+    /// Method-specific strength of the match (phase correlation: peak-to-sidelobe
+    /// ratio); larger is better.
+    pub quality: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum LocalAlignError {
+    #[error("frames have different ground sample distances ({a} m/px and {b} m/px); rectify both to one GSD")]
+    GsdMismatch { a: f64, b: f64 },
+    #[error("{which} frame: {problem}")]
+    BadFrame {
+        which: &'static str,
+        problem: String,
+    },
+    #[error("frames overlap too little: {share:.0} % of the correlation window is imaged in both (need {need:.0} %)")]
+    TooLittleOverlap { share: f64, need: f64 },
+    #[error("no clear correlation peak (peak-to-sidelobe ratio {psr:.1}, need {need:.1})")]
+    Ambiguous { psr: f64, need: f64 },
+    #[error("correlation peak at {shift_px:.0} px is beyond the {max_px:.0} px a reliable shift may have")]
+    ShiftTooLarge { shift_px: f64, max_px: f64 },
+    #[error("invalid local-align setting: {0}")]
+    InvalidConfig(String),
+    #[error("{0}")]
+    Other(String),
+}
+
+impl LocalAlignError {
+    /// Whether the next pair of frames may succeed where this one failed (a
+    /// featureless or fast-moving stretch), as opposed to a setting or input that
+    /// will fail every time.
+    pub fn is_transient(&self) -> bool {
+        matches!(
+            self,
+            LocalAlignError::TooLittleOverlap { .. }
+                | LocalAlignError::Ambiguous { .. }
+                | LocalAlignError::ShiftTooLarge { .. }
+                | LocalAlignError::Other(_)
+        )
+    }
+}
+
+/// The SLAM's own frame-to-frame alignment (paper: LocalAlign(i, j)).
+///
+/// Generic over the frame type so that the same loop runs on rectified images
+/// ([`super::PhaseCorrelation`]), on an external SLAM's poses, or on simulated
+/// odometry in tests.
+pub trait LocalAlign<F: ?Sized> {
+    fn relative_motion(&mut self, previous: &F, current: &F) -> Result<Motion, LocalAlignError>;
+}
+
+/// A frame that carries its north-up rectified image (rotation removed with the
+/// pose heading, scaled to a known GSD).
+pub trait RectifiedFrame {
+    fn rectified(&self) -> &NorthUpImage;
+}
+
+impl RectifiedFrame for NorthUpImage {
+    fn rectified(&self) -> &NorthUpImage {
+        self
+    }
+}

@@ -1,0 +1,30 @@
+//! The aerial SLAM loop of the paper's §2.1: a frame-to-frame [`LocalAlign`]
+//! (visual odometry) carries the position from one image point to the next, and
+//! Embed Match pulls each new point back onto the map whenever its fix is
+//! confident. Odometry error alone grows with the distance flown; with accepted
+//! fixes the global error stays bounded by Embed Match's own error e_em, for any
+//! map size, as long as e_em + e_loc < e_max (paper eq. 1–8).
+//!
+//! - [`local`]: the [`LocalAlign`] trait and its result, [`Motion`].
+//! - [`phase`]: [`PhaseCorrelation`], a LocalAlign for nadir frames rectified to
+//!   north-up (the pose heading removes rotation before it runs).
+//! - [`tracker`]: [`EmbedMatchSlam`], the loop and its map of image points.
+//! - [`tum`], [`geojson`]: trajectory I/O for an external SLAM and for GIS.
+//! - [`metrics`]: global error along a trajectory against the truth.
+
+mod fft2d;
+pub mod geojson;
+pub mod local;
+pub mod metrics;
+pub mod phase;
+pub mod tracker;
+pub mod tum;
+
+pub use geojson::{write_geojson, GeoJsonOptions};
+pub use local::{LocalAlign, LocalAlignError, Motion, RectifiedFrame};
+pub use metrics::{ErrorBin, TrajectoryErrors};
+pub use phase::{PhaseCorrelation, PhaseCorrelationConfig};
+pub use tracker::{
+    EmbedMatchSlam, EmbedMatcher, FixOutcome, FixSummary, ImagePoint, SlamConfig, SlamError,
+};
+pub use tum::{read_tum, write_tum, TumPose, TrajectoryError};

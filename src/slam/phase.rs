@@ -1,0 +1,554 @@
+//! Phase correlation between two consecutive nadir frames rectified to north-up.
+//!
+//! Rectification with the pose heading has already removed rotation, so the
+//! frames differ by a translation (plus noise, lighting and the edge of the imaged
+//! area). The normalised cross-power spectrum of the two frames is a pure phase
+//! ramp whose inverse transform peaks at that translation; normalising the
+//! spectrum makes the result indifferent to brightness and contrast.
+//!
+//! Details that decide its accuracy:
+//! - each frame is multiplied by a Hann window over its own extent and by its
+//!   validity mask feathered over a few pixels, so neither the image border nor the
+//!   edge of the imaged area correlates with itself at zero shift;
+//! - the cross-power spectrum is weighted by a Gaussian, which turns the ideal
+//!   delta peak into a Gaussian of known width, so a three-point log-parabola fit
+//!   locates it to a fraction of a pixel without the bias a plain parabola has on
+//!   a sinc-shaped peak;
+//! - the peak-to-sidelobe ratio (PSR) of the correlation surface is the match's
+//!   strength: below [`DEFAULT_MIN_PSR`] the pair is refused, and above it the
+//!   error estimate shrinks with the PSR.
+//!
+//! Residual rotation (a heading error) is not estimated: there is no log-polar
+//! stage. A heading error of δ rad shifts a pixel at radius r by about r·δ, which
+//! blurs the peak and lowers the PSR; the error estimate follows the PSR.
+
+use super::fft2d::{fast_len, Fft2d};
+use super::local::{LocalAlign, LocalAlignError, Motion, RectifiedFrame};
+use crate::embed::NorthUpImage;
+use crate::geom::Point;
+use rustfft::num_complex::Complex32;
+use rustfft::FftPlanner;
+
+/// Width (standard deviation, pixels) of the Gaussian the correlation peak is
+/// shaped into. One pixel keeps the peak sharp yet sampled by its neighbours.
+pub const DEFAULT_PEAK_SIGMA_PX: f64 = 1.0;
+/// Pairs whose correlation peak stands fewer standard deviations above the rest of
+/// the surface are refused: below this, wrong peaks on textureless or
+/// non-overlapping pairs were common in our measurements (tests/slam_phase.rs).
+pub const DEFAULT_MIN_PSR: f64 = 10.0;
+/// A shift beyond this fraction of the frame side leaves too little common ground
+/// to trust (and aliases with the opposite shift in a circular correlation).
+pub const DEFAULT_MAX_SHIFT_FRACTION: f64 = 0.4;
+/// Ramp, pixels, over which the validity mask fades to zero at its edge.
+pub const DEFAULT_MASK_FEATHER_PX: usize = 6;
+/// Least share of the smaller frame's imaged area that must be imaged in both
+/// frames at the found shift.
+pub const DEFAULT_MIN_OVERLAP: f64 = 0.25;
+/// Frames larger than this (pixels, longer side) are box-averaged down before
+/// correlating: the shift is found to a fraction of a pixel either way, and the
+/// FFT cost grows with the square of the side.
+pub const DEFAULT_MAX_SIDE_PX: usize = 512;
+/// Relative difference of GSD under which two frames count as having the same.
+const GSD_TOLERANCE: f64 = 1e-3;
+/// Error model `σ = floor + k / PSR` (pixels), fitted to the measured errors of
+/// tests/slam_phase.rs so that σ covers the observed RMS error.
+pub const SIGMA_FLOOR_PX: f64 = 0.05;
+pub const SIGMA_PSR_PX: f64 = 2.0;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct PhaseCorrelationConfig {
+    pub peak_sigma_px: f64,
+    pub min_psr: f64,
+    pub max_shift_fraction: f64,
+    pub mask_feather_px: usize,
+    pub min_overlap: f64,
+    pub max_side_px: usize,
+}
+
+impl Default for PhaseCorrelationConfig {
+    fn default() -> Self {
+        Self {
+            peak_sigma_px: DEFAULT_PEAK_SIGMA_PX,
+            min_psr: DEFAULT_MIN_PSR,
+            max_shift_fraction: DEFAULT_MAX_SHIFT_FRACTION,
+            mask_feather_px: DEFAULT_MASK_FEATHER_PX,
+            min_overlap: DEFAULT_MIN_OVERLAP,
+            max_side_px: DEFAULT_MAX_SIDE_PX,
+        }
+    }
+}
+
+impl PhaseCorrelationConfig {
+    pub fn validate(&self) -> Result<(), LocalAlignError> {
+        let bad = |s: &str| Err(LocalAlignError::InvalidConfig(s.to_string()));
+        if !(self.peak_sigma_px.is_finite() && self.peak_sigma_px >= 0.0) {
+            return bad("peak sigma must be a non-negative number of pixels");
+        }
+        if !(self.min_psr.is_finite() && self.min_psr >= 0.0) {
+            return bad("minimum PSR must be a non-negative number");
+        }
+        if !(self.max_shift_fraction > 0.0 && self.max_shift_fraction <= 0.5) {
+            return bad("maximum shift must be a fraction of the frame in (0, 0.5]");
+        }
+        if !(self.min_overlap >= 0.0 && self.min_overlap <= 1.0) {
+            return bad("minimum overlap must be in [0, 1]");
+        }
+        if self.max_side_px < 16 {
+            return bad("maximum side must be at least 16 pixels");
+        }
+        Ok(())
+    }
+}
+
+/// A correlation result in pixels of the (possibly downsampled) frames, before it
+/// is turned into metres.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PeakShift {
+    /// Shift of the second frame's content relative to the first (x right, y down).
+    pub dx_px: f64,
+    pub dy_px: f64,
+    pub psr: f64,
+    /// Metres per pixel at which the shift was measured.
+    pub gsd_m: f64,
+}
+
+/// [`LocalAlign`] for nadir frames by phase correlation. Keeps its FFT plans
+/// between calls, so consecutive frames of one size pay the planning once.
+pub struct PhaseCorrelation {
+    config: PhaseCorrelationConfig,
+    planner: FftPlanner<f32>,
+    plan: Option<Fft2d>,
+}
+
+impl Default for PhaseCorrelation {
+    fn default() -> Self {
+        Self {
+            config: PhaseCorrelationConfig::default(),
+            planner: FftPlanner::new(),
+            plan: None,
+        }
+    }
+}
+
+/// One frame prepared for correlation: grey levels and weights on its own pixels.
+struct Prepared {
+    width: usize,
+    height: usize,
+    luma: Vec<f32>,
+    /// Hann × feathered mask.
+    weight: Vec<f32>,
+    /// Strictly imaged pixels (before feathering).
+    valid: Vec<bool>,
+    /// Where the frame centre (the camera position) lies, in these pixels.
+    centre: [f64; 2],
+}
+
+impl PhaseCorrelation {
+    pub fn new(config: PhaseCorrelationConfig) -> Result<Self, LocalAlignError> {
+        config.validate()?;
+        Ok(Self {
+            config,
+            ..Default::default()
+        })
+    }
+
+    pub fn config(&self) -> &PhaseCorrelationConfig {
+        &self.config
+    }
+
+    /// The translation between two rectified frames, in pixels.
+    pub fn shift(
+        &mut self,
+        previous: &NorthUpImage,
+        current: &NorthUpImage,
+    ) -> Result<PeakShift, LocalAlignError> {
+        check_frame(previous, "previous")?;
+        check_frame(current, "current")?;
+        let (ga, gb) = (previous.gsd_m, current.gsd_m);
+        if ((ga - gb) / ga).abs() > GSD_TOLERANCE {
+            return Err(LocalAlignError::GsdMismatch { a: ga, b: gb });
+        }
+        let side = [previous, current]
+            .iter()
+            .map(|f| f.rgb.width().max(f.rgb.height()) as usize)
+            .max()
+            .unwrap_or(1);
+        let factor = side.div_ceil(self.config.max_side_px).max(1);
+        let a = prepare(previous, factor, self.config.mask_feather_px);
+        let b = prepare(current, factor, self.config.mask_feather_px);
+        let gsd = ga * factor as f64;
+        let (w, h) = (
+            fast_len(a.width.max(b.width)),
+            fast_len(a.height.max(b.height)),
+        );
+        if self
+            .plan
+            .as_ref()
+            .is_none_or(|p| p.width != w || p.height != h)
+        {
+            self.plan = Some(Fft2d::new(&mut self.planner, w, h));
+        }
+        let Some(fft) = self.plan.as_mut() else {
+            return Err(LocalAlignError::Other("FFT plan missing".into()));
+        };
+        let oa = canvas_offset(&a, w, h);
+        let ob = canvas_offset(&b, w, h);
+        let mut fa = to_canvas(&a, oa, w, h)?;
+        let mut fb = to_canvas(&b, ob, w, h)?;
+        fft.forward(&mut fa);
+        fft.forward(&mut fb);
+        cross_power(&mut fa, &fb, w, h, self.config.peak_sigma_px);
+        fft.inverse(&mut fa);
+        let surface: Vec<f32> = fa.iter().map(|c| c.re).collect();
+        let peak = find_peak(&surface, w, h, self.config.peak_sigma_px);
+        let (sx, sy) = (peak.dx, peak.dy);
+        let max_px = self.config.max_shift_fraction * a.width.min(a.height) as f64;
+        let shift_px = sx.hypot(sy);
+        if shift_px > max_px {
+            return Err(LocalAlignError::ShiftTooLarge { shift_px, max_px });
+        }
+        if peak.psr < self.config.min_psr {
+            return Err(LocalAlignError::Ambiguous {
+                psr: peak.psr,
+                need: self.config.min_psr,
+            });
+        }
+        let share = overlap_share(&a, oa, &b, ob, sx.round() as i64, sy.round() as i64);
+        if share < self.config.min_overlap {
+            return Err(LocalAlignError::TooLittleOverlap {
+                share: 100.0 * share,
+                need: 100.0 * self.config.min_overlap,
+            });
+        }
+        // Express the shift between the frame centres rather than the canvases.
+        let ca = [oa.0 as f64 + a.centre[0], oa.1 as f64 + a.centre[1]];
+        let cb = [ob.0 as f64 + b.centre[0], ob.1 as f64 + b.centre[1]];
+        Ok(PeakShift {
+            dx_px: sx - (cb[0] - ca[0]),
+            dy_px: sy - (cb[1] - ca[1]),
+            psr: peak.psr,
+            gsd_m: gsd,
+        })
+    }
+}
+
+/// `σ` of a shift measured with this PSR, pixels.
+pub fn sigma_px(psr: f64) -> f64 {
+    SIGMA_FLOOR_PX + SIGMA_PSR_PX / psr.max(1e-9)
+}
+
+impl<F: RectifiedFrame + ?Sized> LocalAlign<F> for PhaseCorrelation {
+    fn relative_motion(&mut self, previous: &F, current: &F) -> Result<Motion, LocalAlignError> {
+        let s = self.shift(previous.rectified(), current.rectified())?;
+        // Content moving right (east) in the image means the camera moved west;
+        // content moving down (south) means it moved north.
+        Ok(Motion {
+            delta: Point::new(-s.dx_px * s.gsd_m, s.dy_px * s.gsd_m),
+            sigma_m: sigma_px(s.psr) * s.gsd_m,
+            quality: s.psr,
+        })
+    }
+}
+
+fn check_frame(f: &NorthUpImage, which: &'static str) -> Result<(), LocalAlignError> {
+    let bad = |problem: String| Err(LocalAlignError::BadFrame { which, problem });
+    let (w, h) = f.rgb.dimensions();
+    if w < 16 || h < 16 {
+        return bad(format!("{w}×{h} px is too small to correlate (need 16×16)"));
+    }
+    if !(f.gsd_m.is_finite() && f.gsd_m > 0.0) {
+        return bad(format!(
+            "ground sample distance {} is not a positive number of metres",
+            f.gsd_m
+        ));
+    }
+    if let Some(m) = &f.valid {
+        if m.dimensions() != (w, h) {
+            let (mw, mh) = m.dimensions();
+            return bad(format!("validity mask is {mw}×{mh} px, the image {w}×{h}"));
+        }
+        if m.as_raw().iter().all(|&v| v == 0) {
+            return bad("validity mask marks no pixel as imaged".into());
+        }
+    }
+    Ok(())
+}
+
+/// Grey levels (box-averaged by `factor`), strict validity and the correlation
+/// weight of one frame.
+fn prepare(f: &NorthUpImage, factor: usize, feather_px: usize) -> Prepared {
+    let (w0, h0) = (f.rgb.width() as usize, f.rgb.height() as usize);
+    let (w, h) = (w0 / factor, h0 / factor);
+    let raw = f.rgb.as_raw();
+    let mask = f.valid.as_ref().map(|m| m.as_raw());
+    let mut luma = vec![0.0f32; w * h];
+    let mut valid = vec![true; w * h];
+    let inv = 1.0 / (factor * factor) as f32;
+    for y in 0..h {
+        for x in 0..w {
+            let (mut s, mut ok) = (0.0f32, true);
+            for yy in y * factor..(y + 1) * factor {
+                for xx in x * factor..(x + 1) * factor {
+                    let i = yy * w0 + xx;
+                    let p = &raw[3 * i..3 * i + 3];
+                    s += 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32;
+                    ok &= mask.is_none_or(|m| m[i] != 0);
+                }
+            }
+            luma[y * w + x] = s * inv;
+            valid[y * w + x] = ok;
+        }
+    }
+    let feather = feathered(&valid, w, h, feather_px);
+    let hx = hann(w);
+    let hy = hann(h);
+    let weight = (0..w * h)
+        .map(|i| feather[i] * hx[i % w] * hy[i / w])
+        .collect();
+    Prepared {
+        width: w,
+        height: h,
+        luma,
+        weight,
+        valid,
+        centre: [w0 as f64 / 2.0 / factor as f64, h0 as f64 / 2.0 / factor as f64],
+    }
+}
+
+/// Periodic-free Hann window of `n` samples, zero at both ends.
+fn hann(n: usize) -> Vec<f32> {
+    if n < 2 {
+        return vec![1.0; n];
+    }
+    (0..n)
+        .map(|i| {
+            let t = i as f64 / (n - 1) as f64;
+            (0.5 - 0.5 * (std::f64::consts::TAU * t).cos()) as f32
+        })
+        .collect()
+}
+
+/// The mask faded to zero over `r` pixels inside its edge: a box blur of the mask
+/// mapped so that 0.5 (the edge) becomes 0 and 1 (r pixels in) stays 1.
+fn feathered(valid: &[bool], w: usize, h: usize, r: usize) -> Vec<f32> {
+    let m: Vec<f32> = valid.iter().map(|&v| f32::from(u8::from(v))).collect();
+    if r == 0 || valid.iter().all(|&v| v) {
+        return m;
+    }
+    let blurred = box_blur(&box_blur(&m, w, h, r, true), w, h, r, false);
+    m.iter()
+        .zip(&blurred)
+        .map(|(&v, &b)| v * (2.0 * b - 1.0).clamp(0.0, 1.0))
+        .collect()
+}
+
+/// Mean over a (2r+1) window along rows (`horizontal`) or columns; samples
+/// outside the image count as unimaged (0).
+fn box_blur(src: &[f32], w: usize, h: usize, r: usize, horizontal: bool) -> Vec<f32> {
+    let (n_lines, len) = if horizontal { (h, w) } else { (w, h) };
+    let idx = |line: usize, k: usize| {
+        if horizontal {
+            line * w + k
+        } else {
+            k * w + line
+        }
+    };
+    let norm = 1.0 / (2 * r + 1) as f32;
+    let mut out = vec![0.0f32; src.len()];
+    for line in 0..n_lines {
+        let mut acc = 0.0f32;
+        for k in 0..=r.min(len - 1) {
+            acc += src[idx(line, k)];
+        }
+        for k in 0..len {
+            out[idx(line, k)] = acc * norm;
+            if k + r + 1 < len {
+                acc += src[idx(line, k + r + 1)];
+            }
+            if k >= r {
+                acc -= src[idx(line, k - r)];
+            }
+        }
+    }
+    out
+}
+
+fn canvas_offset(p: &Prepared, w: usize, h: usize) -> (usize, usize) {
+    ((w - p.width) / 2, (h - p.height) / 2)
+}
+
+/// The frame's weighted, mean-removed grey levels placed on the FFT canvas.
+fn to_canvas(
+    p: &Prepared,
+    (ox, oy): (usize, usize),
+    w: usize,
+    h: usize,
+) -> Result<Vec<Complex32>, LocalAlignError> {
+    let total: f64 = p.weight.iter().map(|&v| v as f64).sum();
+    if total <= 0.0 {
+        return Err(LocalAlignError::TooLittleOverlap {
+            share: 0.0,
+            need: 0.0,
+        });
+    }
+    let mean = p
+        .luma
+        .iter()
+        .zip(&p.weight)
+        .map(|(&l, &k)| (l * k) as f64)
+        .sum::<f64>()
+        / total;
+    let mut out = vec![Complex32::default(); w * h];
+    for y in 0..p.height {
+        for x in 0..p.width {
+            let i = y * p.width + x;
+            out[(y + oy) * w + x + ox].re = (p.luma[i] - mean as f32) * p.weight[i];
+        }
+    }
+    Ok(out)
+}
+
+/// `a ← conj(a)·b / |conj(a)·b| · G(f)`: the phase of the cross-power spectrum,
+/// weighted by the transform of a Gaussian of `sigma_px`.
+fn cross_power(a: &mut [Complex32], b: &[Complex32], w: usize, h: usize, sigma_px: f64) {
+    let mut max_mag = 0.0f32;
+    for (x, y) in a.iter_mut().zip(b) {
+        *x = x.conj() * y;
+        max_mag = max_mag.max(x.norm());
+    }
+    // Bins far below the strongest carry only rounding noise; do not amplify them.
+    let floor = max_mag * 1e-6;
+    let k = -2.0 * (std::f64::consts::PI * sigma_px).powi(2);
+    let freq = |i: usize, n: usize| {
+        let f = if i <= n / 2 { i as f64 } else { i as f64 - n as f64 };
+        f / n as f64
+    };
+    let gx: Vec<f64> = (0..w).map(|i| (k * freq(i, w).powi(2)).exp()).collect();
+    let gy: Vec<f64> = (0..h).map(|i| (k * freq(i, h).powi(2)).exp()).collect();
+    for (i, x) in a.iter_mut().enumerate() {
+        let m = x.norm();
+        *x = if m > floor {
+            *x * ((gx[i % w] * gy[i / w]) as f32 / m)
+        } else {
+            Complex32::default()
+        };
+    }
+}
+
+struct Peak {
+    dx: f64,
+    dy: f64,
+    psr: f64,
+}
+
+/// Integer maximum, sub-pixel refinement and PSR of a circular correlation surface.
+fn find_peak(s: &[f32], w: usize, h: usize, sigma_px: f64) -> Peak {
+    let (imax, &vmax) = s
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .unwrap_or((0, &0.0));
+    let (px, py) = (imax % w, imax / w);
+    let at = |x: i64, y: i64| s[(y.rem_euclid(h as i64) as usize) * w + x.rem_euclid(w as i64) as usize];
+    let (xi, yi) = (px as i64, py as i64);
+    let fx = subpixel(at(xi - 1, yi), vmax, at(xi + 1, yi));
+    let fy = subpixel(at(xi, yi - 1), vmax, at(xi, yi + 1));
+    let wrap = |p: usize, n: usize| {
+        if p > n / 2 {
+            p as f64 - n as f64
+        } else {
+            p as f64
+        }
+    };
+    // Sidelobe statistics: everything farther than a few peak widths from the peak.
+    let excl = (4.0 * sigma_px).ceil().max(3.0) as i64;
+    let (mut sum, mut sum2, mut n) = (0.0f64, 0.0f64, 0usize);
+    for y in 0..h as i64 {
+        let dy = (y - yi).rem_euclid(h as i64);
+        let dy = dy.min(h as i64 - dy);
+        for x in 0..w as i64 {
+            let dx = (x - xi).rem_euclid(w as i64);
+            let dx = dx.min(w as i64 - dx);
+            if dx <= excl && dy <= excl {
+                continue;
+            }
+            let v = s[y as usize * w + x as usize] as f64;
+            sum += v;
+            sum2 += v * v;
+            n += 1;
+        }
+    }
+    let psr = if n > 1 {
+        let mean = sum / n as f64;
+        let std = (sum2 / n as f64 - mean * mean).max(0.0).sqrt();
+        if std > 0.0 {
+            (vmax as f64 - mean) / std
+        } else {
+            0.0
+        }
+    } else {
+        0.0
+    };
+    Peak {
+        dx: wrap(px, w) + fx,
+        dy: wrap(py, h) + fy,
+        psr,
+    }
+}
+
+/// Offset of the maximum of a peak sampled at −1, 0, +1: exact for a Gaussian
+/// (log-parabola) where all three samples are positive, a parabola otherwise.
+fn subpixel(m: f32, c: f32, p: f32) -> f64 {
+    let (m, c, p) = (m as f64, c as f64, p as f64);
+    let off = if m > 0.0 && c > 0.0 && p > 0.0 {
+        let (lm, lc, lp) = (m.ln(), c.ln(), p.ln());
+        let d = lm - 2.0 * lc + lp;
+        if d < 0.0 {
+            0.5 * (lm - lp) / d
+        } else {
+            0.0
+        }
+    } else {
+        let d = m - 2.0 * c + p;
+        if d < 0.0 {
+            0.5 * (m - p) / d
+        } else {
+            0.0
+        }
+    };
+    off.clamp(-0.5, 0.5)
+}
+
+/// Share of the smaller imaged area that is imaged in both frames when the second
+/// frame's content is shifted by (dx, dy) canvas pixels.
+fn overlap_share(
+    a: &Prepared,
+    oa: (usize, usize),
+    b: &Prepared,
+    ob: (usize, usize),
+    dx: i64,
+    dy: i64,
+) -> f64 {
+    let count_a = a.valid.iter().filter(|&&v| v).count();
+    let count_b = b.valid.iter().filter(|&&v| v).count();
+    let mut both = 0usize;
+    for y in 0..a.height {
+        for x in 0..a.width {
+            if !a.valid[y * a.width + x] {
+                continue;
+            }
+            // Canvas position of this ground in the second frame, then its pixel.
+            let bx = (x + oa.0) as i64 + dx - ob.0 as i64;
+            let by = (y + oa.1) as i64 + dy - ob.1 as i64;
+            if bx >= 0
+                && by >= 0
+                && (bx as usize) < b.width
+                && (by as usize) < b.height
+                && b.valid[by as usize * b.width + bx as usize]
+            {
+                both += 1;
+            }
+        }
+    }
+    both as f64 / count_a.min(count_b).max(1) as f64
+}
