@@ -39,12 +39,18 @@ impl TrajectoryErrors {
         if truth.is_empty() {
             return Err(TrajectoryError::Invalid("empty trajectory".into()));
         }
-        if let Some(i) = (0..truth.len()).find(|&i| !(truth[i].is_finite() && estimate[i].is_finite())) {
+        if let Some(i) =
+            (0..truth.len()).find(|&i| !(truth[i].is_finite() && estimate[i].is_finite()))
+        {
             return Err(TrajectoryError::Invalid(format!(
                 "position {i} is not finite"
             )));
         }
-        let errors_m: Vec<f64> = truth.iter().zip(estimate).map(|(t, e)| t.distance(*e)).collect();
+        let errors_m: Vec<f64> = truth
+            .iter()
+            .zip(estimate)
+            .map(|(t, e)| t.distance(*e))
+            .collect();
         let mut distance_m = Vec::with_capacity(truth.len());
         let mut d = 0.0;
         for (i, p) in truth.iter().enumerate() {
@@ -132,7 +138,10 @@ mod tests {
     #[test]
     fn linear_drift_has_its_slope_and_a_constant_error_none() {
         let truth: Vec<Point> = (0..101).map(|i| Point::new(10.0 * i as f64, 0.0)).collect();
-        let drift: Vec<Point> = truth.iter().map(|p| *p + Point::new(0.0, 0.02 * p.x)).collect();
+        let drift: Vec<Point> = truth
+            .iter()
+            .map(|p| *p + Point::new(0.0, 0.02 * p.x))
+            .collect();
         let e = TrajectoryErrors::new(&truth, &drift).unwrap();
         assert!((e.total_distance_m() - 1000.0).abs() < 1e-9);
         assert!((e.growth_m_per_km() - 20.0).abs() < 1e-9);

@@ -27,4 +27,4 @@ pub use phase::{PhaseCorrelation, PhaseCorrelationConfig};
 pub use tracker::{
     EmbedMatchSlam, EmbedMatcher, FixOutcome, FixSummary, ImagePoint, SlamConfig, SlamError,
 };
-pub use tum::{read_tum, write_tum, TumPose, TrajectoryError};
+pub use tum::{read_tum, write_tum, TrajectoryError, TumPose};

@@ -311,7 +311,10 @@ fn prepare(f: &NorthUpImage, factor: usize, feather_px: usize) -> Prepared {
         luma,
         weight,
         valid,
-        centre: [w0 as f64 / 2.0 / factor as f64, h0 as f64 / 2.0 / factor as f64],
+        centre: [
+            w0 as f64 / 2.0 / factor as f64,
+            h0 as f64 / 2.0 / factor as f64,
+        ],
     }
 }
 
@@ -420,7 +423,11 @@ fn cross_power(a: &mut [Complex32], b: &[Complex32], w: usize, h: usize, sigma_p
     let floor = max_mag * 1e-6;
     let k = -2.0 * (std::f64::consts::PI * sigma_px).powi(2);
     let freq = |i: usize, n: usize| {
-        let f = if i <= n / 2 { i as f64 } else { i as f64 - n as f64 };
+        let f = if i <= n / 2 {
+            i as f64
+        } else {
+            i as f64 - n as f64
+        };
         f / n as f64
     };
     let gx: Vec<f64> = (0..w).map(|i| (k * freq(i, w).powi(2)).exp()).collect();
@@ -449,7 +456,8 @@ fn find_peak(s: &[f32], w: usize, h: usize, sigma_px: f64) -> Peak {
         .max_by(|a, b| a.1.total_cmp(b.1))
         .unwrap_or((0, &0.0));
     let (px, py) = (imax % w, imax / w);
-    let at = |x: i64, y: i64| s[(y.rem_euclid(h as i64) as usize) * w + x.rem_euclid(w as i64) as usize];
+    let at =
+        |x: i64, y: i64| s[(y.rem_euclid(h as i64) as usize) * w + x.rem_euclid(w as i64) as usize];
     let (xi, yi) = (px as i64, py as i64);
     let fx = subpixel(at(xi - 1, yi), vmax, at(xi + 1, yi));
     let fy = subpixel(at(xi, yi - 1), vmax, at(xi, yi + 1));

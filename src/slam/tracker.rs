@@ -239,24 +239,24 @@ where
     pub fn push(&mut self, frame: F) -> Result<&ImagePoint, SlamError> {
         let index = self.points.len();
         let cfg = &self.config;
-        let (motion, lost, odometry_only, predicted, radius) = match (&self.previous, self.points.last())
-        {
-            (Some(prev), Some(last)) => {
-                let (motion, lost) = match self.local.relative_motion(prev, &frame) {
-                    Ok(m) => (m, None),
-                    Err(e) if e.is_transient() => (self.dead_reckoning(), Some(e.to_string())),
-                    Err(source) => return Err(SlamError::LocalAlign { index, source }),
-                };
-                (
-                    Some(motion),
-                    lost,
-                    last.odometry_only + motion.delta,
-                    last.estimate + motion.delta,
-                    last.error_radius_m + cfg.sigma_multiplier * motion.sigma_m,
-                )
-            }
-            _ => (None, None, cfg.start, cfg.start, cfg.start_error_m),
-        };
+        let (motion, lost, odometry_only, predicted, radius) =
+            match (&self.previous, self.points.last()) {
+                (Some(prev), Some(last)) => {
+                    let (motion, lost) = match self.local.relative_motion(prev, &frame) {
+                        Ok(m) => (m, None),
+                        Err(e) if e.is_transient() => (self.dead_reckoning(), Some(e.to_string())),
+                        Err(source) => return Err(SlamError::LocalAlign { index, source }),
+                    };
+                    (
+                        Some(motion),
+                        lost,
+                        last.odometry_only + motion.delta,
+                        last.estimate + motion.delta,
+                        last.error_radius_m + cfg.sigma_multiplier * motion.sigma_m,
+                    )
+                }
+                _ => (None, None, cfg.start, cfg.start, cfg.start_error_m),
+            };
         if lost.is_none() {
             self.last_motion = motion;
         }

@@ -239,9 +239,9 @@ pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), Trajecto
         path: path.display().to_string(),
         source,
     };
-    let file_name = path.file_name().ok_or_else(|| {
-        TrajectoryError::Invalid(format!("{}: not a file path", path.display()))
-    })?;
+    let file_name = path
+        .file_name()
+        .ok_or_else(|| TrajectoryError::Invalid(format!("{}: not a file path", path.display())))?;
     let mut tmp_name = std::ffi::OsString::from(".");
     tmp_name.push(file_name);
     tmp_name.push(".partial");
