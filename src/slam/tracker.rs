@@ -21,10 +21,13 @@ pub const DEFAULT_FIX_ERROR_M: f64 = 2.0;
 /// are correlated from frame to frame (scale and heading bias), so they are added
 /// linearly rather than in quadrature.
 pub const DEFAULT_SIGMA_MULTIPLIER: f64 = 3.0;
-/// Smallest search radius: the confidence compares the peak with the surface
-/// more than half a window away, so the disk must reach beyond that (the paper
-/// corrects 19 m with 16 m windows).
-pub const DEFAULT_MIN_EMAX_M: f64 = 20.0;
+/// Smallest search radius, about twice the window side (16 m by default). The
+/// confidence's z-score compares the peak with the surface of the whole disk; on
+/// a disk not much wider than the MEA hill the hill dominates that surface and
+/// even a clear, correct fix scores low. Measured on the synthetic flight of
+/// tests/slam_loop.rs (16 m windows, fixes within 0.3 m, margins ≈ 0.3): z ≈ 2.7
+/// at e_max 20 m, 3.3 at 26 m, under the acceptance bar of 3 at the former.
+pub const DEFAULT_MIN_EMAX_M: f64 = 32.0;
 /// Largest search radius: past it the disk holds so many look-alike places that
 /// a fix is more likely wrong than right, and the scan's cost keeps growing.
 pub const DEFAULT_MAX_EMAX_M: f64 = 80.0;
@@ -271,7 +274,7 @@ where
             odometry_lost: lost,
             fix: FixOutcome::Skipped,
         };
-        if index % self.config.match_every == 0 {
+        if index.is_multiple_of(self.config.match_every) {
             let emax = radius.clamp(self.config.min_emax_m, self.config.max_emax_m);
             point.emax_m = Some(emax);
             let prior = Prior {

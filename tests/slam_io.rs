@@ -1,0 +1,271 @@
+//! Trajectory I/O (TUM, GeoJSON) and the loop's bookkeeping with scripted
+//! odometry and fixes.
+
+use embedmatch::align::{AlignError, Confidence, Fix, Prior};
+use embedmatch::geom::Point;
+use embedmatch::slam::tum::{aligned_poses, format_tum, parse_tum, TumOdometry};
+use embedmatch::slam::{
+    geojson::geojson, read_tum, write_geojson, write_tum, EmbedMatchSlam, FixOutcome,
+    GeoJsonOptions, LocalAlign, LocalAlignError, Motion, SlamConfig, SlamError, TumPose,
+};
+use std::cell::RefCell;
+
+fn pose(t: f64, x: f64, y: f64) -> TumPose {
+    TumPose {
+        timestamp: t,
+        t: [x, y, 50.0],
+        q: [0.0, 0.0, 0.0, 1.0],
+    }
+}
+
+#[test]
+fn tum_round_trips_exactly_and_skips_comments() {
+    let poses = vec![
+        pose(1305031102.175304, 1.0 / 3.0, -2.5),
+        pose(1305031102.2, 1e-7, 12345.678901234),
+    ];
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("traj.txt");
+    write_tum(&path, &poses).unwrap();
+    let back = read_tum(&path).unwrap();
+    assert_eq!(back, poses);
+    let text = format!("# header\n\n{}  \n# trailing\n", format_tum(&poses));
+    assert_eq!(parse_tum(&text, "x").unwrap(), poses);
+    // No temporary file is left beside the output.
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+}
+
+#[test]
+fn malformed_tum_lines_name_the_file_the_line_and_the_problem() {
+    let ok = "0 0 0 0 0 0 0 1\n";
+    let cases = [
+        ("0 0 0 0 0 0 1\n", 1, "expected 8 values"),
+        (
+            &format!("{ok}1 0 0 zero 0 0 0 1\n"),
+            2,
+            "tz \"zero\" is not a finite number",
+        ),
+        (
+            &format!("{ok}1 0 0 0 0 0 0 nan\n"),
+            2,
+            "qw \"nan\" is not a finite number",
+        ),
+        (&format!("{ok}1 0 0 0 0 0 0 0.5\n"), 2, "norm 0.5000, not 1"),
+        (
+            &format!("{ok}{ok}"),
+            2,
+            "timestamp 0 is not after the previous one",
+        ),
+    ];
+    for (text, line, want) in cases {
+        let e = parse_tum(text, "flight.tum").unwrap_err().to_string();
+        assert!(e.starts_with(&format!("flight.tum: line {line}: ")), "{e}");
+        assert!(e.contains(want), "{e} (wanted {want})");
+    }
+    let e = parse_tum("# only a comment\n\n", "empty.tum")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("empty.tum: no poses"), "{e}");
+    let e = read_tum(std::path::Path::new("/nonexistent/x.tum"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("/nonexistent/x.tum: "), "{e}");
+    let mut bad = pose(0.0, 0.0, 0.0);
+    bad.t[0] = f64::NAN;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("out.tum");
+    assert!(write_tum(&path, &[bad]).is_err());
+    assert!(!path.exists());
+}
+
+fn fix_at(p: Point, accepted: bool) -> Fix {
+    Fix {
+        position: p,
+        score: 0.7,
+        evaluations: 100,
+        confidence_evaluations: 0,
+        trace: Vec::new(),
+        confidence: Confidence {
+            peak: 0.7,
+            second: Some(0.4),
+            margin: 0.3,
+            z: if accepted { 4.0 } else { 1.0 },
+            on_rim: false,
+            peak_gap: 0.0,
+            samples: 50,
+            accepted,
+        },
+    }
+}
+
+/// Odometry that reports one scripted result per call.
+struct Scripted(Vec<Result<Motion, LocalAlignError>>);
+
+impl LocalAlign<usize> for Scripted {
+    fn relative_motion(&mut self, _: &usize, _: &usize) -> Result<Motion, LocalAlignError> {
+        self.0.remove(0)
+    }
+}
+
+fn step(x: f64, sigma: f64) -> Result<Motion, LocalAlignError> {
+    Ok(Motion {
+        delta: Point::new(x, 0.0),
+        sigma_m: sigma,
+        quality: 1.0,
+    })
+}
+
+#[test]
+fn the_loop_accepts_confident_fixes_and_otherwise_carries_odometry() {
+    let odo = Scripted(vec![
+        step(10.0, 1.0),
+        Err(LocalAlignError::Ambiguous {
+            psr: 2.0,
+            need: 10.0,
+        }),
+        step(10.0, 1.0),
+        step(10.0, 1.0),
+    ]);
+    let priors = RefCell::new(Vec::<Prior>::new());
+    // Frame i: 0 accepted at (0.5, 0); 1 rejected; 2 no coverage; 3 accepted; 4 rejected.
+    let matcher = |&i: &usize, prior: Prior| -> Result<Fix, AlignError> {
+        priors.borrow_mut().push(prior);
+        match i {
+            0 => Ok(fix_at(Point::new(0.5, 0.0), true)),
+            2 => Err(AlignError::NoCoverage { x: 0.0, y: 0.0 }),
+            3 => Ok(fix_at(Point::new(31.0, 1.0), true)),
+            _ => Ok(fix_at(Point::new(99.0, 99.0), false)),
+        }
+    };
+    let mut cfg = SlamConfig::new(Point::new(0.0, 0.0), 5.0);
+    cfg.min_emax_m = 4.0;
+    let mut slam = EmbedMatchSlam::new(cfg, odo, matcher).unwrap();
+    for i in 0..5 {
+        slam.push(i).unwrap();
+    }
+    let pts = slam.into_points();
+    let priors = priors.into_inner();
+    assert_eq!(pts[0].estimate, Point::new(0.5, 0.0));
+    assert!(pts[0].fix.is_accepted() && pts[0].error_radius_m == 2.0);
+    // Rejected: the odometry prediction stays, the radius grows by 3σ.
+    assert_eq!(pts[1].estimate, Point::new(10.5, 0.0));
+    assert!(matches!(pts[1].fix, FixOutcome::Rejected(_)));
+    assert!((pts[1].error_radius_m - 5.0).abs() < 1e-12);
+    assert_eq!(priors[1].emax_m, 5.0);
+    // Lost odometry: the previous step again, with a wide σ; no coverage: no fix.
+    assert!(pts[2]
+        .odometry_lost
+        .as_deref()
+        .unwrap()
+        .contains("peak-to-sidelobe"));
+    assert_eq!(pts[2].estimate, Point::new(20.5, 0.0));
+    assert!(matches!(pts[2].fix, FixOutcome::Failed { .. }));
+    let lost_sigma = pts[2].motion.unwrap().sigma_m;
+    assert!(lost_sigma >= 5.0, "{lost_sigma}");
+    assert_eq!(priors[2].emax_m, 5.0 + 3.0 * lost_sigma);
+    assert_eq!(pts[3].estimate, Point::new(31.0, 1.0));
+    assert_eq!(pts[4].predicted, Point::new(41.0, 1.0));
+    // Odometry alone never sees a fix.
+    assert_eq!(pts[4].odometry_only, Point::new(40.0, 0.0));
+}
+
+#[test]
+fn fatal_errors_stop_the_loop_with_the_image_point_named() {
+    let odo = Scripted(vec![Err(LocalAlignError::GsdMismatch { a: 0.1, b: 0.2 })]);
+    let matcher = |_: &usize, _: Prior| Ok(fix_at(Point::default(), true));
+    let mut slam =
+        EmbedMatchSlam::new(SlamConfig::new(Point::default(), 1.0), odo, matcher).unwrap();
+    slam.push(0).unwrap();
+    let e = slam.push(1).unwrap_err();
+    assert!(matches!(e, SlamError::LocalAlign { index: 1, .. }), "{e}");
+    assert!(e.to_string().contains("ground sample distances"), "{e}");
+
+    let bad = |_: &usize, _: Prior| -> Result<Fix, AlignError> {
+        Err(AlignError::DimsMismatch { frame: 3, field: 4 })
+    };
+    let mut slam = EmbedMatchSlam::new(
+        SlamConfig::new(Point::default(), 1.0),
+        Scripted(vec![]),
+        bad,
+    )
+    .unwrap();
+    assert!(slam
+        .push(0)
+        .unwrap_err()
+        .to_string()
+        .contains("image point 0"));
+
+    let mut cfg = SlamConfig::new(Point::default(), 1.0);
+    cfg.max_emax_m = 1.0;
+    assert!(EmbedMatchSlam::new(cfg, Scripted(vec![]), bad).is_err());
+}
+
+#[test]
+fn an_external_trajectory_is_aligned_and_written_back_as_tum_and_geojson() {
+    // The external SLAM drifts east by 1 m per pose; the map says it stays put.
+    let input: Vec<TumPose> = (0..5)
+        .map(|i| pose(i as f64, 10.0 * i as f64 * 1.1, 0.0))
+        .collect();
+    let matcher = |p: &TumPose, _: Prior| -> Result<Fix, AlignError> {
+        Ok(fix_at(Point::new(p.t[0] / 1.1, 0.0), p.timestamp != 2.0))
+    };
+    let mut slam = EmbedMatchSlam::new(
+        SlamConfig::new(Point::new(0.0, 0.0), 1.0),
+        TumOdometry::default(),
+        matcher,
+    )
+    .unwrap();
+    for p in &input {
+        slam.push(*p).unwrap();
+    }
+    let aligned = aligned_poses(&input, slam.points()).unwrap();
+    assert!((aligned[4].t[0] - 40.0).abs() < 1e-9, "{:?}", aligned[4]);
+    // The rejected fix at t=2 leaves the odometry step on top of the last fix.
+    assert!((aligned[2].t[0] - 21.0).abs() < 1e-9, "{:?}", aligned[2]);
+    assert_eq!(aligned[3].t[2], 50.0);
+    assert_eq!(aligned[3].q, input[3].q);
+    assert!(aligned_poses(&input[1..], slam.points()).is_err());
+
+    // GeoJSON around (60° N, 22° E), ~111 km per degree of latitude.
+    let to_ll = |p: Point| (60.0 + p.y / 111_000.0, 22.0 + p.x / 55_500.0);
+    let options = GeoJsonOptions {
+        odometry_track: true,
+        rejected_fixes: true,
+        timestamps: Some(input.iter().map(|p| p.timestamp).collect()),
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("track.geojson");
+    write_geojson(&path, slam.points(), to_ll, &options).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let f = v["features"].as_array().unwrap();
+    assert_eq!(v["type"], "FeatureCollection");
+    assert_eq!(f[0]["geometry"]["type"], "LineString");
+    assert_eq!(f[0]["geometry"]["coordinates"].as_array().unwrap().len(), 5);
+    let lon = f[0]["geometry"]["coordinates"][4][0].as_f64().unwrap();
+    assert!(
+        (lon - (22.0 + 40.0 / 55_500.0)).abs() < 1e-12,
+        "lon first: {lon}"
+    );
+    assert_eq!(f[1]["properties"]["name"], "odometry");
+    let fixes: Vec<_> = f
+        .iter()
+        .filter(|x| x["properties"]["kind"] == "fix")
+        .collect();
+    assert_eq!(fixes.len(), 5);
+    assert_eq!(
+        fixes
+            .iter()
+            .filter(|x| x["properties"]["accepted"] == false)
+            .count(),
+        1
+    );
+    assert_eq!(fixes[2]["properties"]["timestamp"], 2.0);
+    assert!(fixes[0]["properties"]["score"].as_f64().unwrap() > 0.0);
+    // A converter that returns nonsense is an error, and nothing is written.
+    let bad = dir.path().join("bad.geojson");
+    let e = write_geojson(&bad, slam.points(), |_| (f64::NAN, 0.0), &options).unwrap_err();
+    assert!(e.to_string().contains("not a WGS84 position"), "{e}");
+    assert!(!bad.exists());
+    assert!(geojson(&[], to_ll, &GeoJsonOptions::default()).is_err());
+}
