@@ -13,3 +13,4 @@ pub mod geom;
 pub mod mea;
 pub mod slam;
 pub mod synth;
+pub mod viz;
