@@ -7,8 +7,10 @@
 //! ([`mea`]) is maximised over position ([`align`]).
 
 pub mod align;
+pub mod camera;
 pub mod embed;
 pub mod field;
+pub mod geo;
 pub mod geom;
 pub mod mea;
 pub mod slam;

@@ -20,6 +20,12 @@ struct Cli {
 enum Command {
     /// Robustness run of the optimisers on synthetic embedding fields.
     BenchSynth(cli::bench_synth::Args),
+    /// Describe an embedding field file or region; --verify checks every checksum.
+    Inspect(cli::inspect::Args),
+    /// Write a synthetic embedding field (or a tiled region) to disk.
+    SynthField(cli::synth_field::Args),
+    /// Synthetic data: procedural aerial scenes.
+    Synth(cli::synth_scene::SynthArgs),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +45,9 @@ fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::BenchSynth(args) => cli::bench_synth::run(args),
+        Command::Inspect(args) => cli::inspect::run(args),
+        Command::SynthField(args) => cli::synth_field::run(args),
+        Command::Synth(args) => cli::synth_scene::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
