@@ -9,8 +9,8 @@ use embedmatch::field::{Grid, InMemoryField};
 use embedmatch::geom::Point;
 use embedmatch::mea::{square_layout, Mea, WindowSet};
 use embedmatch::slam::{
-    tracker::DEFAULT_MIN_EMAX_M, EmbedMatchSlam, FixOutcome, LocalAlign, LocalAlignError, Motion,
-    SlamConfig, TrajectoryErrors,
+    report::flight_csv, tracker::DEFAULT_MIN_EMAX_M, EmbedMatchSlam, FixOutcome, FlightReport,
+    ImagePoint, LocalAlign, LocalAlignError, Motion, SlamConfig, TrajectoryErrors,
 };
 use embedmatch::synth::{FrameNoise, FrameSynth, RandomField};
 use rand::rngs::StdRng;
@@ -107,6 +107,7 @@ struct Flight {
     em: Vec<Point>,
     outcomes: Vec<FixOutcome>,
     emax: Vec<Option<f64>>,
+    points: Vec<ImagePoint>,
 }
 
 /// Flies the path; frames inside `degraded` (a range of image-point indices) are
@@ -161,6 +162,7 @@ fn fly(w: &World, truth: &[Point], degraded: std::ops::Range<usize>, seed: u64) 
         em: points.iter().map(|p| p.estimate).collect(),
         outcomes: points.iter().map(|p| p.fix.clone()).collect(),
         emax: points.iter().map(|p| p.emax_m).collect(),
+        points,
     }
 }
 
@@ -247,6 +249,24 @@ fn a_stretch_the_map_cannot_resolve_widens_e_max_and_the_loop_recovers() {
         snow.clone().map(|i| vo.errors_m[i]).fold(0.0, f64::max),
     );
     assert_eq!(wrong, 0);
+    // The flight report counts the same, and its CSV has a line per image point.
+    let report = FlightReport::new(&flight.truth, &flight.points, 5.0).unwrap();
+    assert_eq!(report.summary.wrong_accepted_fixes, wrong);
+    assert_eq!(report.summary.frames, truth.len());
+    assert_eq!(
+        report.summary.accepted_fixes + report.summary.rejected_fixes,
+        truth.len()
+    );
+    assert_eq!(report.summary.em_max_error_m, em.max_m);
+    let csv = flight_csv(&flight.truth, &flight.points, &report).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), truth.len() + 1);
+    assert_eq!(lines[0].split(',').count(), lines[20].split(',').count());
+    assert!(
+        lines[snow.start + 1].contains(",rejected,"),
+        "{}",
+        lines[snow.start + 1]
+    );
     assert!(rejected * 10 >= snow.len() * 8, "{rejected} rejected");
     assert!(emax_in > DEFAULT_MIN_EMAX_M + 5.0, "e_max {emax_in}");
     assert!(

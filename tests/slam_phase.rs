@@ -4,7 +4,9 @@
 
 use embedmatch::embed::NorthUpImage;
 use embedmatch::geom::Point;
-use embedmatch::slam::{LocalAlign, LocalAlignError, PhaseCorrelation, PhaseCorrelationConfig};
+use embedmatch::slam::{
+    LocalAlign, LocalAlignError, PhaseCorrelation, PhaseCorrelationConfig, RectifiedFrame,
+};
 use image::{GrayImage, Luma, Rgb, RgbImage};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};

@@ -67,10 +67,30 @@ pub trait LocalAlign<F: ?Sized> {
 /// pose heading, scaled to a known GSD).
 pub trait RectifiedFrame {
     fn rectified(&self) -> &NorthUpImage;
+
+    /// Continuous pixel coordinates (edges at integers, x right, y down) of the
+    /// point below the camera: the position the motion is measured between.
+    /// By default the image centre.
+    fn camera_px(&self) -> [f64; 2] {
+        let img = self.rectified();
+        [img.rgb.width() as f64 / 2.0, img.rgb.height() as f64 / 2.0]
+    }
 }
 
 impl RectifiedFrame for NorthUpImage {
     fn rectified(&self) -> &NorthUpImage {
         self
+    }
+}
+
+/// A frame from the camera module: its nadir point need not be the image centre
+/// (a bounding-box rectification of a tilted frame).
+impl RectifiedFrame for crate::camera::Rectified {
+    fn rectified(&self) -> &NorthUpImage {
+        &self.image
+    }
+
+    fn camera_px(&self) -> [f64; 2] {
+        self.nadir_px
     }
 }

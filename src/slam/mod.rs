@@ -11,12 +11,14 @@
 //! - [`tracker`]: [`EmbedMatchSlam`], the loop and its map of image points.
 //! - [`tum`], [`geojson`]: trajectory I/O for an external SLAM and for GIS.
 //! - [`metrics`]: global error along a trajectory against the truth.
+//! - [`report`]: a flight's per-point CSV and its summary.
 
 mod fft2d;
 pub mod geojson;
 pub mod local;
 pub mod metrics;
 pub mod phase;
+pub mod report;
 pub mod tracker;
 pub mod tum;
 
@@ -24,6 +26,7 @@ pub use geojson::{write_geojson, GeoJsonOptions};
 pub use local::{LocalAlign, LocalAlignError, Motion, RectifiedFrame};
 pub use metrics::{ErrorBin, TrajectoryErrors};
 pub use phase::{PhaseCorrelation, PhaseCorrelationConfig};
+pub use report::{write_flight_csv, FlightReport, FlightSummary};
 pub use tracker::{
     EmbedMatchSlam, EmbedMatcher, FixOutcome, FixSummary, ImagePoint, SlamConfig, SlamError,
 };

@@ -139,7 +139,7 @@ struct Prepared {
     weight: Vec<f32>,
     /// Strictly imaged pixels (before feathering).
     valid: Vec<bool>,
-    /// Where the frame centre (the camera position) lies, in these pixels.
+    /// Where the camera point lies, in these pixels.
     centre: [f64; 2],
 }
 
@@ -156,14 +156,17 @@ impl PhaseCorrelation {
         &self.config
     }
 
-    /// The translation between two rectified frames, in pixels.
+    /// The translation between the camera points of two rectified frames, in
+    /// pixels; `*_camera_px` is where the camera (nadir) point lies in each image.
     pub fn shift(
         &mut self,
         previous: &NorthUpImage,
+        previous_camera_px: [f64; 2],
         current: &NorthUpImage,
+        current_camera_px: [f64; 2],
     ) -> Result<PeakShift, LocalAlignError> {
-        check_frame(previous, "previous")?;
-        check_frame(current, "current")?;
+        check_frame(previous, previous_camera_px, "previous")?;
+        check_frame(current, current_camera_px, "current")?;
         let (ga, gb) = (previous.gsd_m, current.gsd_m);
         if ((ga - gb) / ga).abs() > GSD_TOLERANCE {
             return Err(LocalAlignError::GsdMismatch { a: ga, b: gb });
@@ -174,8 +177,18 @@ impl PhaseCorrelation {
             .max()
             .unwrap_or(1);
         let factor = side.div_ceil(self.config.max_side_px).max(1);
-        let a = prepare(previous, factor, self.config.mask_feather_px);
-        let b = prepare(current, factor, self.config.mask_feather_px);
+        let a = prepare(
+            previous,
+            previous_camera_px,
+            factor,
+            self.config.mask_feather_px,
+        );
+        let b = prepare(
+            current,
+            current_camera_px,
+            factor,
+            self.config.mask_feather_px,
+        );
         let gsd = ga * factor as f64;
         let (w, h) = (
             fast_len(a.width.max(b.width)),
@@ -239,7 +252,12 @@ pub fn sigma_px(psr: f64) -> f64 {
 
 impl<F: RectifiedFrame + ?Sized> LocalAlign<F> for PhaseCorrelation {
     fn relative_motion(&mut self, previous: &F, current: &F) -> Result<Motion, LocalAlignError> {
-        let s = self.shift(previous.rectified(), current.rectified())?;
+        let s = self.shift(
+            previous.rectified(),
+            previous.camera_px(),
+            current.rectified(),
+            current.camera_px(),
+        )?;
         // Content moving right (east) in the image means the camera moved west;
         // content moving down (south) means it moved north.
         Ok(Motion {
@@ -250,8 +268,15 @@ impl<F: RectifiedFrame + ?Sized> LocalAlign<F> for PhaseCorrelation {
     }
 }
 
-fn check_frame(f: &NorthUpImage, which: &'static str) -> Result<(), LocalAlignError> {
+fn check_frame(
+    f: &NorthUpImage,
+    camera_px: [f64; 2],
+    which: &'static str,
+) -> Result<(), LocalAlignError> {
     let bad = |problem: String| Err(LocalAlignError::BadFrame { which, problem });
+    if !(camera_px[0].is_finite() && camera_px[1].is_finite()) {
+        return bad("camera pixel position is not finite".into());
+    }
     let (w, h) = f.rgb.dimensions();
     if w < 16 || h < 16 {
         return bad(format!("{w}×{h} px is too small to correlate (need 16×16)"));
@@ -276,7 +301,7 @@ fn check_frame(f: &NorthUpImage, which: &'static str) -> Result<(), LocalAlignEr
 
 /// Grey levels (box-averaged by `factor`), strict validity and the correlation
 /// weight of one frame.
-fn prepare(f: &NorthUpImage, factor: usize, feather_px: usize) -> Prepared {
+fn prepare(f: &NorthUpImage, camera_px: [f64; 2], factor: usize, feather_px: usize) -> Prepared {
     let (w0, h0) = (f.rgb.width() as usize, f.rgb.height() as usize);
     let (w, h) = (w0 / factor, h0 / factor);
     let raw = f.rgb.as_raw();
@@ -311,14 +336,11 @@ fn prepare(f: &NorthUpImage, factor: usize, feather_px: usize) -> Prepared {
         luma,
         weight,
         valid,
-        centre: [
-            w0 as f64 / 2.0 / factor as f64,
-            h0 as f64 / 2.0 / factor as f64,
-        ],
+        centre: [camera_px[0] / factor as f64, camera_px[1] / factor as f64],
     }
 }
 
-/// Periodic-free Hann window of `n` samples, zero at both ends.
+/// Hann window of `n` samples, zero at both ends.
 fn hann(n: usize) -> Vec<f32> {
     if n < 2 {
         return vec![1.0; n];
