@@ -289,6 +289,45 @@ fn motion_signs_follow_the_map_axes() {
         "{:?}",
         mb.delta
     );
+    // The camera need not be at the image centre (bounding-box rectification):
+    // motion is measured between the camera points.
+    let off_a = OffCentre {
+        image: a,
+        camera: Point::new(2.0, -1.0),
+        side: 128,
+        gsd: 0.5,
+    };
+    let off_b = OffCentre {
+        image: east,
+        camera: Point::new(-4.0, 3.0),
+        side: 128,
+        gsd: 0.5,
+    };
+    let mo = pc.relative_motion(&off_a, &off_b).unwrap();
+    // Cameras at (0,0)+(2,−1) and (5,0)+(−4,3).
+    assert!(
+        mo.delta.distance(Point::new(-1.0, 4.0)) < 0.1,
+        "{:?}",
+        mo.delta
+    );
+}
+
+/// A rectified frame whose camera point is `camera` metres from the image centre.
+struct OffCentre {
+    image: NorthUpImage,
+    camera: Point,
+    side: u32,
+    gsd: f64,
+}
+
+impl RectifiedFrame for OffCentre {
+    fn rectified(&self) -> &NorthUpImage {
+        &self.image
+    }
+    fn camera_px(&self) -> [f64; 2] {
+        let c = self.side as f64 / 2.0;
+        [c + self.camera.x / self.gsd, c - self.camera.y / self.gsd]
+    }
 }
 
 #[test]
