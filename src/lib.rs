@@ -13,4 +13,6 @@ pub mod field;
 pub mod geo;
 pub mod geom;
 pub mod mea;
+pub mod slam;
 pub mod synth;
+pub mod viz;
