@@ -14,4 +14,6 @@ pub mod geo;
 pub mod geom;
 pub mod mea;
 pub mod prep;
+pub mod slam;
 pub mod synth;
+pub mod viz;
