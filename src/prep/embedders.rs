@@ -2,7 +2,9 @@
 
 use super::cheap::{ColourStatsEmbedder, TEST_COLOUR_NAME};
 use super::PrepError;
+use crate::embed::effnet::{EffnetConfig, EffnetEmbedder, DEFAULT_WEIGHTS_PATH, FETCH_HINT};
 use crate::embed::Embedder;
+use candle_core::Device;
 use std::path::{Path, PathBuf};
 
 /// Render GSD of per-window embedders when none is given (the resolution the
@@ -70,13 +72,41 @@ impl EmbedderChoice {
                 },
                 weights: None,
             }),
-            EmbedderChoice::EffnetLite0 | EmbedderChoice::ClipVitB32 => {
-                let _ = weights;
-                Err(PrepError::Embedder(format!(
-                    "{} is not built into this version of embedmatch",
-                    self.name()
-                )))
-            }
+            EmbedderChoice::EffnetLite0 => load_effnet(weights, gsd_m),
+            EmbedderChoice::ClipVitB32 => Err(PrepError::Embedder(format!(
+                "{} is not built into this version of embedmatch",
+                self.name()
+            ))),
         }
     }
+}
+
+/// The dense model at `gsd_m` (its working GSD; default its own), with the context
+/// it adds around its own tiles added around every band too, so that band seams
+/// see the same context as the model's internal tile seams.
+fn load_effnet(weights: Option<&Path>, gsd_m: Option<f64>) -> Result<LoadedEmbedder, PrepError> {
+    let path = weights.map_or_else(|| PathBuf::from(DEFAULT_WEIGHTS_PATH), Path::to_path_buf);
+    if !path.is_file() {
+        return Err(PrepError::Embedder(format!(
+            "EfficientNet-Lite0 weights {} not found; {FETCH_HINT}",
+            path.display()
+        )));
+    }
+    let defaults = EffnetConfig::default();
+    let config = EffnetConfig {
+        working_gsd_m: gsd_m.unwrap_or(defaults.working_gsd_m),
+        ..defaults
+    };
+    let profile = EmbedderProfile {
+        gsd_m: config.working_gsd_m,
+        context_m: config.halo_px as f64 * config.working_gsd_m,
+        windows_per_call: None,
+    };
+    let embedder = EffnetEmbedder::load(&path, config, &Device::Cpu)
+        .map_err(|e| PrepError::Embedder(e.to_string()))?;
+    Ok(LoadedEmbedder {
+        embedder: Box::new(embedder),
+        profile,
+        weights: Some(path),
+    })
 }

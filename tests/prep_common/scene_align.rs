@@ -22,7 +22,6 @@ pub const EMAX_M: f64 = 20.0;
 pub const SUCCESS_M: f64 = 2.0;
 
 pub struct SceneRun {
-    pub prep: PrepOutcome,
     pub frames: usize,
     pub successes: usize,
     /// Error of every fix, metres.
@@ -42,20 +41,13 @@ pub fn write_scene(scene: &Scene, domain: Domain, path: &Path) {
         .unwrap();
 }
 
-/// Preps `map` (a scene GeoTIFF) into `out` with `embedder` and aligns `frames`
-/// frames cut from `frame_domain` of `scene` against it.
-#[allow(clippy::too_many_arguments)]
-pub fn prep_and_align(
-    scene: &Scene,
+/// Preps `map` (a scene GeoTIFF) into the region `out` with `embedder`.
+pub fn prep_scene(
     map: &Path,
     out: &Path,
     embedder: &dyn Embedder,
-    settings: PrepSettings,
-    windows_per_call: Option<usize>,
-    frame_domain: Domain,
-    frames: usize,
-    seed: u64,
-) -> SceneRun {
+    settings: &PrepSettings,
+) -> (PrepOutcome, Region) {
     let inputs = [map.to_path_buf()];
     let mosaic = open_mosaic(&inputs, None, None).unwrap();
     let job = PrepJob {
@@ -71,11 +63,23 @@ pub fn prep_and_align(
         },
         out_dir: out.to_path_buf(),
         resume: false,
-        windows_per_call,
+        windows_per_call: None,
         band_delay: Duration::ZERO,
     };
     let prep = run_prep(&job, &|_| {}).unwrap();
-    let region = Region::open(out).unwrap();
+    (prep, Region::open(out).unwrap())
+}
+
+/// Aligns `frames` frames cut from `frame_domain` of `scene` against `region`.
+pub fn align_frames(
+    scene: &Scene,
+    region: &Region,
+    embedder: &dyn Embedder,
+    settings: &PrepSettings,
+    frame_domain: Domain,
+    frames: usize,
+    seed: u64,
+) -> SceneRun {
     let offsets = square_layout(FRAME_M, settings.window_m, settings.stride_m).unwrap();
     let spec: &SceneSpec = scene.spec();
     let gsd = settings.gsd_m;
@@ -120,12 +124,11 @@ pub fn prep_and_align(
             position: Point::new(truth.x + dist * angle.cos(), truth.y + dist * angle.sin()),
             emax_m: EMAX_M,
         };
-        let mea = Mea::new(&region, &set);
+        let mea = Mea::new(region, &set);
         let fix = align(&mea, Method::Search, Some(prior), &config).unwrap();
         errors.push(fix.position.distance(truth));
     }
     SceneRun {
-        prep,
         frames,
         successes: errors.iter().filter(|e| **e <= SUCCESS_M).count(),
         errors_m: errors,
