@@ -1,15 +1,17 @@
 //! Prep of the whole real wildnav basemap (12 PNG tiles with EPSG:4326 world files;
 //! tiles 07, 09 and 10 missing) into one region in UTM 34N: extent, tiles and the
 //! holes where the missing tiles would be. Skipped with one line when the data is
-//! absent. Uses the cheap colour-statistics embedder, so it checks prep's geometry
-//! and coverage, not embedding quality.
+//! absent. The core test uses the cheap colour-statistics embedder (prep's geometry
+//! and coverage, not embedding quality); the ignored one runs EfficientNet-Lite0 at
+//! its working GSD.
 
 mod prep_common;
 
+use embedmatch::embed::Embedder;
 use embedmatch::field::{EmbeddingField, Provenance, Region};
 use embedmatch::geo::{Crs, LatLon};
 use embedmatch::prep::inputs::{fingerprint, open_mosaic};
-use embedmatch::prep::{run_prep, ColourStatsEmbedder, PrepJob, PrepSettings};
+use embedmatch::prep::{run_prep, ColourStatsEmbedder, EmbedderChoice, PrepJob, PrepSettings};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -59,6 +61,32 @@ fn window_inside(utm: &Crs, x: f64, y: f64, w: f64, b: [f64; 4]) -> bool {
 
 #[test]
 fn wildnav_mosaic_preps_into_one_region_with_holes_at_the_missing_tiles() {
+    let settings = PrepSettings {
+        tile_m: 128.0,
+        ..PrepSettings::new(GSD_M)
+    };
+    prep_wildnav("test-colour", &ColourStatsEmbedder::new(), settings);
+}
+
+#[test]
+#[ignore = "EfficientNet on CPU over 0.5 km²: minutes"]
+fn wildnav_mosaic_preps_with_effnet() {
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join(embedmatch::embed::effnet::DEFAULT_WEIGHTS_PATH);
+    if !weights.is_file() {
+        println!("skipped: no {} (tools/fetch-weights.sh)", weights.display());
+        return;
+    }
+    let loaded = EmbedderChoice::EffnetLite0.load(Some(&weights), None).unwrap();
+    let settings = PrepSettings {
+        context_m: loaded.profile.context_m,
+        tile_m: 256.0,
+        ..PrepSettings::new(loaded.profile.gsd_m)
+    };
+    prep_wildnav("effnet-lite0", loaded.embedder.as_ref(), settings);
+}
+
+fn prep_wildnav(name: &str, embedder: &dyn Embedder, settings: PrepSettings) {
     let Some(dir) = data_dir() else {
         println!("skipped: ../shared/data/wildnav-tiles is absent");
         return;
@@ -69,15 +97,10 @@ fn wildnav_mosaic_preps_into_one_region_with_holes_at_the_missing_tiles() {
         .collect();
     let mosaic = open_mosaic(&inputs, Some(Crs::wgs84()), None).unwrap();
     assert_eq!(mosaic.target_crs().epsg(), 32634, "UTM zone of the centre");
-    let embedder = ColourStatsEmbedder::new();
     let out = tempfile::tempdir().unwrap();
-    let settings = PrepSettings {
-        tile_m: 128.0,
-        ..PrepSettings::new(GSD_M)
-    };
     let job = PrepJob {
         mosaic: &mosaic,
-        embedder: &embedder,
+        embedder,
         settings: settings.clone(),
         sources: fingerprint(&inputs).unwrap(),
         provenance: Provenance {
@@ -97,7 +120,8 @@ fn wildnav_mosaic_preps_into_one_region_with_holes_at_the_missing_tiles() {
     let e = g.extent();
     let c = &outcome.coverage;
     println!(
-        "wildnav: {} inputs ({} files hashed) → lattice {}×{} cells of {} m in {}, cell-centre extent {:.0} m × {:.0} m",
+        "wildnav, {name} at {} m/px: {} inputs ({} files hashed) → lattice {}×{} cells of {} m in {}, cell-centre extent {:.0} m × {:.0} m",
+        settings.gsd_m,
         inputs.len(),
         job.sources.len(),
         g.rows,
@@ -108,13 +132,15 @@ fn wildnav_mosaic_preps_into_one_region_with_holes_at_the_missing_tiles() {
         e.height()
     );
     println!(
-        "wildnav: {} tiles written, {} skipped; {} of {} cells present ({:.1} %); {:.1} s",
+        "wildnav: {} tiles written, {} skipped; {} of {} cells present ({:.1} %); {:.1} s, {:.0} windows/s, peak RSS {:.0} MB",
         outcome.tiles,
         outcome.skipped_tiles,
         c.present,
         c.cells,
         100.0 * c.present_fraction(),
-        outcome.seconds
+        outcome.seconds,
+        outcome.windows_per_second(),
+        outcome.peak_rss_bytes.unwrap_or(0) as f64 / 1e6
     );
     for h in &c.holes {
         println!(
@@ -133,9 +159,11 @@ fn wildnav_mosaic_preps_into_one_region_with_holes_at_the_missing_tiles() {
     assert!((550.0..650.0).contains(&m.width()) && (820.0..920.0).contains(&m.height()));
     assert!(e.min_x - 8.0 >= m.min_x && e.max_x + 8.0 <= m.max_x);
     assert!(e.min_y - 8.0 >= m.min_y && e.max_y + 8.0 <= m.max_y);
+    let tile_cells = settings.tile_cells();
     assert_eq!(
         outcome.tiles + outcome.skipped_tiles,
-        g.rows.div_ceil(32) * g.cols.div_ceil(32)
+        embedmatch::field::tile_spans(g.rows, tile_cells).len()
+            * embedmatch::field::tile_spans(g.cols, tile_cells).len()
     );
     // Every window inside a present tile is embedded; every window inside a
     // missing tile is a hole.
