@@ -71,13 +71,15 @@ fn wildnav_mosaic_preps_into_one_region_with_holes_at_the_missing_tiles() {
 #[test]
 #[ignore = "EfficientNet on CPU over 0.5 km²: minutes"]
 fn wildnav_mosaic_preps_with_effnet() {
-    let weights = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join(embedmatch::embed::effnet::DEFAULT_WEIGHTS_PATH);
+    let weights =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(embedmatch::embed::effnet::DEFAULT_WEIGHTS_PATH);
     if !weights.is_file() {
         println!("skipped: no {} (tools/fetch-weights.sh)", weights.display());
         return;
     }
-    let loaded = EmbedderChoice::EffnetLite0.load(Some(&weights), None).unwrap();
+    let loaded = EmbedderChoice::EffnetLite0
+        .load(Some(&weights), None)
+        .unwrap();
     let settings = PrepSettings {
         context_m: loaded.profile.context_m,
         tile_m: 256.0,

@@ -1,6 +1,6 @@
 //! Which cells of a region hold embeddings, and where the holes are.
 
-use crate::field::{EmbeddingField, Region};
+use crate::field::{EmbeddingField, FieldError, MmapField, Region};
 use crate::geom::Extent;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -40,12 +40,16 @@ pub struct HoleComponent {
 }
 
 /// Scans every tile of `region` for present cells and groups the empty ones.
-pub fn region_coverage(region: &Region) -> Coverage {
+///
+/// Each tile is mapped afresh and unmapped after its scan, so the pages read stay
+/// resident for one tile at a time rather than for the whole region.
+pub fn region_coverage(region: &Region) -> Result<Coverage, FieldError> {
     let g = region.grid().clone();
     let (rows, cols) = (g.rows, g.cols);
     let mut present = vec![false; rows * cols];
     let zero = vec![0.0f32; g.dims];
-    for (entry, field) in region.tiles() {
+    for entry in &region.manifest().tiles {
+        let field = MmapField::open(&region.dir().join(&entry.file))?;
         let flags: Vec<(usize, Vec<bool>)> = (0..entry.rows)
             .into_par_iter()
             .map(|r| {
@@ -113,9 +117,9 @@ pub fn region_coverage(region: &Region) -> Coverage {
         }
     }
     holes.sort_by_key(|h| std::cmp::Reverse(h.cells));
-    Coverage {
+    Ok(Coverage {
         cells: rows * cols,
         present: count,
         holes,
-    }
+    })
 }

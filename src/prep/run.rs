@@ -117,6 +117,11 @@ pub fn run_prep(
         identity.dims,
         DEFAULT_BLOCK_ROWS,
     )?;
+    if plan.tiles.is_empty() {
+        return Err(PrepError::TooSmall(
+            "no tile of the lattice reaches the imagery".into(),
+        ));
+    }
     let mut meta = FieldMetadata::new(
         plan.grid.clone(),
         identity,
@@ -163,7 +168,7 @@ pub fn run_prep(
         write_manifest(&job.out_dir, &manifest)?;
     }
     let region = Region::open(&job.out_dir)?;
-    let coverage = region_coverage(&region);
+    let coverage = region_coverage(&region)?;
     Ok(PrepOutcome {
         dir: job.out_dir.clone(),
         mode,

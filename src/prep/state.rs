@@ -94,11 +94,13 @@ pub fn begin(dir: &Path, new: PrepState, resume: bool) -> Result<Start, PrepErro
             what: "exists and is not a directory".into(),
         });
     }
+    // A state file cut short by a kill before it was renamed does not make a run.
+    let leftover = format!("{STATE_NAME}.partial");
     let empty = !dir.exists()
         || std::fs::read_dir(dir)
             .map_err(|e| PrepError::io(dir, "cannot list", e))?
-            .next()
-            .is_none();
+            .filter_map(Result::ok)
+            .all(|e| e.file_name() == leftover.as_str());
     if empty {
         std::fs::create_dir_all(dir).map_err(|e| PrepError::io(dir, "cannot create", e))?;
         write_state(dir, &new)?;
