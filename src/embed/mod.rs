@@ -43,7 +43,9 @@ pub struct WindowSpec {
 
 #[derive(Debug, thiserror::Error)]
 pub enum EmbedError {
-    #[error("window {index} at ({x:.1} m, {y:.1} m) does not fit inside the {width}×{height} px image")]
+    #[error(
+        "window {index} at ({x:.1} m, {y:.1} m) does not fit inside the {width}×{height} px image"
+    )]
     WindowOutside {
         index: usize,
         x: f64,
@@ -68,3 +70,5 @@ pub trait Embedder: Send + Sync {
         windows: &WindowSpec,
     ) -> Result<Vec<f32>, EmbedError>;
 }
+
+pub mod weights;
