@@ -71,4 +71,6 @@ pub trait Embedder: Send + Sync {
     ) -> Result<Vec<f32>, EmbedError>;
 }
 
+pub mod clip;
+pub mod preprocess;
 pub mod weights;
