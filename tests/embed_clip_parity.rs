@@ -29,7 +29,10 @@ fn expected(dir: &Path, name: &str) -> (Vec<usize>, Vec<f32>) {
     let f = SafetensorsFile::open(&dir.join("expected.safetensors")).expect("expected file");
     let t = f.to_candle(name, DType::F32, &Device::Cpu).expect(name);
     let dims = t.dims().to_vec();
-    (dims, t.flatten_all().and_then(|t| t.to_vec1()).expect("values"))
+    (
+        dims,
+        t.flatten_all().and_then(|t| t.to_vec1()).expect("values"),
+    )
 }
 
 fn expected_u8(dir: &Path, name: &str) -> Vec<u8> {
@@ -40,7 +43,10 @@ fn expected_u8(dir: &Path, name: &str) -> Vec<u8> {
 
 fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
 }
 
 fn load(dir: &Path, file: &str, options: ClipOptions) -> ClipEmbedder {
@@ -128,7 +134,9 @@ fn windows(dir: &Path) -> Windows {
 }
 
 fn scene(dir: &Path) -> image::RgbImage {
-    image::open(dir.join("scene.png")).expect("scene.png").to_rgb8()
+    image::open(dir.join("scene.png"))
+        .expect("scene.png")
+        .to_rgb8()
 }
 
 #[test]
@@ -149,7 +157,10 @@ fn window_resampling_is_pillow_exact() {
             .zip(&want[i * per..(i + 1) * per])
             .filter(|(a, b)| a != b)
             .count();
-        assert_eq!(differing, 0, "window {i}: {differing} bytes differ from Pillow");
+        assert_eq!(
+            differing, 0,
+            "window {i}: {differing} bytes differ from Pillow"
+        );
     }
 }
 
@@ -184,7 +195,9 @@ fn windows_end_to_end_match_pytorch() {
 fn whole_image_short_side_resize_and_centre_crop_match_pytorch() {
     let dir = fixtures();
     let clip = load(&dir, "weights.safetensors", ClipOptions::default());
-    let whole = image::open(dir.join("whole.png")).expect("whole.png").to_rgb8();
+    let whole = image::open(dir.join("whole.png"))
+        .expect("whole.png")
+        .to_rgb8();
     assert_ne!(whole.width(), whole.height(), "fixture must be non-square");
     let (_, want) = expected(&dir, "whole_embed");
     let got = clip.embed_images(&[whole]).expect("embed");

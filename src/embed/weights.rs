@@ -350,6 +350,12 @@ fn describe_format_error(e: &SafeTensorError, file_len: usize) -> String {
             "the file ({file_len} bytes) is too short for its declared header: truncated, or \
              not safetensors at all"
         ),
+        SafeTensorError::HeaderTooLarge
+        | SafeTensorError::InvalidHeaderStart
+        | SafeTensorError::InvalidHeader(_)
+        | SafeTensorError::InvalidHeaderDeserialization(_) => {
+            format!("{e}: this does not look like a safetensors file")
+        }
         other => other.to_string(),
     }
 }
