@@ -16,12 +16,15 @@ struct Cli {
 enum Command {
     /// Robustness run of the optimisers on synthetic embedding fields.
     BenchSynth(cli::bench_synth::Args),
+    /// Embed whole images (CLIP ViT-B/32 or EfficientNet-Lite0) and print the vectors.
+    Embed(cli::embed::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::BenchSynth(args) => cli::bench_synth::run(args),
+        Command::Embed(args) => cli::embed::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

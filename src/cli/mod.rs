@@ -1,3 +1,4 @@
 //! One module per subcommand.
 
 pub mod bench_synth;
+pub mod embed;
