@@ -28,6 +28,8 @@ enum Command {
     Synth(cli::synth_scene::SynthArgs),
     /// Import model weights into the project's safetensors format.
     Model(cli::model::Args),
+    /// Embed whole images (CLIP ViT-B/32 or EfficientNet-Lite0) and print the vectors.
+    Embed(cli::embed::Args),
 }
 
 fn main() -> ExitCode {
@@ -51,6 +53,7 @@ fn main() -> ExitCode {
         Command::SynthField(args) => cli::synth_field::run(args),
         Command::Synth(args) => cli::synth_scene::run(args),
         Command::Model(args) => cli::model::run(args),
+        Command::Embed(args) => cli::embed::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

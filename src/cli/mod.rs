@@ -5,3 +5,4 @@ pub mod inspect;
 pub mod synth_field;
 pub mod synth_scene;
 pub mod model;
+pub mod embed;

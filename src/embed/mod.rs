@@ -74,3 +74,6 @@ pub trait Embedder: Send + Sync {
 pub mod effnet;
 pub mod pool;
 pub mod torch_pickle;
+pub mod clip;
+pub mod preprocess;
+pub mod weights;
