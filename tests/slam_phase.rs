@@ -461,3 +461,110 @@ fn recovers_known_shifts_on_real_basemap_crops() {
     );
     assert!(rms / gsd < 0.25, "RMS {} px", rms / gsd);
 }
+
+/// An image point with both what phase correlation needs (the rectified image)
+/// and what Embed Match needs (window vectors).
+struct ImageFrame {
+    image: NorthUpImage,
+    windows: embedmatch::mea::WindowSet,
+}
+
+impl RectifiedFrame for ImageFrame {
+    fn rectified(&self) -> &NorthUpImage {
+        &self.image
+    }
+}
+
+#[test]
+fn phase_correlation_is_the_odometry_of_the_embed_match_loop() {
+    use embedmatch::align::{self, AlignConfig, AlignError, Fix, Method, Prior};
+    use embedmatch::field::Grid;
+    use embedmatch::mea::{square_layout, Mea};
+    use embedmatch::slam::{EmbedMatchSlam, FlightReport, SlamConfig};
+    use embedmatch::synth::{FrameNoise, FrameSynth, RandomField};
+
+    let (gsd, side, spacing) = (0.25, 256u32, 12.0);
+    let truth: Vec<Point> = (0..40)
+        .map(|i| {
+            let s = i as f64 * spacing;
+            Point::new(60.0 + s * 0.95, 100.0 + 25.0 * (s / 90.0).sin())
+        })
+        .collect();
+    let tex = Texture::new(31);
+    let model = RandomField::new(32, 8.0, 31).unwrap();
+    let grid = Grid {
+        crs: "LOCAL".into(),
+        origin_x: 0.0,
+        origin_y: 200.0,
+        cell_m: 4.0,
+        rows: 51,
+        cols: 151,
+        dims: 32,
+        window_m: 16.0,
+    };
+    let field = model.rasterize(grid).unwrap();
+    let noise = FrameNoise {
+        noise_deg: 45.0,
+        dropout: 0.1,
+        shift: 0.2,
+    };
+    let synth = FrameSynth::new(32, square_layout(64.0, 16.0, 4.0).unwrap(), noise, 31).unwrap();
+    let config = AlignConfig::default();
+    let matcher = |f: &ImageFrame, prior: Prior| -> Result<Fix, AlignError> {
+        align::align(
+            &Mea::new(&field, &f.windows),
+            Method::Search,
+            Some(prior),
+            &config,
+        )
+    };
+    let mut slam = EmbedMatchSlam::new(
+        SlamConfig::new(truth[0], 1.0),
+        PhaseCorrelation::default(),
+        matcher,
+    )
+    .unwrap();
+    let mut rng = StdRng::seed_from_u64(31);
+    let mut sigmas = Vec::new();
+    for &t in &truth {
+        let photo = Photometry {
+            gain: rng.random_range(0.8..1.2),
+            offset: rng.random_range(-15.0..15.0),
+            noise: 5.0,
+        };
+        let image = render(&tex, t, side, gsd, photo, None, &mut rng);
+        let windows = synth
+            .frame(
+                |p, o: &mut [f32]| {
+                    model.eval(p, o);
+                    true
+                },
+                t,
+                &mut rng,
+            )
+            .unwrap();
+        let p = slam.push(ImageFrame { image, windows }).unwrap();
+        assert!(p.odometry_lost.is_none(), "{:?}", p.odometry_lost);
+        if let Some(m) = p.motion {
+            sigmas.push(m.sigma_m);
+        }
+    }
+    let report = FlightReport::new(&truth, slam.points(), 2.0).unwrap();
+    let s = &report.summary;
+    let max_sigma = sigmas.iter().copied().fold(0.0, f64::max);
+    println!(
+        "phase-correlation odometry over {:.0} m ({} frames at {spacing} m): alone max {:.3} m, \
+         final {:.3} m (largest step σ {max_sigma:.3} m); with Embed Match max {:.3} m, accepted {}",
+        s.distance_m, s.frames, s.vo_max_error_m, s.vo_final_error_m, s.em_max_error_m, s.accepted_fixes
+    );
+    assert!(s.distance_m > 450.0);
+    assert!(s.vo_final_error_m < 0.5, "{}", s.vo_final_error_m);
+    assert!(max_sigma < 0.1, "{max_sigma}");
+    assert!(s.em_max_error_m < 1.0, "{}", s.em_max_error_m);
+    assert_eq!(s.wrong_accepted_fixes, 0);
+    assert!(
+        s.accepted_fixes * 10 >= s.frames * 9,
+        "{}",
+        s.accepted_fixes
+    );
+}
