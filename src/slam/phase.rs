@@ -132,6 +132,14 @@ const MIN_REFINE_SIDE_PX: i64 = 32;
 /// different peak; the coarse result is kept.
 const MAX_REFINE_REST_PX: f64 = 1.5;
 
+/// A part of a prepared frame and where it lies on the FFT canvas.
+#[derive(Clone, Copy)]
+struct Placed<'a> {
+    frame: &'a Prepared,
+    rect: Rect,
+    offset: (usize, usize),
+}
+
 /// A pixel rectangle of a prepared frame.
 #[derive(Clone, Copy, Debug)]
 struct Rect {
@@ -188,23 +196,16 @@ impl PhaseCorrelation {
         &self.config
     }
 
-    /// Phase correlation of `ra` of frame `a` placed at canvas offset `oa` with
-    /// `rb` of `b` at `ob`, on a `w × h` canvas: the content shift of `b`
-    /// relative to `a` in canvas pixels.
-    #[allow(clippy::too_many_arguments)]
+    /// Phase correlation of two placed frame parts on a `w × h` canvas: the
+    /// content shift of `b` relative to `a` in canvas pixels.
     fn correlate(
         &mut self,
-        a: &Prepared,
-        ra: Rect,
-        oa: (usize, usize),
-        b: &Prepared,
-        rb: Rect,
-        ob: (usize, usize),
-        w: usize,
-        h: usize,
+        a: Placed,
+        b: Placed,
+        (w, h): (usize, usize),
     ) -> Result<Peak, LocalAlignError> {
-        let mut fa = windowed(a, ra, oa, w, h)?;
-        let mut fb = windowed(b, rb, ob, w, h)?;
+        let mut fa = windowed(a.frame, a.rect, a.offset, w, h)?;
+        let mut fb = windowed(b.frame, b.rect, b.offset, w, h)?;
         let sigma = self.config.peak_sigma_px;
         let fft = self.plan(w, h);
         fft.forward(&mut fa);
@@ -257,7 +258,12 @@ impl PhaseCorrelation {
             h: ch,
         };
         let (w, h) = (fast_len(cw), fast_len(ch));
-        let Ok(rest) = self.correlate(a, ra, (0, 0), b, rb, (0, 0), w, h) else {
+        let at = |frame, rect| Placed {
+            frame,
+            rect,
+            offset: (0, 0),
+        };
+        let Ok(rest) = self.correlate(at(a, ra), at(b, rb), (w, h)) else {
             return Ok(None);
         };
         if rest.dx.hypot(rest.dy) > MAX_REFINE_REST_PX {
@@ -326,9 +332,12 @@ impl PhaseCorrelation {
         );
         let oa = canvas_offset(&a, w, h);
         let ob = canvas_offset(&b, w, h);
-        let full_a = Rect::whole(&a);
-        let full_b = Rect::whole(&b);
-        let coarse = self.correlate(&a, full_a, oa, &b, full_b, ob, w, h)?;
+        let whole = |frame, offset| Placed {
+            frame,
+            rect: Rect::whole(frame),
+            offset,
+        };
+        let coarse = self.correlate(whole(&a, oa), whole(&b, ob), (w, h))?;
         let peak = match self.refine(&a, oa, &b, ob, &coarse)? {
             Some(fine) => Peak {
                 psr: coarse.psr,
