@@ -4,3 +4,4 @@ pub mod bench_synth;
 pub mod inspect;
 pub mod synth_field;
 pub mod synth_scene;
+pub mod model;
