@@ -152,7 +152,29 @@ fn embed_clip(args: &Args, images: &[image::RgbImage]) -> Result<Vec<ImageEmbedd
 }
 
 /// EfficientNet-Lite0: globally pooled 1280-d pre-classifier features (and, with
-/// `--logits`, the ImageNet logits), wired in by the `embed::effnet` module.
-fn embed_effnet(_args: &Args, _images: &[image::RgbImage]) -> Result<Vec<ImageEmbedding>> {
-    bail!("effnet-lite0 is not available in `embed` yet")
+/// `--logits`, the ImageNet logits).
+fn embed_effnet(args: &Args, images: &[image::RgbImage]) -> Result<Vec<ImageEmbedding>> {
+    use embedmatch::embed::effnet::{EffnetConfig, EffnetEmbedder, DEFAULT_WEIGHTS_PATH};
+    let path = args
+        .weights
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(DEFAULT_WEIGHTS_PATH));
+    // The error names the file and how to fetch it.
+    let net = EffnetEmbedder::load(&path, EffnetConfig::default(), &candle_core::Device::Cpu)?;
+    args.images
+        .iter()
+        .zip(images)
+        .map(|(p, rgb)| {
+            let (embedding, logits) = net
+                .embed_image(rgb)
+                .with_context(|| format!("EfficientNet forward pass on {}", p.display()))?;
+            Ok(ImageEmbedding {
+                image: p.display().to_string(),
+                embedder: "effnet-lite0".into(),
+                dims: embedding.len(),
+                embedding,
+                logits: args.logits.then_some(logits),
+            })
+        })
+        .collect()
 }
