@@ -26,6 +26,8 @@ enum Command {
     SynthField(cli::synth_field::Args),
     /// Synthetic data: procedural aerial scenes.
     Synth(cli::synth_scene::SynthArgs),
+    /// Import model weights into the project's safetensors format.
+    Model(cli::model::Args),
 }
 
 fn main() -> ExitCode {
@@ -48,6 +50,7 @@ fn main() -> ExitCode {
         Command::Inspect(args) => cli::inspect::run(args),
         Command::SynthField(args) => cli::synth_field::run(args),
         Command::Synth(args) => cli::synth_scene::run(args),
+        Command::Model(args) => cli::model::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
