@@ -2,6 +2,6 @@
 
 pub mod bench_synth;
 pub mod inspect;
+pub mod model;
 pub mod synth_field;
 pub mod synth_scene;
-pub mod model;
