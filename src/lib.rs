@@ -13,4 +13,5 @@ pub mod field;
 pub mod geo;
 pub mod geom;
 pub mod mea;
+pub mod online;
 pub mod synth;

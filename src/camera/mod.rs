@@ -10,6 +10,7 @@
 //! Both warps go through the ground-plane homography of [`Camera`]; radial
 //! distortion is applied on top of it in normalised image coordinates.
 
+pub mod exif;
 mod intrinsics;
 mod linalg;
 mod model;

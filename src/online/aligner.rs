@@ -1,0 +1,386 @@
+//! The flight-time pipeline for one frame: rectify, lay windows, embed, align.
+
+use super::calibration::accept_rule_for;
+use super::embedders::{check_identity, load_embedder_for, EmbedderOptions};
+use super::field_handle::LoadedField;
+use super::refine::search_axis;
+use super::request::{AlignRequest, FrameInput};
+use super::OnlineError;
+use crate::align::{align, AcceptRule, AlignConfig, Fix, Prior};
+use crate::camera::{rectify, Camera, Pose, RectifyOptions, DEFAULT_MAX_RECTIFIED_PIXELS};
+use crate::embed::Embedder;
+use crate::geo::LatLon;
+use crate::geom::Point;
+use crate::mea::{Mea, WindowSet};
+use std::path::Path;
+use std::time::Instant;
+
+/// Default radius of the prior (metres): a little over the paper's 19 m (30 % of a
+/// 64 m frame), so that the paper's corrections lie well inside it.
+pub const DEFAULT_EMAX_M: f64 = 30.0;
+/// A window is laid only where the rectified frame images all of it.
+pub const DEFAULT_MIN_WINDOW_VALID: f64 = 1.0;
+/// At the prior, at least this share of the frame's windows must fall on the
+/// field; less means the frame is outside it or over missing tiles.
+pub const DEFAULT_MIN_FRAME_COVERAGE: f64 = 0.5;
+
+/// Settings that do not change per frame.
+#[derive(Clone, Debug)]
+pub struct AlignerSettings {
+    /// Frame window stride; `None`: the field's cell size, so that at lattice
+    /// positions every window reads a stored vector.
+    pub window_stride_m: Option<f64>,
+    pub min_window_valid: f64,
+    pub min_frame_coverage: f64,
+    /// Rectification GSD; `None`: the embedder's working GSD if it has one, else
+    /// the frame's own GSD at the principal point.
+    pub rectify_gsd_m: Option<f64>,
+    pub max_rectified_pixels: u64,
+    /// Optimiser settings; its acceptance rule is replaced by [`Self::accept`] or
+    /// by the calibrated rule of the field's embedder.
+    pub align: AlignConfig,
+    /// Overrides the calibrated acceptance rule.
+    pub accept: Option<AcceptRule>,
+}
+
+impl Default for AlignerSettings {
+    fn default() -> Self {
+        Self {
+            window_stride_m: None,
+            min_window_valid: DEFAULT_MIN_WINDOW_VALID,
+            min_frame_coverage: DEFAULT_MIN_FRAME_COVERAGE,
+            rectify_gsd_m: None,
+            max_rectified_pixels: DEFAULT_MAX_RECTIFIED_PIXELS,
+            align: AlignConfig::default(),
+            accept: None,
+        }
+    }
+}
+
+/// Wall time per stage, milliseconds. Refinement hypotheses add to `rectify`,
+/// `embed` and `align`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StageTimings {
+    /// Loading: decoding the frame, and in a one-shot run opening the field and
+    /// the model (added by the caller, see [`OnlineFix::with_load_ms`]).
+    pub load_ms: f64,
+    pub rectify_ms: f64,
+    pub embed_ms: f64,
+    pub align_ms: f64,
+    pub total_ms: f64,
+}
+
+/// A fix with what produced it.
+#[derive(Clone, Debug)]
+pub struct OnlineFix {
+    /// The optimiser's result for the winning hypothesis.
+    pub fix: Fix,
+    pub lat_lon: Option<LatLon>,
+    /// Heading and altitude scale of the winning hypothesis (the request's when
+    /// not refined).
+    pub heading_deg: f64,
+    pub scale: f64,
+    pub heading_refined: bool,
+    pub scale_refined: bool,
+    /// Frame windows of the winning hypothesis.
+    pub windows: usize,
+    /// MEA evaluations over all hypotheses, confidence scans included.
+    pub evaluations: usize,
+    pub hypotheses: usize,
+    /// Share of the frame's windows on the field at the prior.
+    pub coverage: f64,
+    pub prior_xy: Point,
+    pub timings: StageTimings,
+}
+
+impl OnlineFix {
+    /// Adds loading time to `load_ms` and `total_ms`.
+    pub fn with_load_ms(mut self, load_ms: f64) -> Self {
+        self.timings.load_ms += load_ms;
+        self.timings.total_ms += load_ms;
+        self
+    }
+}
+
+/// The field and its embedder, loaded once; aligns any number of frames.
+pub struct Aligner {
+    field: LoadedField,
+    embedder: Box<dyn Embedder>,
+    working_gsd_m: Option<f64>,
+    settings: AlignerSettings,
+    accept: AcceptRule,
+    load_ms: f64,
+}
+
+/// One (heading, scale) hypothesis, aligned.
+struct Hypothesis {
+    fix: Fix,
+    windows: usize,
+    coverage: f64,
+    evaluations: usize,
+}
+
+impl Aligner {
+    /// Opens the field at `path` and loads the embedder it records.
+    pub fn open(
+        path: &Path,
+        options: &EmbedderOptions,
+        settings: AlignerSettings,
+    ) -> Result<Aligner, OnlineError> {
+        let t = Instant::now();
+        let field = LoadedField::open(path)?;
+        let loaded = load_embedder_for(field.identity(), options)?;
+        let mut a = Self::with_embedder(field, loaded.embedder, settings)?;
+        a.working_gsd_m = loaded.working_gsd_m;
+        a.load_ms = ms(t);
+        Ok(a)
+    }
+
+    /// A field and an embedder already loaded; refuses a model whose identity is
+    /// not the field's.
+    pub fn with_embedder(
+        field: LoadedField,
+        embedder: Box<dyn Embedder>,
+        settings: AlignerSettings,
+    ) -> Result<Aligner, OnlineError> {
+        check_identity(field.identity(), embedder.identity())?;
+        if let Some(s) = settings.window_stride_m {
+            if !(s.is_finite() && s > 0.0) {
+                return Err(OnlineError::InvalidRequest(format!(
+                    "window stride must be positive, got {s} m"
+                )));
+            }
+        }
+        if let Some(g) = settings.rectify_gsd_m {
+            if !(g.is_finite() && g > 0.0) {
+                return Err(OnlineError::InvalidRequest(format!(
+                    "rectification GSD must be positive, got {g} m/px"
+                )));
+            }
+        }
+        let accept = settings
+            .accept
+            .unwrap_or_else(|| accept_rule_for(field.identity()));
+        Ok(Aligner {
+            field,
+            embedder,
+            working_gsd_m: None,
+            settings,
+            accept,
+            load_ms: 0.0,
+        })
+    }
+
+    /// Rectify straight to this GSD (an embedder's working GSD).
+    pub fn set_working_gsd(&mut self, gsd_m: Option<f64>) {
+        self.working_gsd_m = gsd_m;
+    }
+
+    pub fn field(&self) -> &LoadedField {
+        &self.field
+    }
+
+    pub fn embedder(&self) -> &dyn Embedder {
+        self.embedder.as_ref()
+    }
+
+    pub fn accept_rule(&self) -> AcceptRule {
+        self.accept
+    }
+
+    /// Milliseconds spent opening the field and loading the model.
+    pub fn load_ms(&self) -> f64 {
+        self.load_ms
+    }
+
+    /// Aligns one frame. The result's `load_ms` is zero: what counts as loading for
+    /// this frame (decoding it; in a one-shot run the aligner's own load too) is the
+    /// caller's to add with [`OnlineFix::with_load_ms`].
+    pub fn align_frame(
+        &self,
+        frame: &FrameInput,
+        req: &AlignRequest,
+    ) -> Result<OnlineFix, OnlineError> {
+        let start = Instant::now();
+        req.validate()?;
+        let prior = req.prior.to_map(self.field.crs())?;
+        let intr = req.lens.intrinsics(frame.rgb.width(), frame.rgb.height())?;
+        let mut timings = StageTimings::default();
+        let mut evaluations = 0usize;
+        let mut hypotheses = 0usize;
+        let mut run = |heading: f64, scale: f64, timings: &mut StageTimings, check: bool| {
+            hypotheses += 1;
+            let h = self.hypothesis(frame, intr, prior, req, heading, scale, timings, check);
+            if let Ok(h) = &h {
+                evaluations += h.evaluations;
+            }
+            h
+        };
+        let base = run(req.heading_deg, 1.0, &mut timings, true)?;
+        let (mut heading, mut scale) = (req.heading_deg, 1.0);
+        let mut best = base;
+        if let Some(half) = req.refine.heading_deg {
+            let mut found: Vec<(f64, Hypothesis)> = Vec::new();
+            let (h, _) = search_axis(heading, half, best.fix.score, |h| {
+                Ok(run(h, scale, &mut timings, false).ok().map(|hyp| {
+                    let s = hyp.fix.score;
+                    found.push((h, hyp));
+                    s
+                }))
+            })?;
+            if let Some(i) = found.iter().position(|(x, _)| *x == h) {
+                heading = h;
+                best = found.swap_remove(i).1;
+            }
+        }
+        if let Some(half) = req.refine.scale {
+            let mut found: Vec<(f64, Hypothesis)> = Vec::new();
+            let (s, _) = search_axis(1.0, half, best.fix.score, |s| {
+                Ok(run(heading, s, &mut timings, false).ok().map(|hyp| {
+                    let v = hyp.fix.score;
+                    found.push((s, hyp));
+                    v
+                }))
+            })?;
+            if let Some(i) = found.iter().position(|(x, _)| *x == s) {
+                scale = s;
+                best = found.swap_remove(i).1;
+            }
+        }
+        let lat_lon = match self.field.crs() {
+            Some(crs) => Some(crs.xy_to_wgs84(best.fix.position.x, best.fix.position.y)?),
+            None => None,
+        };
+        timings.total_ms = ms(start);
+        Ok(OnlineFix {
+            lat_lon,
+            heading_deg: heading.rem_euclid(360.0),
+            scale,
+            heading_refined: req.refine.heading_deg.is_some(),
+            scale_refined: req.refine.scale.is_some(),
+            windows: best.windows,
+            evaluations,
+            hypotheses,
+            coverage: best.coverage,
+            prior_xy: prior,
+            timings,
+            fix: best.fix,
+        })
+    }
+
+    /// Rectifies, embeds and aligns the frame under one heading and altitude scale.
+    #[allow(clippy::too_many_arguments)]
+    fn hypothesis(
+        &self,
+        frame: &FrameInput,
+        intr: crate::camera::Intrinsics,
+        prior: Point,
+        req: &AlignRequest,
+        heading_deg: f64,
+        scale: f64,
+        timings: &mut StageTimings,
+        check_coverage: bool,
+    ) -> Result<Hypothesis, OnlineError> {
+        let t = Instant::now();
+        let pose = Pose {
+            position: prior,
+            altitude_m: req.altitude_m * scale,
+            heading_deg,
+            pitch_deg: req.pitch_deg,
+            roll_deg: req.roll_deg,
+        };
+        let camera = Camera::new(intr, pose)?;
+        let gsd = self
+            .settings
+            .rectify_gsd_m
+            .or(self.working_gsd_m)
+            .unwrap_or_else(|| camera.gsd_at_principal_point_m());
+        let options = RectifyOptions {
+            max_pixels: self.settings.max_rectified_pixels,
+            ..RectifyOptions::at_gsd(gsd)
+        };
+        let rect = rectify(&frame.rgb, frame.valid.as_ref(), &camera, &options)?;
+        let grid = self.field.field().grid();
+        let stride = self.settings.window_stride_m.unwrap_or(grid.cell_m);
+        let windows = rect.windows(grid.window_m, stride, self.settings.min_window_valid)?;
+        timings.rectify_ms += ms(t);
+        if windows.offsets_m.is_empty() {
+            return Err(OnlineError::InvalidRequest(format!(
+                "the rectified frame ({:.0} m × {:.0} m at {gsd:.3} m/px) holds no whole {:.0} m window",
+                rect.image.rgb.width() as f64 * gsd,
+                rect.image.rgb.height() as f64 * gsd,
+                grid.window_m
+            )));
+        }
+        let coverage = self.coverage_at(prior, &windows.offsets_m);
+        if check_coverage && coverage < self.settings.min_frame_coverage {
+            return Err(OnlineError::NoCoverage {
+                x: prior.x,
+                y: prior.y,
+                detail: format!(
+                    "{:.0} % of the frame's {} windows fall on the field, at least {:.0} % needed",
+                    100.0 * coverage,
+                    windows.offsets_m.len(),
+                    100.0 * self.settings.min_frame_coverage
+                ),
+            });
+        }
+
+        let t = Instant::now();
+        let vectors = self
+            .embedder
+            .embed_windows(&rect.image, &windows.spec)?;
+        timings.embed_ms += ms(t);
+
+        let t = Instant::now();
+        let dims = self.embedder.identity().dims;
+        if vectors.len() != windows.offsets_m.len() * dims {
+            return Err(OnlineError::Embed(crate::embed::EmbedError::Model(format!(
+                "{} values for {} windows of {dims} dims",
+                vectors.len(),
+                windows.offsets_m.len()
+            ))));
+        }
+        let mut set = WindowSet::new(dims);
+        for (off, v) in windows.offsets_m.iter().zip(vectors.chunks_exact(dims)) {
+            set.push(*off, v)
+                .map_err(|e| OnlineError::Embed(crate::embed::EmbedError::Model(e.to_string())))?;
+        }
+        let mea = Mea::new(self.field.field(), &set);
+        let config = AlignConfig {
+            accept: self.accept,
+            ..self.settings.align.clone()
+        };
+        let fix = align(
+            &mea,
+            req.method,
+            Some(Prior {
+                position: prior,
+                emax_m: req.emax_m,
+            }),
+            &config,
+        )?;
+        timings.align_ms += ms(t);
+        Ok(Hypothesis {
+            evaluations: mea.evaluations(),
+            windows: set.len(),
+            coverage,
+            fix,
+        })
+    }
+
+    /// Share of window centres, placed at `position`, where the field has data.
+    fn coverage_at(&self, position: Point, offsets: &[Point]) -> f64 {
+        let field = self.field.field();
+        let mut scratch = vec![0.0f32; field.dims()];
+        let hits = offsets
+            .iter()
+            .filter(|&&o| field.sample(position + o, &mut scratch).is_ok())
+            .count();
+        hits as f64 / offsets.len().max(1) as f64
+    }
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}

@@ -1,0 +1,76 @@
+//! A field opened for alignment, with the identity of the embedder that made it
+//! and its map CRS.
+
+use super::OnlineError;
+use crate::embed::EmbedderIdentity;
+use crate::field::{EmbeddingField, MmapField, Region};
+use crate::geo::Crs;
+use std::path::Path;
+
+/// CRS name of fields in local metres (synthetic fields): no lat/lon conversion.
+pub const LOCAL_CRS: &str = "LOCAL";
+
+pub struct LoadedField {
+    field: Box<dyn EmbeddingField>,
+    identity: EmbedderIdentity,
+    crs: Option<Crs>,
+}
+
+impl LoadedField {
+    /// Opens a region directory or a single `.emf` file.
+    pub fn open(path: &Path) -> Result<LoadedField, OnlineError> {
+        let (field, identity): (Box<dyn EmbeddingField>, EmbedderIdentity) = if path.is_dir() {
+            let region = Region::open(path)?;
+            let id = region.manifest().embedder.clone();
+            (Box::new(region), id)
+        } else {
+            let file = MmapField::open(path)?;
+            let id = file.metadata().embedder.clone();
+            (Box::new(file), id)
+        };
+        Self::from_parts(field, identity)
+    }
+
+    /// A field already in memory (tests, tools) with the identity of its vectors.
+    pub fn from_parts(
+        field: Box<dyn EmbeddingField>,
+        identity: EmbedderIdentity,
+    ) -> Result<LoadedField, OnlineError> {
+        if identity.dims != field.dims() {
+            return Err(OnlineError::EmbedderMismatch {
+                what: "vector length",
+                field: format!("{} dims stored", field.dims()),
+                loaded: format!("{} records {} dims", identity.name, identity.dims),
+            });
+        }
+        let name = field.grid().crs.trim();
+        let crs = if name.eq_ignore_ascii_case(LOCAL_CRS) {
+            None
+        } else {
+            Some(Crs::parse(name)?)
+        };
+        Ok(LoadedField {
+            field,
+            identity,
+            crs,
+        })
+    }
+
+    pub fn field(&self) -> &dyn EmbeddingField {
+        self.field.as_ref()
+    }
+
+    pub fn identity(&self) -> &EmbedderIdentity {
+        &self.identity
+    }
+
+    /// `None` for fields in local metres.
+    pub fn crs(&self) -> Option<&Crs> {
+        self.crs.as_ref()
+    }
+
+    /// The CRS as the field names it (`EPSG:32634`, `LOCAL`).
+    pub fn crs_name(&self) -> &str {
+        &self.field.grid().crs
+    }
+}
