@@ -18,6 +18,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Align a drone frame to an embedding field (one-shot, or --stream JSON lines).
+    Align(cli::align::Args),
     /// Robustness run of the optimisers on synthetic embedding fields.
     BenchSynth(cli::bench_synth::Args),
     /// Describe an embedding field file or region; --verify checks every checksum.
@@ -46,6 +48,7 @@ fn main() -> ExitCode {
         }
     };
     let result = match cli.command {
+        Command::Align(args) => cli::align::run(args),
         Command::BenchSynth(args) => cli::bench_synth::run(args),
         Command::Inspect(args) => cli::inspect::run(args),
         Command::SynthField(args) => cli::synth_field::run(args),

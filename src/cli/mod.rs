@@ -1,5 +1,6 @@
 //! One module per subcommand.
 
+pub mod align;
 pub mod bench_synth;
 pub mod inspect;
 pub mod model;

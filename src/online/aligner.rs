@@ -7,8 +7,10 @@ use super::refine::search_axis;
 use super::request::{AlignRequest, FrameInput};
 use super::OnlineError;
 use crate::align::{align, AcceptRule, AlignConfig, Fix, Prior};
-use crate::camera::{rectify, Camera, Pose, RectifyOptions, DEFAULT_MAX_RECTIFIED_PIXELS};
-use crate::embed::Embedder;
+use crate::camera::{
+    rectify, Camera, Pose, Rectified, RectifyOptions, DEFAULT_MAX_RECTIFIED_PIXELS,
+};
+use crate::embed::{Embedder, NorthUpImage};
 use crate::geo::LatLon;
 use crate::geom::Point;
 use crate::mea::{Mea, WindowSet};
@@ -18,6 +20,8 @@ use std::time::Instant;
 /// Default radius of the prior (metres): a little over the paper's 19 m (30 % of a
 /// 64 m frame), so that the paper's corrections lie well inside it.
 pub const DEFAULT_EMAX_M: f64 = 30.0;
+/// Frame window stride as a share of the window side (paper §3: 32 px of 128 px).
+pub const PAPER_STRIDE_WINDOW_FRACTION: f64 = 0.25;
 /// A window is laid only where the rectified frame images all of it.
 pub const DEFAULT_MIN_WINDOW_VALID: f64 = 1.0;
 /// At the prior, at least this share of the frame's windows must fall on the
@@ -27,8 +31,7 @@ pub const DEFAULT_MIN_FRAME_COVERAGE: f64 = 0.5;
 /// Settings that do not change per frame.
 #[derive(Clone, Debug)]
 pub struct AlignerSettings {
-    /// Frame window stride; `None`: the field's cell size, so that at lattice
-    /// positions every window reads a stored vector.
+    /// Frame window stride; `None`: [`default_window_stride`].
     pub window_stride_m: Option<f64>,
     pub min_window_valid: f64,
     pub min_frame_coverage: f64,
@@ -41,6 +44,14 @@ pub struct AlignerSettings {
     pub align: AlignConfig,
     /// Overrides the calibrated acceptance rule.
     pub accept: Option<AcceptRule>,
+    /// After the first fix, align once more with the rectified frame cropped so
+    /// that its pixel lattice — and so a CNN's strided feature lattice — is in
+    /// phase with the map raster's at the fix. A strided feature map changes with
+    /// sub-stride shifts of its input; in phase, the frame's features at the truth
+    /// are computed on the same ground lattice as the field's. Assumes the field's
+    /// raster corner lies half a window before its first cell centre (how fields
+    /// are prepared). Needs an embedder with a working GSD and a feature period.
+    pub phase_lock: bool,
 }
 
 impl Default for AlignerSettings {
@@ -53,6 +64,7 @@ impl Default for AlignerSettings {
             max_rectified_pixels: DEFAULT_MAX_RECTIFIED_PIXELS,
             align: AlignConfig::default(),
             accept: None,
+            phase_lock: false,
         }
     }
 }
@@ -107,6 +119,7 @@ pub struct Aligner {
     field: LoadedField,
     embedder: Box<dyn Embedder>,
     working_gsd_m: Option<f64>,
+    feature_period_m: Option<f64>,
     settings: AlignerSettings,
     accept: AcceptRule,
     load_ms: f64,
@@ -132,6 +145,7 @@ impl Aligner {
         let loaded = load_embedder_for(field.identity(), options)?;
         let mut a = Self::with_embedder(field, loaded.embedder, settings)?;
         a.working_gsd_m = loaded.working_gsd_m;
+        a.feature_period_m = loaded.feature_period_m;
         a.load_ms = ms(t);
         Ok(a)
     }
@@ -165,15 +179,18 @@ impl Aligner {
             field,
             embedder,
             working_gsd_m: None,
+            feature_period_m: None,
             settings,
             accept,
             load_ms: 0.0,
         })
     }
 
-    /// Rectify straight to this GSD (an embedder's working GSD).
-    pub fn set_working_gsd(&mut self, gsd_m: Option<f64>) {
+    /// Rectify straight to this GSD (an embedder's working GSD), and the period
+    /// of its feature lattice on the ground (see [`AlignerSettings::phase_lock`]).
+    pub fn set_working_scale(&mut self, gsd_m: Option<f64>, feature_period_m: Option<f64>) {
         self.working_gsd_m = gsd_m;
+        self.feature_period_m = feature_period_m;
     }
 
     pub fn field(&self) -> &LoadedField {
@@ -208,21 +225,27 @@ impl Aligner {
         let mut timings = StageTimings::default();
         let mut evaluations = 0usize;
         let mut hypotheses = 0usize;
-        let mut run = |heading: f64, scale: f64, timings: &mut StageTimings, check: bool| {
+        let mut run = |heading: f64,
+                       scale: f64,
+                       timings: &mut StageTimings,
+                       check: bool,
+                       anchor: Option<Point>| {
             hypotheses += 1;
-            let h = self.hypothesis(frame, intr, prior, req, heading, scale, timings, check);
+            let h = self.hypothesis(
+                frame, intr, prior, req, heading, scale, timings, check, anchor,
+            );
             if let Ok(h) = &h {
                 evaluations += h.evaluations;
             }
             h
         };
-        let base = run(req.heading_deg, 1.0, &mut timings, true)?;
+        let base = run(req.heading_deg, 1.0, &mut timings, true, None)?;
         let (mut heading, mut scale) = (req.heading_deg, 1.0);
         let mut best = base;
         if let Some(half) = req.refine.heading_deg {
             let mut found: Vec<(f64, Hypothesis)> = Vec::new();
             let (h, _) = search_axis(heading, half, best.fix.score, |h| {
-                Ok(run(h, scale, &mut timings, false).ok().map(|hyp| {
+                Ok(run(h, scale, &mut timings, false, None).ok().map(|hyp| {
                     let s = hyp.fix.score;
                     found.push((h, hyp));
                     s
@@ -236,7 +259,7 @@ impl Aligner {
         if let Some(half) = req.refine.scale {
             let mut found: Vec<(f64, Hypothesis)> = Vec::new();
             let (s, _) = search_axis(1.0, half, best.fix.score, |s| {
-                Ok(run(heading, s, &mut timings, false).ok().map(|hyp| {
+                Ok(run(heading, s, &mut timings, false, None).ok().map(|hyp| {
                     let v = hyp.fix.score;
                     found.push((s, hyp));
                     v
@@ -245,6 +268,12 @@ impl Aligner {
             if let Some(i) = found.iter().position(|(x, _)| *x == s) {
                 scale = s;
                 best = found.swap_remove(i).1;
+            }
+        }
+        if self.phase_lock_period().is_some() {
+            let anchor = best.fix.position;
+            if let Ok(locked) = run(heading, scale, &mut timings, false, Some(anchor)) {
+                best = locked;
             }
         }
         let lat_lon = match self.field.crs() {
@@ -280,6 +309,7 @@ impl Aligner {
         scale: f64,
         timings: &mut StageTimings,
         check_coverage: bool,
+        phase_anchor: Option<Point>,
     ) -> Result<Hypothesis, OnlineError> {
         let t = Instant::now();
         let pose = Pose {
@@ -299,9 +329,19 @@ impl Aligner {
             max_pixels: self.settings.max_rectified_pixels,
             ..RectifyOptions::at_gsd(gsd)
         };
-        let rect = rectify(&frame.rgb, frame.valid.as_ref(), &camera, &options)?;
+        let mut rect = rectify(&frame.rgb, frame.valid.as_ref(), &camera, &options)?;
         let grid = self.field.field().grid();
-        let stride = self.settings.window_stride_m.unwrap_or(grid.cell_m);
+        if let (Some(anchor), Some(period)) = (phase_anchor, self.phase_lock_period()) {
+            let map_corner = Point::new(
+                grid.origin_x - grid.window_m / 2.0,
+                grid.origin_y + grid.window_m / 2.0,
+            );
+            rect = crop_to_phase(rect, anchor, map_corner, period);
+        }
+        let stride = self
+            .settings
+            .window_stride_m
+            .unwrap_or_else(|| default_window_stride(grid.window_m, grid.cell_m));
         let windows = rect.windows(grid.window_m, stride, self.settings.min_window_valid)?;
         timings.rectify_ms += ms(t);
         if windows.offsets_m.is_empty() {
@@ -369,6 +409,15 @@ impl Aligner {
         })
     }
 
+    /// The feature period when phase locking applies: enabled, and the frame is
+    /// rectified at the embedder's working GSD (no resampling inside the model).
+    fn phase_lock_period(&self) -> Option<f64> {
+        let period = self.feature_period_m?;
+        let working = self.working_gsd_m?;
+        let used = self.settings.rectify_gsd_m.unwrap_or(working);
+        (self.settings.phase_lock && (used - working).abs() <= 1e-9 * working).then_some(period)
+    }
+
     /// Share of window centres, placed at `position`, where the field has data.
     fn coverage_at(&self, position: Point, offsets: &[Point]) -> f64 {
         let field = self.field.field();
@@ -379,6 +428,44 @@ impl Aligner {
             .count();
         hits as f64 / offsets.len().max(1) as f64
     }
+}
+
+/// Crops whole pixels off the top and left of a rectified frame so that, with its
+/// nadir at `anchor`, its top-left corner lies on the map raster's lattice of
+/// `period` metres through `map_corner` (to within half a pixel).
+fn crop_to_phase(rect: Rectified, anchor: Point, map_corner: Point, period: f64) -> Rectified {
+    let g = rect.image.gsd_m;
+    let steps = (period / g).round().max(1.0);
+    let corner = anchor + Point::new(-rect.nadir_px[0] * g, rect.nadir_px[1] * g);
+    let kx = ((map_corner.x - corner.x).rem_euclid(period) / g).round() % steps;
+    let ky = ((corner.y - map_corner.y).rem_euclid(period) / g).round() % steps;
+    let (w, h) = rect.image.rgb.dimensions();
+    let (kx, ky) = (kx as u32, ky as u32);
+    if kx == 0 && ky == 0 || kx >= w || ky >= h {
+        return rect;
+    }
+    let rgb = image::imageops::crop_imm(&rect.image.rgb, kx, ky, w - kx, h - ky).to_image();
+    let valid = rect
+        .image
+        .valid
+        .as_ref()
+        .map(|v| image::imageops::crop_imm(v, kx, ky, w - kx, h - ky).to_image());
+    let shift = [f64::from(kx), f64::from(ky)];
+    Rectified {
+        image: NorthUpImage { rgb, gsd_m: g, valid },
+        nadir_px: [rect.nadir_px[0] - shift[0], rect.nadir_px[1] - shift[1]],
+        principal_px: [rect.principal_px[0] - shift[0], rect.principal_px[1] - shift[1]],
+        camera_xy: rect.camera_xy,
+    }
+}
+
+/// The paper's stride (a quarter of the window: 32 px for 128 px windows), rounded
+/// to a whole number of field cells so that, at lattice positions, every window
+/// still reads a stored vector. A field finer than that keeps its fine lattice
+/// for the scan and sub-cell refinement without multiplying the windows.
+pub fn default_window_stride(window_m: f64, cell_m: f64) -> f64 {
+    let cells = (PAPER_STRIDE_WINDOW_FRACTION * window_m / cell_m).round().max(1.0);
+    cells * cell_m
 }
 
 fn ms(t: Instant) -> f64 {

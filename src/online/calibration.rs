@@ -19,9 +19,16 @@ pub const CALIBRATED_RULES: &[(&str, AcceptRule)] = &[(
     },
 )];
 
-/// Placeholder values until the calibration run below replaces them.
-pub const EFFNET_MIN_MARGIN: f64 = 0.02;
-pub const EFFNET_MIN_Z: f64 = 3.0;
+/// Measured on 80 correct-prior frames (19 m off) and 80 wrong-prior frames
+/// (truth 45 m off, e_max 30 m), seeds 5 and 11: wrong-prior fixes that were not
+/// on the rim had margin ≤ 0.031 and z ≤ 2.4; with margin ≥ 0.035 and z ≥ 2.0,
+/// 79 % of correct-prior frames are accepted, no wrong-prior one, and every
+/// accepted fix is on the true hill (≤ 6 m) — but only 70 % are within 2 m: the
+/// embedder's cross-season accuracy (median 1.7 m), not the rule, limits that.
+/// The synthetic default z ≥ 3 would reject nearly all: these MEA surfaces are
+/// broad (peak width ≈ the 16 m window), so their z-scores are low.
+pub const EFFNET_MIN_MARGIN: f64 = 0.035;
+pub const EFFNET_MIN_Z: f64 = 2.0;
 
 /// The calibrated rule for the embedder that made a field; the synthetic-field
 /// defaults for any other.

@@ -33,6 +33,10 @@ pub struct LoadedEmbedder {
     /// The GSD the model resamples every raster to; rectifying straight to it
     /// saves a resampling pass. `None`: rectify at the frame's own GSD.
     pub working_gsd_m: Option<f64>,
+    /// Period (metres) of the model's feature lattice on the ground, for a model
+    /// whose features are computed on a strided lattice anchored at the raster's
+    /// corner (a CNN): see [`crate::online::AlignerSettings::phase_lock`].
+    pub feature_period_m: Option<f64>,
 }
 
 /// Loads the embedder that produced `identity` and checks that it reproduces that
@@ -45,6 +49,12 @@ pub fn load_embedder_for(
         effnet::EMBEDDER_NAME => {
             let config = effnet_config_from(&identity.preprocessing)?;
             let gsd = config.working_gsd_m;
+            let stride = config
+                .taps
+                .iter()
+                .map(|t| t.lattice().stride_px)
+                .max()
+                .unwrap_or(1);
             let path = options
                 .weights
                 .clone()
@@ -54,6 +64,7 @@ pub fn load_embedder_for(
             LoadedEmbedder {
                 embedder: Box::new(model),
                 working_gsd_m: Some(gsd),
+                feature_period_m: Some(stride as f64 * gsd),
             }
         }
         other => {

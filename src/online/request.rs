@@ -287,3 +287,35 @@ impl RequestParts {
         Ok(req)
     }
 }
+
+impl RequestParts {
+    /// Checks the values that are present (missing ones may come from EXIF
+    /// later), so that bad input is refused before anything is loaded.
+    pub fn validate_given(&self) -> Result<(), OnlineError> {
+        if let Some(PriorInput::LatLon(ll)) = self.prior {
+            if !(ll.lat.is_finite() && ll.lon.is_finite()) || ll.lat.abs() > 90.0 || ll.lon.abs() > 180.0
+            {
+                return Err(OnlineError::InvalidRequest(format!(
+                    "prior lat/lon ({}, {}) is not a position on Earth",
+                    ll.lat, ll.lon
+                )));
+            }
+        }
+        AlignRequest {
+            lens: self.lens.unwrap_or(Lens::HfovDeg(PLACEHOLDER_HFOV_DEG)),
+            prior: self.prior.unwrap_or(PriorInput::MapXy(Point::default())),
+            altitude_m: self.altitude_m.unwrap_or(PLACEHOLDER_ALTITUDE_M),
+            heading_deg: self.heading_deg.unwrap_or(0.0),
+            pitch_deg: self.pitch_deg.unwrap_or(0.0),
+            roll_deg: self.roll_deg.unwrap_or(0.0),
+            emax_m: self.emax_m.unwrap_or(super::DEFAULT_EMAX_M),
+            method: self.method.unwrap_or(Method::Search),
+            refine: self.refine,
+        }
+        .validate()
+    }
+}
+
+/// Stand-ins for values not given yet, used only to check the given ones.
+const PLACEHOLDER_HFOV_DEG: f64 = 60.0;
+const PLACEHOLDER_ALTITUDE_M: f64 = 100.0;

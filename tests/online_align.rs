@@ -1,0 +1,199 @@
+//! Flight-time alignment end to end on a procedural scene: frames rendered at known
+//! poses (heading 0–360°, tilt, altitude error) are aligned from priors 30 % of the
+//! frame width off; frames outside the field or over missing tiles are "no
+//! coverage"; a prior whose truth lies outside e_max is not accepted; a model with
+//! another identity is refused.
+//!
+//! The pipeline tests use a weight-free embedder on same-season frames; the
+//! two-season tests use the dense EfficientNet-Lite0 embedder and are skipped
+//! (one printed line) when its weights are absent.
+
+mod online_common;
+
+use embedmatch::align::{AcceptRule, Method};
+use embedmatch::geom::Point;
+use embedmatch::online::{
+    AlignRequest, Aligner, AlignerSettings, EmbedderOptions, Lens, LoadedField, OnlineError,
+    PriorInput, RefineSpec,
+};
+use online_common::*;
+
+const THUMB_MIN_MARGIN: f64 = 0.03;
+const THUMB_MIN_Z: f64 = 1.0;
+
+fn request(case: &Case, emax_m: f64) -> AlignRequest {
+    AlignRequest {
+        lens: Lens::HfovDeg(FRAME_HFOV_DEG),
+        prior: PriorInput::MapXy(case.prior),
+        altitude_m: case.told_altitude_m,
+        heading_deg: case.truth.heading_deg,
+        pitch_deg: case.truth.pitch_deg,
+        roll_deg: case.truth.roll_deg,
+        emax_m,
+        method: Method::Search,
+        refine: RefineSpec::default(),
+    }
+}
+
+fn thumb_aligner(fx: &SceneFixture, dir: &std::path::Path, holes: bool) -> Aligner {
+    let thumb = ThumbEmbedder::new();
+    // Holes: the tile holding the scene's centre is never prepared.
+    let region = fx.prep_summer_region(&thumb, &dir.join("region"), |tr, tc| {
+        !(holes && (tr, tc) == (1, 1))
+    });
+    let field = LoadedField::open(&region).unwrap();
+    // The test model's surfaces are smooth and broad (4×4 box means), so z is
+    // low even at a clear peak; the rim and margin tests do the rejecting.
+    let settings = AlignerSettings {
+        accept: Some(AcceptRule {
+            min_margin: THUMB_MIN_MARGIN,
+            min_z: THUMB_MIN_Z,
+        }),
+        ..Default::default()
+    };
+    Aligner::with_embedder(field, Box::new(thumb), settings).unwrap()
+}
+
+#[test]
+fn frames_at_known_poses_align_within_a_metre() {
+    let fx = SceneFixture::new(21).with_summer_frames();
+    let dir = tempfile::tempdir().unwrap();
+    let aligner = thumb_aligner(&fx, dir.path(), false);
+    let prior_err = 0.3 * FRAME_WIDTH_M;
+    let mut worst = 0.0f64;
+    for case in cases(&fx, 8, 3, 20.0, 0.0, prior_err) {
+        let fix = aligner.align_frame(&fx.frame(case.truth), &request(&case, 30.0)).unwrap();
+        let err = fix.fix.position.distance(case.truth.position);
+        println!(
+            "heading {:5.1}° tilt ({:5.1}, {:5.1})°: error {err:.2} m, z {:.2}, margin {:.3}, accepted {}",
+            case.truth.heading_deg,
+            case.truth.pitch_deg,
+            case.truth.roll_deg,
+            fix.fix.confidence.z,
+            fix.fix.confidence.margin,
+            fix.fix.confidence.accepted
+        );
+        assert!(err < 1.0, "{case:?}: {err:.2} m");
+        assert!(fix.fix.confidence.accepted, "{case:?}: {:?}", fix.fix.confidence);
+        worst = worst.max(err);
+    }
+    println!("worst error {worst:.2} m");
+}
+
+#[test]
+fn frames_outside_the_field_or_over_missing_tiles_are_no_coverage() {
+    let fx = SceneFixture::new(22).with_summer_frames();
+    let dir = tempfile::tempdir().unwrap();
+    let aligner = thumb_aligner(&fx, dir.path(), true);
+    let mut case = cases(&fx, 1, 9, 0.0, 0.0, 5.0)[0];
+    // Outside: 200 m beyond the scene's east edge.
+    let frame = fx.frame(case.truth);
+    case.prior = fx.at(SCENE_M + 200.0, 160.0);
+    let e = aligner.align_frame(&frame, &request(&case, 30.0)).unwrap_err();
+    assert!(matches!(e, OnlineError::NoCoverage { .. }), "{e}");
+    assert!(e.to_string().contains("no coverage"), "{e}");
+    // Over the missing tile: tile (1, 1) covers cells 24..48, i.e. 104–200 m.
+    case.prior = fx.at(152.0, 152.0);
+    let e = aligner.align_frame(&frame, &request(&case, 30.0)).unwrap_err();
+    assert!(matches!(e, OnlineError::NoCoverage { .. }), "{e}");
+    // Next to the hole but on the field, a prior is aligned.
+    let c = cases(&fx, 1, 10, 0.0, 0.0, 5.0)[0];
+    let mut near = c;
+    near.truth.position = fx.at(60.0, 60.0);
+    near.prior = near.truth.position + Point::new(4.0, 3.0);
+    let fix = aligner
+        .align_frame(&fx.frame(near.truth), &request(&near, 30.0))
+        .unwrap();
+    assert!(fix.fix.position.distance(near.truth.position) < 1.0);
+}
+
+#[test]
+fn a_model_with_another_identity_is_refused() {
+    let fx = SceneFixture::new(23);
+    let dir = tempfile::tempdir().unwrap();
+    let region = fx.prep_summer_region(&ThumbEmbedder::new(), &dir.path().join("r"), |_, _| true);
+    let other = ThumbEmbedder::with_sha(&"b".repeat(64));
+    let field = LoadedField::open(&region).unwrap();
+    let e = Aligner::with_embedder(field, Box::new(other), AlignerSettings::default())
+        .err()
+        .expect("mismatch accepted");
+    assert!(e.to_string().contains("weights SHA-256"), "{e}");
+    // Opening by identity: this build cannot load the test model.
+    let e = Aligner::open(&region, &EmbedderOptions::default(), AlignerSettings::default())
+        .err()
+        .expect("unknown embedder loaded");
+    assert!(matches!(e, OnlineError::UnknownEmbedder { .. }), "{e}");
+}
+
+#[test]
+fn bad_requests_are_refused_before_any_work() {
+    let fx = SceneFixture::new(24).with_summer_frames();
+    let dir = tempfile::tempdir().unwrap();
+    let aligner = thumb_aligner(&fx, dir.path(), false);
+    let case = cases(&fx, 1, 11, 0.0, 0.0, 5.0)[0];
+    let frame = fx.frame(case.truth);
+    let good = request(&case, 30.0);
+    let bad = [
+        AlignRequest { altitude_m: 0.0, ..good.clone() },
+        AlignRequest { altitude_m: -5.0, ..good.clone() },
+        AlignRequest { lens: Lens::HfovDeg(190.0), ..good.clone() },
+        AlignRequest { lens: Lens::FocalPx(-1.0), ..good.clone() },
+        AlignRequest { prior: PriorInput::MapXy(Point::new(f64::NAN, 1.0)), ..good.clone() },
+        AlignRequest { emax_m: 0.0, ..good.clone() },
+        AlignRequest { refine: RefineSpec { heading_deg: Some(-2.0), scale: None }, ..good.clone() },
+    ];
+    for req in bad {
+        let e = aligner.align_frame(&frame, &req).unwrap_err();
+        assert!(matches!(e, OnlineError::InvalidRequest(_)), "{req:?}: {e}");
+    }
+    assert!(aligner.align_frame(&frame, &good).is_ok());
+}
+
+#[test]
+fn autumn_frames_align_to_the_summer_field_with_the_dense_embedder() {
+    let Some(effnet) = effnet_or_skip("autumn_frames_align_to_the_summer_field") else {
+        return;
+    };
+    let fx = SceneFixture::new(5);
+    let dir = tempfile::tempdir().unwrap();
+    let region = fx.prep_summer_region(&effnet, &dir.path().join("r"), |_, _| true);
+    let options = EmbedderOptions {
+        weights: weights_path(),
+        ..Default::default()
+    };
+    let aligner = Aligner::open(&region, &options, AlignerSettings::default()).unwrap();
+    let prior_err = 0.3 * FRAME_WIDTH_M;
+    let mut errors = Vec::new();
+    for case in cases(&fx, 8, 17, 20.0, 0.05, prior_err) {
+        let fix = aligner.align_frame(&fx.frame(case.truth), &request(&case, 30.0)).unwrap();
+        let err = fix.fix.position.distance(case.truth.position);
+        let c = &fix.fix.confidence;
+        println!(
+            "heading {:5.1}°, altitude told {:5.1} m: error {err:.2} m, z {:.2}, margin {:.3}, accepted {}",
+            case.truth.heading_deg, case.told_altitude_m, c.z, c.margin, c.accepted
+        );
+        if c.accepted {
+            // The calibrated rule keeps accepted fixes on the true hill.
+            assert!(err <= 6.0, "accepted fix {err:.2} m off: {case:?}");
+        }
+        errors.push(err);
+    }
+    errors.sort_by(f64::total_cmp);
+    let within_1 = errors.iter().filter(|&&e| e <= 1.0).count();
+    let median = errors[errors.len() / 2];
+    println!(
+        "dense embedder, autumn frames on a summer field: {within_1}/{} within 1 m, median {median:.2} m, worst {:.2} m",
+        errors.len(),
+        errors[errors.len() - 1]
+    );
+    // Measured (README): every fix on the right hill, median 1–2 m; the 1 m goal
+    // is not reached across seasons with 16 m windows on 4 m cells.
+    assert!(median <= 2.5, "median error {median:.2} m");
+    assert!(errors[errors.len() - 1] <= 6.0, "a fix left the true hill: {errors:?}");
+    // The truth 15 m outside e_max: the best position inside is not the truth,
+    // and the calibrated rule must not accept it.
+    for case in cases(&fx, 4, 18, 10.0, 0.0, 45.0) {
+        let fix = aligner.align_frame(&fx.frame(case.truth), &request(&case, 30.0)).unwrap();
+        assert!(!fix.fix.confidence.accepted, "wrong prior accepted: {case:?}");
+    }
+}
