@@ -49,12 +49,19 @@ fn parse() -> Args {
     };
     let argv: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
-    let num = |i: usize| -> f64 { argv.get(i + 1).and_then(|s| s.parse().ok()).expect("number") };
+    let num = |i: usize| -> f64 {
+        argv.get(i + 1)
+            .and_then(|s| s.parse().ok())
+            .expect("number")
+    };
     while i < argv.len() {
         match argv[i].as_str() {
             "--frames" => a.frames = num(i) as usize,
             "--seeds" => {
-                a.seeds = argv[i + 1].split(',').map(|s| s.parse().expect("seed")).collect()
+                a.seeds = argv[i + 1]
+                    .split(',')
+                    .map(|s| s.parse().expect("seed"))
+                    .collect()
             }
             "--tilt" => a.tilt = num(i),
             "--alt-err" => a.alt_err = num(i),
@@ -101,7 +108,12 @@ fn main() {
         println!("no weights: run tools/fetch-weights.sh");
         return;
     };
-    let env = |k: &str, d: f64| std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(d);
+    let env = |k: &str, d: f64| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(d)
+    };
     let (cell_m, gsd) = (env("FIELD_CELL", CELL_M), env("EFFNET_GSD", FIELD_GSD_M));
     let config = embedmatch::embed::effnet::EffnetConfig {
         working_gsd_m: gsd,
@@ -114,10 +126,20 @@ fn main() {
         let mut fx = SceneFixture::new(seed);
         if std::env::var_os("SUMMER_FRAMES").is_some() {
             let px = fx.autumn.rgb.width();
-            fx.autumn = fx.scene.map_raster(embedmatch::synth::scene::Domain::Summer, fx.top_left(), FRAME_MAP_GSD_M, px, px).unwrap();
+            fx.autumn = fx
+                .scene
+                .map_raster(
+                    embedmatch::synth::scene::Domain::Summer,
+                    fx.top_left(),
+                    FRAME_MAP_GSD_M,
+                    px,
+                    px,
+                )
+                .unwrap();
         }
         let dir = tempfile::tempdir().unwrap();
-        let region = fx.prep_summer_region_with(&embedder, &dir.path().join("r"), |_, _| true, cell_m, gsd);
+        let region =
+            fx.prep_summer_region_with(&embedder, &dir.path().join("r"), |_, _| true, cell_m, gsd);
         let options = EmbedderOptions {
             weights: Some(weights.clone()),
             ..Default::default()
@@ -131,12 +153,27 @@ fn main() {
             ..Default::default()
         };
         let aligner = Aligner::open(&region, &options, settings).unwrap();
-        let runs: &[bool] = if args.calibrate { &[false, true] } else { &[false] };
+        let runs: &[bool] = if args.calibrate {
+            &[false, true]
+        } else {
+            &[false]
+        };
         for &wrong in runs {
-            let prior_err = if wrong { args.emax + 15.0 } else { args.prior_err };
-            for (k, case) in cases(&fx, args.frames, seed * 1000 + 7, args.tilt, args.alt_err, prior_err)
-                .iter()
-                .enumerate()
+            let prior_err = if wrong {
+                args.emax + 15.0
+            } else {
+                args.prior_err
+            };
+            for (k, case) in cases(
+                &fx,
+                args.frames,
+                seed * 1000 + 7,
+                args.tilt,
+                args.alt_err,
+                prior_err,
+            )
+            .iter()
+            .enumerate()
             {
                 let frame = fx.frame(case.truth);
                 let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
@@ -234,7 +271,9 @@ fn calibrate(records: &[Record]) {
             let precision = good as f64 / acc.len() as f64;
             let share = records
                 .iter()
-                .filter(|r| !r.wrong_prior && r.peak_gap_ok && r.z >= min_z && r.margin >= min_margin)
+                .filter(|r| {
+                    !r.wrong_prior && r.peak_gap_ok && r.z >= min_z && r.margin >= min_margin
+                })
                 .count() as f64
                 / records.iter().filter(|r| !r.wrong_prior).count().max(1) as f64;
             if precision >= 0.99 && best.is_none_or(|b| share > b.2) {

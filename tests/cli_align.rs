@@ -40,8 +40,19 @@ fn bad_input_is_refused_with_one_line_and_a_nonzero_exit() {
     let (px, py) = (case.prior.x.to_string(), case.prior.y.to_string());
     let base = |frame: &str, alt: &str, fov: &str, x: &str| -> Vec<String> {
         [
-            "align", "--field", &r, "--frame", frame, "--prior-x", x, "--prior-y", &py,
-            "--altitude", alt, "--hfov", fov,
+            "align",
+            "--field",
+            &r,
+            "--frame",
+            frame,
+            "--prior-x",
+            x,
+            "--prior-y",
+            &py,
+            "--altitude",
+            alt,
+            "--hfov",
+            fov,
         ]
         .iter()
         .map(|a| a.to_string())
@@ -49,7 +60,10 @@ fn bad_input_is_refused_with_one_line_and_a_nonzero_exit() {
     };
     let fov = FRAME_HFOV_DEG.to_string();
     let checks: Vec<(Vec<String>, &str)> = vec![
-        (base("/nonexistent/frame.jpg", "100", &fov, &px), "cannot read"),
+        (
+            base("/nonexistent/frame.jpg", "100", &fov, &px),
+            "cannot read",
+        ),
         (base(&s(&garbage), "100", &fov, &px), "not a readable image"),
         (base(&f, "0", &fov, &px), "altitude"),
         (base(&f, "-20", &fov, &px), "altitude"),
@@ -67,7 +81,17 @@ fn bad_input_is_refused_with_one_line_and_a_nonzero_exit() {
         assert_eq!(stderr.trim().lines().count(), 1, "{a:?}: {stderr}");
         assert!(stderr.contains(needle), "{a:?}: {stderr}");
     }
-    let (ok, _, stderr) = embedmatch(&["align", "--field", &r, "--frame", &f, "--altitude", "100", "--hfov", "30"]);
+    let (ok, _, stderr) = embedmatch(&[
+        "align",
+        "--field",
+        &r,
+        "--frame",
+        &f,
+        "--altitude",
+        "100",
+        "--hfov",
+        "30",
+    ]);
     assert!(!ok && stderr.contains("prior"), "{stderr}");
 }
 
@@ -99,11 +123,28 @@ fn a_frame_gives_the_documented_json_and_other_weights_are_refused() {
     fx.frame(case.truth).rgb.save(&frame).unwrap();
     let args = |region: &Path| -> Vec<String> {
         vec![
-            "align".into(), "--field".into(), s(region), "--frame".into(), s(&frame),
-            "--prior-x".into(), case.prior.x.to_string(), "--prior-y".into(), case.prior.y.to_string(),
-            "--altitude".into(), case.told_altitude_m.to_string(), "--hfov".into(), FRAME_HFOV_DEG.to_string(),
-            "--heading".into(), case.truth.heading_deg.to_string(), "--pitch".into(), case.truth.pitch_deg.to_string(),
-            "--roll".into(), case.truth.roll_deg.to_string(), "--refine-scale".into(), "0.05".into(), "--json".into(),
+            "align".into(),
+            "--field".into(),
+            s(region),
+            "--frame".into(),
+            s(&frame),
+            "--prior-x".into(),
+            case.prior.x.to_string(),
+            "--prior-y".into(),
+            case.prior.y.to_string(),
+            "--altitude".into(),
+            case.told_altitude_m.to_string(),
+            "--hfov".into(),
+            FRAME_HFOV_DEG.to_string(),
+            "--heading".into(),
+            case.truth.heading_deg.to_string(),
+            "--pitch".into(),
+            case.truth.pitch_deg.to_string(),
+            "--roll".into(),
+            case.truth.roll_deg.to_string(),
+            "--refine-scale".into(),
+            "0.05".into(),
+            "--json".into(),
         ]
     };
     let a = args(&region);
@@ -114,9 +155,26 @@ fn a_frame_gives_the_documented_json_and_other_weights_are_refused() {
     keys.sort();
     assert_eq!(
         keys,
-        ["confidence", "crs", "evaluations", "lat", "lon", "scale", "score", "timings_ms", "trace", "x", "y"]
+        [
+            "confidence",
+            "crs",
+            "evaluations",
+            "lat",
+            "lon",
+            "scale",
+            "score",
+            "timings_ms",
+            "trace",
+            "x",
+            "y"
+        ]
     );
-    let mut t: Vec<&str> = v["timings_ms"].as_object().unwrap().keys().map(String::as_str).collect();
+    let mut t: Vec<&str> = v["timings_ms"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(String::as_str)
+        .collect();
     t.sort();
     assert_eq!(t, ["align", "embed", "load", "rectify", "total"]);
     for k in ["margin", "z", "accepted"] {
@@ -130,7 +188,10 @@ fn a_frame_gives_the_documented_json_and_other_weights_are_refused() {
 
     let mut identity = effnet.identity().clone();
     identity.weights_sha256 = "0".repeat(64);
-    let other = Relabelled { inner: &effnet, identity };
+    let other = Relabelled {
+        inner: &effnet,
+        identity,
+    };
     let region2 = fx.prep_summer_region(&other, &dir.path().join("r2"), |_, _| true);
     let a = args(&region2);
     let (ok, stdout, stderr) = embedmatch(&a.iter().map(String::as_str).collect::<Vec<_>>());

@@ -62,7 +62,9 @@ fn frames_at_known_poses_align_within_a_metre() {
     let prior_err = 0.3 * FRAME_WIDTH_M;
     let mut worst = 0.0f64;
     for case in cases(&fx, 8, 3, 20.0, 0.0, prior_err) {
-        let fix = aligner.align_frame(&fx.frame(case.truth), &request(&case, 30.0)).unwrap();
+        let fix = aligner
+            .align_frame(&fx.frame(case.truth), &request(&case, 30.0))
+            .unwrap();
         let err = fix.fix.position.distance(case.truth.position);
         println!(
             "heading {:5.1}° tilt ({:5.1}, {:5.1})°: error {err:.2} m, z {:.2}, margin {:.3}, accepted {}",
@@ -74,7 +76,11 @@ fn frames_at_known_poses_align_within_a_metre() {
             fix.fix.confidence.accepted
         );
         assert!(err < 1.0, "{case:?}: {err:.2} m");
-        assert!(fix.fix.confidence.accepted, "{case:?}: {:?}", fix.fix.confidence);
+        assert!(
+            fix.fix.confidence.accepted,
+            "{case:?}: {:?}",
+            fix.fix.confidence
+        );
         worst = worst.max(err);
     }
     println!("worst error {worst:.2} m");
@@ -89,12 +95,16 @@ fn frames_outside_the_field_or_over_missing_tiles_are_no_coverage() {
     // Outside: 200 m beyond the scene's east edge.
     let frame = fx.frame(case.truth);
     case.prior = fx.at(SCENE_M + 200.0, 160.0);
-    let e = aligner.align_frame(&frame, &request(&case, 30.0)).unwrap_err();
+    let e = aligner
+        .align_frame(&frame, &request(&case, 30.0))
+        .unwrap_err();
     assert!(matches!(e, OnlineError::NoCoverage { .. }), "{e}");
     assert!(e.to_string().contains("no coverage"), "{e}");
     // Over the missing tile: tile (1, 1) covers cells 24..48, i.e. 104–200 m.
     case.prior = fx.at(152.0, 152.0);
-    let e = aligner.align_frame(&frame, &request(&case, 30.0)).unwrap_err();
+    let e = aligner
+        .align_frame(&frame, &request(&case, 30.0))
+        .unwrap_err();
     assert!(matches!(e, OnlineError::NoCoverage { .. }), "{e}");
     // Next to the hole but on the field, a prior is aligned.
     let c = cases(&fx, 1, 10, 0.0, 0.0, 5.0)[0];
@@ -119,9 +129,13 @@ fn a_model_with_another_identity_is_refused() {
         .expect("mismatch accepted");
     assert!(e.to_string().contains("weights SHA-256"), "{e}");
     // Opening by identity: this build cannot load the test model.
-    let e = Aligner::open(&region, &EmbedderOptions::default(), AlignerSettings::default())
-        .err()
-        .expect("unknown embedder loaded");
+    let e = Aligner::open(
+        &region,
+        &EmbedderOptions::default(),
+        AlignerSettings::default(),
+    )
+    .err()
+    .expect("unknown embedder loaded");
     assert!(matches!(e, OnlineError::UnknownEmbedder { .. }), "{e}");
 }
 
@@ -134,13 +148,37 @@ fn bad_requests_are_refused_before_any_work() {
     let frame = fx.frame(case.truth);
     let good = request(&case, 30.0);
     let bad = [
-        AlignRequest { altitude_m: 0.0, ..good.clone() },
-        AlignRequest { altitude_m: -5.0, ..good.clone() },
-        AlignRequest { lens: Lens::HfovDeg(190.0), ..good.clone() },
-        AlignRequest { lens: Lens::FocalPx(-1.0), ..good.clone() },
-        AlignRequest { prior: PriorInput::MapXy(Point::new(f64::NAN, 1.0)), ..good.clone() },
-        AlignRequest { emax_m: 0.0, ..good.clone() },
-        AlignRequest { refine: RefineSpec { heading_deg: Some(-2.0), scale: None }, ..good.clone() },
+        AlignRequest {
+            altitude_m: 0.0,
+            ..good.clone()
+        },
+        AlignRequest {
+            altitude_m: -5.0,
+            ..good.clone()
+        },
+        AlignRequest {
+            lens: Lens::HfovDeg(190.0),
+            ..good.clone()
+        },
+        AlignRequest {
+            lens: Lens::FocalPx(-1.0),
+            ..good.clone()
+        },
+        AlignRequest {
+            prior: PriorInput::MapXy(Point::new(f64::NAN, 1.0)),
+            ..good.clone()
+        },
+        AlignRequest {
+            emax_m: 0.0,
+            ..good.clone()
+        },
+        AlignRequest {
+            refine: RefineSpec {
+                heading_deg: Some(-2.0),
+                scale: None,
+            },
+            ..good.clone()
+        },
     ];
     for req in bad {
         let e = aligner.align_frame(&frame, &req).unwrap_err();
@@ -165,7 +203,9 @@ fn autumn_frames_align_to_the_summer_field_with_the_dense_embedder() {
     let prior_err = 0.3 * FRAME_WIDTH_M;
     let mut errors = Vec::new();
     for case in cases(&fx, 8, 17, 20.0, 0.05, prior_err) {
-        let fix = aligner.align_frame(&fx.frame(case.truth), &request(&case, 30.0)).unwrap();
+        let fix = aligner
+            .align_frame(&fx.frame(case.truth), &request(&case, 30.0))
+            .unwrap();
         let err = fix.fix.position.distance(case.truth.position);
         let c = &fix.fix.confidence;
         println!(
@@ -189,11 +229,19 @@ fn autumn_frames_align_to_the_summer_field_with_the_dense_embedder() {
     // Measured (README): every fix on the right hill, median 1–2 m; the 1 m goal
     // is not reached across seasons with 16 m windows on 4 m cells.
     assert!(median <= 2.5, "median error {median:.2} m");
-    assert!(errors[errors.len() - 1] <= 6.0, "a fix left the true hill: {errors:?}");
+    assert!(
+        errors[errors.len() - 1] <= 6.0,
+        "a fix left the true hill: {errors:?}"
+    );
     // The truth 15 m outside e_max: the best position inside is not the truth,
     // and the calibrated rule must not accept it.
     for case in cases(&fx, 4, 18, 10.0, 0.0, 45.0) {
-        let fix = aligner.align_frame(&fx.frame(case.truth), &request(&case, 30.0)).unwrap();
-        assert!(!fix.fix.confidence.accepted, "wrong prior accepted: {case:?}");
+        let fix = aligner
+            .align_frame(&fx.frame(case.truth), &request(&case, 30.0))
+            .unwrap();
+        assert!(
+            !fix.fix.confidence.accepted,
+            "wrong prior accepted: {case:?}"
+        );
     }
 }

@@ -22,9 +22,12 @@ fn stream_answers_every_line_and_survives_bad_requests() {
         }),
         ..Default::default()
     };
-    let aligner =
-        Aligner::with_embedder(LoadedField::open(&region).unwrap(), Box::new(thumb), settings)
-            .unwrap();
+    let aligner = Aligner::with_embedder(
+        LoadedField::open(&region).unwrap(),
+        Box::new(thumb),
+        settings,
+    )
+    .unwrap();
     let cs = cases(&fx, 2, 5, 10.0, 0.0, 15.0);
     let png = dir.path().join("f0.png");
     let f0 = fx.frame(cs[0].truth);
@@ -41,9 +44,16 @@ fn stream_answers_every_line_and_survives_bad_requests() {
     let input = [
         format!(r#"{{"id":1,"frame":"{}",{}}}"#, png.display(), pose(&cs[0])),
         "this is not json".to_string(),
-        format!(r#"{{"id":"three","frame":"{}","altitude_m":-4,{}}}"#, png.display(), pose(&cs[0])),
+        format!(
+            r#"{{"id":"three","frame":"{}","altitude_m":-4,{}}}"#,
+            png.display(),
+            pose(&cs[0])
+        ),
         String::new(),
-        format!(r#"{{"id":4,"frame":"/nonexistent/x.jpg",{}}}"#, pose(&cs[0])),
+        format!(
+            r#"{{"id":4,"frame":"/nonexistent/x.jpg",{}}}"#,
+            pose(&cs[0])
+        ),
         format!(
             r#"{{"id":5,"frame_raw":{{"path":"{}","width":{},"height":{}}},{}}}"#,
             raw.display(),
@@ -51,7 +61,11 @@ fn stream_answers_every_line_and_survives_bad_requests() {
             FRAME_PX,
             pose(&cs[1])
         ),
-        format!(r#"{{"id":6,"frame":"{}","unknown_key":1,{}}}"#, png.display(), pose(&cs[0])),
+        format!(
+            r#"{{"id":6,"frame":"{}","unknown_key":1,{}}}"#,
+            png.display(),
+            pose(&cs[0])
+        ),
     ]
     .join("\n");
     // The command line's defaults: lens and altitude for every request.

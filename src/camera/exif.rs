@@ -20,10 +20,7 @@ const DJI_NADIR_PITCH_DEG: f64 = -90.0;
 #[derive(Debug, thiserror::Error)]
 pub enum ExifError {
     #[error("{path}: cannot read: {error}")]
-    Io {
-        path: String,
-        error: std::io::Error,
-    },
+    Io { path: String, error: std::io::Error },
     #[error("{path}: no EXIF or XMP pose metadata")]
     NoMetadata { path: String },
     #[error("{path}: {what}")]
@@ -103,7 +100,8 @@ impl PhotoMetadata {
             }
         };
         let dms = |v: Vec<f64>| -> Option<f64> {
-            let d = v.first()? + v.get(1).unwrap_or(&0.0) / 60.0 + v.get(2).unwrap_or(&0.0) / 3600.0;
+            let d =
+                v.first()? + v.get(1).unwrap_or(&0.0) / 60.0 + v.get(2).unwrap_or(&0.0) / 3600.0;
             d.is_finite().then_some(d)
         };
         if let Some(lat) = rationals(Tag::GPSLatitude).and_then(dms) {
@@ -207,7 +205,8 @@ impl PhotoMetadata {
             let scale = self.exif_width_px.map_or(1.0, |ew| w / f64::from(ew));
             return Some(f * per_mm * scale);
         }
-        self.focal_length_35mm.map(|f35| f35 / FILM_35MM_WIDTH_MM * w)
+        self.focal_length_35mm
+            .map(|f35| f35 / FILM_35MM_WIDTH_MM * w)
     }
 }
 

@@ -124,8 +124,8 @@ pub fn run(args: Args) -> Result<()> {
         );
         let stdin = std::io::stdin();
         let stdout = std::io::stdout();
-        let summary = run_stream(&aligner, stdin.lock(), stdout.lock(), &parts)
-            .context("stream I/O")?;
+        let summary =
+            run_stream(&aligner, stdin.lock(), stdout.lock(), &parts).context("stream I/O")?;
         eprintln!(
             "stream ended: {} requests, {} fixes, {} errors",
             summary.requests, summary.fixes, summary.errors

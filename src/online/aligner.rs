@@ -367,19 +367,19 @@ impl Aligner {
         }
 
         let t = Instant::now();
-        let vectors = self
-            .embedder
-            .embed_windows(&rect.image, &windows.spec)?;
+        let vectors = self.embedder.embed_windows(&rect.image, &windows.spec)?;
         timings.embed_ms += ms(t);
 
         let t = Instant::now();
         let dims = self.embedder.identity().dims;
         if vectors.len() != windows.offsets_m.len() * dims {
-            return Err(OnlineError::Embed(crate::embed::EmbedError::Model(format!(
-                "{} values for {} windows of {dims} dims",
-                vectors.len(),
-                windows.offsets_m.len()
-            ))));
+            return Err(OnlineError::Embed(crate::embed::EmbedError::Model(
+                format!(
+                    "{} values for {} windows of {dims} dims",
+                    vectors.len(),
+                    windows.offsets_m.len()
+                ),
+            )));
         }
         let mut set = WindowSet::new(dims);
         for (off, v) in windows.offsets_m.iter().zip(vectors.chunks_exact(dims)) {
@@ -452,9 +452,16 @@ fn crop_to_phase(rect: Rectified, anchor: Point, map_corner: Point, period: f64)
         .map(|v| image::imageops::crop_imm(v, kx, ky, w - kx, h - ky).to_image());
     let shift = [f64::from(kx), f64::from(ky)];
     Rectified {
-        image: NorthUpImage { rgb, gsd_m: g, valid },
+        image: NorthUpImage {
+            rgb,
+            gsd_m: g,
+            valid,
+        },
         nadir_px: [rect.nadir_px[0] - shift[0], rect.nadir_px[1] - shift[1]],
-        principal_px: [rect.principal_px[0] - shift[0], rect.principal_px[1] - shift[1]],
+        principal_px: [
+            rect.principal_px[0] - shift[0],
+            rect.principal_px[1] - shift[1],
+        ],
         camera_xy: rect.camera_xy,
     }
 }
@@ -464,7 +471,9 @@ fn crop_to_phase(rect: Rectified, anchor: Point, map_corner: Point, period: f64)
 /// still reads a stored vector. A field finer than that keeps its fine lattice
 /// for the scan and sub-cell refinement without multiplying the windows.
 pub fn default_window_stride(window_m: f64, cell_m: f64) -> f64 {
-    let cells = (PAPER_STRIDE_WINDOW_FRACTION * window_m / cell_m).round().max(1.0);
+    let cells = (PAPER_STRIDE_WINDOW_FRACTION * window_m / cell_m)
+        .round()
+        .max(1.0);
     cells * cell_m
 }
 

@@ -45,7 +45,9 @@ pub enum OnlineError {
         field: String,
         loaded: String,
     },
-    #[error("the field was made by embedder {name:?}, which this build cannot load (it loads: {known})")]
+    #[error(
+        "the field was made by embedder {name:?}, which this build cannot load (it loads: {known})"
+    )]
     UnknownEmbedder { name: String, known: String },
     #[error("embedder: {0}")]
     Embed(#[from] EmbedError),

@@ -203,7 +203,10 @@ impl AlignRequest {
         }
         if let PriorInput::LatLon(ll) = self.prior {
             if !(ll.lat.is_finite() && ll.lon.is_finite()) {
-                return bad(format!("prior lat/lon ({}, {}) is not finite", ll.lat, ll.lon));
+                return bad(format!(
+                    "prior lat/lon ({}, {}) is not finite",
+                    ll.lat, ll.lon
+                ));
             }
         }
         self.refine.validate()
@@ -293,7 +296,9 @@ impl RequestParts {
     /// later), so that bad input is refused before anything is loaded.
     pub fn validate_given(&self) -> Result<(), OnlineError> {
         if let Some(PriorInput::LatLon(ll)) = self.prior {
-            if !(ll.lat.is_finite() && ll.lon.is_finite()) || ll.lat.abs() > 90.0 || ll.lon.abs() > 180.0
+            if !(ll.lat.is_finite() && ll.lon.is_finite())
+                || ll.lat.abs() > 90.0
+                || ll.lon.abs() > 180.0
             {
                 return Err(OnlineError::InvalidRequest(format!(
                     "prior lat/lon ({}, {}) is not a position on Earth",

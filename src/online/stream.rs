@@ -152,7 +152,8 @@ pub fn answer(aligner: &Aligner, line: &str, defaults: &RequestParts) -> Value {
     let id = msg.id.clone();
     match handle(aligner, msg, defaults) {
         Ok(report) => {
-            let mut v = serde_json::to_value(report).unwrap_or_else(|e| json!({"error": e.to_string()}));
+            let mut v =
+                serde_json::to_value(report).unwrap_or_else(|e| json!({"error": e.to_string()}));
             if let (Some(obj), Some(id)) = (v.as_object_mut(), id) {
                 obj.insert("id".into(), id);
             }
@@ -249,12 +250,11 @@ fn read_frame(msg: &Message) -> Result<(FrameInput, Option<Vec<u8>>), OnlineErro
         OnlineError::InvalidRequest("give exactly one of frame, frame_base64, frame_raw".into())
     })?;
     let len = u64::from(raw.width) * u64::from(raw.height) * 3;
-    let bytes = read_span(Path::new(&raw.path), raw.offset, len).map_err(|e| {
-        OnlineError::Frame {
+    let bytes =
+        read_span(Path::new(&raw.path), raw.offset, len).map_err(|e| OnlineError::Frame {
             source_name: raw.path.clone(),
             what: format!("cannot read {len} bytes at offset {}: {e}", raw.offset),
-        }
-    })?;
+        })?;
     Ok((
         FrameInput::from_raw_rgb(raw.width, raw.height, bytes, &raw.path)?,
         None,

@@ -274,7 +274,10 @@ impl Embedder for ThumbEmbedder {
             let half = windows.side_m / 2.0;
             let (x0, y0) = ((cx - half) / g, (cy - half) / g);
             let side = windows.side_m / g;
-            if x0 < -1e-6 || y0 < -1e-6 || x0 + side > w as f64 + 1e-6 || y0 + side > h as f64 + 1e-6
+            if x0 < -1e-6
+                || y0 < -1e-6
+                || x0 + side > w as f64 + 1e-6
+                || y0 + side > h as f64 + 1e-6
             {
                 return Err(embedmatch::embed::EmbedError::WindowOutside {
                     index,

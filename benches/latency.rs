@@ -1,0 +1,165 @@
+//! Flight-time latency per stage for a 512×512 frame with each available embedder
+//! (load once, rectify, embed, align), and the paper's way of computing MEA in the
+//! same run: embedding the satellite windows under the frame at every evaluation
+//! instead of reading the precomputed field.
+//!
+//! ```text
+//! cargo bench --bench latency
+//! ```
+
+#[path = "../tests/online_common/mod.rs"]
+mod common;
+
+use common::*;
+use embedmatch::align::Method;
+use embedmatch::camera::{render_frame, Camera, Intrinsics, Pose, Supersample};
+use embedmatch::embed::{Embedder, NorthUpImage, WindowSpec};
+use embedmatch::online::{
+    AlignRequest, Aligner, AlignerSettings, EmbedderOptions, FrameInput, Lens, PriorInput,
+    RefineSpec,
+};
+use embedmatch::synth::scene::Domain;
+use std::time::Instant;
+
+const FRAME_SIDE_PX: u32 = 512;
+const REPEATS: usize = 10;
+const PAPER_EVAL_REPEATS: usize = 5;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn main() {
+    let Some(effnet) = effnet_or_skip("latency bench") else {
+        return;
+    };
+    let fx = SceneFixture::new(5);
+    let dir = tempfile::tempdir().unwrap();
+    let region = fx.prep_summer_region(&effnet, &dir.path().join("r"), |_, _| true);
+    let t = Instant::now();
+    let options = EmbedderOptions {
+        weights: weights_path(),
+        ..Default::default()
+    };
+    let aligner = Aligner::open(&region, &options, AlignerSettings::default()).unwrap();
+    let load_ms = t.elapsed().as_secs_f64() * 1e3;
+    let intr = Intrinsics::from_hfov(FRAME_SIDE_PX, FRAME_SIDE_PX, FRAME_HFOV_DEG).unwrap();
+    let truth = Pose {
+        position: fx.at(160.0, 160.0),
+        altitude_m: ALTITUDE_M,
+        heading_deg: 37.0,
+        pitch_deg: 6.0,
+        roll_deg: -4.0,
+    };
+    let cam = Camera::new(intr, truth).unwrap();
+    let f = render_frame(&fx.autumn, &cam, Supersample::Auto).unwrap();
+    let frame = FrameInput {
+        rgb: f.rgb,
+        valid: Some(f.valid),
+    };
+    let prior = truth.position + embedmatch::geom::Point::new(13.0, -14.0);
+    let req = |method| AlignRequest {
+        lens: Lens::HfovDeg(FRAME_HFOV_DEG),
+        prior: PriorInput::MapXy(prior),
+        altitude_m: ALTITUDE_M,
+        heading_deg: truth.heading_deg,
+        pitch_deg: truth.pitch_deg,
+        roll_deg: truth.roll_deg,
+        emax_m: 30.0,
+        method,
+        refine: RefineSpec::default(),
+    };
+    println!(
+        "embedder {} ({} dims), frame {FRAME_SIDE_PX}×{FRAME_SIDE_PX} px, {} threads",
+        effnet.identity().name,
+        effnet.identity().dims,
+        rayon::current_num_threads()
+    );
+    println!("load once (field + model): {load_ms:.1} ms");
+    println!("| method | rectify ms | embed ms | align ms | frame to fix ms | MEA evaluations | error m |");
+    println!("|---|---|---|---|---|---|---|");
+    let mut paper_evals = 0;
+    let mut field_eval_ms = 0.0;
+    for method in [Method::Search, Method::Paper, Method::Adam] {
+        let mut r = Vec::new();
+        for _ in 0..REPEATS {
+            r.push(aligner.align_frame(&frame, &req(method)).unwrap());
+        }
+        let m =
+            |g: &dyn Fn(&embedmatch::online::OnlineFix) -> f64| median(r.iter().map(g).collect());
+        let evals = r[0].evaluations;
+        if method == Method::Paper {
+            paper_evals = evals;
+        }
+        let align_ms = m(&|x| x.timings.align_ms);
+        if method == Method::Search {
+            field_eval_ms = align_ms / evals.max(1) as f64;
+        }
+        println!(
+            "| {} | {:.1} | {:.1} | {:.2} | {:.1} | {} | {:.2} |",
+            method.name(),
+            m(&|x| x.timings.rectify_ms),
+            m(&|x| x.timings.embed_ms),
+            align_ms,
+            m(&|x| x.timings.total_ms),
+            evals,
+            r[0].fix.position.distance(truth.position)
+        );
+    }
+    // The paper's MEA: at a candidate position, embed the satellite windows under
+    // the frame's windows from the map raster, then average the cosines.
+    let fixd = aligner.align_frame(&frame, &req(Method::Search)).unwrap();
+    let n_windows = fixd.windows;
+    let frame_m = 64.0 + WINDOW_M;
+    let px = (frame_m / FIELD_GSD_M) as u32;
+    let mut per_eval = Vec::new();
+    for k in 0..PAPER_EVAL_REPEATS {
+        let centre = prior + embedmatch::geom::Point::new(k as f64, 0.0);
+        let t = Instant::now();
+        let tl = centre + embedmatch::geom::Point::new(-frame_m / 2.0, frame_m / 2.0);
+        let rgb = fx
+            .scene
+            .render_window(Domain::Summer, tl, FIELD_GSD_M, px, px)
+            .unwrap();
+        let render_ms = t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        let image = NorthUpImage {
+            rgb,
+            gsd_m: FIELD_GSD_M,
+            valid: None,
+        };
+        let step = CELL_M;
+        let side = ((64.0 - WINDOW_M) / step) as usize + 1;
+        let centres = (0..side * side)
+            .map(|i| {
+                [
+                    WINDOW_M / 2.0 + 8.0 + (i % side) as f64 * step,
+                    WINDOW_M / 2.0 + 8.0 + (i / side) as f64 * step,
+                ]
+            })
+            .collect();
+        let v = effnet
+            .embed_windows(
+                &image,
+                &WindowSpec {
+                    side_m: WINDOW_M,
+                    centres_m: centres,
+                },
+            )
+            .unwrap();
+        std::hint::black_box(v);
+        per_eval.push((t.elapsed().as_secs_f64() * 1e3, render_ms));
+    }
+    let paper_eval_ms = median(per_eval.iter().map(|p| p.0).collect());
+    println!(
+        "paper's MEA (the 13×13 satellite windows under the frame embedded per evaluation, map crop excluded; frame has {n_windows} whole windows): {paper_eval_ms:.1} ms per evaluation; field lookup: {:.4} ms per evaluation; ratio {:.0}×",
+        field_eval_ms,
+        paper_eval_ms / field_eval_ms.max(1e-9)
+    );
+    println!(
+        "paper optimiser ({paper_evals} evaluations incl. confidence scan): {:.0} ms the paper's way vs {:.2} ms from the field",
+        paper_eval_ms * paper_evals as f64,
+        field_eval_ms * paper_evals as f64
+    );
+}
