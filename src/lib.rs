@@ -13,6 +13,7 @@ pub mod field;
 pub mod geo;
 pub mod geom;
 pub mod mea;
+pub mod online;
 pub mod prep;
 pub mod slam;
 pub mod synth;

@@ -1,8 +1,9 @@
 //! One module per subcommand.
 
+pub mod align;
 pub mod bench_synth;
+pub mod embed;
 pub mod inspect;
+pub mod model;
 pub mod synth_field;
 pub mod synth_scene;
-pub mod model;
-pub mod embed;

@@ -30,6 +30,8 @@ pub const CLIP_VIT_B32_NAME: &str = "clip-vit-b32";
 
 /// OpenAI CLIP's normalisation (`clip/clip.py`, `_transform`).
 pub const CLIP_MEAN: [f32; 3] = [0.481_454_66, 0.457_827_5, 0.408_210_73];
+/// OpenAI's published values, kept digit for digit so they can be checked.
+#[allow(clippy::excessive_precision)]
 pub const CLIP_STD: [f32; 3] = [0.268_629_54, 0.261_302_58, 0.275_777_11];
 
 /// Default forward batch: one paper frame (13 × 13 windows, DESIGN.md §1).
@@ -109,13 +111,13 @@ impl ClipVisionShape {
                 self.num_channels
             )));
         }
-        if self.hidden_size % self.num_attention_heads != 0 {
+        if !self.hidden_size.is_multiple_of(self.num_attention_heads) {
             return Err(ClipError::Config(format!(
                 "hidden_size {} is not a multiple of num_attention_heads {}",
                 self.hidden_size, self.num_attention_heads
             )));
         }
-        if self.image_size % self.patch_size != 0 {
+        if !self.image_size.is_multiple_of(self.patch_size) {
             return Err(ClipError::Config(format!(
                 "image_size {} is not a multiple of patch_size {}",
                 self.image_size, self.patch_size

@@ -71,9 +71,9 @@ pub trait Embedder: Send + Sync {
     ) -> Result<Vec<f32>, EmbedError>;
 }
 
+pub mod clip;
 pub mod effnet;
 pub mod pool;
-pub mod torch_pickle;
-pub mod clip;
 pub mod preprocess;
+pub mod torch_pickle;
 pub mod weights;

@@ -279,6 +279,9 @@ impl SafetensorsFile {
     }
 }
 
+/// Explains, for a tensor at an index of the file, why it does not fit (or `None`).
+pub type Diagnosis = dyn Fn(&SafetensorsFile, usize) -> Option<String>;
+
 /// What a model needs from a weights file; see [`SafetensorsFile::check`].
 pub struct Expectation<'a> {
     /// Human name of the model, for messages.
@@ -289,7 +292,7 @@ pub struct Expectation<'a> {
     pub ignored: &'a [&'a str],
     /// Optional explanation of a wholesale mismatch (e.g. "this is a text-only
     /// checkpoint"), given the file and the number of missing tensors.
-    pub diagnosis: Option<&'a dyn Fn(&SafetensorsFile, usize) -> Option<String>>,
+    pub diagnosis: Option<&'a Diagnosis>,
 }
 
 impl Expectation<'_> {

@@ -123,7 +123,9 @@ impl EffnetConfig {
                 self.working_gsd_m
             ));
         }
-        if self.tile_px == 0 || self.tile_px % TOTAL_STRIDE != 0 || self.halo_px % TOTAL_STRIDE != 0
+        if self.tile_px == 0
+            || !self.tile_px.is_multiple_of(TOTAL_STRIDE)
+            || !self.halo_px.is_multiple_of(TOTAL_STRIDE)
         {
             return bad(format!(
                 "tile {} px and halo {} px must be multiples of {TOTAL_STRIDE} (tile > 0)",
