@@ -18,6 +18,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Align a drone frame to an embedding field (one-shot, or --stream JSON lines).
+    Align(cli::align::Args),
     /// Robustness run of the optimisers on synthetic embedding fields.
     BenchSynth(cli::bench_synth::Args),
     /// Describe an embedding field file or region; --verify checks every checksum.
@@ -28,6 +30,8 @@ enum Command {
     Synth(cli::synth_scene::SynthArgs),
     /// Import model weights into the project's safetensors format.
     Model(cli::model::Args),
+    /// Embed whole images (CLIP ViT-B/32 or EfficientNet-Lite0) and print the vectors.
+    Embed(cli::embed::Args),
 }
 
 fn main() -> ExitCode {
@@ -46,11 +50,13 @@ fn main() -> ExitCode {
         }
     };
     let result = match cli.command {
+        Command::Align(args) => cli::align::run(args),
         Command::BenchSynth(args) => cli::bench_synth::run(args),
         Command::Inspect(args) => cli::inspect::run(args),
         Command::SynthField(args) => cli::synth_field::run(args),
         Command::Synth(args) => cli::synth_scene::run(args),
         Command::Model(args) => cli::model::run(args),
+        Command::Embed(args) => cli::embed::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

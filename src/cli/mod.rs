@@ -1,6 +1,8 @@
 //! One module per subcommand.
 
+pub mod align;
 pub mod bench_synth;
+pub mod embed;
 pub mod inspect;
 pub mod model;
 pub mod synth_field;
