@@ -5,10 +5,13 @@
 //!   cargo bench --bench prep
 //!
 //! Environment: PREP_BENCH_SIZE_M (side of the scene for fast embedders, default
-//! 1000), PREP_BENCH_SMALL_M (side for per-window models, default 160),
+//! 1000), PREP_BENCH_SMALL_M (side for per-window models, default 96),
 //! PREP_BENCH_LARGE_M (also prep a scene this large with the test embedder, to
 //! show that memory does not grow with the region), PREP_BENCH_THREADS.
-//! Embedders whose weights are not under cache/models/ are listed as skipped.
+//! EfficientNet is skipped when its weights are not under cache/models/. CLIP's
+//! weights cannot be fetched here: without cache/models/clip-vit-base-patch32.safetensors
+//! the bench writes randomly initialised weights of the real ViT-B/32 shapes (the
+//! forward pass costs the same), and labels the row as speed only.
 
 use embedmatch::synth::scene::{Domain, Scene, SceneSpec};
 use std::path::{Path, PathBuf};
@@ -19,7 +22,7 @@ const EXE: &str = env!("CARGO_BIN_EXE_embedmatch-prep");
 const GSD_M: f64 = 0.25;
 const SEED: u64 = 17;
 const DEFAULT_SIZE_M: f64 = 1000.0;
-const DEFAULT_SMALL_M: f64 = 160.0;
+const DEFAULT_SMALL_M: f64 = 96.0;
 const EFFNET_WEIGHTS: &str = "cache/models/efficientnet-lite0.safetensors";
 const CLIP_WEIGHTS: &str = "cache/models/clip-vit-base-patch32.safetensors";
 
@@ -109,7 +112,17 @@ fn main() {
     }
     match weights(CLIP_WEIGHTS) {
         Some(w) => rows.push(run("clip-vit-b32", Some(&w), &scene(small), small)),
-        None => eprintln!("clip-vit-b32: skipped, no {CLIP_WEIGHTS}"),
+        None => {
+            let w = random_clip_weights();
+            let mut row = run(
+                "clip-vit-b32",
+                Some(&w.display().to_string()),
+                &scene(small),
+                small,
+            );
+            row.embedder = "clip (random)".into();
+            rows.push(row);
+        }
     }
     if let Some(large) = env_f64("PREP_BENCH_LARGE_M") {
         rows.push(run("test-colour", None, &scene(large), large));
@@ -162,4 +175,75 @@ fn main() {
             ),
         }
     }
+}
+
+/// ViT-B/32 vision tower + projection with random weights (f16), Hugging Face names.
+fn random_clip_weights() -> PathBuf {
+    use safetensors::tensor::{Dtype, TensorView};
+    let path = work_dir().join("clip-vit-b32-random-f16.safetensors");
+    if path.exists() {
+        return path;
+    }
+    let (d, i, layers, patch, positions, proj) = (768, 3072, 12, 32, 50, 512);
+    let mut shapes: Vec<(String, Vec<usize>)> = vec![
+        ("vision_model.embeddings.class_embedding".into(), vec![d]),
+        (
+            "vision_model.embeddings.patch_embedding.weight".into(),
+            vec![d, 3, patch, patch],
+        ),
+        (
+            "vision_model.embeddings.position_embedding.weight".into(),
+            vec![positions, d],
+        ),
+        ("vision_model.pre_layrnorm.weight".into(), vec![d]),
+        ("vision_model.pre_layrnorm.bias".into(), vec![d]),
+    ];
+    for l in 0..layers {
+        let p = format!("vision_model.encoder.layers.{l}");
+        for proj in ["q_proj", "k_proj", "v_proj", "out_proj"] {
+            shapes.push((format!("{p}.self_attn.{proj}.weight"), vec![d, d]));
+            shapes.push((format!("{p}.self_attn.{proj}.bias"), vec![d]));
+        }
+        for ln in ["layer_norm1", "layer_norm2"] {
+            shapes.push((format!("{p}.{ln}.weight"), vec![d]));
+            shapes.push((format!("{p}.{ln}.bias"), vec![d]));
+        }
+        shapes.push((format!("{p}.mlp.fc1.weight"), vec![i, d]));
+        shapes.push((format!("{p}.mlp.fc1.bias"), vec![i]));
+        shapes.push((format!("{p}.mlp.fc2.weight"), vec![d, i]));
+        shapes.push((format!("{p}.mlp.fc2.bias"), vec![d]));
+    }
+    shapes.push(("vision_model.post_layernorm.weight".into(), vec![d]));
+    shapes.push(("vision_model.post_layernorm.bias".into(), vec![d]));
+    shapes.push(("visual_projection.weight".into(), vec![proj, d]));
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let data: Vec<(String, Vec<usize>, Vec<u8>)> = shapes
+        .into_iter()
+        .map(|(name, shape)| {
+            let n: usize = shape.iter().product();
+            let norm = name.contains("norm") && name.ends_with("weight");
+            let bytes = (0..n)
+                .flat_map(|_| {
+                    state = state
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    let u = (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5;
+                    let v = if norm { 1.0 } else { 0.04 * u };
+                    half::f16::from_f32(v).to_le_bytes()
+                })
+                .collect();
+            (name, shape, bytes)
+        })
+        .collect();
+    let views: Vec<(String, TensorView)> = data
+        .iter()
+        .map(|(n, s, b)| {
+            (
+                n.clone(),
+                TensorView::new(Dtype::F16, s.clone(), b).expect("view"),
+            )
+        })
+        .collect();
+    safetensors::serialize_to_file(views, None, &path).expect("write random CLIP weights");
+    path
 }

@@ -2,7 +2,9 @@
 
 use super::cheap::{ColourStatsEmbedder, TEST_COLOUR_NAME};
 use super::PrepError;
+use crate::embed::clip::{ClipEmbedder, ClipOptions, HOW_TO_GET_WEIGHTS, WEIGHTS_CACHE_FILE};
 use crate::embed::effnet::{EffnetConfig, EffnetEmbedder, DEFAULT_WEIGHTS_PATH, FETCH_HINT};
+use crate::embed::weights::resolve_weights_path;
 use crate::embed::Embedder;
 use candle_core::Device;
 use std::path::{Path, PathBuf};
@@ -73,10 +75,7 @@ impl EmbedderChoice {
                 weights: None,
             }),
             EmbedderChoice::EffnetLite0 => load_effnet(weights, gsd_m),
-            EmbedderChoice::ClipVitB32 => Err(PrepError::Embedder(format!(
-                "{} is not built into this version of embedmatch",
-                self.name()
-            ))),
+            EmbedderChoice::ClipVitB32 => load_clip(weights, gsd_m),
         }
     }
 }
@@ -107,6 +106,25 @@ fn load_effnet(weights: Option<&Path>, gsd_m: Option<f64>) -> Result<LoadedEmbed
     Ok(LoadedEmbedder {
         embedder: Box::new(embedder),
         profile,
+        weights: Some(path),
+    })
+}
+
+/// CLIP ViT-B/32: each window cropped from the band and embedded on its own, so no
+/// context is needed; windows go to the model in batches of [`PER_WINDOW_CALL`] so
+/// that progress moves.
+fn load_clip(weights: Option<&Path>, gsd_m: Option<f64>) -> Result<LoadedEmbedder, PrepError> {
+    let path = resolve_weights_path(weights, WEIGHTS_CACHE_FILE, HOW_TO_GET_WEIGHTS)
+        .map_err(|e| PrepError::Embedder(e.to_string()))?;
+    let embedder = ClipEmbedder::load_vit_b32(&path, ClipOptions::default())
+        .map_err(|e| PrepError::Embedder(e.to_string()))?;
+    Ok(LoadedEmbedder {
+        embedder: Box::new(embedder),
+        profile: EmbedderProfile {
+            gsd_m: gsd_m.unwrap_or(DEFAULT_PER_WINDOW_GSD_M),
+            context_m: 0.0,
+            windows_per_call: Some(PER_WINDOW_CALL),
+        },
         weights: Some(path),
     })
 }
