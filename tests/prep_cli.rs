@@ -258,6 +258,26 @@ fn bad_inputs_are_one_line_errors() {
         &with(&[&geo[..], &["--window-m", "2000", "--stride-m", "4"]].concat()),
         "too little",
     );
+    let missing = ["--weights", "/nonexistent/w.safetensors"];
+    for (model, needle) in [
+        ("effnet-lite0", "tools/fetch-weights.sh"),
+        ("clip-vit-b32", "/nonexistent/w.safetensors"),
+    ] {
+        let args: Vec<&str> = [
+            input,
+            "--crs",
+            "EPSG:32634",
+            "--out",
+            out,
+            "--embedder",
+            model,
+        ]
+        .into_iter()
+        .chain(missing)
+        .collect();
+        expect_error(&args, needle);
+    }
+    assert!(!Path::new(out).exists(), "a refused run created its output");
     // An existing output: refused without --resume; with other settings, refused
     // naming the setting; a directory that is not a prep run is not resumed.
     let ok = Command::new(EXE).args(with(&geo)).output().unwrap();
