@@ -1,8 +1,7 @@
 //! Adam on MEA (the improvement the paper's discussion proposes), driven by the
 //! field's analytic gradient: one evaluation per step instead of four.
 
-use super::confidence::best_of;
-use super::{confidence_by_scan, AcceptRule, AlignError, Fix, Prior, TraceStep};
+use super::{local_fix, AcceptRule, AlignError, Fix, Prior, TraceStep};
 use crate::geom::Point;
 use crate::mea::Mea;
 
@@ -92,15 +91,11 @@ pub(super) fn align(
             }
         }
     }
-    let evaluations = mea.evaluations() - before;
-    let (position, score) = best_of(&trace).unwrap_or((start, s0.score));
-    let (confidence, spent) = confidence_by_scan(mea, prior, position, score, rule);
-    Ok(Fix {
-        position,
-        score,
-        evaluations,
-        confidence_evaluations: spent,
+    Ok(local_fix(
+        mea,
+        prior,
         trace,
-        confidence,
-    })
+        mea.evaluations() - before,
+        rule,
+    ))
 }

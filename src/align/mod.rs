@@ -187,27 +187,36 @@ pub(crate) fn scan(mea: &Mea, points: &[Point]) -> Vec<(Point, f64)> {
         .collect()
 }
 
-/// Confidence of a fix found by a local method (`paper`, `adam`): scans the e_max
-/// disk once so that the fix can be compared with the rest of the surface.
-pub(crate) fn confidence_by_scan(
+/// The fix of a local method (`paper`, `adam`): the best step of its trace, with a
+/// confidence from one scan of the e_max disk, so that the fix can be compared with
+/// the rest of the surface. The trace always starts at a scored prior.
+pub(crate) fn local_fix(
     mea: &Mea,
     prior: Prior,
-    position: Point,
-    score: f64,
+    trace: Vec<TraceStep>,
+    evaluations: usize,
     rule: &AcceptRule,
-) -> (Confidence, usize) {
+) -> Fix {
+    let (position, score) = confidence::best_of(&trace).unwrap_or((prior.position, f64::NAN));
     let before = mea.evaluations();
     let nodes = lattice_disk(mea, prior.position, prior.emax_m);
     let samples = scan(mea, &nodes);
-    let spent = mea.evaluations() - before;
-    let c = Confidence::assess(
+    let grid = mea.field().grid();
+    let confidence = Confidence::assess(
         position,
         score,
         &samples,
         Some(prior),
-        mea.field().grid().window_m,
-        mea.field().grid().cell_m,
+        grid.window_m,
+        grid.cell_m,
         rule,
     );
-    (c, spent)
+    Fix {
+        position,
+        score,
+        evaluations,
+        confidence_evaluations: mea.evaluations() - before,
+        trace,
+        confidence,
+    }
 }

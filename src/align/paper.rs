@@ -4,7 +4,7 @@
 //! rising, a fixed number of iterations, best position seen returned.
 
 use super::confidence::best_of;
-use super::{confidence_by_scan, AcceptRule, AlignError, Fix, Prior, TraceStep};
+use super::{local_fix, AcceptRule, AlignError, Fix, Prior, TraceStep};
 use crate::geom::Point;
 use crate::mea::Mea;
 
@@ -100,17 +100,13 @@ pub(super) fn align(
             }
         }
     }
-    let evaluations = mea.evaluations() - before;
-    let (position, score) = best_of(&trace).unwrap_or((start, s0.score));
-    let (confidence, spent) = confidence_by_scan(mea, prior, position, score, rule);
-    Ok(Fix {
-        position,
-        score,
-        evaluations,
-        confidence_evaluations: spent,
+    Ok(local_fix(
+        mea,
+        prior,
         trace,
-        confidence,
-    })
+        mea.evaluations() - before,
+        rule,
+    ))
 }
 
 /// Symmetric difference quotient of MEA at `p`; a component whose samples fall
