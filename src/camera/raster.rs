@@ -63,6 +63,45 @@ impl MapRaster {
     }
 }
 
+/// A `w × h` RGB image and its validity mask (255 = valid), each pixel the mean of
+/// `ss × ss` sub-pixel samples of `sample(x, y)` at continuous output coordinates
+/// (edges at integers). A pixel is valid only when every sub-sample is: a pixel
+/// that straddles the edge of the imaged area is dropped, never half-dark.
+/// Rendering and rectification are both this loop with a different mapping.
+pub(crate) fn resample_supersampled<F>(w: usize, h: usize, ss: u32, sample: F) -> (Vec<u8>, Vec<u8>)
+where
+    F: Fn(f64, f64) -> Option<[f32; 3]> + Sync,
+{
+    use rayon::prelude::*;
+    let mut rgb = vec![0u8; w * h * 3];
+    let mut valid = vec![0u8; w * h];
+    let sub = |i: u32| (f64::from(i) + 0.5) / f64::from(ss);
+    rgb.par_chunks_mut(w * 3)
+        .zip(valid.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(row, (rgb_row, valid_row))| {
+            'pixel: for col in 0..w {
+                let mut acc = [0.0f32; 3];
+                for sy in 0..ss {
+                    for sx in 0..ss {
+                        let Some(v) = sample(col as f64 + sub(sx), row as f64 + sub(sy)) else {
+                            continue 'pixel;
+                        };
+                        for c in 0..3 {
+                            acc[c] += v[c];
+                        }
+                    }
+                }
+                let k = 1.0 / (ss * ss) as f32;
+                for c in 0..3 {
+                    rgb_row[col * 3 + c] = (acc[c] * k).round().clamp(0.0, 255.0) as u8;
+                }
+                valid_row[col] = 255;
+            }
+        });
+    (rgb, valid)
+}
+
 /// Bilinear sample of `img` at continuous pixel coordinates `px` (edges at integers),
 /// or `None` outside the image's pixel centres widened by half a pixel (the border
 /// half-pixel is clamped). With a mask, a sample touching an invalid pixel is `None`.

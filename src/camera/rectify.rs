@@ -9,13 +9,12 @@
 //! against the field around a candidate camera position.
 
 use super::model::Camera;
-use super::raster::sample_bilinear;
+use super::raster::{resample_supersampled, sample_bilinear};
 use super::render::Supersample;
 use super::CameraError;
 use crate::embed::{NorthUpImage, WindowSpec};
 use crate::geom::Point;
 use image::{GrayImage, RgbImage};
-use rayon::prelude::*;
 
 /// Default cap on the rectified image size (pixels), so a grazing view or a tiny
 /// GSD cannot ask for gigabytes.
@@ -289,45 +288,13 @@ pub fn rectify(
     let nadir_px = [-col0, -row0];
     let to_image = camera.ground_offset_to_normalised();
 
-    let mut rgb = vec![0u8; w * h * 3];
-    let mut valid = vec![0u8; w * h];
-    rgb.par_chunks_mut(w * 3)
-        .zip(valid.par_chunks_mut(w))
-        .enumerate()
-        .for_each(|(row, (rgb_row, valid_row))| {
-            for col in 0..w {
-                let mut acc = [0.0f32; 3];
-                let mut ok = true;
-                'sub: for sy in 0..ss {
-                    for sx in 0..ss {
-                        let ox = (col0 + col as f64 + (f64::from(sx) + 0.5) / f64::from(ss)) * g;
-                        let oy = -(row0 + row as f64 + (f64::from(sy) + 0.5) / f64::from(ss)) * g;
-                        let sample = to_image
-                            .apply([ox, oy])
-                            .map(|n| intr.normalised_to_pixel(n))
-                            .and_then(|px| sample_bilinear(frame, frame_valid, px));
-                        match sample {
-                            Some(v) => {
-                                for c in 0..3 {
-                                    acc[c] += v[c];
-                                }
-                            }
-                            None => {
-                                ok = false;
-                                break 'sub;
-                            }
-                        }
-                    }
-                }
-                if ok {
-                    let k = 1.0 / (ss * ss) as f32;
-                    for c in 0..3 {
-                        rgb_row[col * 3 + c] = (acc[c] * k).round().clamp(0.0, 255.0) as u8;
-                    }
-                    valid_row[col] = 255;
-                }
-            }
-        });
+    let (rgb, valid) = resample_supersampled(w, h, ss, |x, y| {
+        let (ox, oy) = ((col0 + x) * g, -(row0 + y) * g);
+        to_image
+            .apply([ox, oy])
+            .map(|n| intr.normalised_to_pixel(n))
+            .and_then(|px| sample_bilinear(frame, frame_valid, px))
+    });
     let (wu, hu) = (w as u32, h as u32);
     let empty = CameraError::EmptyImage {
         width: wu,

@@ -2,10 +2,9 @@
 //! the ray is traced to the ground plane and the raster is sampled there.
 
 use super::model::Camera;
-use super::raster::{sample_bilinear, MapRaster};
+use super::raster::{resample_supersampled, sample_bilinear, MapRaster};
 use super::CameraError;
 use image::{GrayImage, RgbImage};
-use rayon::prelude::*;
 
 /// Largest frame rendered, pixels (a guard against absurd intrinsics).
 pub const MAX_FRAME_PIXELS: u64 = 1 << 28;
@@ -80,49 +79,11 @@ pub fn render_frame(
     // Camera position in source pixel units, so ground offsets add directly.
     let origin_px = source.map_to_pixel(pos);
     let inv_gsd = 1.0 / source.gsd_m;
-    let mut rgb = vec![0u8; w * h * 3];
-    let mut valid = vec![0u8; w * h];
-    rgb.par_chunks_mut(w * 3)
-        .zip(valid.par_chunks_mut(w))
-        .enumerate()
-        .for_each(|(row, (rgb_row, valid_row))| {
-            for col in 0..w {
-                let mut acc = [0.0f32; 3];
-                let mut ok = true;
-                'sub: for sy in 0..ss {
-                    for sx in 0..ss {
-                        let px = [
-                            col as f64 + (f64::from(sx) + 0.5) / f64::from(ss),
-                            row as f64 + (f64::from(sy) + 0.5) / f64::from(ss),
-                        ];
-                        let n = intr.pixel_to_normalised(px);
-                        let Some(g) = to_ground.apply(n) else {
-                            ok = false;
-                            break 'sub;
-                        };
-                        let spx = [origin_px[0] + g[0] * inv_gsd, origin_px[1] - g[1] * inv_gsd];
-                        match sample_bilinear(&source.rgb, None, spx) {
-                            Some(v) => {
-                                for c in 0..3 {
-                                    acc[c] += v[c];
-                                }
-                            }
-                            None => {
-                                ok = false;
-                                break 'sub;
-                            }
-                        }
-                    }
-                }
-                if ok {
-                    let k = 1.0 / (ss * ss) as f32;
-                    for c in 0..3 {
-                        rgb_row[col * 3 + c] = (acc[c] * k).round().clamp(0.0, 255.0) as u8;
-                    }
-                    valid_row[col] = 255;
-                }
-            }
-        });
+    let (rgb, valid) = resample_supersampled(w, h, ss, |x, y| {
+        let g = to_ground.apply(intr.pixel_to_normalised([x, y]))?;
+        let spx = [origin_px[0] + g[0] * inv_gsd, origin_px[1] - g[1] * inv_gsd];
+        sample_bilinear(&source.rgb, None, spx)
+    });
     let rgb = RgbImage::from_raw(intr.width, intr.height, rgb).ok_or(CameraError::EmptyImage {
         width: intr.width,
         height: intr.height,
