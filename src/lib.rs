@@ -10,6 +10,7 @@ pub mod align;
 pub mod camera;
 pub mod embed;
 pub mod field;
+pub mod fsutil;
 pub mod geo;
 pub mod geom;
 pub mod mea;

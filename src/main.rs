@@ -32,6 +32,10 @@ enum Command {
     Model(cli::model::Args),
     /// Embed whole images (CLIP ViT-B/32 or EfficientNet-Lite0) and print the vectors.
     Embed(cli::embed::Args),
+    /// Simulated flight over a drone-season raster: odometry alone vs with Embed Match.
+    Fly(cli::fly::Args),
+    /// Accuracy on rendered frames with known truth, per method (and baselines).
+    Eval(cli::eval::Args),
 }
 
 fn main() -> ExitCode {
@@ -57,6 +61,8 @@ fn main() -> ExitCode {
         Command::Synth(args) => cli::synth_scene::run(args),
         Command::Model(args) => cli::model::run(args),
         Command::Embed(args) => cli::embed::run(args),
+        Command::Fly(args) => cli::fly::run(args),
+        Command::Eval(args) => cli::eval::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -3,7 +3,10 @@
 pub mod align;
 pub mod bench_synth;
 pub mod embed;
+pub mod eval;
+pub mod fly;
 pub mod inspect;
 pub mod model;
+pub mod sim;
 pub mod synth_field;
 pub mod synth_scene;

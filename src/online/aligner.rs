@@ -201,6 +201,12 @@ impl Aligner {
         self.embedder.as_ref()
     }
 
+    /// GSD frames are rectified to when the settings do not fix one: the
+    /// embedder's working GSD, if it has one (else each frame's own nadir GSD).
+    pub fn rectify_gsd_m(&self) -> Option<f64> {
+        self.settings.rectify_gsd_m.or(self.working_gsd_m)
+    }
+
     pub fn accept_rule(&self) -> AcceptRule {
         self.accept
     }

@@ -7,7 +7,6 @@ use super::local::{LocalAlign, LocalAlignError, Motion};
 use super::tracker::ImagePoint;
 use crate::geom::Point;
 use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::Path;
 
 /// A quaternion whose norm is farther than this from 1 is refused rather than
@@ -232,30 +231,12 @@ impl<F: HasTumPose + ?Sized> LocalAlign<F> for TumOdometry {
     }
 }
 
-/// Writes `bytes` to a temporary file beside `path` and renames it into place, so
-/// that a crash never leaves a half-written file under the final name.
+/// [`crate::fsutil::write_atomically`] with the error of this module.
 pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), TrajectoryError> {
-    let io = |source| TrajectoryError::Io {
+    crate::fsutil::write_atomically(path, bytes).map_err(|source| TrajectoryError::Io {
         path: path.display().to_string(),
         source,
-    };
-    let file_name = path
-        .file_name()
-        .ok_or_else(|| TrajectoryError::Invalid(format!("{}: not a file path", path.display())))?;
-    let mut tmp_name = std::ffi::OsString::from(".");
-    tmp_name.push(file_name);
-    tmp_name.push(".partial");
-    let tmp = path.with_file_name(tmp_name);
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(io)
+    })
 }
 
 #[cfg(test)]

@@ -5,6 +5,7 @@
 
 mod field;
 mod frame;
+pub mod flight;
 pub mod robustness;
 pub mod scene;
 

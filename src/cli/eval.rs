@@ -1,0 +1,546 @@
+//! `embedmatch eval`: alignment accuracy on frames with known truth.
+//!
+//! Frames are rendered from the drone raster at random poses (any heading, tilt up
+//! to `--tilt-deg`, a barometric altitude error) and aligned from priors up to
+//! `--prior-frac` of the frame width off; a share of frames gets a prior whose
+//! truth lies outside e_max, to measure how often a wrong fix is accepted. Every
+//! method sees the same frames. `--export` writes the frames, rectified north-up,
+//! and the satellite map for the classical baselines (`tools/baselines.py`);
+//! `--baselines` also runs them and merges their rows into the table.
+
+use super::sim::{output_dir, write_output, CameraArgs, SimWorld, WorldArgs};
+use anyhow::{bail, Context, Result};
+use embedmatch::align::Method;
+use embedmatch::camera::{rectify, Camera, Pose, RectifyOptions};
+use embedmatch::geo::{Mosaic, OpenOptions};
+use embedmatch::geom::{Extent, Point};
+use embedmatch::online::{AlignRequest, AlignerSettings, FrameInput, Lens, PriorInput, RefineSpec};
+use embedmatch::synth::flight::flight_rng;
+use image::{Rgb, RgbImage, RgbaImage};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::rngs::StdRng;
+use rand::Rng;
+use rand_distr::{Distribution, Normal};
+use serde::Serialize;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// Distances the success rates are reported at, metres.
+pub const SUCCESS_RADII_M: [f64; 3] = [1.0, 2.0, 5.0];
+/// A wrong prior puts the truth this far beyond e_max (uniform), metres.
+pub const WRONG_PRIOR_BEYOND_M: (f64, f64) = (10.0, 30.0);
+/// Accepted fixes within this distance of the truth count as correct.
+pub const PRECISION_RADIUS_M: f64 = 2.0;
+
+#[derive(clap::Args)]
+#[command(allow_negative_numbers = true)]
+pub struct Args {
+    #[command(flatten)]
+    pub world: WorldArgs,
+    #[command(flatten)]
+    pub camera: CameraArgs,
+    /// Frames with a correct prior (wrong-prior frames come on top).
+    #[arg(long, default_value_t = 60)]
+    pub frames: usize,
+    /// Initial error: up to this share of the frame's ground width (uniform on a disk).
+    #[arg(long, default_value_t = 0.3)]
+    pub prior_frac: f64,
+    /// Search radius around the prior, metres.
+    #[arg(long, default_value_t = 30.0)]
+    pub emax_m: f64,
+    /// Methods, comma-separated: paper, adam, search, global.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "paper,adam,search")]
+    pub methods: Vec<Method>,
+    /// Largest pitch and roll, degrees.
+    #[arg(long, default_value_t = 20.0)]
+    pub tilt_deg: f64,
+    /// Altitude told to the aligner is off by up to this share (uniform ±).
+    #[arg(long, default_value_t = 0.05)]
+    pub altitude_error: f64,
+    /// Extra frames with a prior whose truth is outside e_max, as a share of --frames.
+    #[arg(long, default_value_t = 0.25)]
+    pub wrong_prior_share: f64,
+    /// Photometric change of the frames (0: none): random colour gains, gamma and
+    /// noise, for a drone raster that is the satellite map itself.
+    #[arg(long, default_value_t = 0.0)]
+    pub photometric: f64,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Satellite raster the field was prepared from: needed by --export.
+    #[arg(long, num_args = 1..)]
+    pub map_raster: Vec<PathBuf>,
+    /// Ground sample distance of the exported frames and map, metres per pixel.
+    #[arg(long, default_value_t = 0.25)]
+    pub export_gsd: f64,
+    /// Write the frames and the map for tools/baselines.py under OUT/baseline_frames.
+    #[arg(long)]
+    pub export: bool,
+    /// Export and run tools/baselines.py (python3 with opencv-python-headless).
+    #[arg(long)]
+    pub baselines: bool,
+    /// Output directory: eval.json, table.md (and baseline_frames/).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// A frame with its truth and prior.
+struct Case {
+    truth: Pose,
+    reported: Pose,
+    prior: Point,
+    wrong_prior: bool,
+}
+
+/// One method's result on one frame.
+#[derive(Clone, Debug, Serialize)]
+struct Outcome {
+    id: usize,
+    method: String,
+    x: Option<f64>,
+    y: Option<f64>,
+    error_m: Option<f64>,
+    accepted: bool,
+    latency_ms: f64,
+    wrong_prior: bool,
+    detail: serde_json::Value,
+}
+
+/// The table's row: what `tools/baselines.py` reports too.
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
+pub struct MethodMetrics {
+    pub method: String,
+    pub frames: usize,
+    pub wrong_prior_frames: usize,
+    pub within_1m: f64,
+    pub within_2m: f64,
+    pub within_5m: f64,
+    pub median_error_m: Option<f64>,
+    pub p95_error_m: Option<f64>,
+    pub acceptance_rate: f64,
+    pub accepted_precision_2m: Option<f64>,
+    pub wrong_prior_accepted: usize,
+    pub median_latency_ms: f64,
+    pub p95_latency_ms: f64,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let table = evaluate(&args)?;
+    println!("{table}");
+    println!("wrote {}", args.out.join("eval.json").display());
+    Ok(())
+}
+
+/// Runs the evaluation and returns the table (markdown).
+pub fn evaluate(args: &Args) -> Result<String> {
+    if args.frames == 0 {
+        bail!("--frames must be at least 1");
+    }
+    if !(args.prior_frac.is_finite() && (0.0..=2.0).contains(&args.prior_frac)) {
+        bail!("--prior-frac must be 0–2, got {}", args.prior_frac);
+    }
+    if !(args.emax_m.is_finite() && args.emax_m > 0.0) {
+        bail!("--emax-m must be a positive number of metres, got {}", args.emax_m);
+    }
+    if !(args.tilt_deg.is_finite() && (0.0..=30.0).contains(&args.tilt_deg)) {
+        bail!("--tilt-deg must be 0–30, got {}", args.tilt_deg);
+    }
+    if !(args.altitude_error.is_finite() && (0.0..0.5).contains(&args.altitude_error)) {
+        bail!("--altitude-error must be 0–0.5, got {}", args.altitude_error);
+    }
+    if !(args.wrong_prior_share.is_finite() && (0.0..=1.0).contains(&args.wrong_prior_share)) {
+        bail!("--wrong-prior-share must be 0–1, got {}", args.wrong_prior_share);
+    }
+    if !(args.photometric.is_finite() && (0.0..=1.0).contains(&args.photometric)) {
+        bail!("--photometric must be 0–1, got {}", args.photometric);
+    }
+    if args.methods.is_empty() {
+        bail!("--methods is empty");
+    }
+    let export = args.export || args.baselines;
+    if export && args.map_raster.is_empty() {
+        bail!("--export and --baselines need --map-raster (the satellite raster of the field)");
+    }
+    if !(args.export_gsd.is_finite() && args.export_gsd > 0.0) {
+        bail!("--export-gsd must be positive, got {}", args.export_gsd);
+    }
+    output_dir(&args.out)?;
+    let settings = AlignerSettings::default();
+    let world = args.world.open(&args.camera, settings)?;
+    let width_m = args.camera.frame_width_m();
+    let area = world.usable_area(args.camera.altitude, args.tilt_deg)?;
+    let mut rng = flight_rng(args.seed);
+    let cases = draw_cases(args, area, width_m, &mut rng);
+    let export_dir = args.out.join("baseline_frames");
+    if export {
+        export_map(args, &world, &export_dir)?;
+    }
+    let bar = ProgressBar::new((cases.len() * args.methods.len()) as u64);
+    bar.set_style(
+        ProgressStyle::with_template("evaluating {bar:30} {pos}/{len} alignments ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut outcomes = Vec::new();
+    let mut exported = Vec::new();
+    for (id, case) in cases.iter().enumerate() {
+        let mut frame = world
+            .renderer
+            .render(case.truth)
+            .with_context(|| format!("rendering frame {id}"))?;
+        if args.photometric > 0.0 {
+            perturb(&mut frame.rgb, args.photometric, &mut rng);
+        }
+        let input = FrameInput {
+            rgb: frame.rgb,
+            valid: Some(frame.valid),
+        };
+        if export {
+            exported.push(export_frame(args, &world, &export_dir, id, case, &input)?);
+        }
+        for &method in &args.methods {
+            outcomes.push(align_case(&world, args, id, case, &input, method));
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    let mut rows: Vec<MethodMetrics> = args
+        .methods
+        .iter()
+        .map(|m| metrics(&method_name(*m), &outcomes))
+        .collect();
+    let embedder = world.aligner.embedder().identity().name.clone();
+    let mut baselines = serde_json::Value::Null;
+    if export {
+        let doc = json!({
+            "map": {
+                "file": "map.png",
+                "gsd_m": args.export_gsd,
+                "top_left_x": exported_map_top_left(&export_dir)?.x,
+                "top_left_y": exported_map_top_left(&export_dir)?.y,
+                "crs": world.aligner.field().crs_name(),
+            },
+            "frames": exported,
+        });
+        write_output(&export_dir, "eval_frames.json", serde_json::to_string_pretty(&doc)?.as_bytes())?;
+    }
+    if args.baselines {
+        let out = args.out.join("baselines.json");
+        run_baselines(&export_dir, &out)?;
+        let text = std::fs::read_to_string(&out).with_context(|| format!("reading {}", out.display()))?;
+        let v: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("{}: not JSON", out.display()))?;
+        if let Some(ms) = v.get("methods").and_then(|m| m.as_array()) {
+            for m in ms {
+                let row: MethodMetrics = serde_json::from_value(m.clone())
+                    .with_context(|| format!("{}: a method row is malformed", out.display()))?;
+                rows.push(row);
+            }
+        }
+        baselines = v;
+    }
+    let table = markdown_table(&rows, &embedder);
+    let doc = json!({
+        "embedder": embedder,
+        "field": args.world.field.display().to_string(),
+        "drone_raster": args.world.drone_raster.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        "frames": args.frames,
+        "frame_px": args.camera.frame_px,
+        "frame_width_m": width_m,
+        "altitude_m": args.camera.altitude,
+        "prior_frac": args.prior_frac,
+        "emax_m": args.emax_m,
+        "tilt_deg": args.tilt_deg,
+        "altitude_error": args.altitude_error,
+        "photometric": args.photometric,
+        "seed": args.seed,
+        "methods": rows,
+        "per_frame": outcomes,
+        "baselines_opencv": baselines.get("opencv").cloned().unwrap_or(serde_json::Value::Null),
+    });
+    write_output(&args.out, "table.md", table.as_bytes())?;
+    write_output(&args.out, "eval.json", serde_json::to_string_pretty(&doc)?.as_bytes())?;
+    Ok(table)
+}
+
+fn method_name(m: Method) -> String {
+    format!("embedmatch-{}", serde_json::to_value(m).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default())
+}
+
+fn draw_cases(args: &Args, area: Extent, width_m: f64, rng: &mut StdRng) -> Vec<Case> {
+    let wrong = (args.wrong_prior_share * args.frames as f64).round() as usize;
+    (0..args.frames + wrong)
+        .map(|k| {
+            let position = Point::new(
+                rng.random_range(area.min_x..=area.max_x),
+                rng.random_range(area.min_y..=area.max_y),
+            );
+            let tilt = |rng: &mut StdRng| {
+                if args.tilt_deg > 0.0 {
+                    rng.random_range(-args.tilt_deg..=args.tilt_deg)
+                } else {
+                    0.0
+                }
+            };
+            let truth = Pose {
+                position,
+                altitude_m: args.camera.altitude,
+                heading_deg: rng.random_range(0.0..360.0),
+                pitch_deg: tilt(rng),
+                roll_deg: tilt(rng),
+            };
+            let e = args.altitude_error;
+            let scale = if e > 0.0 { 1.0 + rng.random_range(-e..=e) } else { 1.0 };
+            let reported = Pose {
+                altitude_m: truth.altitude_m * scale,
+                ..truth
+            };
+            let wrong_prior = k >= args.frames;
+            let r = if wrong_prior {
+                args.emax_m + rng.random_range(WRONG_PRIOR_BEYOND_M.0..=WRONG_PRIOR_BEYOND_M.1)
+            } else {
+                // Uniform on the disk.
+                args.prior_frac * width_m * rng.random::<f64>().sqrt()
+            };
+            let a = rng.random_range(0.0..std::f64::consts::TAU);
+            Case {
+                truth,
+                reported,
+                prior: position + Point::new(r * a.cos(), r * a.sin()),
+                wrong_prior,
+            }
+        })
+        .collect()
+}
+
+/// Random colour gains, gamma and sensor noise of relative strength `s`.
+fn perturb(rgb: &mut RgbImage, s: f64, rng: &mut StdRng) {
+    let gains: [f64; 3] = std::array::from_fn(|_| 1.0 + rng.random_range(-0.3 * s..=0.3 * s));
+    let gamma = 1.0 + rng.random_range(-0.4 * s..=0.4 * s);
+    let noise = Normal::new(0.0, 8.0 * s).expect("a non-negative σ");
+    for Rgb(p) in rgb.pixels_mut() {
+        for c in 0..3 {
+            let v = (f64::from(p[c]) / 255.0).powf(gamma) * 255.0 * gains[c] + noise.sample(rng);
+            p[c] = v.round().clamp(0.0, 255.0) as u8;
+        }
+    }
+}
+
+fn align_case(
+    world: &SimWorld,
+    args: &Args,
+    id: usize,
+    case: &Case,
+    input: &FrameInput,
+    method: Method,
+) -> Outcome {
+    let req = AlignRequest {
+        lens: Lens::HfovDeg(args.camera.hfov),
+        prior: PriorInput::MapXy(case.prior),
+        altitude_m: case.reported.altitude_m,
+        heading_deg: case.reported.heading_deg,
+        pitch_deg: case.reported.pitch_deg,
+        roll_deg: case.reported.roll_deg,
+        emax_m: args.emax_m,
+        method,
+        refine: RefineSpec::default(),
+    };
+    let t = std::time::Instant::now();
+    let result = world.aligner.align_frame(input, &req);
+    let latency_ms = t.elapsed().as_secs_f64() * 1e3;
+    let base = Outcome {
+        id,
+        method: method_name(method),
+        x: None,
+        y: None,
+        error_m: None,
+        accepted: false,
+        latency_ms,
+        wrong_prior: case.wrong_prior,
+        detail: serde_json::Value::Null,
+    };
+    match result {
+        Ok(fix) => {
+            let p = fix.fix.position;
+            let c = &fix.fix.confidence;
+            Outcome {
+                x: Some(p.x),
+                y: Some(p.y),
+                error_m: Some(p.distance(case.truth.position)),
+                accepted: c.accepted,
+                detail: json!({"score": fix.fix.score, "margin": c.margin, "z": c.z, "evaluations": fix.evaluations}),
+                ..base
+            }
+        }
+        Err(e) => Outcome {
+            detail: json!({"error": e.to_string()}),
+            ..base
+        },
+    }
+}
+
+/// Nearest-rank percentile (`p` in 0–1) of sorted values; `None` if infinite.
+fn percentile(sorted: &[f64], p: f64) -> Option<f64> {
+    if sorted.is_empty() {
+        return None;
+    }
+    let i = ((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1;
+    sorted[i].is_finite().then_some(sorted[i])
+}
+
+fn metrics(method: &str, outcomes: &[Outcome]) -> MethodMetrics {
+    let mine: Vec<&Outcome> = outcomes.iter().filter(|o| o.method == method).collect();
+    let right: Vec<&Outcome> = mine.iter().copied().filter(|o| !o.wrong_prior).collect();
+    let n = right.len().max(1) as f64;
+    let mut errs: Vec<f64> = right
+        .iter()
+        .map(|o| o.error_m.unwrap_or(f64::INFINITY))
+        .collect();
+    errs.sort_by(f64::total_cmp);
+    let within = |m: f64| errs.iter().filter(|&&e| e <= m).count() as f64 / n;
+    let accepted: Vec<&&Outcome> = mine.iter().filter(|o| o.accepted).collect();
+    let good = accepted
+        .iter()
+        .filter(|o| o.error_m.is_some_and(|e| e <= PRECISION_RADIUS_M))
+        .count();
+    let mut lat: Vec<f64> = mine.iter().map(|o| o.latency_ms).collect();
+    lat.sort_by(f64::total_cmp);
+    MethodMetrics {
+        method: method.to_string(),
+        frames: right.len(),
+        wrong_prior_frames: mine.len() - right.len(),
+        within_1m: within(SUCCESS_RADII_M[0]),
+        within_2m: within(SUCCESS_RADII_M[1]),
+        within_5m: within(SUCCESS_RADII_M[2]),
+        median_error_m: percentile(&errs, 0.5),
+        p95_error_m: percentile(&errs, 0.95),
+        acceptance_rate: right.iter().filter(|o| o.accepted).count() as f64 / n,
+        accepted_precision_2m: (!accepted.is_empty()).then(|| good as f64 / accepted.len() as f64),
+        wrong_prior_accepted: mine.iter().filter(|o| o.wrong_prior && o.accepted).count(),
+        median_latency_ms: percentile(&lat, 0.5).unwrap_or(f64::NAN),
+        p95_latency_ms: percentile(&lat, 0.95).unwrap_or(f64::NAN),
+    }
+}
+
+pub fn markdown_table(rows: &[MethodMetrics], embedder: &str) -> String {
+    let pct = |v: f64| format!("{:.0} %", 100.0 * v);
+    let m = |v: Option<f64>| v.map(|v| format!("{v:.2}")).unwrap_or_else(|| "∞".into());
+    let mut s = format!(
+        "| method (embedmatch: {embedder}) | frames | ≤1 m | ≤2 m | ≤5 m | median m | p95 m | accepted | precision ≤2 m | wrong priors accepted | median ms |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n"
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {}/{} | {:.1} |\n",
+            r.method,
+            r.frames,
+            pct(r.within_1m),
+            pct(r.within_2m),
+            pct(r.within_5m),
+            m(r.median_error_m),
+            m(r.p95_error_m),
+            pct(r.acceptance_rate),
+            r.accepted_precision_2m.map(pct).unwrap_or_else(|| "–".into()),
+            r.wrong_prior_accepted,
+            r.wrong_prior_frames,
+            r.median_latency_ms
+        ));
+    }
+    s
+}
+
+/// The satellite map for the baselines, at the export GSD over the field.
+fn export_map(args: &Args, world: &SimWorld, dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir.join("frames")).with_context(|| format!("creating {}", dir.display()))?;
+    let opts = OpenOptions {
+        crs: args
+            .world
+            .crs
+            .as_deref()
+            .map(embedmatch::geo::Crs::parse)
+            .transpose()?,
+        ..OpenOptions::default()
+    };
+    let mosaic = Mosaic::open(&args.map_raster, &opts, world.crs.clone())
+        .with_context(|| format!("map raster {}", super::sim::display_paths(&args.map_raster)))?;
+    let f = world.aligner.field().field().grid().extent();
+    let w = world.aligner.field().field().grid().window_m / 2.0;
+    let img = mosaic.render_extent(f.shrunk(-w), args.export_gsd)?;
+    let rgba = RgbaImage::from_fn(img.rgb.width(), img.rgb.height(), |x, y| {
+        let p = img.rgb.get_pixel(x, y).0;
+        image::Rgba([p[0], p[1], p[2], img.valid.get_pixel(x, y).0[0]])
+    });
+    rgba.save(dir.join("map.png")).with_context(|| format!("writing {}", dir.join("map.png").display()))?;
+    let meta = json!({"top_left_x": img.top_left.x, "top_left_y": img.top_left.y});
+    write_output(dir, "map_origin.json", meta.to_string().as_bytes())?;
+    Ok(())
+}
+
+fn exported_map_top_left(dir: &Path) -> Result<Point> {
+    let p = dir.join("map_origin.json");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p)?)?;
+    Ok(Point::new(
+        v["top_left_x"].as_f64().context("map origin x")?,
+        v["top_left_y"].as_f64().context("map origin y")?,
+    ))
+}
+
+/// The frame rectified north-up at the export GSD with the reported pose (what
+/// the baselines know), as RGBA with the validity in alpha.
+fn export_frame(
+    args: &Args,
+    world: &SimWorld,
+    dir: &Path,
+    id: usize,
+    case: &Case,
+    input: &FrameInput,
+) -> Result<serde_json::Value> {
+    let pose = Pose {
+        position: case.prior,
+        ..case.reported
+    };
+    let camera = Camera::new(*world.renderer.intrinsics(), pose)?;
+    let rect = rectify(&input.rgb, input.valid.as_ref(), &camera, &RectifyOptions::at_gsd(args.export_gsd))?;
+    let img = &rect.image;
+    let rgba = RgbaImage::from_fn(img.rgb.width(), img.rgb.height(), |x, y| {
+        let p = img.rgb.get_pixel(x, y).0;
+        let a = img.valid.as_ref().map_or(255, |v| v.get_pixel(x, y).0[0]);
+        image::Rgba([p[0], p[1], p[2], a])
+    });
+    let name = format!("frames/{id:04}.png");
+    rgba.save(dir.join(&name)).with_context(|| format!("writing {}", dir.join(&name).display()))?;
+    Ok(json!({
+        "id": id,
+        "file": name,
+        "gsd_m": args.export_gsd,
+        "nadir_px": rect.nadir_px,
+        "truth_x": case.truth.position.x,
+        "truth_y": case.truth.position.y,
+        "prior_x": case.prior.x,
+        "prior_y": case.prior.y,
+        "emax_m": args.emax_m,
+        "wrong_prior": case.wrong_prior,
+    }))
+}
+
+/// Runs tools/baselines.py on the exported frames.
+fn run_baselines(export_dir: &Path, out: &Path) -> Result<()> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/baselines.py");
+    if !script.is_file() {
+        bail!("{} is missing", script.display());
+    }
+    let status = Command::new("python3")
+        .arg(&script)
+        .arg(export_dir)
+        .arg("--out")
+        .arg(out)
+        .arg("--quiet")
+        .status()
+        .context("running python3 (needed for --baselines)")?;
+    if !status.success() {
+        bail!(
+            "{} failed ({status}); is opencv-python-headless installed (pip install opencv-python-headless)?",
+            script.display()
+        );
+    }
+    Ok(())
+}

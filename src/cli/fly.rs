@@ -1,0 +1,320 @@
+//! `embedmatch fly`: a simulated flight over a drone-season raster, odometry alone
+//! against odometry + Embed Match on the same frames.
+//!
+//! Frames are rendered from the drone raster at the true poses; odometry (phase
+//! correlation) and Embed Match see only the frames and the reported poses
+//! (heading and altitude with sensor errors). `summary.json` is written last: a
+//! directory without it holds no finished flight.
+
+use super::sim::{output_dir, write_output, CameraArgs, SimWorld, WorldArgs};
+use anyhow::{Context, Result};
+use embedmatch::align::{AlignError, Fix, Method, Prior};
+use embedmatch::camera::{rectify, Camera, Pose, Rectified, RectifyOptions};
+use embedmatch::embed::NorthUpImage;
+use embedmatch::geom::Point;
+use embedmatch::online::{
+    AlignRequest, AlignerSettings, FrameInput, Lens, OnlineError, PriorInput, RefineSpec,
+    StageTimings,
+};
+use embedmatch::slam::report::flight_csv;
+use embedmatch::slam::{
+    write_geojson, EmbedMatchSlam, FlightReport, GeoJsonOptions, ImagePoint, PhaseCorrelation,
+    RectifiedFrame, SlamConfig, TumPose,
+};
+use embedmatch::synth::flight::{
+    flight_poses, flight_rng, plan_path, FlightPose, FlightSpec, PathShape,
+    LAWNMOWER_LINE_SPACING_OF_FRAME,
+};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// An accepted fix farther than this from the truth counts as wrong in the summary.
+pub const WRONG_FIX_M: f64 = 5.0;
+/// How far the take-off position may be from the truth (a GNSS fix on the ground).
+pub const DEFAULT_START_ERROR_M: f64 = 2.0;
+
+#[derive(clap::Args)]
+#[command(allow_negative_numbers = true)]
+pub struct Args {
+    #[command(flatten)]
+    pub world: WorldArgs,
+    #[command(flatten)]
+    pub camera: CameraArgs,
+    /// Distance flown, kilometres.
+    #[arg(long, default_value_t = 3.0)]
+    pub length_km: f64,
+    /// Distance between image points along the path, metres.
+    #[arg(long, default_value_t = 20.0)]
+    pub spacing_m: f64,
+    #[arg(long, value_enum, default_value_t = PathShape::Lawnmower)]
+    pub path: PathShape,
+    /// Distance between lawnmower lines, metres (default: 0.8 frame widths).
+    #[arg(long)]
+    pub line_spacing_m: Option<f64>,
+    /// Compass error σ, degrees: a bias for the flight plus per-frame noise.
+    #[arg(long, default_value_t = 2.0)]
+    pub heading_noise_deg: f64,
+    /// Barometric altitude error σ, as a share of the altitude.
+    #[arg(long, default_value_t = 0.03)]
+    pub altitude_noise: f64,
+    /// Largest camera pitch and roll, degrees (reported exactly by the gimbal).
+    #[arg(long, default_value_t = 5.0)]
+    pub tilt_deg: f64,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    #[arg(long, value_enum, default_value_t = Method::Search)]
+    pub method: Method,
+    /// Output directory: flight.csv, summary.json, track.geojson, TUM trajectories.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// One image point as the loop sees it: the frame, its rectification for
+/// odometry and the reported pose.
+struct FlyFrame {
+    input: FrameInput,
+    rect: Rectified,
+    reported: Pose,
+}
+
+impl RectifiedFrame for FlyFrame {
+    fn rectified(&self) -> &NorthUpImage {
+        &self.rect.image
+    }
+
+    fn camera_px(&self) -> [f64; 2] {
+        self.rect.nadir_px
+    }
+}
+
+/// What a finished flight produced, for the demo's summary.
+pub struct FlightOutcome {
+    pub summary: serde_json::Value,
+    pub out: PathBuf,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let outcome = fly(&args)?;
+    let s = &outcome.summary;
+    println!(
+        "{} frames over {:.2} km: odometry alone max {:.1} m, final {:.1} m; with Embed Match max {:.2} m, final {:.2} m; \
+         {} fixes accepted ({} wrong), {} rejected, {} failed",
+        s["frames"], s["distance_m"].as_f64().unwrap_or(0.0) / 1000.0,
+        s["vo_max_error_m"].as_f64().unwrap_or(f64::NAN), s["vo_final_error_m"].as_f64().unwrap_or(f64::NAN),
+        s["em_max_error_m"].as_f64().unwrap_or(f64::NAN), s["em_final_error_m"].as_f64().unwrap_or(f64::NAN),
+        s["accepted_fixes"], s["wrong_accepted_fixes"], s["rejected_fixes"], s["failed_fixes"]
+    );
+    println!("wrote {}", outcome.out.display());
+    Ok(())
+}
+
+pub fn fly(args: &Args) -> Result<FlightOutcome> {
+    output_dir(&args.out)?;
+    let summary_path = args.out.join("summary.json");
+    if summary_path.exists() {
+        std::fs::remove_file(&summary_path)
+            .with_context(|| format!("removing the old {}", summary_path.display()))?;
+    }
+    let spec = FlightSpec {
+        shape: args.path,
+        length_m: 1000.0 * args.length_km,
+        spacing_m: args.spacing_m,
+        altitude_m: args.camera.altitude,
+        line_spacing_m: args
+            .line_spacing_m
+            .unwrap_or(LAWNMOWER_LINE_SPACING_OF_FRAME * args.camera.frame_width_m()),
+        heading_noise_deg: args.heading_noise_deg,
+        altitude_noise: args.altitude_noise,
+        tilt_deg: args.tilt_deg,
+        seed: args.seed,
+    };
+    spec.validate()?;
+    let t_load = Instant::now();
+    let world = args.world.open(&args.camera, AlignerSettings::default())?;
+    let load_ms = t_load.elapsed().as_secs_f64() * 1e3;
+    let area = world.usable_area(spec.altitude_m, spec.tilt_deg)?;
+    let mut rng = flight_rng(spec.seed);
+    let path = plan_path(area, &spec, &mut rng)?;
+    let poses = flight_poses(&path, &spec, &mut rng);
+    let truth: Vec<Point> = poses.iter().map(|p| p.truth.position).collect();
+
+    let (points, timings) = run_loop(&world, args, &poses)?;
+    let report = FlightReport::new(&truth, &points, WRONG_FIX_M)?;
+    let csv = flight_csv(&truth, &points, &report)?;
+    write_output(&args.out, "flight.csv", csv.as_bytes())?;
+    let track = args.out.join("track.geojson");
+    write_geojson(
+        &track,
+        &points,
+        |p| world.to_lat_lon(p),
+        &GeoJsonOptions {
+            odometry_track: true,
+            rejected_fixes: true,
+            timestamps: None,
+        },
+    )
+    .with_context(|| format!("writing {}", track.display()))?;
+    write_tum(&args.out, "truth.tum", &poses, |i| truth[i], |p| p.truth)?;
+    write_tum(&args.out, "odometry.tum", &poses, |i| points[i].odometry_only, |p| p.reported)?;
+    write_tum(&args.out, "embedmatch.tum", &poses, |i| points[i].estimate, |p| p.reported)?;
+
+    let med = |f: fn(&StageTimings) -> f64| median(timings.iter().map(f).collect());
+    let mut summary = serde_json::to_value(&report.summary)?;
+    let obj = summary
+        .as_object_mut()
+        .context("flight summary is not a JSON object")?;
+    obj.insert(
+        "embedder".into(),
+        json!(world.aligner.embedder().identity().name),
+    );
+    obj.insert("method".into(), json!(args.method));
+    obj.insert("crs".into(), json!(world.aligner.field().crs_name()));
+    obj.insert("field".into(), json!(args.world.field.display().to_string()));
+    obj.insert("flight".into(), serde_json::to_value(&spec)?);
+    obj.insert("frame_px".into(), json!(args.camera.frame_px));
+    obj.insert("hfov_deg".into(), json!(args.camera.hfov));
+    obj.insert(
+        "median_timings_ms".into(),
+        json!({
+            "load": load_ms,
+            "rectify": med(|t| t.rectify_ms),
+            "embed": med(|t| t.embed_ms),
+            "align": med(|t| t.align_ms),
+            "total": med(|t| t.total_ms),
+        }),
+    );
+    write_output(
+        &args.out,
+        "summary.json",
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    Ok(FlightOutcome {
+        summary,
+        out: args.out.clone(),
+    })
+}
+
+/// Flies the poses through the EmbedMatch loop; returns its image points and the
+/// stage timings of every fix.
+fn run_loop(
+    world: &SimWorld,
+    args: &Args,
+    poses: &[FlightPose],
+) -> Result<(Vec<ImagePoint>, Vec<StageTimings>)> {
+    let intr = *world.renderer.intrinsics();
+    let gsd = world.aligner.rectify_gsd_m();
+    let mut timings = Vec::with_capacity(poses.len());
+    let mut stop: Option<OnlineError> = None;
+    let method = args.method;
+    let hfov = args.camera.hfov;
+    let aligner = &world.aligner;
+    let matcher = |f: &FlyFrame, prior: Prior| -> Result<Fix, AlignError> {
+        let req = AlignRequest {
+            lens: Lens::HfovDeg(hfov),
+            prior: PriorInput::MapXy(prior.position),
+            altitude_m: f.reported.altitude_m,
+            heading_deg: f.reported.heading_deg,
+            pitch_deg: f.reported.pitch_deg,
+            roll_deg: f.reported.roll_deg,
+            emax_m: prior.emax_m,
+            method,
+            refine: RefineSpec::default(),
+        };
+        match aligner.align_frame(&f.input, &req) {
+            Ok(fix) => {
+                timings.push(fix.timings);
+                Ok(fix.fix)
+            }
+            Err(OnlineError::NoCoverage { x, y, .. }) => Err(AlignError::NoCoverage { x, y }),
+            Err(OnlineError::Align(e)) => Err(e),
+            Err(OnlineError::InvalidRequest(_)) => Err(AlignError::EmptyFrame),
+            Err(other) => {
+                let msg = other.to_string();
+                stop = Some(other);
+                Err(AlignError::InvalidConfig(msg))
+            }
+        }
+    };
+    let start = poses[0].truth.position;
+    let mut slam = EmbedMatchSlam::new(
+        SlamConfig::new(start, DEFAULT_START_ERROR_M),
+        PhaseCorrelation::default(),
+        matcher,
+    )?;
+    let bar = ProgressBar::new(poses.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("flying {bar:30} {pos}/{len} frames {per_sec} ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    for (i, p) in poses.iter().enumerate() {
+        let frame = world
+            .renderer
+            .render(p.truth)
+            .with_context(|| format!("rendering frame {i}"))?;
+        let camera = Camera::new(intr, p.reported)?;
+        let options = RectifyOptions::at_gsd(gsd.unwrap_or_else(|| camera.gsd_at_principal_point_m()));
+        let rect = rectify(&frame.rgb, Some(&frame.valid), &camera, &options)
+            .with_context(|| format!("rectifying frame {i}"))?;
+        let input = FrameInput {
+            rgb: frame.rgb,
+            valid: Some(frame.valid),
+        };
+        if let Err(e) = slam.push(FlyFrame {
+            input,
+            rect,
+            reported: p.reported,
+        }) {
+            bar.abandon();
+            drop(slam);
+            return Err(match stop {
+                Some(s) => anyhow::Error::new(s).context(format!("frame {i}")),
+                None => anyhow::Error::new(e),
+            });
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let points = slam.into_points();
+    Ok((points, timings))
+}
+
+fn yaw_quaternion(heading_deg: f64) -> [f64; 4] {
+    // TUM yaw is counter-clockwise from the x (east) axis.
+    let yaw = (90.0 - heading_deg).to_radians();
+    [0.0, 0.0, (yaw / 2.0).sin(), (yaw / 2.0).cos()]
+}
+
+/// Writes one trajectory in TUM format: position `pos(i)` of image point `i`,
+/// at the altitude and heading of `attitude(i)`.
+fn write_tum(
+    dir: &Path,
+    name: &str,
+    poses: &[FlightPose],
+    pos: impl Fn(usize) -> Point,
+    attitude: impl Fn(&FlightPose) -> Pose,
+) -> Result<()> {
+    let tum: Vec<TumPose> = poses
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let (q, a) = (pos(i), attitude(p));
+            TumPose {
+                timestamp: i as f64,
+                t: [q.x, q.y, a.altitude_m],
+                q: yaw_quaternion(a.heading_deg),
+            }
+        })
+        .collect();
+    let path = dir.join(name);
+    embedmatch::slam::write_tum(&path, &tum).with_context(|| format!("writing {}", path.display()))
+}
+
+pub fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
