@@ -139,6 +139,8 @@ fn the_loop_accepts_confident_fixes_and_otherwise_carries_odometry() {
     };
     let mut cfg = SlamConfig::new(Point::new(0.0, 0.0), 5.0);
     cfg.min_emax_m = 4.0;
+    // The paper's loop: an accepted fix replaces the estimate.
+    cfg.fix_sigma_m = None;
     let mut slam = EmbedMatchSlam::new(cfg, odo, matcher).unwrap();
     for i in 0..5 {
         slam.push(i).unwrap();
@@ -209,12 +211,11 @@ fn an_external_trajectory_is_aligned_and_written_back_as_tum_and_geojson() {
     let matcher = |p: &TumPose, _: Prior| -> Result<Fix, AlignError> {
         Ok(fix_at(Point::new(p.t[0] / 1.1, 0.0), p.timestamp != 2.0))
     };
-    let mut slam = EmbedMatchSlam::new(
-        SlamConfig::new(Point::new(0.0, 0.0), 1.0),
-        TumOdometry::default(),
-        matcher,
-    )
-    .unwrap();
+    let cfg = SlamConfig {
+        fix_sigma_m: None,
+        ..SlamConfig::new(Point::new(0.0, 0.0), 1.0)
+    };
+    let mut slam = EmbedMatchSlam::new(cfg, TumOdometry::default(), matcher).unwrap();
     for p in &input {
         slam.push(*p).unwrap();
     }
@@ -268,4 +269,59 @@ fn an_external_trajectory_is_aligned_and_written_back_as_tum_and_geojson() {
     assert!(e.to_string().contains("not a WGS84 position"), "{e}");
     assert!(!bad.exists());
     assert!(geojson(&[], to_ll, &GeoJsonOptions::default()).is_err());
+}
+
+/// Fused fixes: each estimate is the inverse-variance mean of the odometry
+/// prediction and the fix, so noisy fixes along a well-measured track average
+/// down instead of being copied into it.
+#[test]
+fn fused_fixes_average_the_fix_scatter_along_the_track() {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let n = 200;
+    let truth = |i: usize| Point::new(5.0 * i as f64, 0.0);
+    let noise = Normal::new(0.0, 1.0).unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+    let fixes: Vec<Point> = (0..n)
+        .map(|i| truth(i) + Point::new(noise.sample(&mut rng), noise.sample(&mut rng)))
+        .collect();
+    let run = |fix_sigma_m: Option<f64>| {
+        let odo = Scripted((1..n).map(|_| step(5.0, 0.1)).collect());
+        let matcher =
+            |&i: &usize, _: Prior| -> Result<Fix, AlignError> { Ok(fix_at(fixes[i], true)) };
+        let cfg = SlamConfig {
+            fix_sigma_m,
+            ..SlamConfig::new(Point::new(0.0, 0.0), 1.0)
+        };
+        let mut slam = EmbedMatchSlam::new(cfg, odo, matcher).unwrap();
+        for i in 0..n {
+            slam.push(i).unwrap();
+        }
+        let pts = slam.into_points();
+        let se: f64 = pts
+            .iter()
+            .enumerate()
+            .map(|(i, p)| p.estimate.distance(truth(i)).powi(2))
+            .sum();
+        ((se / n as f64).sqrt(), pts)
+    };
+    let (replaced, _) = run(None);
+    let (fused, pts) = run(Some(1.0));
+    println!("RMS error: fixes replace the estimate {replaced:.3} m, fused {fused:.3} m");
+    assert!(
+        replaced > 1.2,
+        "replacing copies the fixes' scatter: {replaced}"
+    );
+    assert!(
+        fused < 0.6 * replaced,
+        "fused {fused} vs replaced {replaced}"
+    );
+    // The first fix meets the start's σ (1 m / 3) and moves the estimate by the gain.
+    let (vp, vf) = ((1.0f64 / 3.0).powi(2), 1.0);
+    let expected = fixes[0] * (vp / (vp + vf));
+    assert!(
+        pts[0].estimate.distance(expected) < 1e-9,
+        "{:?} vs {expected:?}",
+        pts[0].estimate
+    );
 }

@@ -50,7 +50,12 @@ pub struct Args {
     #[arg(long, default_value_t = 30.0)]
     pub emax_m: f64,
     /// Methods, comma-separated: paper, adam, search, global.
-    #[arg(long, value_enum, value_delimiter = ',', default_value = "paper,adam,search")]
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "paper,adam,search"
+    )]
     pub methods: Vec<Method>,
     /// Largest pitch and roll, degrees.
     #[arg(long, default_value_t = 20.0)]
@@ -140,16 +145,25 @@ pub fn evaluate(args: &Args) -> Result<String> {
         bail!("--prior-frac must be 0–2, got {}", args.prior_frac);
     }
     if !(args.emax_m.is_finite() && args.emax_m > 0.0) {
-        bail!("--emax-m must be a positive number of metres, got {}", args.emax_m);
+        bail!(
+            "--emax-m must be a positive number of metres, got {}",
+            args.emax_m
+        );
     }
     if !(args.tilt_deg.is_finite() && (0.0..=30.0).contains(&args.tilt_deg)) {
         bail!("--tilt-deg must be 0–30, got {}", args.tilt_deg);
     }
     if !(args.altitude_error.is_finite() && (0.0..0.5).contains(&args.altitude_error)) {
-        bail!("--altitude-error must be 0–0.5, got {}", args.altitude_error);
+        bail!(
+            "--altitude-error must be 0–0.5, got {}",
+            args.altitude_error
+        );
     }
     if !(args.wrong_prior_share.is_finite() && (0.0..=1.0).contains(&args.wrong_prior_share)) {
-        bail!("--wrong-prior-share must be 0–1, got {}", args.wrong_prior_share);
+        bail!(
+            "--wrong-prior-share must be 0–1, got {}",
+            args.wrong_prior_share
+        );
     }
     if !(args.photometric.is_finite() && (0.0..=1.0).contains(&args.photometric)) {
         bail!("--photometric must be 0–1, got {}", args.photometric);
@@ -221,12 +235,17 @@ pub fn evaluate(args: &Args) -> Result<String> {
             },
             "frames": exported,
         });
-        write_output(&export_dir, "eval_frames.json", serde_json::to_string_pretty(&doc)?.as_bytes())?;
+        write_output(
+            &export_dir,
+            "eval_frames.json",
+            serde_json::to_string_pretty(&doc)?.as_bytes(),
+        )?;
     }
     if args.baselines {
         let out = args.out.join("baselines.json");
         run_baselines(&export_dir, &out)?;
-        let text = std::fs::read_to_string(&out).with_context(|| format!("reading {}", out.display()))?;
+        let text =
+            std::fs::read_to_string(&out).with_context(|| format!("reading {}", out.display()))?;
         let v: serde_json::Value =
             serde_json::from_str(&text).with_context(|| format!("{}: not JSON", out.display()))?;
         if let Some(ms) = v.get("methods").and_then(|m| m.as_array()) {
@@ -258,12 +277,22 @@ pub fn evaluate(args: &Args) -> Result<String> {
         "baselines_opencv": baselines.get("opencv").cloned().unwrap_or(serde_json::Value::Null),
     });
     write_output(&args.out, "table.md", table.as_bytes())?;
-    write_output(&args.out, "eval.json", serde_json::to_string_pretty(&doc)?.as_bytes())?;
+    write_output(
+        &args.out,
+        "eval.json",
+        serde_json::to_string_pretty(&doc)?.as_bytes(),
+    )?;
     Ok(table)
 }
 
 fn method_name(m: Method) -> String {
-    format!("embedmatch-{}", serde_json::to_value(m).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default())
+    format!(
+        "embedmatch-{}",
+        serde_json::to_value(m)
+            .ok()
+            .and_then(|v| v.as_str().map(String::from))
+            .unwrap_or_default()
+    )
 }
 
 fn draw_cases(args: &Args, area: Extent, width_m: f64, rng: &mut StdRng) -> Vec<Case> {
@@ -289,7 +318,11 @@ fn draw_cases(args: &Args, area: Extent, width_m: f64, rng: &mut StdRng) -> Vec<
                 roll_deg: tilt(rng),
             };
             let e = args.altitude_error;
-            let scale = if e > 0.0 { 1.0 + rng.random_range(-e..=e) } else { 1.0 };
+            let scale = if e > 0.0 {
+                1.0 + rng.random_range(-e..=e)
+            } else {
+                1.0
+            };
             let reported = Pose {
                 altitude_m: truth.altitude_m * scale,
                 ..truth
@@ -439,7 +472,9 @@ pub fn markdown_table(rows: &[MethodMetrics], embedder: &str) -> String {
             m(r.median_error_m),
             m(r.p95_error_m),
             pct(r.acceptance_rate),
-            r.accepted_precision_2m.map(pct).unwrap_or_else(|| "–".into()),
+            r.accepted_precision_2m
+                .map(pct)
+                .unwrap_or_else(|| "–".into()),
             r.wrong_prior_accepted,
             r.wrong_prior_frames,
             r.median_latency_ms
@@ -450,7 +485,8 @@ pub fn markdown_table(rows: &[MethodMetrics], embedder: &str) -> String {
 
 /// The satellite map for the baselines, at the export GSD over the field.
 fn export_map(args: &Args, world: &SimWorld, dir: &Path) -> Result<()> {
-    std::fs::create_dir_all(dir.join("frames")).with_context(|| format!("creating {}", dir.display()))?;
+    std::fs::create_dir_all(dir.join("frames"))
+        .with_context(|| format!("creating {}", dir.display()))?;
     let opts = OpenOptions {
         crs: args
             .world
@@ -469,7 +505,8 @@ fn export_map(args: &Args, world: &SimWorld, dir: &Path) -> Result<()> {
         let p = img.rgb.get_pixel(x, y).0;
         image::Rgba([p[0], p[1], p[2], img.valid.get_pixel(x, y).0[0]])
     });
-    rgba.save(dir.join("map.png")).with_context(|| format!("writing {}", dir.join("map.png").display()))?;
+    rgba.save(dir.join("map.png"))
+        .with_context(|| format!("writing {}", dir.join("map.png").display()))?;
     let meta = json!({"top_left_x": img.top_left.x, "top_left_y": img.top_left.y});
     write_output(dir, "map_origin.json", meta.to_string().as_bytes())?;
     Ok(())
@@ -499,7 +536,12 @@ fn export_frame(
         ..case.reported
     };
     let camera = Camera::new(*world.renderer.intrinsics(), pose)?;
-    let rect = rectify(&input.rgb, input.valid.as_ref(), &camera, &RectifyOptions::at_gsd(args.export_gsd))?;
+    let rect = rectify(
+        &input.rgb,
+        input.valid.as_ref(),
+        &camera,
+        &RectifyOptions::at_gsd(args.export_gsd),
+    )?;
     let img = &rect.image;
     let rgba = RgbaImage::from_fn(img.rgb.width(), img.rgb.height(), |x, y| {
         let p = img.rgb.get_pixel(x, y).0;
@@ -507,7 +549,8 @@ fn export_frame(
         image::Rgba([p[0], p[1], p[2], a])
     });
     let name = format!("frames/{id:04}.png");
-    rgba.save(dir.join(&name)).with_context(|| format!("writing {}", dir.join(&name).display()))?;
+    rgba.save(dir.join(&name))
+        .with_context(|| format!("writing {}", dir.join(&name).display()))?;
     Ok(json!({
         "id": id,
         "file": name,

@@ -19,7 +19,7 @@ use embedmatch::online::{
 use embedmatch::slam::report::flight_csv;
 use embedmatch::slam::{
     write_geojson, EmbedMatchSlam, FlightReport, GeoJsonOptions, ImagePoint, PhaseCorrelation,
-    RectifiedFrame, SlamConfig, TumPose,
+    RectifiedFrame, SlamConfig, TumPose, WithPoseError,
 };
 use embedmatch::synth::flight::{
     flight_poses, flight_rng, plan_path, FlightPose, FlightSpec, PathShape,
@@ -46,7 +46,7 @@ pub struct Args {
     #[arg(long, default_value_t = 3.0)]
     pub length_km: f64,
     /// Distance between image points along the path, metres.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 10.0)]
     pub spacing_m: f64,
     #[arg(long, value_enum, default_value_t = PathShape::Lawnmower)]
     pub path: PathShape,
@@ -157,8 +157,20 @@ pub fn fly(args: &Args) -> Result<FlightOutcome> {
     )
     .with_context(|| format!("writing {}", track.display()))?;
     write_tum(&args.out, "truth.tum", &poses, |i| truth[i], |p| p.truth)?;
-    write_tum(&args.out, "odometry.tum", &poses, |i| points[i].odometry_only, |p| p.reported)?;
-    write_tum(&args.out, "embedmatch.tum", &poses, |i| points[i].estimate, |p| p.reported)?;
+    write_tum(
+        &args.out,
+        "odometry.tum",
+        &poses,
+        |i| points[i].odometry_only,
+        |p| p.reported,
+    )?;
+    write_tum(
+        &args.out,
+        "embedmatch.tum",
+        &poses,
+        |i| points[i].estimate,
+        |p| p.reported,
+    )?;
 
     let med = |f: fn(&StageTimings) -> f64| median(timings.iter().map(f).collect());
     let mut summary = serde_json::to_value(&report.summary)?;
@@ -171,7 +183,10 @@ pub fn fly(args: &Args) -> Result<FlightOutcome> {
     );
     obj.insert("method".into(), json!(args.method));
     obj.insert("crs".into(), json!(world.aligner.field().crs_name()));
-    obj.insert("field".into(), json!(args.world.field.display().to_string()));
+    obj.insert(
+        "field".into(),
+        json!(args.world.field.display().to_string()),
+    );
     obj.insert("flight".into(), serde_json::to_value(&spec)?);
     obj.insert("frame_px".into(), json!(args.camera.frame_px));
     obj.insert("hfov_deg".into(), json!(args.camera.hfov));
@@ -240,7 +255,10 @@ fn run_loop(
     let start = poses[0].truth.position;
     let mut slam = EmbedMatchSlam::new(
         SlamConfig::new(start, DEFAULT_START_ERROR_M),
-        PhaseCorrelation::default(),
+        WithPoseError {
+            inner: PhaseCorrelation::default(),
+            relative_sigma: args.heading_noise_deg.to_radians() + args.altitude_noise,
+        },
         matcher,
     )?;
     let bar = ProgressBar::new(poses.len() as u64);
@@ -254,7 +272,8 @@ fn run_loop(
             .render(p.truth)
             .with_context(|| format!("rendering frame {i}"))?;
         let camera = Camera::new(intr, p.reported)?;
-        let options = RectifyOptions::at_gsd(gsd.unwrap_or_else(|| camera.gsd_at_principal_point_m()));
+        let options =
+            RectifyOptions::at_gsd(gsd.unwrap_or_else(|| camera.gsd_at_principal_point_m()));
         let rect = rectify(&frame.rgb, Some(&frame.valid), &camera, &options)
             .with_context(|| format!("rectifying frame {i}"))?;
         let input = FrameInput {
@@ -277,6 +296,13 @@ fn run_loop(
     }
     bar.finish_and_clear();
     let points = slam.into_points();
+    if std::env::var_os("EMBEDMATCH_DEBUG_VO").is_some() {
+        for p in &points {
+            if let Some(r) = &p.odometry_lost {
+                eprintln!("vo lost at {}: {r}", p.index);
+            }
+        }
+    }
     Ok((points, timings))
 }
 

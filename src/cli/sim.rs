@@ -33,7 +33,10 @@ pub struct CameraArgs {
 impl CameraArgs {
     pub fn intrinsics(&self) -> Result<Intrinsics> {
         if !(self.altitude.is_finite() && self.altitude > 0.0) {
-            bail!("--altitude must be a positive number of metres, got {}", self.altitude);
+            bail!(
+                "--altitude must be a positive number of metres, got {}",
+                self.altitude
+            );
         }
         if self.frame_px < 64 {
             bail!("--frame-px must be at least 64, got {}", self.frame_px);
@@ -147,7 +150,12 @@ impl SimWorld {
     /// Farthest ground point of the frame from the point below the camera.
     fn footprint_radius_m(&self, altitude_m: f64, tilt_deg: f64) -> Result<f64> {
         let mut reach = 0.0f64;
-        for (p, r) in [(tilt_deg, tilt_deg), (-tilt_deg, -tilt_deg), (tilt_deg, -tilt_deg), (-tilt_deg, tilt_deg)] {
+        for (p, r) in [
+            (tilt_deg, tilt_deg),
+            (-tilt_deg, -tilt_deg),
+            (tilt_deg, -tilt_deg),
+            (-tilt_deg, tilt_deg),
+        ] {
             let pose = Pose {
                 position: Point::new(0.0, 0.0),
                 altitude_m,
@@ -197,6 +205,7 @@ pub fn output_dir(dir: &Path) -> Result<()> {
 /// Writes a file under `dir` completely or not at all.
 pub fn write_output(dir: &Path, name: &str, bytes: &[u8]) -> Result<PathBuf> {
     let p = dir.join(name);
-    embedmatch::fsutil::write_atomically(&p, bytes).with_context(|| format!("writing {}", p.display()))?;
+    embedmatch::fsutil::write_atomically(&p, bytes)
+        .with_context(|| format!("writing {}", p.display()))?;
     Ok(p)
 }

@@ -63,6 +63,25 @@ pub trait LocalAlign<F: ?Sized> {
     fn relative_motion(&mut self, previous: &F, current: &F) -> Result<Motion, LocalAlignError>;
 }
 
+/// A LocalAlign whose frames were rectified with a pose that is itself uncertain:
+/// a compass error of δ rad turns the measured motion by δ and a barometric
+/// error of ε scales it by 1 + ε, neither of which the image pair can reveal. The
+/// motion's σ grows by `relative_sigma` × its length to say so.
+pub struct WithPoseError<L> {
+    pub inner: L,
+    /// σ of the relative motion error from the pose (e.g. heading σ in radians
+    /// plus the relative altitude σ).
+    pub relative_sigma: f64,
+}
+
+impl<F: ?Sized, L: LocalAlign<F>> LocalAlign<F> for WithPoseError<L> {
+    fn relative_motion(&mut self, previous: &F, current: &F) -> Result<Motion, LocalAlignError> {
+        let mut m = self.inner.relative_motion(previous, current)?;
+        m.sigma_m += self.relative_sigma * m.delta.norm();
+        Ok(m)
+    }
+}
+
 /// A frame that carries its north-up rectified image (rotation removed with the
 /// pose heading, scaled to a known GSD).
 pub trait RectifiedFrame {

@@ -23,7 +23,7 @@ pub mod tracker;
 pub mod tum;
 
 pub use geojson::{write_geojson, GeoJsonOptions};
-pub use local::{LocalAlign, LocalAlignError, Motion, RectifiedFrame};
+pub use local::{LocalAlign, LocalAlignError, Motion, RectifiedFrame, WithPoseError};
 pub use metrics::{ErrorBin, TrajectoryErrors};
 pub use phase::{PhaseCorrelation, PhaseCorrelationConfig};
 pub use report::{write_flight_csv, FlightReport, FlightSummary};

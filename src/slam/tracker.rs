@@ -17,6 +17,10 @@ use serde::{Deserialize, Serialize};
 /// Error radius (metres) assigned to an accepted fix: the paper's e_em. The
 /// synthetic benchmarks put 95 % of accepted `search` fixes within 2 m.
 pub const DEFAULT_FIX_ERROR_M: f64 = 2.0;
+/// σ (metres) of an accepted fix's error when fixes are fused with odometry: the
+/// dense embedder's cross-season fixes have a median error of about 1.3 m
+/// (`embedmatch fly` on the procedural scene), i.e. σ ≈ 1 m per axis.
+pub const DEFAULT_FIX_SIGMA_M: f64 = 1.0;
 /// Each odometry step widens the error radius by this many of its σ: VO errors
 /// are correlated from frame to frame (scale and heading bias), so they are added
 /// linearly rather than in quadrature.
@@ -48,6 +52,11 @@ pub struct SlamConfig {
     pub max_emax_m: f64,
     /// Run Embed Match on every n-th image point (1: every one).
     pub match_every: usize,
+    /// `None`: an accepted fix replaces the estimate (the paper). `Some(σ)`: it is
+    /// fused with the odometry prediction, each weighted by the inverse of its
+    /// variance, so a fix's own scatter is averaged down along the track instead
+    /// of being copied into it.
+    pub fix_sigma_m: Option<f64>,
 }
 
 impl SlamConfig {
@@ -60,6 +69,7 @@ impl SlamConfig {
             min_emax_m: DEFAULT_MIN_EMAX_M,
             max_emax_m: DEFAULT_MAX_EMAX_M,
             match_every: 1,
+            fix_sigma_m: Some(DEFAULT_FIX_SIGMA_M),
         }
     }
 
@@ -83,6 +93,12 @@ impl SlamConfig {
         }
         if !(self.max_emax_m.is_finite() && self.max_emax_m >= self.min_emax_m) {
             return bad("maximum e_max must be at least the minimum e_max");
+        }
+        if self
+            .fix_sigma_m
+            .is_some_and(|s| !(s.is_finite() && s > 0.0))
+        {
+            return bad("fix σ must be a positive number of metres");
         }
         if self.match_every == 0 {
             return bad("match_every must be at least 1");
@@ -172,6 +188,9 @@ pub struct ImagePoint {
     pub estimate: Point,
     /// Radius the truth is believed to lie within after this point, metres.
     pub error_radius_m: f64,
+    /// Standard deviation of the estimate's error (per axis), metres: what a fix
+    /// is weighed against when fixes are fused.
+    pub sigma_m: f64,
     /// Search radius Embed Match was given; `None` where it did not run.
     pub emax_m: Option<f64>,
     /// This step's motion; `None` at the first point.
@@ -242,7 +261,7 @@ where
     pub fn push(&mut self, frame: F) -> Result<&ImagePoint, SlamError> {
         let index = self.points.len();
         let cfg = &self.config;
-        let (motion, lost, odometry_only, predicted, radius) =
+        let (motion, lost, odometry_only, predicted, radius, sigma) =
             match (&self.previous, self.points.last()) {
                 (Some(prev), Some(last)) => {
                     let (motion, lost) = match self.local.relative_motion(prev, &frame) {
@@ -256,9 +275,18 @@ where
                         last.odometry_only + motion.delta,
                         last.estimate + motion.delta,
                         last.error_radius_m + cfg.sigma_multiplier * motion.sigma_m,
+                        // Odometry errors are correlated step to step: added linearly.
+                        last.sigma_m + motion.sigma_m,
                     )
                 }
-                _ => (None, None, cfg.start, cfg.start, cfg.start_error_m),
+                _ => (
+                    None,
+                    None,
+                    cfg.start,
+                    cfg.start,
+                    cfg.start_error_m,
+                    cfg.start_error_m / cfg.sigma_multiplier,
+                ),
             };
         if lost.is_none() {
             self.last_motion = motion;
@@ -269,6 +297,7 @@ where
             predicted,
             estimate: predicted,
             error_radius_m: radius,
+            sigma_m: sigma,
             emax_m: None,
             motion,
             odometry_lost: lost,
@@ -283,8 +312,20 @@ where
             };
             point.fix = match self.matcher.embed_match(&frame, prior) {
                 Ok(fix) if fix.confidence.accepted && fix.position.is_finite() => {
-                    point.estimate = fix.position;
-                    point.error_radius_m = self.config.fix_error_m;
+                    match self.config.fix_sigma_m {
+                        None => {
+                            point.estimate = fix.position;
+                            point.sigma_m = self.config.fix_error_m / self.config.sigma_multiplier;
+                        }
+                        Some(sf) => {
+                            let (vp, vf) = (sigma * sigma, sf * sf);
+                            let gain = vp / (vp + vf);
+                            point.estimate = predicted + (fix.position - predicted) * gain;
+                            point.sigma_m = (vp * vf / (vp + vf)).sqrt();
+                        }
+                    }
+                    point.error_radius_m =
+                        self.config.fix_error_m + point.estimate.distance(fix.position);
                     FixOutcome::Accepted(FixSummary::of(&fix))
                 }
                 Ok(fix) => FixOutcome::Rejected(FixSummary::of(&fix)),

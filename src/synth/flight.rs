@@ -7,8 +7,10 @@
 //! The reported pose is what alignment and odometry are given; the true pose is
 //! what the frames are rendered from and what errors are measured against.
 
-use crate::camera::{render_frame, Camera, CameraError, Intrinsics, MapRaster, Pose, RenderedFrame};
 use crate::camera::Supersample;
+use crate::camera::{
+    render_frame, Camera, CameraError, Intrinsics, MapRaster, Pose, RenderedFrame,
+};
 use crate::geo::{Mosaic, MosaicError};
 use crate::geom::{Extent, Point};
 use rand::rngs::StdRng;
@@ -75,7 +77,10 @@ impl FlightSpec {
             return bad(format!("length must be positive, got {} m", self.length_m));
         }
         if !positive(self.spacing_m) {
-            return bad(format!("frame spacing must be positive, got {} m", self.spacing_m));
+            return bad(format!(
+                "frame spacing must be positive, got {} m",
+                self.spacing_m
+            ));
         }
         if self.length_m < self.spacing_m {
             return bad(format!(
@@ -84,16 +89,28 @@ impl FlightSpec {
             ));
         }
         if !positive(self.altitude_m) {
-            return bad(format!("altitude must be positive, got {} m", self.altitude_m));
+            return bad(format!(
+                "altitude must be positive, got {} m",
+                self.altitude_m
+            ));
         }
         if !positive(self.line_spacing_m) {
-            return bad(format!("line spacing must be positive, got {} m", self.line_spacing_m));
+            return bad(format!(
+                "line spacing must be positive, got {} m",
+                self.line_spacing_m
+            ));
         }
         if !nonneg(self.heading_noise_deg) || self.heading_noise_deg > 45.0 {
-            return bad(format!("heading noise must be 0–45°, got {}", self.heading_noise_deg));
+            return bad(format!(
+                "heading noise must be 0–45°, got {}",
+                self.heading_noise_deg
+            ));
         }
         if !nonneg(self.altitude_noise) || self.altitude_noise > 0.5 {
-            return bad(format!("altitude noise must be 0–0.5, got {}", self.altitude_noise));
+            return bad(format!(
+                "altitude noise must be 0–0.5, got {}",
+                self.altitude_noise
+            ));
         }
         if !nonneg(self.tilt_deg) || self.tilt_deg > 30.0 {
             return bad(format!("tilt must be 0–30°, got {}", self.tilt_deg));
@@ -131,7 +148,9 @@ pub fn plan_path(
     }
     let n = (spec.length_m / spec.spacing_m).floor() as usize + 1;
     Ok(match spec.shape {
-        PathShape::Lawnmower => sample_polyline(&lawnmower(area, spec.line_spacing_m), spec.spacing_m, n),
+        PathShape::Lawnmower => {
+            sample_polyline(&lawnmower(area, spec.line_spacing_m), spec.spacing_m, n)
+        }
         PathShape::Smooth => smooth_walk(area, spec.spacing_m, n, rng),
     })
 }
@@ -286,7 +305,8 @@ impl FrameRenderer {
                 "the camera footprint does not meet the ground".into(),
             ));
         }
-        let gsd = (camera.gsd_at_principal_point_m() / SOURCE_OVERSAMPLE).max(self.mosaic.finest_gsd_m());
+        let gsd =
+            (camera.gsd_at_principal_point_m() / SOURCE_OVERSAMPLE).max(self.mosaic.finest_gsd_m());
         let img = self.mosaic.render_extent(ext.shrunk(-2.0 * gsd), gsd)?;
         let raster = MapRaster::new(img.rgb, img.top_left, img.gsd_m)?;
         let mut frame = render_frame(&raster, &camera, Supersample::Auto)?;
@@ -359,7 +379,10 @@ mod tests {
             for w in path.windows(2) {
                 let d = w[0].0.distance(w[1].0);
                 // At a lawnmower corner the chord is shorter than the arc.
-                assert!(d <= s.spacing_m + 1e-9 && d > 0.5 * s.spacing_m, "{shape:?}: {d}");
+                assert!(
+                    d <= s.spacing_m + 1e-9 && d > 0.5 * s.spacing_m,
+                    "{shape:?}: {d}"
+                );
             }
         }
     }
@@ -367,8 +390,15 @@ mod tests {
     #[test]
     fn lawnmower_headings_follow_the_lines() {
         let path = plan_path(area(), &spec(PathShape::Lawnmower), &mut flight_rng(0)).unwrap();
-        assert!((path[1].1 - 90.0).abs() < 1e-9, "first line flies east: {}", path[1].1);
-        let west = path.iter().filter(|(_, h)| (h - 270.0).abs() < 1e-9).count();
+        assert!(
+            (path[1].1 - 90.0).abs() < 1e-9,
+            "first line flies east: {}",
+            path[1].1
+        );
+        let west = path
+            .iter()
+            .filter(|(_, h)| (h - 270.0).abs() < 1e-9)
+            .count();
         assert!(west > 30, "{west} west-bound points");
     }
 
@@ -386,7 +416,9 @@ mod tests {
         let sd = (dh.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / dh.len() as f64).sqrt();
         assert!((sd - 2.0).abs() < 0.5, "per-frame heading noise σ {sd}");
         assert!(poses.iter().all(|p| p.truth.pitch_deg.abs() <= 5.0));
-        assert!(poses.iter().all(|p| (p.reported.altitude_m / 100.0 - 1.0).abs() < 0.2));
+        assert!(poses
+            .iter()
+            .all(|p| (p.reported.altitude_m / 100.0 - 1.0).abs() < 0.2));
         assert!((poses.last().unwrap().distance_m - 3000.0).abs() < 25.0);
     }
 
@@ -394,7 +426,11 @@ mod tests {
     fn nonsense_flights_are_refused() {
         let mut s = spec(PathShape::Lawnmower);
         s.length_m = 10.0;
-        assert!(s.validate().unwrap_err().to_string().contains("fewer than two"));
+        assert!(s
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("fewer than two"));
         let mut s = spec(PathShape::Lawnmower);
         s.altitude_m = -1.0;
         assert!(s.validate().is_err());

@@ -4,8 +4,8 @@
 //! and the demo does not depend on this module.
 
 mod field;
-mod frame;
 pub mod flight;
+mod frame;
 pub mod robustness;
 pub mod scene;
 
