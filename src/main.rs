@@ -36,6 +36,8 @@ enum Command {
     Fly(cli::fly::Args),
     /// Accuracy on rendered frames with known truth, per method (and baselines).
     Eval(cli::eval::Args),
+    /// The paper's figures (PCA-RGB, MEA surfaces, frames, optimiser paths, SLAM error).
+    Figures(cli::figures::Args),
 }
 
 fn main() -> ExitCode {
@@ -63,6 +65,7 @@ fn main() -> ExitCode {
         Command::Embed(args) => cli::embed::run(args),
         Command::Fly(args) => cli::fly::run(args),
         Command::Eval(args) => cli::eval::run(args),
+        Command::Figures(args) => cli::figures::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

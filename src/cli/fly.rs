@@ -22,7 +22,7 @@ use embedmatch::slam::{
     RectifiedFrame, SlamConfig, TumPose, WithPoseError,
 };
 use embedmatch::synth::flight::{
-    flight_poses, flight_rng, plan_path, FlightPose, FlightSpec, PathShape,
+    flight_poses, flight_rng, lawnmower_spacing_to_cover, plan_path, FlightPose, FlightSpec, PathShape,
     LAWNMOWER_LINE_SPACING_OF_FRAME,
 };
 use indicatif::{ProgressBar, ProgressStyle};
@@ -50,12 +50,16 @@ pub struct Args {
     pub spacing_m: f64,
     #[arg(long, value_enum, default_value_t = PathShape::Lawnmower)]
     pub path: PathShape,
-    /// Distance between lawnmower lines, metres (default: 0.8 frame widths).
+    /// Distance between lawnmower lines, metres (default: the flight's lines spread
+    /// evenly over the map, at least 0.8 frame widths apart).
     #[arg(long)]
     pub line_spacing_m: Option<f64>,
-    /// Compass error σ, degrees: a bias for the flight plus per-frame noise.
+    /// Compass bias σ, degrees: one error for the whole flight.
     #[arg(long, default_value_t = 2.0)]
-    pub heading_noise_deg: f64,
+    pub heading_bias_deg: f64,
+    /// Compass noise σ per frame, degrees, on top of the bias.
+    #[arg(long, default_value_t = 0.5)]
+    pub heading_jitter_deg: f64,
     /// Barometric altitude error σ, as a share of the altitude.
     #[arg(long, default_value_t = 0.03)]
     pub altitude_noise: f64,
@@ -117,7 +121,7 @@ pub fn fly(args: &Args) -> Result<FlightOutcome> {
         std::fs::remove_file(&summary_path)
             .with_context(|| format!("removing the old {}", summary_path.display()))?;
     }
-    let spec = FlightSpec {
+    let mut spec = FlightSpec {
         shape: args.path,
         length_m: 1000.0 * args.length_km,
         spacing_m: args.spacing_m,
@@ -125,7 +129,8 @@ pub fn fly(args: &Args) -> Result<FlightOutcome> {
         line_spacing_m: args
             .line_spacing_m
             .unwrap_or(LAWNMOWER_LINE_SPACING_OF_FRAME * args.camera.frame_width_m()),
-        heading_noise_deg: args.heading_noise_deg,
+        heading_bias_deg: args.heading_bias_deg,
+        heading_jitter_deg: args.heading_jitter_deg,
         altitude_noise: args.altitude_noise,
         tilt_deg: args.tilt_deg,
         seed: args.seed,
@@ -135,6 +140,9 @@ pub fn fly(args: &Args) -> Result<FlightOutcome> {
     let world = args.world.open(&args.camera, AlignerSettings::default())?;
     let load_ms = t_load.elapsed().as_secs_f64() * 1e3;
     let area = world.usable_area(spec.altitude_m, spec.tilt_deg)?;
+    if args.line_spacing_m.is_none() {
+        spec.line_spacing_m = lawnmower_spacing_to_cover(area, spec.length_m, spec.line_spacing_m);
+    }
     let mut rng = flight_rng(spec.seed);
     let path = plan_path(area, &spec, &mut rng)?;
     let poses = flight_poses(&path, &spec, &mut rng);
@@ -257,7 +265,8 @@ fn run_loop(
         SlamConfig::new(start, DEFAULT_START_ERROR_M),
         WithPoseError {
             inner: PhaseCorrelation::default(),
-            relative_sigma: args.heading_noise_deg.to_radians() + args.altitude_noise,
+            relative_sigma: (args.heading_bias_deg + args.heading_jitter_deg).to_radians()
+                + args.altitude_noise,
         },
         matcher,
     )?;

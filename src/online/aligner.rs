@@ -303,9 +303,10 @@ impl Aligner {
         })
     }
 
-    /// Rectifies, embeds and aligns the frame under one heading and altitude scale.
+    /// Rectifies and embeds the frame under one heading and altitude scale: its
+    /// window set and the share of its windows on the field.
     #[allow(clippy::too_many_arguments)]
-    fn hypothesis(
+    fn embed_hypothesis(
         &self,
         frame: &FrameInput,
         intr: crate::camera::Intrinsics,
@@ -316,7 +317,7 @@ impl Aligner {
         timings: &mut StageTimings,
         check_coverage: bool,
         phase_anchor: Option<Point>,
-    ) -> Result<Hypothesis, OnlineError> {
+    ) -> Result<(WindowSet, f64), OnlineError> {
         let t = Instant::now();
         let pose = Pose {
             position: prior,
@@ -392,6 +393,36 @@ impl Aligner {
             set.push(*off, v)
                 .map_err(|e| OnlineError::Embed(crate::embed::EmbedError::Model(e.to_string())))?;
         }
+        timings.align_ms += ms(t);
+        Ok((set, coverage))
+    }
+
+    /// Rectifies, embeds and aligns the frame under one heading and altitude scale.
+    #[allow(clippy::too_many_arguments)]
+    fn hypothesis(
+        &self,
+        frame: &FrameInput,
+        intr: crate::camera::Intrinsics,
+        prior: Point,
+        req: &AlignRequest,
+        heading_deg: f64,
+        scale: f64,
+        timings: &mut StageTimings,
+        check_coverage: bool,
+        phase_anchor: Option<Point>,
+    ) -> Result<Hypothesis, OnlineError> {
+        let (set, coverage) = self.embed_hypothesis(
+            frame,
+            intr,
+            prior,
+            req,
+            heading_deg,
+            scale,
+            timings,
+            check_coverage,
+            phase_anchor,
+        )?;
+        let t = Instant::now();
         let mea = Mea::new(self.field.field(), &set);
         let config = AlignConfig {
             accept: self.accept,
@@ -413,6 +444,31 @@ impl Aligner {
             coverage,
             fix,
         })
+    }
+
+    /// The frame's window vectors with their offsets, as alignment would use them
+    /// at the request's prior (for figures and diagnostics).
+    pub fn frame_windows(
+        &self,
+        frame: &FrameInput,
+        req: &AlignRequest,
+    ) -> Result<WindowSet, OnlineError> {
+        req.validate()?;
+        let prior = req.prior.to_map(self.field.crs())?;
+        let intr = req.lens.intrinsics(frame.rgb.width(), frame.rgb.height())?;
+        let mut timings = StageTimings::default();
+        let (set, _) = self.embed_hypothesis(
+            frame,
+            intr,
+            prior,
+            req,
+            req.heading_deg,
+            1.0,
+            &mut timings,
+            true,
+            None,
+        )?;
+        Ok(set)
     }
 
     /// The feature period when phase locking applies: enabled, and the frame is

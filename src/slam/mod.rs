@@ -14,6 +14,7 @@
 //! - [`report`]: a flight's per-point CSV and its summary.
 
 mod fft2d;
+pub mod calibration;
 pub mod geojson;
 pub mod local;
 pub mod metrics;

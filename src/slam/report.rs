@@ -85,7 +85,7 @@ impl FlightReport {
 
 /// Header of [`flight_csv`].
 pub const FLIGHT_CSV_HEADER: &str = "index,distance_m,true_x,true_y,vo_x,vo_y,em_x,em_y,\
-vo_error_m,em_error_m,status,score,margin,z,emax_m,error_radius_m,accepted";
+vo_error_m,em_error_m,status,score,margin,z,emax_m,error_radius_m,accepted,fix_x,fix_y,fix_error_m";
 
 /// One line per image point (CSV with the header above).
 pub fn flight_csv(
@@ -113,7 +113,7 @@ pub fn flight_csv(
         };
         let _ = writeln!(
             s,
-            "{i},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{status},{},{},{},{},{:.3},{}",
+            "{i},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{status},{},{},{},{},{:.3},{},{},{},{}",
             report.vo.distance_m[i],
             t.x,
             t.y,
@@ -129,6 +129,9 @@ pub fn flight_csv(
             opt(p.emax_m),
             p.error_radius_m,
             u8::from(p.fix.is_accepted()),
+            opt(summary.map(|f| f.position.x)),
+            opt(summary.map(|f| f.position.y)),
+            opt(summary.map(|f| f.position.distance(*t))),
         );
     }
     Ok(s)

@@ -9,6 +9,7 @@
 //! error, so the loop can recover after a stretch the map cannot resolve (uniform
 //! fields, snow) instead of being pulled onto a wrong peak.
 
+use super::calibration::OdometryCalibration;
 use super::local::{LocalAlign, LocalAlignError, Motion};
 use crate::align::{AlignError, Fix, Prior};
 use crate::geom::Point;
@@ -35,6 +36,11 @@ pub const DEFAULT_MIN_EMAX_M: f64 = 32.0;
 /// Largest search radius: past it the disk holds so many look-alike places that
 /// a fix is more likely wrong than right, and the scan's cost keeps growing.
 pub const DEFAULT_MAX_EMAX_M: f64 = 80.0;
+/// A measured step may differ from the previous one by at most this many times
+/// the previous step's length plus [`MOTION_GATE_FLOOR_M`] (a reversal at
+/// constant speed differs by twice the step).
+pub const MOTION_GATE_STEPS: f64 = 2.0;
+pub const MOTION_GATE_FLOOR_M: f64 = 3.0;
 /// When LocalAlign fails, the loop assumes the previous motion again with this
 /// σ as a share of its length (we know the drone moved, not exactly how).
 pub const LOST_SIGMA_FRACTION: f64 = 0.5;
@@ -57,6 +63,9 @@ pub struct SlamConfig {
     /// variance, so a fix's own scatter is averaged down along the track instead
     /// of being copied into it.
     pub fix_sigma_m: Option<f64>,
+    /// Estimate the odometry's rotation and scale bias from pairs of accepted
+    /// fixes and remove it from later steps ([`super::calibration`]).
+    pub calibrate_odometry: bool,
 }
 
 impl SlamConfig {
@@ -70,6 +79,7 @@ impl SlamConfig {
             max_emax_m: DEFAULT_MAX_EMAX_M,
             match_every: 1,
             fix_sigma_m: Some(DEFAULT_FIX_SIGMA_M),
+            calibrate_odometry: true,
         }
     }
 
@@ -224,6 +234,7 @@ pub struct EmbedMatchSlam<F, L, M> {
     previous: Option<F>,
     last_motion: Option<Motion>,
     points: Vec<ImagePoint>,
+    calibration: OdometryCalibration,
 }
 
 impl<F, L, M> EmbedMatchSlam<F, L, M>
@@ -240,6 +251,7 @@ where
             previous: None,
             last_motion: None,
             points: Vec::new(),
+            calibration: OdometryCalibration::default(),
         })
     }
 
@@ -250,6 +262,11 @@ where
     /// The map of image points so far.
     pub fn points(&self) -> &[ImagePoint] {
         &self.points
+    }
+
+    /// The odometry bias estimated so far.
+    pub fn calibration(&self) -> &OdometryCalibration {
+        &self.calibration
     }
 
     pub fn into_points(self) -> Vec<ImagePoint> {
@@ -265,7 +282,10 @@ where
             match (&self.previous, self.points.last()) {
                 (Some(prev), Some(last)) => {
                     let (motion, lost) = match self.local.relative_motion(prev, &frame) {
-                        Ok(m) => (m, None),
+                        Ok(m) => match self.implausible(&m) {
+                            Some(why) => (self.dead_reckoning(), Some(why)),
+                            None => (m, None),
+                        },
                         Err(e) if e.is_transient() => (self.dead_reckoning(), Some(e.to_string())),
                         Err(source) => return Err(SlamError::LocalAlign { index, source }),
                     };
@@ -273,7 +293,12 @@ where
                         Some(motion),
                         lost,
                         last.odometry_only + motion.delta,
-                        last.estimate + motion.delta,
+                        last.estimate
+                            + if cfg.calibrate_odometry {
+                                self.calibration.correct(motion.delta)
+                            } else {
+                                motion.delta
+                            },
                         last.error_radius_m + cfg.sigma_multiplier * motion.sigma_m,
                         // Odometry errors are correlated step to step: added linearly.
                         last.sigma_m + motion.sigma_m,
@@ -326,6 +351,7 @@ where
                     }
                     point.error_radius_m =
                         self.config.fix_error_m + point.estimate.distance(fix.position);
+                    self.calibration.add_fix(fix.position, odometry_only);
                     FixOutcome::Accepted(FixSummary::of(&fix))
                 }
                 Ok(fix) => FixOutcome::Rejected(FixSummary::of(&fix)),
@@ -340,6 +366,21 @@ where
         self.previous = Some(frame);
         self.points.push(point);
         Ok(&self.points[index])
+    }
+
+    /// Why a measured step cannot be the drone's: it differs from the previous
+    /// step by more than any turn at that speed allows (twice the step, plus a
+    /// floor for speed changes). A wrong correlation peak gives such steps.
+    fn implausible(&self, m: &Motion) -> Option<String> {
+        let last = self.last_motion?;
+        let change = (m.delta - last.delta).norm();
+        let allowed = MOTION_GATE_STEPS * last.delta.norm() + MOTION_GATE_FLOOR_M;
+        (change > allowed).then(|| {
+            format!(
+                "step of {:.1} m differs from the previous one by {change:.1} m (at most {allowed:.1} m is plausible)",
+                m.delta.norm()
+            )
+        })
     }
 
     /// The motion assumed when LocalAlign fails: the last good one again, with a σ

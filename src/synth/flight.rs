@@ -56,9 +56,10 @@ pub struct FlightSpec {
     pub altitude_m: f64,
     /// Lawnmower line spacing (metres).
     pub line_spacing_m: f64,
-    /// Compass: a constant bias drawn once with this σ, plus per-frame noise of the
-    /// same σ (degrees).
-    pub heading_noise_deg: f64,
+    /// Compass: a constant bias drawn once with this σ (degrees).
+    pub heading_bias_deg: f64,
+    /// Compass: per-frame noise σ on top of the bias (degrees).
+    pub heading_jitter_deg: f64,
     /// Barometer: relative altitude error σ (a share of the altitude), one bias per
     /// flight plus per-frame noise of half that σ.
     pub altitude_noise: f64,
@@ -100,11 +101,13 @@ impl FlightSpec {
                 self.line_spacing_m
             ));
         }
-        if !nonneg(self.heading_noise_deg) || self.heading_noise_deg > 45.0 {
-            return bad(format!(
-                "heading noise must be 0–45°, got {}",
-                self.heading_noise_deg
-            ));
+        for (what, v) in [
+            ("heading bias", self.heading_bias_deg),
+            ("heading jitter", self.heading_jitter_deg),
+        ] {
+            if !nonneg(v) || v > 45.0 {
+                return bad(format!("{what} must be 0–45°, got {v}"));
+            }
         }
         if !nonneg(self.altitude_noise) || self.altitude_noise > 0.5 {
             return bad(format!(
@@ -153,6 +156,16 @@ pub fn plan_path(
         }
         PathShape::Smooth => smooth_walk(area, spec.spacing_m, n, rng),
     })
+}
+
+/// Line spacing that spreads the lines a flight of `length_m` can fly evenly
+/// over the area (never closer than `min_spacing_m`).
+pub fn lawnmower_spacing_to_cover(area: Extent, length_m: f64, min_spacing_m: f64) -> f64 {
+    let lines = (length_m / area.width().max(1.0)).floor().max(1.0);
+    if lines <= 1.0 {
+        return area.height().max(min_spacing_m);
+    }
+    (area.height() / (lines - 1.0)).max(min_spacing_m)
 }
 
 /// The lawnmower's vertices: lines from the top down, alternating direction, then
@@ -225,8 +238,8 @@ fn smooth_walk(area: Extent, step: f64, n: usize, rng: &mut StdRng) -> Vec<(Poin
 /// True and reported poses along the path.
 pub fn flight_poses(path: &[(Point, f64)], spec: &FlightSpec, rng: &mut StdRng) -> Vec<FlightPose> {
     let gauss = |s: f64| Normal::new(0.0, s.max(0.0)).expect("a non-negative σ");
-    let heading = gauss(spec.heading_noise_deg);
-    let heading_bias = heading.sample(rng);
+    let heading = gauss(spec.heading_jitter_deg);
+    let heading_bias = gauss(spec.heading_bias_deg).sample(rng);
     let altitude_bias = gauss(spec.altitude_noise).sample(rng);
     let altitude = gauss(0.5 * spec.altitude_noise);
     let mut distance = 0.0;
@@ -352,7 +365,8 @@ mod tests {
             spacing_m: 20.0,
             altitude_m: 100.0,
             line_spacing_m: 50.0,
-            heading_noise_deg: 2.0,
+            heading_bias_deg: 2.0,
+            heading_jitter_deg: 0.5,
             altitude_noise: 0.03,
             tilt_deg: 5.0,
             seed: 1,
@@ -414,7 +428,7 @@ mod tests {
             .collect();
         let mean = dh.iter().sum::<f64>() / dh.len() as f64;
         let sd = (dh.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / dh.len() as f64).sqrt();
-        assert!((sd - 2.0).abs() < 0.5, "per-frame heading noise σ {sd}");
+        assert!((sd - 0.5).abs() < 0.15, "per-frame heading noise σ {sd}");
         assert!(poses.iter().all(|p| p.truth.pitch_deg.abs() <= 5.0));
         assert!(poses
             .iter()
