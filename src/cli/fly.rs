@@ -22,8 +22,8 @@ use embedmatch::slam::{
     RectifiedFrame, SlamConfig, TumPose, WithPoseError,
 };
 use embedmatch::synth::flight::{
-    flight_poses, flight_rng, lawnmower_spacing_to_cover, plan_path, FlightPose, FlightSpec, PathShape,
-    LAWNMOWER_LINE_SPACING_OF_FRAME,
+    flight_poses, flight_rng, lawnmower_spacing_to_cover, plan_path, FlightPose, FlightSpec,
+    PathShape, LAWNMOWER_LINE_SPACING_OF_FRAME,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;

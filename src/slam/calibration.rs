@@ -97,7 +97,10 @@ mod tests {
         let mut odo = Point::new(0.0, 0.0);
         let mut truth = Point::new(0.0, 0.0);
         for k in 0..40 {
-            let step = Point::new(10.0 * (k as f64 * 0.3).cos(), 10.0 * (k as f64 * 0.3).sin() + 5.0);
+            let step = Point::new(
+                10.0 * (k as f64 * 0.3).cos(),
+                10.0 * (k as f64 * 0.3).sin() + 5.0,
+            );
             truth = truth + step;
             // What the biased odometry measures for this step.
             let (cs, sn) = (r.cos() * s, r.sin() * s);

@@ -13,8 +13,8 @@
 //! - [`metrics`]: global error along a trajectory against the truth.
 //! - [`report`]: a flight's per-point CSV and its summary.
 
-mod fft2d;
 pub mod calibration;
+mod fft2d;
 pub mod geojson;
 pub mod local;
 pub mod metrics;
