@@ -6,7 +6,9 @@
 use std::path::{Path, PathBuf};
 
 use candle_core::{DType, Device};
-use embedmatch::embed::clip::{ClipEmbedder, ClipOptions, ClipVisionShape, ComputeDtype};
+use embedmatch::embed::clip::{
+    ClipBackend, ClipEmbedder, ClipOptions, ClipVisionShape, ComputeDtype,
+};
 use embedmatch::embed::preprocess::resize_bicubic_box;
 use embedmatch::embed::weights::SafetensorsFile;
 use embedmatch::embed::{Embedder, NorthUpImage, WindowSpec};
@@ -64,20 +66,39 @@ fn check_model_alone(dir: &Path, options: ClipOptions, tolerance: f32) -> f32 {
     diff
 }
 
+fn with_backend(backend: ClipBackend) -> ClipOptions {
+    ClipOptions {
+        backend,
+        ..ClipOptions::default()
+    }
+}
+
 #[test]
-fn model_alone_matches_pytorch_image_embeds() {
-    check_model_alone(&fixtures(), ClipOptions::default(), F32_TOLERANCE);
+fn model_alone_matches_pytorch_image_embeds_fused() {
+    check_model_alone(&fixtures(), with_backend(ClipBackend::Fused), F32_TOLERANCE);
+}
+
+#[test]
+fn model_alone_matches_pytorch_image_embeds_candle() {
+    check_model_alone(
+        &fixtures(),
+        with_backend(ClipBackend::Candle),
+        F32_TOLERANCE,
+    );
 }
 
 #[test]
 fn batching_and_threads_do_not_change_the_result() {
     let dir = fixtures();
-    let options = ClipOptions {
-        batch_size: 2,
-        threads: Some(1),
-        ..ClipOptions::default()
-    };
-    check_model_alone(&dir, options, F32_TOLERANCE);
+    for backend in [ClipBackend::Fused, ClipBackend::Candle] {
+        let options = ClipOptions {
+            batch_size: 2,
+            threads: Some(1),
+            backend,
+            ..ClipOptions::default()
+        };
+        check_model_alone(&dir, options, F32_TOLERANCE);
+    }
 }
 
 #[test]
@@ -216,6 +237,8 @@ fn full_size_parity_when_generated() {
     };
     let dir = PathBuf::from(dir);
     assert_eq!(shape(&dir), ClipVisionShape::VIT_B32);
-    let diff = check_model_alone(&dir, ClipOptions::default(), F32_TOLERANCE);
-    println!("full ViT-B/32 random weights: max |rust - pytorch| image_embeds = {diff:.3e}");
+    for backend in [ClipBackend::Fused, ClipBackend::Candle] {
+        let diff = check_model_alone(&dir, with_backend(backend), F32_TOLERANCE);
+        println!("full ViT-B/32 random weights, {backend:?}: max |rust - pytorch| image_embeds = {diff:.3e}");
+    }
 }

@@ -124,12 +124,12 @@ def main():
     out = {"pixel_values": pixel_values, "image_embeds": embeds(model, pixel_values)}
 
     # 2. Windows of a scene: sub-pixel boxes, up- and down-sampling.
-    width, height = 2 * s + 13, s + 21
+    sides_px = [s * 0.75, s * 1.6]
+    width, height = 2 * s + 13, int(math.ceil(max(sides_px))) + 5
     img_u8 = scene(width, height, rng)
     img = Image.fromarray(img_u8)
     img.save(os.path.join(args.out, "scene.png"))
     gsd = 0.5
-    sides_px = [s * 0.75, s * 1.6]
     windows = []
     for side in sides_px:
         for cx, cy in [(side / 2, side / 2), (width - side / 2 - 1.3, height / 2 + 0.37), (width / 2 + 0.25, side / 2 + 0.6)]:

@@ -8,6 +8,7 @@
 //! `openai/clip-vit-base-patch32` layout (full CLIP or vision-only, f32/f16/bf16),
 //! checked tensor by tensor before anything is built from it.
 
+mod fused;
 mod layout;
 mod model;
 
@@ -160,6 +161,18 @@ impl ComputeDtype {
     }
 }
 
+/// Which implementation of the forward pass runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum ClipBackend {
+    /// The fused CPU pass for f32 on the CPU, candle-transformers otherwise.
+    #[default]
+    Auto,
+    /// candle-transformers' `ClipVisionTransformer` (any device, f32 or f16).
+    Candle,
+    /// The fused CPU pass ([`fused`]): f32, CPU only.
+    Fused,
+}
+
 #[derive(Clone, Debug)]
 pub struct ClipOptions {
     /// Windows per forward pass.
@@ -169,6 +182,7 @@ pub struct ClipOptions {
     pub threads: Option<usize>,
     pub dtype: ComputeDtype,
     pub device: Device,
+    pub backend: ClipBackend,
 }
 
 impl Default for ClipOptions {
@@ -178,6 +192,7 @@ impl Default for ClipOptions {
             threads: None,
             dtype: ComputeDtype::F32,
             device: Device::Cpu,
+            backend: ClipBackend::Auto,
         }
     }
 }
@@ -203,11 +218,16 @@ impl From<ClipError> for EmbedError {
     }
 }
 
+enum Forward {
+    Candle(model::CandleClip),
+    Fused(fused::FusedClip),
+}
+
 /// The CLIP per-window embedder; see the module documentation.
 pub struct ClipEmbedder {
     identity: EmbedderIdentity,
     shape: ClipVisionShape,
-    model: model::CandleClip,
+    forward: Forward,
     batch_size: usize,
     pool: Option<rayon::ThreadPool>,
 }
@@ -270,7 +290,24 @@ impl ClipEmbedder {
                     .map_err(|e| ClipError::Threads(e.to_string()))?,
             ),
         };
-        let model = model::CandleClip::new(&file, shape, options.dtype.candle(), &options.device)?;
+        let on_cpu = matches!(options.device, Device::Cpu);
+        let fused_fits = on_cpu && options.dtype == ComputeDtype::F32;
+        let forward = match options.backend {
+            ClipBackend::Fused if !fused_fits => {
+                return Err(ClipError::Config(
+                    "the fused backend computes in f32 on the CPU only".into(),
+                ))
+            }
+            ClipBackend::Fused | ClipBackend::Auto if fused_fits => {
+                Forward::Fused(fused::FusedClip::new(&file, shape)?)
+            }
+            _ => Forward::Candle(model::CandleClip::new(
+                &file,
+                shape,
+                options.dtype.candle(),
+                &options.device,
+            )?),
+        };
         drop(file);
         let identity = EmbedderIdentity {
             name: shape.identity_name(),
@@ -281,7 +318,7 @@ impl ClipEmbedder {
         Ok(Self {
             identity,
             shape: shape.clone(),
-            model,
+            forward,
             batch_size: options.batch_size,
             pool,
         })
@@ -313,11 +350,13 @@ impl ClipEmbedder {
             let mut out = Vec::with_capacity(n * self.shape.projection_dim);
             for chunk in pixels.chunks(self.batch_size * per) {
                 let b = chunk.len() / per;
-                let e = self
-                    .model
-                    .forward(chunk, b, s)
-                    .map_err(|e| ClipError::Model(e.to_string()))?;
-                out.extend_from_slice(&e);
+                match &self.forward {
+                    Forward::Candle(m) => out.extend(
+                        m.forward(chunk, b, s)
+                            .map_err(|e| ClipError::Model(e.to_string()))?,
+                    ),
+                    Forward::Fused(m) => out.extend(m.forward(chunk, b)),
+                }
             }
             Ok(out)
         })
@@ -334,17 +373,16 @@ impl ClipEmbedder {
     /// input as OpenAI CLIP does (an input already `S × S` is used as is).
     pub fn embed_images(&self, images: &[RgbImage]) -> Result<Vec<f32>, ClipError> {
         let s = self.shape.image_size as u32;
-        let pixels = self.in_pool(|| {
-            let per: Vec<Vec<f32>> = images
-                .par_iter()
-                .map(|img| {
-                    let mut v = Vec::new();
+        let per = 3 * (s as usize).pow(2);
+        let mut pixels = vec![0f32; images.len() * per];
+        self.in_pool(|| {
+            pixels
+                .par_chunks_mut(per)
+                .zip(images.par_iter())
+                .for_each(|(dst, img)| {
                     let img = preprocess::resize_short_side_center_crop(img, s);
-                    preprocess::normalize_into(&img, CLIP_MEAN, CLIP_STD, &mut v);
-                    v
+                    preprocess::normalize_to(&img, CLIP_MEAN, CLIP_STD, dst);
                 })
-                .collect();
-            per.concat()
         });
         self.embed_pixels(&pixels, images.len())
     }
@@ -433,17 +471,16 @@ impl Embedder for ClipEmbedder {
     ) -> Result<Vec<f32>, EmbedError> {
         let boxes = window_boxes(image, windows)?;
         let s = self.shape.image_size as u32;
-        let pixels = self.in_pool(|| {
-            let per: Vec<Vec<f32>> = boxes
-                .par_iter()
-                .map(|&b| {
-                    let mut v = Vec::new();
+        let per = 3 * (s as usize).pow(2);
+        let mut pixels = vec![0f32; boxes.len() * per];
+        self.in_pool(|| {
+            pixels
+                .par_chunks_mut(per)
+                .zip(boxes.par_iter())
+                .for_each(|(dst, &b)| {
                     let win = preprocess::resize_bicubic_box(&image.rgb, b, s, s);
-                    preprocess::normalize_into(&win, CLIP_MEAN, CLIP_STD, &mut v);
-                    v
+                    preprocess::normalize_to(&win, CLIP_MEAN, CLIP_STD, dst);
                 })
-                .collect();
-            per.concat()
         });
         Ok(self.embed_pixels(&pixels, boxes.len())?)
     }

@@ -208,19 +208,19 @@ fn round_half_even(x: f64) -> u32 {
     r.max(0.0) as u32
 }
 
-/// Planar (CHW) f32 of an RGB image: `(v / 255 − mean[c]) / std[c]`, appended to
-/// `out` so that a batch is built without intermediate copies.
-pub fn normalize_into(img: &RgbImage, mean: [f32; 3], std: [f32; 3], out: &mut Vec<f32>) {
+/// Planar (CHW) f32 of an RGB image, `(v / 255 − mean[c]) / std[c]`, written into
+/// `out` (exactly `3 × width × height` values) so that a batch is filled in place.
+pub fn normalize_to(img: &RgbImage, mean: [f32; 3], std: [f32; 3], out: &mut [f32]) {
     let plane = (img.width() * img.height()) as usize;
-    let start = out.len();
-    out.resize(start + 3 * plane, 0.0);
-    let dst = &mut out[start..];
-    let scale: [f32; 3] = std::array::from_fn(|c| 1.0 / (255.0 * std[c]));
-    let offset: [f32; 3] = std::array::from_fn(|c| mean[c] / std[c]);
+    assert_eq!(out.len(), 3 * plane, "normalize_to: output is not 3 planes of the image");
+    // Same arithmetic as torchvision's ToTensor + Normalize: v/255 first, then
+    // (x - mean) / std, so that results agree to the last bit.
+    let (r, rest) = out.split_at_mut(plane);
+    let (g, b) = rest.split_at_mut(plane);
     for (i, p) in img.pixels().enumerate() {
-        for c in 0..3 {
-            dst[c * plane + i] = f32::from(p.0[c]) * scale[c] - offset[c];
-        }
+        r[i] = (f32::from(p.0[0]) / 255.0 - mean[0]) / std[0];
+        g[i] = (f32::from(p.0[1]) / 255.0 - mean[1]) / std[1];
+        b[i] = (f32::from(p.0[2]) / 255.0 - mean[2]) / std[2];
     }
 }
 
@@ -280,9 +280,9 @@ mod tests {
     #[test]
     fn normalize_is_planar_and_uses_mean_std() {
         let img = RgbImage::from_fn(2, 1, |x, _| image::Rgb([255 * x as u8, 0, 51]));
-        let mut out = vec![9.0];
-        normalize_into(&img, [0.5, 0.0, 0.0], [0.5, 1.0, 0.1], &mut out);
-        let want = [9.0, -1.0, 1.0, 0.0, 0.0, 2.0, 2.0];
+        let mut out = vec![9.0; 6];
+        normalize_to(&img, [0.5, 0.0, 0.0], [0.5, 1.0, 0.1], &mut out);
+        let want = [-1.0, 1.0, 0.0, 0.0, 2.0, 2.0];
         for (a, b) in out.iter().zip(want) {
             assert!((a - b).abs() < 1e-6, "{out:?}");
         }

@@ -1,0 +1,250 @@
+//! CLIP ViT-B/32 speed on the CPU against PyTorch, in the same run.
+//!
+//! Randomly initialised full-size weights (speed does not depend on the values)
+//! are written to a temporary safetensors file and loaded through the normal path.
+//! Two measures, best of `EMBEDMATCH_BENCH_ROUNDS` rounds (default 2) with the
+//! implementations interleaved so that they see the same machine load:
+//!
+//! * `forward`: one batch of 169 preprocessed 224×224 inputs;
+//! * `frame`: a 512×512 frame cut into the paper's 13×13 windows of 128 px at a
+//!   32 px stride: crop + Pillow-bicubic resize + normalise + forward + normalise.
+//!
+//! The PyTorch reference is `tools/bench_reference.py`, run with
+//! `EMBEDMATCH_PYTHON` (default `python3`; it needs torch, transformers, pillow);
+//! when that fails the table says so and gives no ratio.
+//! Rows: `EMBEDMATCH_BENCH_ROWS`, comma-separated from `fused`, `candle`,
+//! `candle-f16` (default `fused,candle`). Threads: `EMBEDMATCH_BENCH_THREADS`
+//! (default: all cores), applied to both sides.
+//!
+//!     cargo bench --bench embed_clip
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Instant;
+
+use embedmatch::embed::clip::{
+    expected_tensors, ClipBackend, ClipEmbedder, ClipOptions, ClipVisionShape, ComputeDtype,
+};
+use embedmatch::embed::{Embedder, NorthUpImage, WindowSpec};
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+
+const BATCH: usize = 169;
+const FRAME_PX: u32 = 512;
+const WINDOW_PX: f64 = 128.0;
+const STRIDE_PX: f64 = 32.0;
+/// Standard deviation of the random weights (Hugging Face's CLIP init range).
+const WEIGHT_STD: f32 = 0.02;
+
+fn write_random_weights(path: &Path, shape: &ClipVisionShape) {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    let normal = Normal::new(0.0f32, WEIGHT_STD).expect("normal");
+    let tensors: Vec<(String, Vec<usize>, Vec<u8>)> = expected_tensors(shape)
+        .into_iter()
+        .map(|t| {
+            let count: usize = t.shape.iter().product();
+            let is_norm_weight = t.name.contains("norm") && t.name.ends_with("weight");
+            let bytes: Vec<u8> = (0..count)
+                .flat_map(|_| {
+                    let v = if is_norm_weight {
+                        1.0
+                    } else {
+                        normal.sample(&mut rng)
+                    };
+                    v.to_le_bytes()
+                })
+                .collect();
+            (t.name, t.shape, bytes)
+        })
+        .collect();
+    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = tensors
+        .iter()
+        .map(|(n, s, b)| {
+            let v = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b)
+                .expect("view");
+            (n.clone(), v)
+        })
+        .collect();
+    safetensors::serialize_to_file(views, None, path).expect("write weights");
+}
+
+struct Row {
+    name: String,
+    forward_s: f64,
+    frame_s: f64,
+}
+
+fn time<T>(f: impl FnOnce() -> T) -> f64 {
+    let t0 = Instant::now();
+    std::hint::black_box(f());
+    t0.elapsed().as_secs_f64()
+}
+
+fn python_reference(threads: usize) -> Result<(String, f64, f64), String> {
+    let python = std::env::var("EMBEDMATCH_PYTHON").unwrap_or_else(|_| "python3".into());
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/bench_reference.py");
+    let out = Command::new(&python)
+        .arg(&script)
+        .args([
+            "--threads",
+            &threads.to_string(),
+            "--batch",
+            &BATCH.to_string(),
+            "--repeats",
+            "1",
+        ])
+        .output()
+        .map_err(|e| format!("cannot run {python}: {e}"))?;
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        return Err(format!(
+            "{python} {}: {}",
+            script.display(),
+            err.lines().last().unwrap_or("failed")
+        ));
+    }
+    let line = String::from_utf8_lossy(&out.stdout);
+    let v: serde_json::Value =
+        serde_json::from_str(line.trim()).map_err(|e| format!("reference output: {e}"))?;
+    let f = |k: &str| {
+        v[k].as_f64()
+            .ok_or_else(|| format!("reference output lacks {k}"))
+    };
+    Ok((
+        v["implementation"]
+            .as_str()
+            .unwrap_or("pytorch")
+            .to_string(),
+        f("forward_s_best")?,
+        f("frame_s_best")?,
+    ))
+}
+
+fn main() {
+    let shape = ClipVisionShape::VIT_B32;
+    let rounds: usize = std::env::var("EMBEDMATCH_BENCH_ROUNDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(2);
+    let threads: usize = std::env::var("EMBEDMATCH_BENCH_THREADS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let rows_wanted =
+        std::env::var("EMBEDMATCH_BENCH_ROWS").unwrap_or_else(|_| "fused,candle".into());
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    let weights = dir.path().join("clip-random.safetensors");
+    write_random_weights(&weights, &shape);
+
+    let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+    let s = shape.image_size;
+    let pixels: Vec<f32> = (0..BATCH * 3 * s * s)
+        .map(|_| rng.random_range(-1.8f32..2.1))
+        .collect();
+    let frame = NorthUpImage {
+        rgb: image::RgbImage::from_fn(FRAME_PX, FRAME_PX, |_, _| {
+            image::Rgb([rng.random(), rng.random(), rng.random()])
+        }),
+        gsd_m: 1.0,
+        valid: None,
+    };
+    let per_side = ((f64::from(FRAME_PX) - WINDOW_PX) / STRIDE_PX) as usize + 1;
+    let windows = WindowSpec {
+        side_m: WINDOW_PX,
+        centres_m: (0..per_side * per_side)
+            .map(|i| {
+                let (r, c) = ((i / per_side) as f64, (i % per_side) as f64);
+                [
+                    WINDOW_PX / 2.0 + c * STRIDE_PX,
+                    WINDOW_PX / 2.0 + r * STRIDE_PX,
+                ]
+            })
+            .collect(),
+    };
+    assert_eq!(windows.centres_m.len(), BATCH);
+
+    let mut impls: Vec<(String, ClipEmbedder)> = Vec::new();
+    for name in rows_wanted.split(',').map(str::trim) {
+        let (backend, dtype) = match name {
+            "fused" => (ClipBackend::Fused, ComputeDtype::F32),
+            "candle" => (ClipBackend::Candle, ComputeDtype::F32),
+            "candle-f16" => (ClipBackend::Candle, ComputeDtype::F16),
+            other => panic!("unknown bench row {other}"),
+        };
+        let options = ClipOptions {
+            batch_size: BATCH,
+            threads: Some(threads),
+            dtype,
+            backend,
+            ..ClipOptions::default()
+        };
+        let clip = ClipEmbedder::load(&weights, &shape, options).expect("load");
+        // Warm-up on a few inputs (allocator, thread pool).
+        clip.project_pixels(&pixels[..4 * 3 * s * s], 4)
+            .expect("warm-up");
+        impls.push((format!("embedmatch {name}"), clip));
+    }
+
+    let mut rows: Vec<Row> = impls
+        .iter()
+        .map(|(n, _)| Row {
+            name: n.clone(),
+            forward_s: f64::INFINITY,
+            frame_s: f64::INFINITY,
+        })
+        .collect();
+    let mut reference: Option<Row> = None;
+    let mut reference_error = None;
+    for round in 0..rounds {
+        for ((_, clip), row) in impls.iter().zip(rows.iter_mut()) {
+            row.forward_s = row.forward_s.min(time(|| {
+                clip.project_pixels(&pixels, BATCH).expect("forward")
+            }));
+            row.frame_s = row.frame_s.min(time(|| {
+                clip.embed_windows(&frame, &windows).expect("frame")
+            }));
+        }
+        if reference_error.is_none() {
+            match python_reference(threads) {
+                Ok((name, fwd, frm)) => {
+                    let r = reference.get_or_insert(Row {
+                        name,
+                        forward_s: f64::INFINITY,
+                        frame_s: f64::INFINITY,
+                    });
+                    r.forward_s = r.forward_s.min(fwd);
+                    r.frame_s = r.frame_s.min(frm);
+                }
+                Err(e) => reference_error = Some(e),
+            }
+        }
+        eprintln!("round {} of {rounds} done", round + 1);
+    }
+
+    println!(
+        "CLIP ViT-B/32 on the CPU, {threads} threads, best of {rounds} rounds (random full-size weights)"
+    );
+    println!(
+        "| implementation | batch {BATCH} forward (windows/s) | one {BATCH}-window frame (windows/s) | forward vs PyTorch | frame vs PyTorch |"
+    );
+    println!("|---|---|---|---|---|");
+    let per_s = |t: f64| BATCH as f64 / t;
+    let all: Vec<&Row> = reference.iter().chain(rows.iter()).collect();
+    for r in all {
+        let ratio = |mine: f64, theirs: Option<f64>| {
+            theirs.map_or("n/a".to_string(), |t| format!("{:.2}x", t / mine))
+        };
+        println!(
+            "| {} | {:.2} | {:.2} | {} | {} |",
+            r.name,
+            per_s(r.forward_s),
+            per_s(r.frame_s),
+            ratio(r.forward_s, reference.as_ref().map(|x| x.forward_s)),
+            ratio(r.frame_s, reference.as_ref().map(|x| x.frame_s)),
+        );
+    }
+    if let Some(e) = reference_error {
+        println!("PyTorch reference not measured: {e}");
+    }
+}
