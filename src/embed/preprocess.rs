@@ -212,7 +212,11 @@ fn round_half_even(x: f64) -> u32 {
 /// `out` (exactly `3 × width × height` values) so that a batch is filled in place.
 pub fn normalize_to(img: &RgbImage, mean: [f32; 3], std: [f32; 3], out: &mut [f32]) {
     let plane = (img.width() * img.height()) as usize;
-    assert_eq!(out.len(), 3 * plane, "normalize_to: output is not 3 planes of the image");
+    assert_eq!(
+        out.len(),
+        3 * plane,
+        "normalize_to: output is not 3 planes of the image"
+    );
     // Same arithmetic as torchvision's ToTensor + Normalize: v/255 first, then
     // (x - mean) / std, so that results agree to the last bit.
     let (r, rest) = out.split_at_mut(plane);
