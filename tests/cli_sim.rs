@@ -1,0 +1,273 @@
+//! `embedmatch fly`, `eval` and `figures` from the outside, on a small procedural
+//! scene prepared with the dense embedder: the flight's files and numbers, the
+//! evaluation table per method, the figures, and bad input refused with one line.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+const WEIGHTS: &str = "cache/models/efficientnet-lite0.safetensors";
+
+fn run(bin: &str, args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(bin)
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn embedmatch(args: &[&str]) -> (bool, String, String) {
+    run(env!("CARGO_BIN_EXE_embedmatch"), args)
+}
+
+fn have_weights(test: &str) -> bool {
+    let ok = Path::new(env!("CARGO_MANIFEST_DIR")).join(WEIGHTS).is_file();
+    if !ok {
+        println!("skipped {test}: no {WEIGHTS} (run tools/fetch-weights.sh)");
+    }
+    ok
+}
+
+/// A 400 m two-season scene and its summer field, made once for all tests.
+struct World {
+    _dir: tempfile::TempDir,
+    scene: PathBuf,
+    field: PathBuf,
+}
+
+fn world() -> &'static World {
+    static W: OnceLock<World> = OnceLock::new();
+    W.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let scene = dir.path().join("scene");
+        let (ok, _, err) = embedmatch(&[
+            "synth", "scene", "--out", &s(&scene), "--size-m", "400", "--seed", "3",
+        ]);
+        assert!(ok, "scene: {err}");
+        let field = dir.path().join("field");
+        let (ok, _, err) = run(
+            env!("CARGO_BIN_EXE_embedmatch-prep"),
+            &[&s(&scene.join("summer.tif")), "--out", &s(&field)],
+        );
+        assert!(ok, "prep: {err}");
+        World {
+            _dir: dir,
+            scene,
+            field,
+        }
+    })
+}
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn a_flight_keeps_embed_match_error_below_odometry_drift() {
+    if !have_weights("a_flight_keeps_embed_match_error_below_odometry_drift") {
+        return;
+    }
+    let w = world();
+    let out = tempfile::tempdir().unwrap();
+    let (ok, stdout, err) = embedmatch(&[
+        "fly",
+        "--field",
+        &s(&w.field),
+        "--drone-raster",
+        &s(&w.scene.join("autumn.tif")),
+        "--length-km",
+        "0.8",
+        "--path",
+        "smooth",
+        "--out",
+        &s(out.path()),
+    ]);
+    assert!(ok, "{err}");
+    println!("{stdout}");
+    let summary = json(&out.path().join("summary.json"));
+    for k in [
+        "frames",
+        "distance_m",
+        "vo_max_error_m",
+        "vo_final_error_m",
+        "em_max_error_m",
+        "em_final_error_m",
+        "accepted_fixes",
+    ] {
+        assert!(summary.get(k).is_some(), "summary.json lacks {k}");
+    }
+    let f = |k: &str| summary[k].as_f64().unwrap();
+    assert_eq!(f("frames"), 81.0);
+    assert!((f("distance_m") - 800.0).abs() < 1.0, "{}", f("distance_m"));
+    // Odometry alone drifts; Embed Match holds the error to a few metres.
+    assert!(f("vo_final_error_m") > 5.0, "odometry final {}", f("vo_final_error_m"));
+    assert!(
+        f("em_max_error_m") < 0.5 * f("vo_max_error_m") && f("em_final_error_m") < 5.0,
+        "Embed Match max {} final {} vs odometry max {}",
+        f("em_max_error_m"),
+        f("em_final_error_m"),
+        f("vo_max_error_m")
+    );
+    assert!(f("accepted_fixes") >= 10.0);
+    let csv = std::fs::read_to_string(out.path().join("flight.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 82, "header + one line per frame");
+    for name in ["track.geojson", "truth.tum", "odometry.tum", "embedmatch.tum"] {
+        assert!(out.path().join(name).is_file(), "{name} missing");
+    }
+    let geo = json(&out.path().join("track.geojson"));
+    assert_eq!(geo["type"], "FeatureCollection");
+}
+
+#[test]
+fn eval_reports_every_method_on_the_same_frames() {
+    if !have_weights("eval_reports_every_method_on_the_same_frames") {
+        return;
+    }
+    let w = world();
+    let out = tempfile::tempdir().unwrap();
+    let (ok, stdout, err) = embedmatch(&[
+        "eval",
+        "--field",
+        &s(&w.field),
+        "--drone-raster",
+        &s(&w.scene.join("autumn.tif")),
+        "--frames",
+        "10",
+        "--export",
+        "--map-raster",
+        &s(&w.scene.join("summer.tif")),
+        "--out",
+        &s(out.path()),
+    ]);
+    assert!(ok, "{err}");
+    println!("{stdout}");
+    let doc = json(&out.path().join("eval.json"));
+    let rows = doc["methods"].as_array().unwrap();
+    let names: Vec<&str> = rows.iter().map(|r| r["method"].as_str().unwrap()).collect();
+    assert_eq!(names, ["embedmatch-paper", "embedmatch-adam", "embedmatch-search"]);
+    for r in rows {
+        assert_eq!(r["frames"], 10);
+        assert_eq!(r["wrong_prior_frames"], 3);
+        let within5 = r["within_5m"].as_f64().unwrap();
+        assert!(within5 >= 0.5, "{}: {within5} within 5 m", r["method"]);
+        assert!(r["within_1m"].as_f64().unwrap() <= r["within_2m"].as_f64().unwrap());
+    }
+    assert_eq!(doc["per_frame"].as_array().unwrap().len(), 3 * 13);
+    // The baselines' input: the map and one rectified RGBA frame per case.
+    let frames = json(&out.path().join("baseline_frames/eval_frames.json"));
+    assert_eq!(frames["frames"].as_array().unwrap().len(), 13);
+    let f0 = out.path().join("baseline_frames").join(frames["frames"][0]["file"].as_str().unwrap());
+    let img = image::open(f0).unwrap();
+    assert!(img.color().has_alpha() && img.width() > 100);
+    assert!(out.path().join("table.md").is_file());
+}
+
+#[test]
+fn figures_render_from_a_field_and_a_flight() {
+    if !have_weights("figures_render_from_a_field_and_a_flight") {
+        return;
+    }
+    let w = world();
+    let out = tempfile::tempdir().unwrap();
+    let fly = out.path().join("fly");
+    let (ok, _, err) = embedmatch(&[
+        "fly",
+        "--field",
+        &s(&w.field),
+        "--drone-raster",
+        &s(&w.scene.join("autumn.tif")),
+        "--length-km",
+        "0.3",
+        "--out",
+        &s(&fly),
+    ]);
+    assert!(ok, "{err}");
+    let figs = out.path().join("figs");
+    let (ok, _, err) = embedmatch(&[
+        "figures",
+        "--field",
+        &s(&w.field),
+        "--drone-raster",
+        &s(&w.scene.join("autumn.tif")),
+        "--map-raster",
+        &s(&w.scene.join("summer.tif")),
+        "--flight",
+        &s(&fly),
+        "--out",
+        &s(&figs),
+    ]);
+    assert!(ok, "{err}");
+    for name in [
+        "fig3_pca_rgb.png",
+        "fig4_mea_5x5.png",
+        "fig4_mea_fine.png",
+        "fig5_frames.png",
+        "fig6_optimiser_path.png",
+        "fig7_mea_per_iteration.png",
+        "slam_error_log.png",
+        "slam_error_linear.png",
+    ] {
+        let img = image::open(figs.join(name)).unwrap().to_rgb8();
+        let (w, h) = img.dimensions();
+        let drawn = img.pixels().filter(|p| p.0.iter().any(|&c| c < 245)).count();
+        assert!(w >= 600 && h >= 400, "{name}: {w}×{h}");
+        assert!(drawn as f64 > 0.02 * (w * h) as f64, "{name}: {drawn} pixels drawn");
+    }
+}
+
+fn assert_refused(args: &[&str], needle: &str) {
+    let (ok, _, err) = embedmatch(args);
+    assert!(!ok, "{args:?} succeeded");
+    let line = err.trim();
+    assert_eq!(line.lines().count(), 1, "{args:?}: not one line: {line}");
+    assert!(line.contains(needle), "{args:?}: {line:?} lacks {needle:?}");
+}
+
+#[test]
+fn nonsense_flights_and_evaluations_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = s(&tmp.path().join("o"));
+    let missing = s(&tmp.path().join("nowhere"));
+    assert_refused(&["fly", "--field", "", "--drone-raster", "x.tif", "--out", &out], "empty path");
+    assert_refused(
+        &["fly", "--field", &missing, "--drone-raster", "x.tif", "--out", &out, "--length-km", "0.005"],
+        "fewer than two",
+    );
+    assert_refused(
+        &["fly", "--field", &missing, "--drone-raster", "x.tif", "--out", &out, "--spacing-m", "-3"],
+        "spacing",
+    );
+    assert_refused(&["fly", "--field", &missing, "--drone-raster", "x.tif", "--out", &out], "nowhere");
+    assert_refused(
+        &["eval", "--field", &missing, "--drone-raster", "x.tif", "--out", &out, "--frames", "0"],
+        "--frames",
+    );
+    assert_refused(
+        &["eval", "--field", &missing, "--drone-raster", "x.tif", "--out", &out, "--export"],
+        "--map-raster",
+    );
+    assert_refused(&["figures", "--field", &missing, "--drone-raster", "x.tif", "--out", &out, "--flight", &missing], "flight.csv");
+    if !have_weights("nonsense_flights_and_evaluations_are_refused (with a field)") {
+        return;
+    }
+    let w = world();
+    let (f, d) = (s(&w.field), s(&w.scene.join("autumn.tif")));
+    assert_refused(
+        &["fly", "--field", &f, "--drone-raster", &d, "--out", &out, "--altitude", "2000"],
+        "lower --altitude",
+    );
+    assert_refused(&["fly", "--field", &f, "--drone-raster", &missing, "--out", &out], "nowhere");
+    assert_refused(
+        &["eval", "--field", &f, "--drone-raster", &d, "--out", &out, "--altitude", "0"],
+        "--altitude",
+    );
+}
