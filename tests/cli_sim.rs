@@ -26,7 +26,9 @@ fn embedmatch(args: &[&str]) -> (bool, String, String) {
 }
 
 fn have_weights(test: &str) -> bool {
-    let ok = Path::new(env!("CARGO_MANIFEST_DIR")).join(WEIGHTS).is_file();
+    let ok = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join(WEIGHTS)
+        .is_file();
     if !ok {
         println!("skipped {test}: no {WEIGHTS} (run tools/fetch-weights.sh)");
     }
@@ -46,7 +48,14 @@ fn world() -> &'static World {
         let dir = tempfile::tempdir().unwrap();
         let scene = dir.path().join("scene");
         let (ok, _, err) = embedmatch(&[
-            "synth", "scene", "--out", &s(&scene), "--size-m", "400", "--seed", "3",
+            "synth",
+            "scene",
+            "--out",
+            &s(&scene),
+            "--size-m",
+            "400",
+            "--seed",
+            "3",
         ]);
         assert!(ok, "scene: {err}");
         let field = dir.path().join("field");
@@ -109,7 +118,11 @@ fn a_flight_keeps_embed_match_error_below_odometry_drift() {
     assert_eq!(f("frames"), 81.0);
     assert!((f("distance_m") - 800.0).abs() < 1.0, "{}", f("distance_m"));
     // Odometry alone drifts; Embed Match holds the error to a few metres.
-    assert!(f("vo_final_error_m") > 5.0, "odometry final {}", f("vo_final_error_m"));
+    assert!(
+        f("vo_final_error_m") > 5.0,
+        "odometry final {}",
+        f("vo_final_error_m")
+    );
     assert!(
         f("em_max_error_m") < 0.5 * f("vo_max_error_m") && f("em_final_error_m") < 5.0,
         "Embed Match max {} final {} vs odometry max {}",
@@ -120,7 +133,12 @@ fn a_flight_keeps_embed_match_error_below_odometry_drift() {
     assert!(f("accepted_fixes") >= 10.0);
     let csv = std::fs::read_to_string(out.path().join("flight.csv")).unwrap();
     assert_eq!(csv.lines().count(), 82, "header + one line per frame");
-    for name in ["track.geojson", "truth.tum", "odometry.tum", "embedmatch.tum"] {
+    for name in [
+        "track.geojson",
+        "truth.tum",
+        "odometry.tum",
+        "embedmatch.tum",
+    ] {
         assert!(out.path().join(name).is_file(), "{name} missing");
     }
     let geo = json(&out.path().join("track.geojson"));
@@ -153,7 +171,10 @@ fn eval_reports_every_method_on_the_same_frames() {
     let doc = json(&out.path().join("eval.json"));
     let rows = doc["methods"].as_array().unwrap();
     let names: Vec<&str> = rows.iter().map(|r| r["method"].as_str().unwrap()).collect();
-    assert_eq!(names, ["embedmatch-paper", "embedmatch-adam", "embedmatch-search"]);
+    assert_eq!(
+        names,
+        ["embedmatch-paper", "embedmatch-adam", "embedmatch-search"]
+    );
     for r in rows {
         assert_eq!(r["frames"], 10);
         assert_eq!(r["wrong_prior_frames"], 3);
@@ -165,7 +186,10 @@ fn eval_reports_every_method_on_the_same_frames() {
     // The baselines' input: the map and one rectified RGBA frame per case.
     let frames = json(&out.path().join("baseline_frames/eval_frames.json"));
     assert_eq!(frames["frames"].as_array().unwrap().len(), 13);
-    let f0 = out.path().join("baseline_frames").join(frames["frames"][0]["file"].as_str().unwrap());
+    let f0 = out
+        .path()
+        .join("baseline_frames")
+        .join(frames["frames"][0]["file"].as_str().unwrap());
     let img = image::open(f0).unwrap();
     assert!(img.color().has_alpha() && img.width() > 100);
     assert!(out.path().join("table.md").is_file());
@@ -218,9 +242,15 @@ fn figures_render_from_a_field_and_a_flight() {
     ] {
         let img = image::open(figs.join(name)).unwrap().to_rgb8();
         let (w, h) = img.dimensions();
-        let drawn = img.pixels().filter(|p| p.0.iter().any(|&c| c < 245)).count();
+        let drawn = img
+            .pixels()
+            .filter(|p| p.0.iter().any(|&c| c < 245))
+            .count();
         assert!(w >= 600 && h >= 400, "{name}: {w}×{h}");
-        assert!(drawn as f64 > 0.02 * (w * h) as f64, "{name}: {drawn} pixels drawn");
+        assert!(
+            drawn as f64 > 0.02 * (w * h) as f64,
+            "{name}: {drawn} pixels drawn"
+        );
     }
 }
 
@@ -237,37 +267,142 @@ fn nonsense_flights_and_evaluations_are_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let out = s(&tmp.path().join("o"));
     let missing = s(&tmp.path().join("nowhere"));
-    assert_refused(&["fly", "--field", "", "--drone-raster", "x.tif", "--out", &out], "empty path");
     assert_refused(
-        &["fly", "--field", &missing, "--drone-raster", "x.tif", "--out", &out, "--length-km", "0.005"],
+        &[
+            "fly",
+            "--field",
+            "",
+            "--drone-raster",
+            "x.tif",
+            "--out",
+            &out,
+        ],
+        "--field",
+    );
+    assert_refused(
+        &[
+            "fly",
+            "--field",
+            &missing,
+            "--drone-raster",
+            "x.tif",
+            "--out",
+            &out,
+            "--length-km",
+            "0.005",
+        ],
         "fewer than two",
     );
     assert_refused(
-        &["fly", "--field", &missing, "--drone-raster", "x.tif", "--out", &out, "--spacing-m", "-3"],
+        &[
+            "fly",
+            "--field",
+            &missing,
+            "--drone-raster",
+            "x.tif",
+            "--out",
+            &out,
+            "--spacing-m",
+            "-3",
+        ],
         "spacing",
     );
-    assert_refused(&["fly", "--field", &missing, "--drone-raster", "x.tif", "--out", &out], "nowhere");
     assert_refused(
-        &["eval", "--field", &missing, "--drone-raster", "x.tif", "--out", &out, "--frames", "0"],
+        &[
+            "fly",
+            "--field",
+            &missing,
+            "--drone-raster",
+            "x.tif",
+            "--out",
+            &out,
+        ],
+        "nowhere",
+    );
+    assert_refused(
+        &[
+            "eval",
+            "--field",
+            &missing,
+            "--drone-raster",
+            "x.tif",
+            "--out",
+            &out,
+            "--frames",
+            "0",
+        ],
         "--frames",
     );
     assert_refused(
-        &["eval", "--field", &missing, "--drone-raster", "x.tif", "--out", &out, "--export"],
+        &[
+            "eval",
+            "--field",
+            &missing,
+            "--drone-raster",
+            "x.tif",
+            "--out",
+            &out,
+            "--export",
+        ],
         "--map-raster",
     );
-    assert_refused(&["figures", "--field", &missing, "--drone-raster", "x.tif", "--out", &out, "--flight", &missing], "flight.csv");
+    assert_refused(
+        &[
+            "figures",
+            "--field",
+            &missing,
+            "--drone-raster",
+            "x.tif",
+            "--out",
+            &out,
+            "--flight",
+            &missing,
+        ],
+        "flight.csv",
+    );
     if !have_weights("nonsense_flights_and_evaluations_are_refused (with a field)") {
         return;
     }
     let w = world();
     let (f, d) = (s(&w.field), s(&w.scene.join("autumn.tif")));
     assert_refused(
-        &["fly", "--field", &f, "--drone-raster", &d, "--out", &out, "--altitude", "2000"],
+        &[
+            "fly",
+            "--field",
+            &f,
+            "--drone-raster",
+            &d,
+            "--out",
+            &out,
+            "--altitude",
+            "2000",
+        ],
         "lower --altitude",
     );
-    assert_refused(&["fly", "--field", &f, "--drone-raster", &missing, "--out", &out], "nowhere");
     assert_refused(
-        &["eval", "--field", &f, "--drone-raster", &d, "--out", &out, "--altitude", "0"],
+        &[
+            "fly",
+            "--field",
+            &f,
+            "--drone-raster",
+            &missing,
+            "--out",
+            &out,
+        ],
+        "nowhere",
+    );
+    assert_refused(
+        &[
+            "eval",
+            "--field",
+            &f,
+            "--drone-raster",
+            &d,
+            "--out",
+            &out,
+            "--altitude",
+            "0",
+        ],
         "--altitude",
     );
 }

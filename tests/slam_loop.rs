@@ -269,9 +269,17 @@ fn a_stretch_the_map_cannot_resolve_widens_e_max_and_the_loop_recovers() {
     );
     assert!(rejected * 10 >= snow.len() * 8, "{rejected} rejected");
     assert!(emax_in > DEFAULT_MIN_EMAX_M + 5.0, "e_max {emax_in}");
+    // Without fixes the stretch costs accuracy (less than it did before the loop
+    // calibrated its odometry from fix pairs, but clearly).
+    let mut elsewhere: Vec<f64> = (0..truth.len())
+        .filter(|i| !snow.contains(i))
+        .map(|i| em.errors_m[i])
+        .collect();
+    elsewhere.sort_by(f64::total_cmp);
+    let typical = elsewhere[elsewhere.len() / 2];
     assert!(
-        snow_err > 3.0,
-        "the snow stretch should cost accuracy: {snow_err}"
+        snow_err > 2.0 * typical,
+        "the snow stretch should cost accuracy: {snow_err} vs typically {typical}"
     );
     assert!(after <= 3.0, "no recovery: {after}");
 }

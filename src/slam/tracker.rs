@@ -36,6 +36,8 @@ pub const DEFAULT_MIN_EMAX_M: f64 = 32.0;
 /// Largest search radius: past it the disk holds so many look-alike places that
 /// a fix is more likely wrong than right, and the scan's cost keeps growing.
 pub const DEFAULT_MAX_EMAX_M: f64 = 80.0;
+/// A fused fix farther from the prediction than this many combined σ is refused.
+pub const INNOVATION_GATE_SIGMAS: f64 = 4.0;
 /// A measured step may differ from the previous one by at most this many times
 /// the previous step's length plus [`MOTION_GATE_FLOOR_M`] (a reversal at
 /// constant speed differs by twice the step).
@@ -336,7 +338,11 @@ where
                 emax_m: emax,
             };
             point.fix = match self.matcher.embed_match(&frame, prior) {
-                Ok(fix) if fix.confidence.accepted && fix.position.is_finite() => {
+                Ok(fix)
+                    if fix.confidence.accepted
+                        && fix.position.is_finite()
+                        && self.consistent(fix.position, predicted, sigma) =>
+                {
                     match self.config.fix_sigma_m {
                         None => {
                             point.estimate = fix.position;
@@ -366,6 +372,20 @@ where
         self.previous = Some(frame);
         self.points.push(point);
         Ok(&self.points[index])
+    }
+
+    /// Whether a confident fix agrees with the prediction of standard deviation
+    /// `sigma`: within [`INNOVATION_GATE_SIGMAS`] of their combined σ (always,
+    /// when fixes are not fused: the paper's loop trusts the confidence alone).
+    /// A look-alike place inside a wide e_max disk can score a confident peak;
+    /// the odometry says it is too far from where the drone can be.
+    fn consistent(&self, fix: Point, predicted: Point, sigma: f64) -> bool {
+        match self.config.fix_sigma_m {
+            None => true,
+            Some(sf) => {
+                fix.distance(predicted) <= INNOVATION_GATE_SIGMAS * (sigma * sigma + sf * sf).sqrt()
+            }
+        }
     }
 
     /// Why a measured step cannot be the drone's: it differs from the previous
