@@ -406,3 +406,141 @@ fn nonsense_flights_and_evaluations_are_refused() {
         "--altitude",
     );
 }
+
+/// A nadir frame rendered from the autumn map at `truth` with `heading`, written
+/// as PNG; returns its path and the frame's CRS position.
+fn autumn_frame(dir: &Path, name: &str, truth: (f64, f64), heading: f64) -> PathBuf {
+    use embedmatch::camera::{Intrinsics, Pose};
+    use embedmatch::geo::{Mosaic, OpenOptions};
+    use embedmatch::synth::flight::FrameRenderer;
+    let w = world();
+    let mosaic =
+        Mosaic::open(&[w.scene.join("autumn.tif")], &OpenOptions::default(), None).unwrap();
+    let renderer = FrameRenderer::new(mosaic, Intrinsics::from_hfov(512, 512, 35.489).unwrap());
+    let pose = Pose::nadir(
+        embedmatch::geom::Point::new(truth.0, truth.1),
+        100.0,
+        heading,
+    );
+    let frame = renderer.render(pose).unwrap();
+    let path = dir.join(name);
+    frame.rgb.save(&path).unwrap();
+    path
+}
+
+/// The scene's centre (EPSG:32634): `synth scene` puts its top-left corner at
+/// (430000, 5551000) and the scene is 400 m wide.
+const CENTRE: (f64, f64) = (430_200.0, 5_550_800.0);
+
+#[test]
+fn the_stream_answers_each_line_and_survives_a_bad_one() {
+    if !have_weights("the_stream_answers_each_line_and_survives_a_bad_one") {
+        return;
+    }
+    let w = world();
+    let dir = tempfile::tempdir().unwrap();
+    let frame = autumn_frame(dir.path(), "f.png", CENTRE, 30.0);
+    let good = serde_json::json!({
+        "id": 1, "frame": s(&frame), "prior": {"x": CENTRE.0 + 12.0, "y": CENTRE.1 - 9.0},
+        "altitude_m": 100.0, "hfov_deg": 35.489, "heading_deg": 30.0,
+    });
+    let input = format!(
+        "{good}\n{{\"id\": 2, \"frame\": \"{}\"}}\nnot json\n{good}\n",
+        s(&dir.path().join("missing.png"))
+    );
+    let mut child = Command::new(env!("CARGO_BIN_EXE_embedmatch"))
+        .args(["align", "--stream", "--field", &s(&w.field)])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    use std::io::Write;
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(input.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 4, "{lines:?}");
+    for k in [0, 3] {
+        let (x, y) = (
+            lines[k]["x"].as_f64().unwrap(),
+            lines[k]["y"].as_f64().unwrap(),
+        );
+        let err = ((x - CENTRE.0).powi(2) + (y - CENTRE.1).powi(2)).sqrt();
+        assert!(err < 3.0, "line {k}: fix {err:.2} m from the truth");
+    }
+    assert!(
+        lines[1]["error"].as_str().unwrap().contains("missing.png"),
+        "{}",
+        lines[1]
+    );
+    assert!(lines[2].get("error").is_some(), "{}", lines[2]);
+}
+
+/// Heading refinement recovers a compass error. (Scale refinement is not
+/// asserted: with the dense embedder the MEA peak barely changes within ±10 %
+/// of altitude — told 80/88/95/100 m for a 100 m frame scored 0.766/0.784/0.784/
+/// 0.779 — so altitude is not identifiable from it.)
+#[test]
+fn heading_refinement_recovers_a_known_compass_error() {
+    if !have_weights("heading_refinement_recovers_a_known_compass_error") {
+        return;
+    }
+    let w = world();
+    let dir = tempfile::tempdir().unwrap();
+    // Truth: heading 40°; told 46°.
+    let frame = autumn_frame(dir.path(), "f.png", CENTRE, 40.0);
+    let base = |refine: &[&str]| {
+        let (px, py) = ((CENTRE.0 - 8.0).to_string(), (CENTRE.1 + 10.0).to_string());
+        let mut a: Vec<&str> = vec![
+            "align",
+            "--json",
+            "--field",
+            "",
+            "--frame",
+            "",
+            "--prior-x",
+            &px,
+            "--prior-y",
+            &py,
+            "--altitude",
+            "100",
+            "--hfov",
+            "35.489",
+            "--heading",
+            "46",
+        ];
+        let (field, f) = (s(&w.field), s(&frame));
+        a[3] = &field;
+        a[5] = &f;
+        a.extend_from_slice(refine);
+        let (ok, out, err) = embedmatch(&a);
+        assert!(ok, "{err}");
+        serde_json::from_str::<serde_json::Value>(&out).unwrap()
+    };
+    let plain = base(&[]);
+    let refined = base(&["--refine-heading", "10"]);
+    let heading = refined["heading_deg"].as_f64().unwrap();
+    let score = |v: &serde_json::Value| v["score"].as_f64().unwrap();
+    println!(
+        "told 46°, truth 40°: refined heading {heading:.2}°, score {:.4} → {:.4}",
+        score(&plain),
+        score(&refined)
+    );
+    assert!((heading - 40.0).abs() < 2.5, "heading {heading}");
+    assert!(score(&refined) > score(&plain));
+    assert!(plain.get("heading_deg").is_none_or(|v| v.is_null()));
+}

@@ -30,6 +30,10 @@ use std::process::Command;
 pub const SUCCESS_RADII_M: [f64; 3] = [1.0, 2.0, 5.0];
 /// A wrong prior puts the truth this far beyond e_max (uniform), metres.
 pub const WRONG_PRIOR_BEYOND_M: (f64, f64) = (10.0, 30.0);
+/// Least share of a frame that must show imagery; others are drawn again.
+pub const MIN_FRAME_VALID: f64 = 0.9;
+/// Random poses tried per frame before the raster is declared mostly holes.
+pub const MAX_FRAME_DRAWS: usize = 200;
 /// Accepted fixes within this distance of the truth count as correct.
 pub const PRECISION_RADIUS_M: f64 = 2.0;
 
@@ -72,6 +76,12 @@ pub struct Args {
     pub photometric: f64,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Also search heading over ± this many degrees (every method).
+    #[arg(long)]
+    pub refine_heading: Option<f64>,
+    /// Also search the altitude scale over 1 ± this fraction (every method).
+    #[arg(long)]
+    pub refine_scale: Option<f64>,
     /// Satellite raster the field was prepared from: needed by --export.
     #[arg(long, num_args = 1..)]
     pub map_raster: Vec<PathBuf>,
@@ -90,6 +100,7 @@ pub struct Args {
 }
 
 /// A frame with its truth and prior.
+#[derive(Clone, Copy)]
 struct Case {
     truth: Pose,
     reported: Pose,
@@ -171,6 +182,12 @@ pub fn evaluate(args: &Args) -> Result<String> {
     if args.methods.is_empty() {
         bail!("--methods is empty");
     }
+    RefineSpec {
+        heading_deg: args.refine_heading,
+        scale: args.refine_scale,
+    }
+    .validate()
+    .context("--refine-heading / --refine-scale")?;
     let export = args.export || args.baselines;
     if export && args.map_raster.is_empty() {
         bail!("--export and --baselines need --map-raster (the satellite raster of the field)");
@@ -184,7 +201,7 @@ pub fn evaluate(args: &Args) -> Result<String> {
     let width_m = args.camera.frame_width_m();
     let area = world.usable_area(args.camera.altitude, args.tilt_deg)?;
     let mut rng = flight_rng(args.seed);
-    let cases = draw_cases(args, area, width_m, &mut rng);
+    let mut cases = draw_cases(args, area, width_m, &mut rng);
     let export_dir = args.out.join("baseline_frames");
     if export {
         export_map(args, &world, &export_dir)?;
@@ -196,11 +213,27 @@ pub fn evaluate(args: &Args) -> Result<String> {
     );
     let mut outcomes = Vec::new();
     let mut exported = Vec::new();
-    for (id, case) in cases.iter().enumerate() {
-        let mut frame = world
-            .renderer
-            .render(case.truth)
-            .with_context(|| format!("rendering frame {id}"))?;
+    for id in 0..cases.len() {
+        // Frames over the raster's holes are drawn again: the evaluation is of
+        // alignment, not of coverage (which `align` reports as an error).
+        let mut tries = 0;
+        let mut frame = loop {
+            let f = world
+                .renderer
+                .render(cases[id].truth)
+                .with_context(|| format!("rendering frame {id}"))?;
+            if f.valid_fraction() >= MIN_FRAME_VALID {
+                break f;
+            }
+            tries += 1;
+            if tries >= MAX_FRAME_DRAWS {
+                bail!(
+                    "no frame over imagery in {MAX_FRAME_DRAWS} random poses: the drone raster is mostly holes"
+                );
+            }
+            cases[id] = draw_case(args, area, width_m, cases[id].wrong_prior, &mut rng);
+        };
+        let case = &cases[id];
         if args.photometric > 0.0 {
             perturb(&mut frame.rgb, args.photometric, &mut rng);
         }
@@ -271,6 +304,8 @@ pub fn evaluate(args: &Args) -> Result<String> {
         "tilt_deg": args.tilt_deg,
         "altitude_error": args.altitude_error,
         "photometric": args.photometric,
+        "refine_heading_deg": args.refine_heading,
+        "refine_scale": args.refine_scale,
         "seed": args.seed,
         "methods": rows,
         "per_frame": outcomes,
@@ -298,51 +333,52 @@ fn method_name(m: Method) -> String {
 fn draw_cases(args: &Args, area: Extent, width_m: f64, rng: &mut StdRng) -> Vec<Case> {
     let wrong = (args.wrong_prior_share * args.frames as f64).round() as usize;
     (0..args.frames + wrong)
-        .map(|k| {
-            let position = Point::new(
-                rng.random_range(area.min_x..=area.max_x),
-                rng.random_range(area.min_y..=area.max_y),
-            );
-            let tilt = |rng: &mut StdRng| {
-                if args.tilt_deg > 0.0 {
-                    rng.random_range(-args.tilt_deg..=args.tilt_deg)
-                } else {
-                    0.0
-                }
-            };
-            let truth = Pose {
-                position,
-                altitude_m: args.camera.altitude,
-                heading_deg: rng.random_range(0.0..360.0),
-                pitch_deg: tilt(rng),
-                roll_deg: tilt(rng),
-            };
-            let e = args.altitude_error;
-            let scale = if e > 0.0 {
-                1.0 + rng.random_range(-e..=e)
-            } else {
-                1.0
-            };
-            let reported = Pose {
-                altitude_m: truth.altitude_m * scale,
-                ..truth
-            };
-            let wrong_prior = k >= args.frames;
-            let r = if wrong_prior {
-                args.emax_m + rng.random_range(WRONG_PRIOR_BEYOND_M.0..=WRONG_PRIOR_BEYOND_M.1)
-            } else {
-                // Uniform on the disk.
-                args.prior_frac * width_m * rng.random::<f64>().sqrt()
-            };
-            let a = rng.random_range(0.0..std::f64::consts::TAU);
-            Case {
-                truth,
-                reported,
-                prior: position + Point::new(r * a.cos(), r * a.sin()),
-                wrong_prior,
-            }
-        })
+        .map(|k| draw_case(args, area, width_m, k >= args.frames, rng))
         .collect()
+}
+
+fn draw_case(args: &Args, area: Extent, width_m: f64, wrong_prior: bool, rng: &mut StdRng) -> Case {
+    let position = Point::new(
+        rng.random_range(area.min_x..=area.max_x),
+        rng.random_range(area.min_y..=area.max_y),
+    );
+    let tilt = |rng: &mut StdRng| {
+        if args.tilt_deg > 0.0 {
+            rng.random_range(-args.tilt_deg..=args.tilt_deg)
+        } else {
+            0.0
+        }
+    };
+    let truth = Pose {
+        position,
+        altitude_m: args.camera.altitude,
+        heading_deg: rng.random_range(0.0..360.0),
+        pitch_deg: tilt(rng),
+        roll_deg: tilt(rng),
+    };
+    let e = args.altitude_error;
+    let scale = if e > 0.0 {
+        1.0 + rng.random_range(-e..=e)
+    } else {
+        1.0
+    };
+    let reported = Pose {
+        altitude_m: truth.altitude_m * scale,
+        ..truth
+    };
+    let r = if wrong_prior {
+        args.emax_m + rng.random_range(WRONG_PRIOR_BEYOND_M.0..=WRONG_PRIOR_BEYOND_M.1)
+    } else {
+        // Uniform on the disk.
+        args.prior_frac * width_m * rng.random::<f64>().sqrt()
+    };
+    let a = rng.random_range(0.0..std::f64::consts::TAU);
+    Case {
+        truth,
+        reported,
+        prior: position + Point::new(r * a.cos(), r * a.sin()),
+        wrong_prior,
+    }
 }
 
 /// Random colour gains, gamma and sensor noise of relative strength `s`.
@@ -375,7 +411,10 @@ fn align_case(
         roll_deg: case.reported.roll_deg,
         emax_m: args.emax_m,
         method,
-        refine: RefineSpec::default(),
+        refine: RefineSpec {
+            heading_deg: args.refine_heading,
+            scale: args.refine_scale,
+        },
     };
     let t = std::time::Instant::now();
     let result = world.aligner.align_frame(input, &req);
