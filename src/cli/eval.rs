@@ -213,14 +213,14 @@ pub fn evaluate(args: &Args) -> Result<String> {
     );
     let mut outcomes = Vec::new();
     let mut exported = Vec::new();
-    for id in 0..cases.len() {
+    for (id, slot) in cases.iter_mut().enumerate() {
         // Frames over the raster's holes are drawn again: the evaluation is of
         // alignment, not of coverage (which `align` reports as an error).
         let mut tries = 0;
         let mut frame = loop {
             let f = world
                 .renderer
-                .render(cases[id].truth)
+                .render(slot.truth)
                 .with_context(|| format!("rendering frame {id}"))?;
             if f.valid_fraction() >= MIN_FRAME_VALID {
                 break f;
@@ -231,9 +231,9 @@ pub fn evaluate(args: &Args) -> Result<String> {
                     "no frame over imagery in {MAX_FRAME_DRAWS} random poses: the drone raster is mostly holes"
                 );
             }
-            cases[id] = draw_case(args, area, width_m, cases[id].wrong_prior, &mut rng);
+            *slot = draw_case(args, area, width_m, slot.wrong_prior, &mut rng);
         };
-        let case = &cases[id];
+        let case = &*slot;
         if args.photometric > 0.0 {
             perturb(&mut frame.rgb, args.photometric, &mut rng);
         }
