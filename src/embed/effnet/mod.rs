@@ -14,6 +14,7 @@ pub mod arch;
 pub mod checkpoint;
 mod depthwise;
 pub mod net;
+mod pointwise;
 
 pub use arch::Tap;
 pub use checkpoint::{import_checkpoint, ImportReport, DEFAULT_WEIGHTS_PATH, FETCH_HINT};

@@ -8,6 +8,7 @@
 use super::arch::{block_specs, same_padding, BlockSpec, Tap, BN_EPS, RELU6_MAX};
 use super::checkpoint::Checkpoint;
 use super::depthwise::{depthwise_generic, DepthwiseOp};
+use super::pointwise::PointwiseOp;
 use super::EffnetError;
 use candle_core::{Device, Tensor};
 use std::sync::Arc;
@@ -18,6 +19,19 @@ struct Folded {
     weight: Tensor,
     /// (out, 1, 1) or (out, 1).
     bias: Tensor,
+    /// Host copies for the fused CPU op: weights (out × in) and bias (out).
+    host: (Arc<Vec<f32>>, Arc<Vec<f32>>),
+}
+
+impl Folded {
+    fn op(&self, relu6: bool) -> PointwiseOp {
+        PointwiseOp {
+            weights: self.host.0.clone(),
+            bias: self.host.1.clone(),
+            out_channels: self.host.1.len(),
+            relu6,
+        }
+    }
 }
 
 struct Depthwise {
@@ -88,8 +102,9 @@ impl EffnetNet {
             let w = fold(ck.get(conv)?, &scale);
             let n = shift.len();
             Ok(Folded {
-                weight: Tensor::from_vec(w, shape, device).map_err(candle)?,
-                bias: Tensor::from_vec(shift, (n, 1), device).map_err(candle)?,
+                weight: Tensor::from_vec(w.clone(), shape, device).map_err(candle)?,
+                bias: Tensor::from_vec(shift.clone(), (n, 1), device).map_err(candle)?,
+                host: (Arc::new(w), Arc::new(shift)),
             })
         };
         let stem = {
@@ -97,6 +112,7 @@ impl EffnetNet {
             Folded {
                 bias: f.bias.reshape((1, 32, 1, 1)).map_err(candle)?,
                 weight: f.weight,
+                host: f.host,
             }
         };
         let mut blocks = Vec::new();
@@ -172,6 +188,9 @@ impl EffnetNet {
 
     /// 1×1 convolution on (C, H, W) → (C', H, W).
     fn pointwise(&self, f: &Folded, x: &Tensor, relu6: bool) -> candle_core::Result<Tensor> {
+        if self.device.is_cpu() {
+            return x.contiguous()?.apply_op1_no_bwd(&f.op(relu6));
+        }
         let (c, h, w) = x.dims3()?;
         let y = f
             .weight
@@ -209,6 +228,9 @@ impl EffnetNet {
             None => x.clone(),
         };
         let y = self.depthwise(&b.depthwise, &hidden)?;
+        if b.spec.has_skip() && self.device.is_cpu() {
+            return y.apply_op2_no_bwd(&x.contiguous()?, &b.project.op(false));
+        }
         let y = self.pointwise(&b.project, &y, false)?;
         if b.spec.has_skip() {
             y + x
