@@ -70,6 +70,10 @@ pub struct Args {
     pub seed: u64,
     #[arg(long, value_enum, default_value_t = Method::Search)]
     pub method: Method,
+    /// σ of a fix's error, metres: accepted fixes are fused with the odometry
+    /// prediction by inverse variance (0: a fix replaces the estimate, the paper).
+    #[arg(long, default_value_t = embedmatch::slam::tracker::DEFAULT_FIX_SIGMA_M)]
+    pub fix_sigma_m: f64,
     /// Output directory: flight.csv, summary.json, track.geojson, TUM trajectories.
     #[arg(long)]
     pub out: PathBuf,
@@ -136,6 +140,12 @@ pub fn fly(args: &Args) -> Result<FlightOutcome> {
         seed: args.seed,
     };
     spec.validate()?;
+    if !(args.fix_sigma_m.is_finite() && args.fix_sigma_m >= 0.0) {
+        anyhow::bail!(
+            "--fix-sigma-m must be a non-negative number of metres, got {}",
+            args.fix_sigma_m
+        );
+    }
     let t_load = Instant::now();
     let world = args.world.open(&args.camera, AlignerSettings::default())?;
     let load_ms = t_load.elapsed().as_secs_f64() * 1e3;
@@ -261,8 +271,12 @@ fn run_loop(
         }
     };
     let start = poses[0].truth.position;
+    let config = SlamConfig {
+        fix_sigma_m: (args.fix_sigma_m > 0.0).then_some(args.fix_sigma_m),
+        ..SlamConfig::new(start, DEFAULT_START_ERROR_M)
+    };
     let mut slam = EmbedMatchSlam::new(
-        SlamConfig::new(start, DEFAULT_START_ERROR_M),
+        config,
         WithPoseError {
             inner: PhaseCorrelation::default(),
             relative_sigma: (args.heading_bias_deg + args.heading_jitter_deg).to_radians()
