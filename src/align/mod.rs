@@ -8,6 +8,7 @@
 
 mod adam;
 mod confidence;
+pub mod evaluation;
 mod global;
 mod paper;
 mod search;

@@ -10,6 +10,7 @@
 
 use super::sim::{output_dir, write_output, CameraArgs, SimWorld, WorldArgs};
 use anyhow::{bail, Context, Result};
+use embedmatch::align::evaluation::{markdown_table, metrics, MethodMetrics, Outcome};
 use embedmatch::align::Method;
 use embedmatch::camera::{rectify, Camera, Pose, RectifyOptions};
 use embedmatch::geo::{Mosaic, OpenOptions};
@@ -21,21 +22,16 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rand::rngs::StdRng;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
-use serde::Serialize;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// Distances the success rates are reported at, metres.
-pub const SUCCESS_RADII_M: [f64; 3] = [1.0, 2.0, 5.0];
 /// A wrong prior puts the truth this far beyond e_max (uniform), metres.
 pub const WRONG_PRIOR_BEYOND_M: (f64, f64) = (10.0, 30.0);
 /// Least share of a frame that must show imagery; others are drawn again.
 pub const MIN_FRAME_VALID: f64 = 0.9;
 /// Random poses tried per frame before the raster is declared mostly holes.
 pub const MAX_FRAME_DRAWS: usize = 200;
-/// Accepted fixes within this distance of the truth count as correct.
-pub const PRECISION_RADIUS_M: f64 = 2.0;
 
 #[derive(clap::Args)]
 #[command(allow_negative_numbers = true)]
@@ -106,38 +102,6 @@ struct Case {
     reported: Pose,
     prior: Point,
     wrong_prior: bool,
-}
-
-/// One method's result on one frame.
-#[derive(Clone, Debug, Serialize)]
-struct Outcome {
-    id: usize,
-    method: String,
-    x: Option<f64>,
-    y: Option<f64>,
-    error_m: Option<f64>,
-    accepted: bool,
-    latency_ms: f64,
-    wrong_prior: bool,
-    detail: serde_json::Value,
-}
-
-/// The table's row: what `tools/baselines.py` reports too.
-#[derive(Clone, Debug, Serialize, serde::Deserialize)]
-pub struct MethodMetrics {
-    pub method: String,
-    pub frames: usize,
-    pub wrong_prior_frames: usize,
-    pub within_1m: f64,
-    pub within_2m: f64,
-    pub within_5m: f64,
-    pub median_error_m: Option<f64>,
-    pub p95_error_m: Option<f64>,
-    pub acceptance_rate: f64,
-    pub accepted_precision_2m: Option<f64>,
-    pub wrong_prior_accepted: usize,
-    pub median_latency_ms: f64,
-    pub p95_latency_ms: f64,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -448,78 +412,6 @@ fn align_case(
             ..base
         },
     }
-}
-
-/// Nearest-rank percentile (`p` in 0–1) of sorted values; `None` if infinite.
-fn percentile(sorted: &[f64], p: f64) -> Option<f64> {
-    if sorted.is_empty() {
-        return None;
-    }
-    let i = ((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1;
-    sorted[i].is_finite().then_some(sorted[i])
-}
-
-fn metrics(method: &str, outcomes: &[Outcome]) -> MethodMetrics {
-    let mine: Vec<&Outcome> = outcomes.iter().filter(|o| o.method == method).collect();
-    let right: Vec<&Outcome> = mine.iter().copied().filter(|o| !o.wrong_prior).collect();
-    let n = right.len().max(1) as f64;
-    let mut errs: Vec<f64> = right
-        .iter()
-        .map(|o| o.error_m.unwrap_or(f64::INFINITY))
-        .collect();
-    errs.sort_by(f64::total_cmp);
-    let within = |m: f64| errs.iter().filter(|&&e| e <= m).count() as f64 / n;
-    let accepted: Vec<&&Outcome> = mine.iter().filter(|o| o.accepted).collect();
-    let good = accepted
-        .iter()
-        .filter(|o| o.error_m.is_some_and(|e| e <= PRECISION_RADIUS_M))
-        .count();
-    let mut lat: Vec<f64> = mine.iter().map(|o| o.latency_ms).collect();
-    lat.sort_by(f64::total_cmp);
-    MethodMetrics {
-        method: method.to_string(),
-        frames: right.len(),
-        wrong_prior_frames: mine.len() - right.len(),
-        within_1m: within(SUCCESS_RADII_M[0]),
-        within_2m: within(SUCCESS_RADII_M[1]),
-        within_5m: within(SUCCESS_RADII_M[2]),
-        median_error_m: percentile(&errs, 0.5),
-        p95_error_m: percentile(&errs, 0.95),
-        acceptance_rate: right.iter().filter(|o| o.accepted).count() as f64 / n,
-        accepted_precision_2m: (!accepted.is_empty()).then(|| good as f64 / accepted.len() as f64),
-        wrong_prior_accepted: mine.iter().filter(|o| o.wrong_prior && o.accepted).count(),
-        median_latency_ms: percentile(&lat, 0.5).unwrap_or(f64::NAN),
-        p95_latency_ms: percentile(&lat, 0.95).unwrap_or(f64::NAN),
-    }
-}
-
-pub fn markdown_table(rows: &[MethodMetrics], embedder: &str) -> String {
-    let pct = |v: f64| format!("{:.0} %", 100.0 * v);
-    let m = |v: Option<f64>| v.map(|v| format!("{v:.2}")).unwrap_or_else(|| "∞".into());
-    let mut s = format!(
-        "| method (embedmatch: {embedder}) | frames | ≤1 m | ≤2 m | ≤5 m | median m | p95 m | accepted | precision ≤2 m | wrong priors accepted | median ms |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|\n"
-    );
-    for r in rows {
-        s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {}/{} | {:.1} |\n",
-            r.method,
-            r.frames,
-            pct(r.within_1m),
-            pct(r.within_2m),
-            pct(r.within_5m),
-            m(r.median_error_m),
-            m(r.p95_error_m),
-            pct(r.acceptance_rate),
-            r.accepted_precision_2m
-                .map(pct)
-                .unwrap_or_else(|| "–".into()),
-            r.wrong_prior_accepted,
-            r.wrong_prior_frames,
-            r.median_latency_ms
-        ));
-    }
-    s
 }
 
 /// The satellite map for the baselines, at the export GSD over the field.
