@@ -8,18 +8,14 @@
 
 use super::sim::{output_dir, write_output, CameraArgs, SimWorld, WorldArgs};
 use anyhow::{Context, Result};
-use embedmatch::align::{AlignError, Fix, Method, Prior};
-use embedmatch::camera::{rectify, Camera, Pose, Rectified, RectifyOptions};
-use embedmatch::embed::NorthUpImage;
+use embedmatch::align::Method;
+use embedmatch::camera::Pose;
 use embedmatch::geom::Point;
-use embedmatch::online::{
-    AlignRequest, AlignerSettings, FrameInput, Lens, OnlineError, PriorInput, RefineSpec,
-    StageTimings,
-};
+use embedmatch::online::{AlignerSettings, FrameInput, Lens, StageTimings};
 use embedmatch::slam::report::flight_csv;
 use embedmatch::slam::{
-    write_geojson, EmbedMatchSlam, FlightReport, GeoJsonOptions, ImagePoint, PhaseCorrelation,
-    RectifiedFrame, SlamConfig, TumPose, WithPoseError,
+    write_geojson, AlignerMatcher, EmbedMatchSlam, FlightReport, GeoJsonOptions, ImagePoint,
+    PhaseCorrelation, PoseFrame, SlamConfig, TumPose, WithPoseError,
 };
 use embedmatch::synth::flight::{
     flight_poses, flight_rng, lawnmower_spacing_to_cover, plan_path, FlightPose, FlightSpec,
@@ -77,24 +73,6 @@ pub struct Args {
     /// Output directory: flight.csv, summary.json, track.geojson, TUM trajectories.
     #[arg(long)]
     pub out: PathBuf,
-}
-
-/// One image point as the loop sees it: the frame, its rectification for
-/// odometry and the reported pose.
-struct FlyFrame {
-    input: FrameInput,
-    rect: Rectified,
-    reported: Pose,
-}
-
-impl RectifiedFrame for FlyFrame {
-    fn rectified(&self) -> &NorthUpImage {
-        &self.rect.image
-    }
-
-    fn camera_px(&self) -> [f64; 2] {
-        self.rect.nadir_px
-    }
 }
 
 /// What a finished flight produced, for the demo's summary.
@@ -238,52 +216,18 @@ fn run_loop(
 ) -> Result<(Vec<ImagePoint>, Vec<StageTimings>)> {
     let intr = *world.renderer.intrinsics();
     let gsd = world.aligner.rectify_gsd_m();
-    let mut timings = Vec::with_capacity(poses.len());
-    let mut stop: Option<OnlineError> = None;
-    let method = args.method;
-    let hfov = args.camera.hfov;
-    let aligner = &world.aligner;
-    let matcher = |f: &FlyFrame, prior: Prior| -> Result<Fix, AlignError> {
-        let req = AlignRequest {
-            lens: Lens::HfovDeg(hfov),
-            prior: PriorInput::MapXy(prior.position),
-            altitude_m: f.reported.altitude_m,
-            heading_deg: f.reported.heading_deg,
-            pitch_deg: f.reported.pitch_deg,
-            roll_deg: f.reported.roll_deg,
-            emax_m: prior.emax_m,
-            method,
-            refine: RefineSpec::default(),
-        };
-        match aligner.align_frame(&f.input, &req) {
-            Ok(fix) => {
-                timings.push(fix.timings);
-                Ok(fix.fix)
-            }
-            Err(OnlineError::NoCoverage { x, y, .. }) => Err(AlignError::NoCoverage { x, y }),
-            Err(OnlineError::Align(e)) => Err(e),
-            Err(OnlineError::InvalidRequest(_)) => Err(AlignError::EmptyFrame),
-            Err(other) => {
-                let msg = other.to_string();
-                stop = Some(other);
-                Err(AlignError::InvalidConfig(msg))
-            }
-        }
-    };
+    let matcher = AlignerMatcher::new(&world.aligner, Lens::HfovDeg(args.camera.hfov), args.method);
     let start = poses[0].truth.position;
     let config = SlamConfig {
         fix_sigma_m: (args.fix_sigma_m > 0.0).then_some(args.fix_sigma_m),
         ..SlamConfig::new(start, DEFAULT_START_ERROR_M)
     };
-    let mut slam = EmbedMatchSlam::new(
-        config,
-        WithPoseError {
-            inner: PhaseCorrelation::default(),
-            relative_sigma: (args.heading_bias_deg + args.heading_jitter_deg).to_radians()
-                + args.altitude_noise,
-        },
-        matcher,
-    )?;
+    let odometry = WithPoseError {
+        inner: PhaseCorrelation::default(),
+        relative_sigma: (args.heading_bias_deg + args.heading_jitter_deg).to_radians()
+            + args.altitude_noise,
+    };
+    let mut slam = EmbedMatchSlam::new(config, odometry, matcher)?;
     let bar = ProgressBar::new(poses.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("flying {bar:30} {pos}/{len} frames {per_sec} ETA {eta}")
@@ -294,39 +238,31 @@ fn run_loop(
             .renderer
             .render(p.truth)
             .with_context(|| format!("rendering frame {i}"))?;
-        let camera = Camera::new(intr, p.reported)?;
-        let options =
-            RectifyOptions::at_gsd(gsd.unwrap_or_else(|| camera.gsd_at_principal_point_m()));
-        let rect = rectify(&frame.rgb, Some(&frame.valid), &camera, &options)
-            .with_context(|| format!("rectifying frame {i}"))?;
         let input = FrameInput {
             rgb: frame.rgb,
             valid: Some(frame.valid),
         };
-        if let Err(e) = slam.push(FlyFrame {
-            input,
-            rect,
-            reported: p.reported,
-        }) {
+        let frame = PoseFrame::new(input, p.reported, intr, gsd)
+            .with_context(|| format!("rectifying frame {i}"))?;
+        if let Err(e) = slam.push(frame) {
             bar.abandon();
-            drop(slam);
-            return Err(match stop {
-                Some(s) => anyhow::Error::new(s).context(format!("frame {i}")),
+            return Err(match slam.matcher().fatal.as_ref() {
+                Some(s) => anyhow::anyhow!("frame {i}: {s}"),
                 None => anyhow::Error::new(e),
             });
         }
         bar.inc(1);
     }
     bar.finish_and_clear();
-    let points = slam.into_points();
     if std::env::var_os("EMBEDMATCH_DEBUG_VO").is_some() {
-        for p in &points {
+        for p in slam.points() {
             if let Some(r) = &p.odometry_lost {
-                eprintln!("vo lost at {}: {r}", p.index);
+                eprintln!("odometry lost at {}: {r}", p.index);
             }
         }
     }
-    Ok((points, timings))
+    let timings = slam.matcher().timings.clone();
+    Ok((slam.into_points(), timings))
 }
 
 fn yaw_quaternion(heading_deg: f64) -> [f64; 4] {

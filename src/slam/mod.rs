@@ -14,6 +14,7 @@
 //! - [`report`]: a flight's per-point CSV and its summary.
 
 pub mod calibration;
+pub mod camera_frames;
 mod fft2d;
 pub mod geojson;
 pub mod local;
@@ -23,6 +24,7 @@ pub mod report;
 pub mod tracker;
 pub mod tum;
 
+pub use camera_frames::{AlignerMatcher, PoseFrame};
 pub use geojson::{write_geojson, GeoJsonOptions};
 pub use local::{LocalAlign, LocalAlignError, Motion, RectifiedFrame, WithPoseError};
 pub use metrics::{ErrorBin, TrajectoryErrors};

@@ -266,6 +266,11 @@ where
         &self.points
     }
 
+    /// The Embed Match implementation (e.g. to read what it recorded).
+    pub fn matcher(&self) -> &M {
+        &self.matcher
+    }
+
     /// The odometry bias estimated so far.
     pub fn calibration(&self) -> &OdometryCalibration {
         &self.calibration
