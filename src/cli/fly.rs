@@ -70,6 +70,10 @@ pub struct Args {
     /// prediction by inverse variance (0: a fix replaces the estimate, the paper).
     #[arg(long, default_value_t = embedmatch::slam::tracker::DEFAULT_FIX_SIGMA_M)]
     pub fix_sigma_m: f64,
+    /// The paper's loop: fixes replace the estimate, no odometry bias
+    /// calibration, no plausibility gate on odometry steps (for comparison).
+    #[arg(long)]
+    pub paper_loop: bool,
     /// Output directory: flight.csv, summary.json, track.geojson, TUM trajectories.
     #[arg(long)]
     pub out: PathBuf,
@@ -178,6 +182,7 @@ pub fn fly(args: &Args) -> Result<FlightOutcome> {
         json!(world.aligner.embedder().identity().name),
     );
     obj.insert("method".into(), json!(args.method));
+    obj.insert("paper_loop".into(), json!(args.paper_loop));
     obj.insert("crs".into(), json!(world.aligner.field().crs_name()));
     obj.insert(
         "field".into(),
@@ -218,10 +223,15 @@ fn run_loop(
     let gsd = world.aligner.rectify_gsd_m();
     let matcher = AlignerMatcher::new(&world.aligner, Lens::HfovDeg(args.camera.hfov), args.method);
     let start = poses[0].truth.position;
-    let config = SlamConfig {
+    let mut config = SlamConfig {
         fix_sigma_m: (args.fix_sigma_m > 0.0).then_some(args.fix_sigma_m),
         ..SlamConfig::new(start, DEFAULT_START_ERROR_M)
     };
+    if args.paper_loop {
+        config.fix_sigma_m = None;
+        config.calibrate_odometry = false;
+        config.gate_odometry = false;
+    }
     let odometry = WithPoseError {
         inner: PhaseCorrelation::default(),
         relative_sigma: (args.heading_bias_deg + args.heading_jitter_deg).to_radians()

@@ -68,6 +68,8 @@ pub struct SlamConfig {
     /// Estimate the odometry's rotation and scale bias from pairs of accepted
     /// fixes and remove it from later steps ([`super::calibration`]).
     pub calibrate_odometry: bool,
+    /// Treat an odometry step no turn at that speed can explain as lost.
+    pub gate_odometry: bool,
 }
 
 impl SlamConfig {
@@ -82,6 +84,7 @@ impl SlamConfig {
             match_every: 1,
             fix_sigma_m: Some(DEFAULT_FIX_SIGMA_M),
             calibrate_odometry: true,
+            gate_odometry: true,
         }
     }
 
@@ -397,6 +400,9 @@ where
     /// step by more than any turn at that speed allows (twice the step, plus a
     /// floor for speed changes). A wrong correlation peak gives such steps.
     fn implausible(&self, m: &Motion) -> Option<String> {
+        if !self.config.gate_odometry {
+            return None;
+        }
         let last = self.last_motion?;
         let change = (m.delta - last.delta).norm();
         let allowed = MOTION_GATE_STEPS * last.delta.norm() + MOTION_GATE_FLOOR_M;
