@@ -544,3 +544,74 @@ fn heading_refinement_recovers_a_known_compass_error() {
     assert!(score(&refined) > score(&plain));
     assert!(plain.get("heading_deg").is_none_or(|v| v.is_null()));
 }
+
+/// `--from-exif`: the prior, altitude and attitude come from the photo's DJI XMP
+/// tags (the position 15 m off the truth, as a GNSS fix under interference).
+#[test]
+fn from_exif_takes_the_prior_and_pose_from_the_photo() {
+    if !have_weights("from_exif_takes_the_prior_and_pose_from_the_photo") {
+        return;
+    }
+    let w = world();
+    let dir = tempfile::tempdir().unwrap();
+    let png = autumn_frame(dir.path(), "f.png", CENTRE, 30.0);
+    let mut jpeg = Vec::new();
+    image::open(&png)
+        .unwrap()
+        .to_rgb8()
+        .write_to(
+            &mut std::io::Cursor::new(&mut jpeg),
+            image::ImageFormat::Jpeg,
+        )
+        .unwrap();
+    let crs = embedmatch::geo::Crs::from_epsg(32634).unwrap();
+    let ll = crs.xy_to_wgs84(CENTRE.0 + 9.0, CENTRE.1 - 12.0).unwrap();
+    let xmp = format!(
+        r#"<x:xmpmeta xmlns:x="adobe:ns:meta/"><rdf:RDF><rdf:Description
+        drone-dji:GpsLatitude="{:.8}" drone-dji:GpsLongitude="{:.8}"
+        drone-dji:RelativeAltitude="+100.00" drone-dji:GimbalYawDegree="+30.0"
+        drone-dji:GimbalPitchDegree="-90.0" drone-dji:GimbalRollDegree="+0.0">
+        </rdf:Description></rdf:RDF></x:xmpmeta>"#,
+        ll.lat, ll.lon
+    );
+    let mut payload = b"http://ns.adobe.com/xap/1.0/\0".to_vec();
+    payload.extend_from_slice(xmp.as_bytes());
+    let len = (payload.len() + 2) as u16;
+    let mut photo = jpeg[..2].to_vec();
+    photo.extend_from_slice(&[0xFF, 0xE1]);
+    photo.extend_from_slice(&len.to_be_bytes());
+    photo.extend_from_slice(&payload);
+    photo.extend_from_slice(&jpeg[2..]);
+    let path = dir.path().join("dji.jpg");
+    std::fs::write(&path, &photo).unwrap();
+    let (ok, out, err) = embedmatch(&[
+        "align",
+        "--json",
+        "--field",
+        &s(&w.field),
+        "--frame",
+        &s(&path),
+        "--from-exif",
+        "--hfov",
+        "35.489",
+    ]);
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let (x, y) = (v["x"].as_f64().unwrap(), v["y"].as_f64().unwrap());
+    let e = ((x - CENTRE.0).powi(2) + (y - CENTRE.1).powi(2)).sqrt();
+    println!("from EXIF: prior 15 m off, fix {e:.2} m from the truth");
+    assert!(e < 3.0, "fix {e:.2} m from the truth");
+    // Without the EXIF the same command lacks a prior.
+    let (ok, _, err) = embedmatch(&[
+        "align",
+        "--field",
+        &s(&w.field),
+        "--frame",
+        &s(&path),
+        "--hfov",
+        "35.489",
+        "--altitude",
+        "100",
+    ]);
+    assert!(!ok && err.contains("prior"), "{err}");
+}
