@@ -11,7 +11,7 @@ use anyhow::{bail, Context, Result};
 use embedmatch::align::{self, AlignConfig, Method, Prior};
 use embedmatch::camera::Pose;
 use embedmatch::embed::{NorthUpImage, WindowSpec};
-use embedmatch::field::{EmbeddingField, Grid, InMemoryField};
+use embedmatch::field::{copy_patch, EmbeddingField, Grid, InMemoryField};
 use embedmatch::geo::{Crs, Mosaic, OpenOptions};
 use embedmatch::geom::{Extent, Point};
 use embedmatch::mea::Mea;
@@ -291,40 +291,7 @@ fn square_view(centre: Point, side: f64, bounds: Extent) -> Extent {
 
 /// The field's nodes inside `view`, as an in-memory field.
 fn sub_field(field: &dyn EmbeddingField, view: Extent) -> Result<InMemoryField> {
-    let g = field.grid();
-    let c0 = ((view.min_x - g.origin_x) / g.cell_m).ceil().max(0.0) as usize;
-    let r0 = ((g.origin_y - view.max_y) / g.cell_m).ceil().max(0.0) as usize;
-    let c1 = (((view.max_x - g.origin_x) / g.cell_m).floor() as usize).min(g.cols - 1);
-    let r1 = (((g.origin_y - view.min_y) / g.cell_m).floor() as usize).min(g.rows - 1);
-    if c1 <= c0 || r1 <= r0 {
-        bail!("the figure view holds no field cells");
-    }
-    let grid = Grid {
-        origin_x: g.origin_x + c0 as f64 * g.cell_m,
-        origin_y: g.origin_y - r0 as f64 * g.cell_m,
-        rows: r1 - r0 + 1,
-        cols: c1 - c0 + 1,
-        ..g.clone()
-    };
-    let d = grid.dims;
-    let mut data = vec![0.0f32; grid.cells() * d];
-    let mut missing = Vec::new();
-    for r in 0..grid.rows {
-        for c in 0..grid.cols {
-            let i = r * grid.cols + c;
-            if field
-                .sample(grid.cell_center(r, c), &mut data[i * d..(i + 1) * d])
-                .is_err()
-            {
-                missing.push((r, c));
-            }
-        }
-    }
-    let mut sub = InMemoryField::new(grid, data)?;
-    for (r, c) in missing {
-        sub.set_missing(r, c)?;
-    }
-    Ok(sub)
+    copy_patch(field, view).context("the figure view holds no field cells")
 }
 
 /// The drone raster embedded on `grid` with the field's own embedder.

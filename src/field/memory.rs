@@ -125,6 +125,52 @@ impl EmbeddingField for InMemoryField {
     }
 }
 
+/// The cells of `field` whose centres lie inside `extent`, decoded once into an
+/// in-memory f32 field on the same lattice (holes stay holes). Alignment reads
+/// each cell under a frame once per window and scan node; from a memory-mapped
+/// f16 region every read decodes and looks up its tile again, so a small patch
+/// around the prior makes the scan several times cheaper with identical values.
+/// `None` when `extent` holds no cell centre.
+pub fn copy_patch(
+    field: &dyn EmbeddingField,
+    extent: crate::geom::Extent,
+) -> Option<InMemoryField> {
+    let g = field.grid();
+    let c0 = ((extent.min_x - g.origin_x) / g.cell_m).ceil().max(0.0);
+    let r0 = ((g.origin_y - extent.max_y) / g.cell_m).ceil().max(0.0);
+    let c1 = ((extent.max_x - g.origin_x) / g.cell_m)
+        .floor()
+        .min((g.cols - 1) as f64);
+    let r1 = ((g.origin_y - extent.min_y) / g.cell_m)
+        .floor()
+        .min((g.rows - 1) as f64);
+    if !(c0 <= c1 && r0 <= r1) {
+        return None;
+    }
+    let (c0, r0, c1, r1) = (c0 as usize, r0 as usize, c1 as usize, r1 as usize);
+    let grid = Grid {
+        origin_x: g.origin_x + c0 as f64 * g.cell_m,
+        origin_y: g.origin_y - r0 as f64 * g.cell_m,
+        rows: r1 - r0 + 1,
+        cols: c1 - c0 + 1,
+        ..g.clone()
+    };
+    let d = grid.dims;
+    let mut data = vec![0.0f32; grid.cells() * d];
+    let mut missing = Vec::new();
+    for (i, v) in data.chunks_exact_mut(d).enumerate() {
+        let (r, c) = (i / grid.cols, i % grid.cols);
+        if !field.accumulate_cell(r0 + r, c0 + c, &mut [(1.0, v)]) {
+            missing.push((r, c));
+        }
+    }
+    let mut patch = InMemoryField::new(grid, data).ok()?;
+    for (r, c) in missing {
+        patch.set_missing(r, c).ok()?;
+    }
+    Some(patch)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -183,5 +229,55 @@ mod tests {
             InMemoryField::new(g, data),
             Err(FieldError::NotFinite { row: 0, col: 3 })
         ));
+    }
+
+    #[test]
+    fn a_patch_samples_exactly_like_the_field_inside_it_and_keeps_holes() {
+        let grid = Grid {
+            crs: "LOCAL".into(),
+            origin_x: 0.0,
+            origin_y: 100.0,
+            cell_m: 4.0,
+            rows: 26,
+            cols: 26,
+            dims: 3,
+            window_m: 16.0,
+        };
+        let mut f = InMemoryField::from_fn(grid, |p, out| {
+            out.copy_from_slice(&[p.x.sin() as f32, (0.1 * p.y).cos() as f32, 1.0]);
+        })
+        .unwrap();
+        f.set_missing(10, 10).unwrap();
+        let extent = crate::geom::Extent {
+            min_x: 21.0,
+            max_x: 63.0,
+            min_y: 37.0,
+            max_y: 79.0,
+        };
+        let patch = copy_patch(&f, extent).unwrap();
+        assert_eq!((patch.grid().rows, patch.grid().cols), (10, 10));
+        let (mut a, mut b) = (vec![0.0; 3], vec![0.0; 3]);
+        for p in [
+            Point::new(30.3, 50.1),
+            Point::new(24.0, 76.0),
+            Point::new(59.9, 40.5),
+        ] {
+            f.sample(p, &mut a).unwrap();
+            patch.sample(p, &mut b).unwrap();
+            assert_eq!(a, b, "at {p:?}");
+        }
+        // Cell (10, 10) is at (40, 60): a hole in both.
+        assert!(f.sample(Point::new(40.0, 60.0), &mut a).is_err());
+        assert!(patch.sample(Point::new(40.0, 60.0), &mut b).is_err());
+        assert!(copy_patch(
+            &f,
+            crate::geom::Extent {
+                min_x: 500.0,
+                max_x: 600.0,
+                min_y: 0.0,
+                max_y: 10.0
+            }
+        )
+        .is_none());
     }
 }

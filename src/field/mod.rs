@@ -21,7 +21,7 @@ pub use format::{
 };
 pub use grid::{CellCoord, Grid, Stencil};
 pub use kernels::{axpy, dot, dot_and_norm2};
-pub use memory::InMemoryField;
+pub use memory::{copy_patch, InMemoryField};
 pub use mmap::{verify_file, BadBlock, MmapField};
 pub use region::{
     open_field, tile_spans, write_manifest, write_region, Region, RegionManifest, TileEntry,

@@ -11,8 +11,9 @@ use crate::camera::{
     rectify, Camera, Pose, Rectified, RectifyOptions, DEFAULT_MAX_RECTIFIED_PIXELS,
 };
 use crate::embed::{Embedder, NorthUpImage};
+use crate::field::{copy_patch, EmbeddingField, InMemoryField};
 use crate::geo::LatLon;
-use crate::geom::Point;
+use crate::geom::{Extent, Point};
 use crate::mea::{Mea, WindowSet};
 use std::path::Path;
 use std::time::Instant;
@@ -423,7 +424,12 @@ impl Aligner {
             phase_anchor,
         )?;
         let t = Instant::now();
-        let mea = Mea::new(self.field.field(), &set);
+        let patch = self.patch_for(prior, req.emax_m, &set);
+        let field: &dyn EmbeddingField = match &patch {
+            Some(p) => p,
+            None => self.field.field(),
+        };
+        let mea = Mea::new(field, &set);
         let config = AlignConfig {
             accept: self.accept,
             ..self.settings.align.clone()
@@ -469,6 +475,33 @@ impl Aligner {
             None,
         )?;
         Ok(set)
+    }
+
+    /// The field's cells every MEA evaluation of this alignment can read (the
+    /// e_max disk, the windows' reach and a cell for interpolation), decoded once
+    /// into memory; `None` when that would not be smaller than the field.
+    fn patch_for(&self, prior: Point, emax_m: f64, set: &WindowSet) -> Option<InMemoryField> {
+        let field = self.field.field();
+        let g = field.grid();
+        let reach = set
+            .offsets()
+            .iter()
+            .map(|o| o.x.abs().max(o.y.abs()))
+            .fold(0.0, f64::max);
+        let r = emax_m + reach + 2.0 * g.cell_m;
+        let cells = (2.0 * r / g.cell_m + 1.0).powi(2);
+        if !(r.is_finite() && cells < 0.5 * g.cells() as f64) {
+            return None;
+        }
+        copy_patch(
+            field,
+            Extent {
+                min_x: prior.x - r,
+                max_x: prior.x + r,
+                min_y: prior.y - r,
+                max_y: prior.y + r,
+            },
+        )
     }
 
     /// The feature period when phase locking applies: enabled, and the frame is
