@@ -91,30 +91,16 @@ impl<W: Write> WriteRgb for image::codecs::png::PngEncoder<W> {
 }
 
 fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), VizError> {
-    let io = |source| VizError::Io {
-        path: path.display().to_string(),
-        source,
-    };
-    let Some(file_name) = path.file_name() else {
+    if path.file_name().is_none() {
         return Err(VizError::Invalid(format!(
             "{}: not a file path",
             path.display()
         )));
-    };
-    let mut tmp_name = std::ffi::OsString::from(".");
-    tmp_name.push(file_name);
-    tmp_name.push(".partial");
-    let tmp = path.with_file_name(tmp_name);
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
     }
-    result.map_err(io)
+    crate::fsutil::write_atomically(path, bytes).map_err(|source| VizError::Io {
+        path: path.display().to_string(),
+        source,
+    })
 }
 
 /// Colours every pixel of the chart's plotting area by its chart coordinates;

@@ -6,7 +6,7 @@ use super::EffnetError;
 use crate::embed::torch_pickle::{read_legacy_state_dict, TorchDtype};
 use sha2::{Digest, Sha256};
 use std::collections::{BTreeMap, HashMap};
-use std::io::{Read, Write};
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 /// Where `tools/fetch-weights.sh` puts the imported weights.
@@ -308,17 +308,5 @@ fn write_atomically(out: &Path, bytes: &[u8]) -> Result<(), EffnetError> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(io)?;
     }
-    let mut tmp_name = out.as_os_str().to_owned();
-    tmp_name.push(format!(".partial-{}", std::process::id()));
-    let tmp = PathBuf::from(tmp_name);
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, out)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(io)
+    crate::fsutil::write_atomically(out, bytes).map_err(io)
 }
