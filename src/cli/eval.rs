@@ -15,8 +15,8 @@ use embedmatch::align::Method;
 use embedmatch::camera::{rectify, Camera, Pose, RectifyOptions};
 use embedmatch::geo::{Mosaic, OpenOptions};
 use embedmatch::geom::{Extent, Point};
-use embedmatch::online::{AlignRequest, AlignerSettings, FrameInput, Lens, PriorInput, RefineSpec};
-use embedmatch::synth::flight::flight_rng;
+use embedmatch::online::{AlignRequest, AlignerSettings, FrameInput, Lens, RefineSpec};
+use embedmatch::synth::flight::{flight_rng, random_tilt};
 use image::{Rgb, RgbImage, RgbaImage};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::rngs::StdRng;
@@ -167,9 +167,11 @@ pub fn evaluate(args: &Args) -> Result<String> {
     let mut rng = flight_rng(args.seed);
     let mut cases = draw_cases(args, area, width_m, &mut rng);
     let export_dir = args.out.join("baseline_frames");
-    if export {
-        export_map(args, &world, &export_dir)?;
-    }
+    let map_top_left = if export {
+        Some(export_map(args, &world, &export_dir)?)
+    } else {
+        None
+    };
     let bar = ProgressBar::new((cases.len() * args.methods.len()) as u64);
     bar.set_style(
         ProgressStyle::with_template("evaluating {bar:30} {pos}/{len} alignments ETA {eta}")
@@ -221,13 +223,13 @@ pub fn evaluate(args: &Args) -> Result<String> {
         .collect();
     let embedder = world.aligner.embedder().identity().name.clone();
     let mut baselines = serde_json::Value::Null;
-    if export {
+    if let Some(top_left) = map_top_left {
         let doc = json!({
             "map": {
                 "file": "map.png",
                 "gsd_m": args.export_gsd,
-                "top_left_x": exported_map_top_left(&export_dir)?.x,
-                "top_left_y": exported_map_top_left(&export_dir)?.y,
+                "top_left_x": top_left.x,
+                "top_left_y": top_left.y,
                 "crs": world.aligner.field().crs_name(),
             },
             "frames": exported,
@@ -306,19 +308,12 @@ fn draw_case(args: &Args, area: Extent, width_m: f64, wrong_prior: bool, rng: &m
         rng.random_range(area.min_x..=area.max_x),
         rng.random_range(area.min_y..=area.max_y),
     );
-    let tilt = |rng: &mut StdRng| {
-        if args.tilt_deg > 0.0 {
-            rng.random_range(-args.tilt_deg..=args.tilt_deg)
-        } else {
-            0.0
-        }
-    };
     let truth = Pose {
         position,
         altitude_m: args.camera.altitude,
         heading_deg: rng.random_range(0.0..360.0),
-        pitch_deg: tilt(rng),
-        roll_deg: tilt(rng),
+        pitch_deg: random_tilt(args.tilt_deg, rng),
+        roll_deg: random_tilt(args.tilt_deg, rng),
     };
     let e = args.altitude_error;
     let scale = if e > 0.0 {
@@ -367,18 +362,17 @@ fn align_case(
     method: Method,
 ) -> Outcome {
     let req = AlignRequest {
-        lens: Lens::HfovDeg(args.camera.hfov),
-        prior: PriorInput::MapXy(case.prior),
-        altitude_m: case.reported.altitude_m,
-        heading_deg: case.reported.heading_deg,
-        pitch_deg: case.reported.pitch_deg,
-        roll_deg: case.reported.roll_deg,
-        emax_m: args.emax_m,
-        method,
         refine: RefineSpec {
             heading_deg: args.refine_heading,
             scale: args.refine_scale,
         },
+        ..AlignRequest::at_pose(
+            Lens::HfovDeg(args.camera.hfov),
+            case.prior,
+            &case.reported,
+            args.emax_m,
+            method,
+        )
     };
     let t = std::time::Instant::now();
     let result = world.aligner.align_frame(input, &req);
@@ -414,8 +408,9 @@ fn align_case(
     }
 }
 
-/// The satellite map for the baselines, at the export GSD over the field.
-fn export_map(args: &Args, world: &SimWorld, dir: &Path) -> Result<()> {
+/// The satellite map for the baselines, at the export GSD over the field;
+/// returns the map position of its outer top-left corner.
+fn export_map(args: &Args, world: &SimWorld, dir: &Path) -> Result<Point> {
     std::fs::create_dir_all(dir.join("frames"))
         .with_context(|| format!("creating {}", dir.display()))?;
     let opts = OpenOptions {
@@ -432,24 +427,19 @@ fn export_map(args: &Args, world: &SimWorld, dir: &Path) -> Result<()> {
     let f = world.aligner.field().field().grid().extent();
     let w = world.aligner.field().field().grid().window_m / 2.0;
     let img = mosaic.render_extent(f.shrunk(-w), args.export_gsd)?;
-    let rgba = RgbaImage::from_fn(img.rgb.width(), img.rgb.height(), |x, y| {
-        let p = img.rgb.get_pixel(x, y).0;
-        image::Rgba([p[0], p[1], p[2], img.valid.get_pixel(x, y).0[0]])
-    });
-    rgba.save(dir.join("map.png"))
+    with_alpha(&img.rgb, Some(&img.valid))
+        .save(dir.join("map.png"))
         .with_context(|| format!("writing {}", dir.join("map.png").display()))?;
-    let meta = json!({"top_left_x": img.top_left.x, "top_left_y": img.top_left.y});
-    write_output(dir, "map_origin.json", meta.to_string().as_bytes())?;
-    Ok(())
+    Ok(img.top_left)
 }
 
-fn exported_map_top_left(dir: &Path) -> Result<Point> {
-    let p = dir.join("map_origin.json");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p)?)?;
-    Ok(Point::new(
-        v["top_left_x"].as_f64().context("map origin x")?,
-        v["top_left_y"].as_f64().context("map origin y")?,
-    ))
+/// RGB with a validity mask (255 = imaged) as RGBA.
+fn with_alpha(rgb: &RgbImage, valid: Option<&image::GrayImage>) -> RgbaImage {
+    RgbaImage::from_fn(rgb.width(), rgb.height(), |x, y| {
+        let p = rgb.get_pixel(x, y).0;
+        let a = valid.map_or(255, |v| v.get_pixel(x, y).0[0]);
+        image::Rgba([p[0], p[1], p[2], a])
+    })
 }
 
 /// The frame rectified north-up at the export GSD with the reported pose (what
@@ -474,11 +464,7 @@ fn export_frame(
         &RectifyOptions::at_gsd(args.export_gsd),
     )?;
     let img = &rect.image;
-    let rgba = RgbaImage::from_fn(img.rgb.width(), img.rgb.height(), |x, y| {
-        let p = img.rgb.get_pixel(x, y).0;
-        let a = img.valid.as_ref().map_or(255, |v| v.get_pixel(x, y).0[0]);
-        image::Rgba([p[0], p[1], p[2], a])
-    });
+    let rgba = with_alpha(&img.rgb, img.valid.as_ref());
     let name = format!("frames/{id:04}.png");
     rgba.save(dir.join(&name))
         .with_context(|| format!("writing {}", dir.join(&name).display()))?;

@@ -15,7 +15,7 @@ use embedmatch::field::{copy_patch, EmbeddingField, Grid, InMemoryField};
 use embedmatch::geo::{Crs, Mosaic, OpenOptions};
 use embedmatch::geom::{Extent, Point};
 use embedmatch::mea::Mea;
-use embedmatch::online::{AlignRequest, AlignerSettings, FrameInput, Lens, PriorInput, RefineSpec};
+use embedmatch::online::{AlignRequest, AlignerSettings, FrameInput, Lens};
 use embedmatch::synth::flight::flight_rng;
 use embedmatch::viz::{
     self, field_vectors, ErrorSeries, FrameOutline, IterationSeries, MapImage, MeaSurface,
@@ -96,25 +96,22 @@ pub fn draw(args: &Args) -> Result<Vec<PathBuf>> {
         let angle = rng.random_range(0.0..std::f64::consts::TAU);
         let start =
             truth + Point::new(angle.cos(), angle.sin()) * (INITIAL_ERROR_OF_FRAME * width_m);
+        let pose = Pose::nadir(truth, args.camera.altitude, heading);
         let frame = world
             .renderer
-            .render(Pose::nadir(truth, args.camera.altitude, heading))
+            .render(pose)
             .context("rendering the figure frame")?;
         let input = FrameInput {
             rgb: frame.rgb,
             valid: Some(frame.valid),
         };
-        let req = AlignRequest {
-            lens: Lens::HfovDeg(args.camera.hfov),
-            prior: PriorInput::MapXy(start),
-            altitude_m: args.camera.altitude,
-            heading_deg: heading,
-            pitch_deg: 0.0,
-            roll_deg: 0.0,
-            emax_m: emax,
-            method: Method::Search,
-            refine: RefineSpec::default(),
-        };
+        let req = AlignRequest::at_pose(
+            Lens::HfovDeg(args.camera.hfov),
+            start,
+            &pose,
+            emax,
+            Method::Search,
+        );
         let accepted = world
             .aligner
             .align_frame(&input, &req)

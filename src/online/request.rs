@@ -4,7 +4,7 @@ use super::refine::RefineSpec;
 use super::OnlineError;
 use crate::align::Method;
 use crate::camera::exif::PhotoMetadata;
-use crate::camera::Intrinsics;
+use crate::camera::{Intrinsics, Pose};
 use crate::geo::{Crs, LatLon};
 use crate::geom::Point;
 use image::{GrayImage, RgbImage};
@@ -159,6 +159,22 @@ pub struct AlignRequest {
 }
 
 impl AlignRequest {
+    /// A request for a frame the camera took with `pose`'s altitude and attitude
+    /// (its position is not used: `prior` is), without refinement.
+    pub fn at_pose(lens: Lens, prior: Point, pose: &Pose, emax_m: f64, method: Method) -> Self {
+        Self {
+            lens,
+            prior: PriorInput::MapXy(prior),
+            altitude_m: pose.altitude_m,
+            heading_deg: pose.heading_deg,
+            pitch_deg: pose.pitch_deg,
+            roll_deg: pose.roll_deg,
+            emax_m,
+            method,
+            refine: RefineSpec::default(),
+        }
+    }
+
     /// Checks every number before any work is done.
     pub fn validate(&self) -> Result<(), OnlineError> {
         let bad = |m: String| Err(OnlineError::InvalidRequest(m));

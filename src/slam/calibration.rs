@@ -93,6 +93,7 @@ mod tests {
     #[test]
     fn fixes_recover_the_rotation_and_scale_bias() {
         let (s, r) = (1.04f64, 3.0f64.to_radians());
+        let (cs, sn) = (r.cos() * s, r.sin() * s);
         let mut c = OdometryCalibration::default();
         let mut odo = Point::new(0.0, 0.0);
         let mut truth = Point::new(0.0, 0.0);
@@ -103,7 +104,6 @@ mod tests {
             );
             truth = truth + step;
             // What the biased odometry measures for this step.
-            let (cs, sn) = (r.cos() * s, r.sin() * s);
             odo = odo + Point::new(cs * step.x - sn * step.y, sn * step.x + cs * step.y);
             if k % 5 == 4 {
                 // Fixes with 1 m of error.
@@ -115,16 +115,8 @@ mod tests {
         // fix = a · odometry, so a undoes the bias: 1/1.04 and −3°.
         assert!((scale - 1.0 / s).abs() < 0.01, "scale {scale}");
         assert!((rot + 3.0).abs() < 0.7, "rotation {rot}°");
-        let fixed = c.correct(Point::new(cs_of(s, r), sn_of(s, r)));
+        let fixed = c.correct(Point::new(cs, sn));
         assert!(fixed.distance(Point::new(1.0, 0.0)) < 0.02, "{fixed:?}");
-    }
-
-    fn cs_of(s: f64, r: f64) -> f64 {
-        s * r.cos()
-    }
-
-    fn sn_of(s: f64, r: f64) -> f64 {
-        s * r.sin()
     }
 
     #[test]

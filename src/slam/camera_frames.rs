@@ -11,9 +11,7 @@ use super::tracker::EmbedMatcher;
 use crate::align::{AlignError, Fix, Method, Prior};
 use crate::camera::{rectify, Camera, CameraError, Intrinsics, Pose, Rectified, RectifyOptions};
 use crate::embed::NorthUpImage;
-use crate::online::{
-    AlignRequest, Aligner, FrameInput, Lens, OnlineError, PriorInput, RefineSpec, StageTimings,
-};
+use crate::online::{AlignRequest, Aligner, FrameInput, Lens, OnlineError, StageTimings};
 
 /// A frame with its reported pose (the position in it is ignored: the loop
 /// supplies the prior) and its north-up rectification.
@@ -81,18 +79,13 @@ impl<'a> AlignerMatcher<'a> {
 
 impl EmbedMatcher<PoseFrame> for AlignerMatcher<'_> {
     fn embed_match(&mut self, frame: &PoseFrame, prior: Prior) -> Result<Fix, AlignError> {
-        let p = frame.reported;
-        let req = AlignRequest {
-            lens: self.lens,
-            prior: PriorInput::MapXy(prior.position),
-            altitude_m: p.altitude_m,
-            heading_deg: p.heading_deg,
-            pitch_deg: p.pitch_deg,
-            roll_deg: p.roll_deg,
-            emax_m: prior.emax_m,
-            method: self.method,
-            refine: RefineSpec::default(),
-        };
+        let req = AlignRequest::at_pose(
+            self.lens,
+            prior.position,
+            &frame.reported,
+            prior.emax_m,
+            self.method,
+        );
         match self.aligner.align_frame(&frame.input, &req) {
             Ok(fix) => {
                 self.timings.push(fix.timings);

@@ -248,19 +248,12 @@ pub fn flight_poses(path: &[(Point, f64)], spec: &FlightSpec, rng: &mut StdRng) 
         if i > 0 {
             distance += p.distance(path[i - 1].0);
         }
-        let tilt = |rng: &mut StdRng| {
-            if spec.tilt_deg > 0.0 {
-                rng.random_range(-spec.tilt_deg..=spec.tilt_deg)
-            } else {
-                0.0
-            }
-        };
         let truth = Pose {
             position: p,
             altitude_m: spec.altitude_m,
             heading_deg: h,
-            pitch_deg: tilt(rng),
-            roll_deg: tilt(rng),
+            pitch_deg: random_tilt(spec.tilt_deg, rng),
+            roll_deg: random_tilt(spec.tilt_deg, rng),
         };
         let reported = Pose {
             altitude_m: spec.altitude_m * (1.0 + altitude_bias + altitude.sample(rng)),
@@ -274,6 +267,15 @@ pub fn flight_poses(path: &[(Point, f64)], spec: &FlightSpec, rng: &mut StdRng) 
         });
     }
     out
+}
+
+/// A pitch or roll uniform within ±`max_deg` (exactly 0 when `max_deg` is 0).
+pub fn random_tilt(max_deg: f64, rng: &mut StdRng) -> f64 {
+    if max_deg > 0.0 {
+        rng.random_range(-max_deg..=max_deg)
+    } else {
+        0.0
+    }
 }
 
 /// Renders what the camera captures over a drone-season raster, cutting only the
