@@ -77,3 +77,12 @@ pub mod pool;
 pub mod preprocess;
 pub mod torch_pickle;
 pub mod weights;
+
+/// gemm's threading for a product on the current rayon pool: all its threads,
+/// or none when there is one.
+pub(crate) fn gemm_parallelism() -> gemm::Parallelism {
+    match rayon::current_num_threads() {
+        0 | 1 => gemm::Parallelism::None,
+        n => gemm::Parallelism::Rayon(n),
+    }
+}

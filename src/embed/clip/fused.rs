@@ -333,12 +333,7 @@ fn linear(y: &mut [f32], x: &[f32], rows: usize, k: usize, w: &[f32], b: &[f32],
             true
         }
     };
-    let threads = rayon::current_num_threads();
-    let parallelism = if threads > 1 {
-        gemm::Parallelism::Rayon(threads)
-    } else {
-        gemm::Parallelism::None
-    };
+    let parallelism = crate::embed::gemm_parallelism();
     // SAFETY: sizes checked above; x is rows × k, W is out × k read transposed
     // (element (kk, o) at o·k + kk), y is rows × out.
     unsafe {

@@ -76,12 +76,7 @@ impl PointwiseOp {
                     }
                 }
             });
-        let threads = rayon::current_num_threads();
-        let parallelism = if threads > 1 {
-            gemm::Parallelism::Rayon(threads)
-        } else {
-            gemm::Parallelism::None
-        };
+        let parallelism = crate::embed::gemm_parallelism();
         // SAFETY: W is co × c row-major, x is c × hw row-major, out is co × hw
         // row-major; the lengths were checked above and by the callers.
         unsafe {
