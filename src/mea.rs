@@ -80,6 +80,16 @@ impl WindowSet {
         &self.offsets
     }
 
+    /// The same windows with their offsets multiplied by `factor`: the frame
+    /// rectified at `factor` times the altitude, without re-embedding it.
+    pub fn scaled(&self, factor: f64) -> WindowSet {
+        WindowSet {
+            dims: self.dims,
+            offsets: self.offsets.iter().map(|&o| o * factor).collect(),
+            vectors: self.vectors.clone(),
+        }
+    }
+
     pub fn vector(&self, i: usize) -> &[f32] {
         &self.vectors[i * self.dims..(i + 1) * self.dims]
     }

@@ -86,6 +86,71 @@ fn frames_at_known_poses_align_within_a_metre() {
     println!("worst error {worst:.2} m");
 }
 
+/// A barometer 5 % off scales the rectified frame about its nadir; a tilted
+/// camera images mostly one side of the nadir, so the unrefined fix carries
+/// ε × (centroid offset) of bias. Scale refinement must take it out.
+#[test]
+fn scale_refinement_removes_the_altitude_bias_of_tilted_frames() {
+    let fx = SceneFixture::new(21).with_summer_frames();
+    let dir = tempfile::tempdir().unwrap();
+    let aligner = thumb_aligner(&fx, dir.path(), false);
+    let prior_err = 0.3 * FRAME_WIDTH_M;
+    let (mut plain_sum, mut refined_sum, mut n) = (0.0, 0.0, 0);
+    for (i, mut case) in cases(&fx, 10, 4, 20.0, 0.0, prior_err)
+        .into_iter()
+        .enumerate()
+    {
+        let e = if i % 2 == 0 { 0.05 } else { -0.05 };
+        case.told_altitude_m = case.truth.altitude_m * (1.0 + e);
+        let tilt = case.truth.pitch_deg.hypot(case.truth.roll_deg);
+        if tilt < 8.0 {
+            continue;
+        }
+        let frame = fx.frame(case.truth);
+        let plain_req = request(&case, 30.0);
+        let refined_req = AlignRequest {
+            refine: RefineSpec {
+                scale: Some(0.06),
+                ..Default::default()
+            },
+            ..plain_req.clone()
+        };
+        let plain = aligner.align_frame(&frame, &plain_req).unwrap();
+        let refined = aligner.align_frame(&frame, &refined_req).unwrap();
+        let plain_err = plain.fix.position.distance(case.truth.position);
+        let refined_err = refined.fix.position.distance(case.truth.position);
+        let truth_scale = case.truth.altitude_m / case.told_altitude_m;
+        println!(
+            "altitude {:+.1} %, tilt {tilt:4.1}°: error {plain_err:.2} m → {refined_err:.2} m, scale {:.3} (truth {truth_scale:.3})",
+            100.0 * e,
+            refined.scale
+        );
+        assert!(refined.scale_refined);
+        assert!(
+            refined_err < 1.0,
+            "{case:?}: {refined_err:.2} m after refinement"
+        );
+        assert!(
+            (refined.scale - truth_scale).abs() < 0.5 * e.abs(),
+            "scale {} for a true {truth_scale}",
+            refined.scale
+        );
+        plain_sum += plain_err;
+        refined_sum += refined_err;
+        n += 1;
+    }
+    assert!(
+        n >= 3,
+        "only {n} cases with a large altitude error and tilt"
+    );
+    println!(
+        "mean error over {n} frames: {:.2} m unrefined, {:.2} m refined",
+        plain_sum / n as f64,
+        refined_sum / n as f64
+    );
+    assert!(refined_sum < 0.5 * plain_sum);
+}
+
 #[test]
 fn frames_outside_the_field_or_over_missing_tiles_are_no_coverage() {
     let fx = SceneFixture::new(22).with_summer_frames();

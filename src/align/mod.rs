@@ -11,6 +11,7 @@ mod confidence;
 pub mod evaluation;
 mod global;
 mod paper;
+pub mod scale;
 mod search;
 
 pub use adam::AdamConfig;

@@ -397,7 +397,14 @@ fn align_case(
                 y: Some(p.y),
                 error_m: Some(p.distance(case.truth.position)),
                 accepted: c.accepted,
-                detail: json!({"score": fix.fix.score, "margin": c.margin, "z": c.z, "evaluations": fix.evaluations}),
+                detail: json!({
+                    "score": fix.fix.score,
+                    "margin": c.margin,
+                    "z": c.z,
+                    "evaluations": fix.evaluations,
+                    "scale": fix.scale_refined.then_some(fix.scale),
+                    "scale_truth": case.truth.altitude_m / case.reported.altitude_m,
+                }),
                 ..base
             }
         }

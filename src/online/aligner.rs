@@ -6,6 +6,7 @@ use super::field_handle::LoadedField;
 use super::refine::search_axis;
 use super::request::{AlignRequest, FrameInput};
 use super::OnlineError;
+use crate::align::scale::{refine_scale, DEFAULT_SCALE_STEP};
 use crate::align::{align, AcceptRule, AlignConfig, Fix, Prior};
 use crate::camera::{
     rectify, Camera, Pose, Rectified, RectifyOptions, DEFAULT_MAX_RECTIFIED_PIXELS,
@@ -129,6 +130,8 @@ pub struct Aligner {
 /// One (heading, scale) hypothesis, aligned.
 struct Hypothesis {
     fix: Fix,
+    /// The frame's windows as this hypothesis rectified and embedded them.
+    set: WindowSet,
     windows: usize,
     coverage: f64,
     evaluations: usize,
@@ -263,19 +266,31 @@ impl Aligner {
                 best = found.swap_remove(i).1;
             }
         }
+        let mut scale_evaluations = 0;
         if let Some(half) = req.refine.scale {
-            let mut found: Vec<(f64, Hypothesis)> = Vec::new();
-            let (s, _) = search_axis(1.0, half, best.fix.score, |s| {
-                Ok(run(heading, s, &mut timings, false, None).ok().map(|hyp| {
-                    let v = hyp.fix.score;
-                    found.push((s, hyp));
-                    v
-                }))
-            })?;
-            if let Some(i) = found.iter().position(|(x, _)| *x == s) {
-                scale = s;
-                best = found.swap_remove(i).1;
+            let t = Instant::now();
+            let reach = best.set.scaled(1.0 + half);
+            let patch = self.patch_for(prior, req.emax_m, &reach);
+            let field: &dyn EmbeddingField = match &patch {
+                Some(p) => p,
+                None => self.field.field(),
+            };
+            if let Some(refined) = refine_scale(
+                field,
+                &best.set,
+                best.fix.position,
+                half,
+                DEFAULT_SCALE_STEP,
+                self.settings.align.search.refine_levels,
+            ) {
+                scale_evaluations = refined.evaluations;
+                if refined.score > best.fix.score {
+                    scale = refined.scale;
+                    best.fix.position = refined.position;
+                    best.fix.score = refined.score;
+                }
             }
+            timings.align_ms += ms(t);
         }
         if self.phase_lock_period().is_some() {
             let anchor = best.fix.position;
@@ -295,7 +310,7 @@ impl Aligner {
             heading_refined: req.refine.heading_deg.is_some(),
             scale_refined: req.refine.scale.is_some(),
             windows: best.windows,
-            evaluations,
+            evaluations: evaluations + scale_evaluations,
             hypotheses,
             coverage: best.coverage,
             prior_xy: prior,
@@ -444,9 +459,11 @@ impl Aligner {
             &config,
         )?;
         timings.align_ms += ms(t);
+        let evaluations = mea.evaluations();
         Ok(Hypothesis {
-            evaluations: mea.evaluations(),
+            evaluations,
             windows: set.len(),
+            set,
             coverage,
             fix,
         })

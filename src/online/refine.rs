@@ -1,7 +1,10 @@
 //! Heading and scale refinement: an IMU heading and a barometric altitude are off
 //! by a few degrees and percent, which rotates and scales the rectified frame
-//! against the map. Each hypothesis re-rectifies and re-embeds the frame (cheap
-//! with a dense embedder); the one whose alignment scores the highest MEA wins.
+//! against the map. Each heading hypothesis re-rectifies and re-embeds the frame
+//! (cheap with a dense embedder): rotation changes what a CNN sees. Scale
+//! hypotheses only scale the windows' offsets about the nadir
+//! ([`crate::align::scale`]): a few percent of scale moves the windows but hardly
+//! changes their vectors. The hypothesis with the highest MEA wins.
 
 use super::OnlineError;
 
