@@ -51,7 +51,7 @@ else
 fi
 stage "eval: $FRAMES frames, paper / adam / search${BASELINES:+ and the baselines}"
 "$BIN/embedmatch" eval --field "$OUT/field" --drone-raster "$SCENE/autumn.tif" \
-    --frames "$FRAMES" --seed "$SEED" "${BASELINES[@]}" --out "$OUT/eval"
+    --frames "$FRAMES" --seed "$SEED" --refine-scale 0.05 "${BASELINES[@]}" --out "$OUT/eval"
 
 stage "figures"
 "$BIN/embedmatch" figures --field "$OUT/field" --drone-raster "$SCENE/autumn.tif" \
