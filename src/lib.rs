@@ -9,6 +9,7 @@
 pub mod align;
 pub mod camera;
 pub mod embed;
+pub mod error_line;
 pub mod field;
 pub mod fsutil;
 pub mod geo;

@@ -4,6 +4,7 @@
 
 use anyhow::Context;
 use clap::Parser;
+use embedmatch::embed::projection::{ProjectedEmbedder, Projection};
 use embedmatch::field::{Provenance, StorageDtype};
 use embedmatch::geo::Crs;
 use embedmatch::prep::inputs::{absolute, default_region_name, fingerprint, open_mosaic};
@@ -43,6 +44,10 @@ struct Args {
     /// Weights file [default: the embedder's file under cache/models/].
     #[arg(long)]
     weights: Option<PathBuf>,
+    /// Season projection learned by `embedmatch model learn-projection`: the field
+    /// stores projected vectors and records the file's SHA-256.
+    #[arg(long)]
+    projection: Option<PathBuf>,
     /// Window side, metres [default: 16, or from --hfov/--altitude].
     #[arg(long)]
     window_m: Option<f64>,
@@ -98,7 +103,7 @@ fn main() -> ExitCode {
     match run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {}", one_line(&e));
+            eprintln!("error: {}", embedmatch::error_line::one_line(&e));
             ExitCode::FAILURE
         }
     }
@@ -106,21 +111,6 @@ fn main() -> ExitCode {
 
 /// The error and its causes on one line, outermost first, leaving out a cause
 /// whose text the line already holds (some errors print their source themselves).
-fn one_line(e: &anyhow::Error) -> String {
-    let mut line = String::new();
-    for cause in e.chain() {
-        let text = cause.to_string();
-        if line.contains(&text) {
-            continue;
-        }
-        if !line.is_empty() {
-            line.push_str(": ");
-        }
-        line.push_str(&text);
-    }
-    line
-}
-
 fn run(args: Args) -> anyhow::Result<()> {
     if let Some(n) = args.threads {
         anyhow::ensure!(n > 0, "--threads must be at least 1");
@@ -153,7 +143,11 @@ fn run(args: Args) -> anyhow::Result<()> {
         .map(|c| Crs::parse(c).with_context(|| format!("--crs {c}")))
         .transpose()?;
     let mosaic = open_mosaic(&args.rasters, crs, None)?;
-    let loaded = args.embedder.load(args.weights.as_deref(), args.gsd)?;
+    let mut loaded = args.embedder.load(args.weights.as_deref(), args.gsd)?;
+    if let Some(path) = &args.projection {
+        let (projection, sha) = Projection::load(path)?;
+        loaded.embedder = Box::new(ProjectedEmbedder::new(loaded.embedder, projection, &sha)?);
+    }
     let settings = PrepSettings {
         window_m,
         stride_m,
@@ -225,6 +219,9 @@ fn reproducing_command(args: &Args, s: &PrepSettings, weights: Option<&PathBuf>)
     c.extend(["--embedder".into(), args.embedder.name().into()]);
     if let Some(w) = weights {
         c.extend(["--weights".into(), absolute(w).display().to_string()]);
+    }
+    if let Some(p) = &args.projection {
+        c.extend(["--projection".into(), absolute(p).display().to_string()]);
     }
     for (flag, v) in [
         ("--window-m", s.window_m),

@@ -74,6 +74,10 @@ pub struct Args {
     /// Weights file of the field's embedder (default: its file under cache/models).
     #[arg(long)]
     weights: Option<PathBuf>,
+    /// Season projection file of a field prepared through one (default: the file
+    /// named by the hash the field records, under cache/models/projections).
+    #[arg(long)]
+    projection: Option<PathBuf>,
 }
 
 impl Args {
@@ -110,6 +114,7 @@ pub fn run(args: Args) -> Result<()> {
     parts.validate_given()?;
     let options = EmbedderOptions {
         weights: args.weights.clone(),
+        projection: args.projection.clone(),
         ..Default::default()
     };
     if args.stream {

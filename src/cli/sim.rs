@@ -74,6 +74,10 @@ pub struct WorldArgs {
     /// Weights of the field's embedder (default: its file under cache/models).
     #[arg(long)]
     pub weights: Option<PathBuf>,
+    /// Season projection file of a field prepared through one (default: the file
+    /// named by the hash the field records, under cache/models/projections).
+    #[arg(long)]
+    pub projection: Option<PathBuf>,
 }
 
 impl WorldArgs {
@@ -88,6 +92,7 @@ impl WorldArgs {
         }
         let options = EmbedderOptions {
             weights: self.weights.clone(),
+            projection: self.projection.clone(),
             ..Default::default()
         };
         let aligner = Aligner::open(&self.field, &options, settings)

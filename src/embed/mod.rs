@@ -75,6 +75,7 @@ pub mod clip;
 pub mod effnet;
 pub mod pool;
 pub mod preprocess;
+pub mod projection;
 pub mod torch_pickle;
 pub mod weights;
 

@@ -3,6 +3,7 @@
 
 use super::OnlineError;
 use crate::embed::effnet::{self, EffnetConfig, EffnetEmbedder, Tap};
+use crate::embed::projection::{self, ProjectedEmbedder, Projection, ProjectionError};
 use crate::embed::{Embedder, EmbedderIdentity};
 use candle_core::Device;
 use std::path::PathBuf;
@@ -15,6 +16,9 @@ pub const LOADABLE_EMBEDDERS: &[&str] = &[effnet::EMBEDDER_NAME];
 pub struct EmbedderOptions {
     /// Weights file; `None`: the embedder's default path under `cache/models/`.
     pub weights: Option<PathBuf>,
+    /// Season projection file, for a field prepared through one; `None`: the
+    /// file named by its hash under `cache/models/projections/`.
+    pub projection: Option<PathBuf>,
     pub device: Device,
 }
 
@@ -22,6 +26,7 @@ impl Default for EmbedderOptions {
     fn default() -> Self {
         Self {
             weights: None,
+            projection: None,
             device: Device::Cpu,
         }
     }
@@ -37,17 +42,61 @@ pub struct LoadedEmbedder {
     /// whose features are computed on a strided lattice anchored at the raster's
     /// corner (a CNN): see [`crate::online::AlignerSettings::phase_lock`].
     pub feature_period_m: Option<f64>,
+    /// The vectors went through a season projection.
+    pub projected: bool,
 }
 
-/// Loads the embedder that produced `identity` and checks that it reproduces that
-/// identity exactly (same weights hash, same preprocessing).
+/// Loads the embedder that produced `identity` — the model, and the season
+/// projection if the field went through one — and checks that it reproduces that
+/// identity exactly (same weights hash, same preprocessing, same projection).
 pub fn load_embedder_for(
     identity: &EmbedderIdentity,
     options: &EmbedderOptions,
 ) -> Result<LoadedEmbedder, OnlineError> {
-    let loaded = match identity.name.as_str() {
+    let loaded = match projection::split_identity(&identity.preprocessing) {
+        None => load_model(&identity.name, &identity.preprocessing, options)?,
+        Some((inner, sha)) => {
+            let mut loaded = load_model(&identity.name, inner, options)?;
+            let path = options
+                .projection
+                .clone()
+                .unwrap_or_else(|| projection::default_path(sha));
+            if !path.is_file() {
+                return Err(ProjectionError::File {
+                    path: path.display().to_string(),
+                    detail: format!(
+                        "not found; the field was prepared through season projection {sha} \
+                         (give its file with --projection)"
+                    ),
+                }
+                .into());
+            }
+            let (p, file_sha) = Projection::load(&path)?;
+            if file_sha != sha {
+                return Err(OnlineError::EmbedderMismatch {
+                    what: "season projection",
+                    field: format!("SHA-256 {sha}"),
+                    loaded: format!("{} has SHA-256 {file_sha}", path.display()),
+                });
+            }
+            loaded.embedder = Box::new(ProjectedEmbedder::new(loaded.embedder, p, &file_sha)?);
+            loaded.projected = true;
+            loaded
+        }
+    };
+    check_identity(identity, loaded.embedder.identity())?;
+    Ok(loaded)
+}
+
+/// The model `name` configured as `preprocessing` spells it.
+fn load_model(
+    name: &str,
+    preprocessing: &str,
+    options: &EmbedderOptions,
+) -> Result<LoadedEmbedder, OnlineError> {
+    let loaded = match name {
         effnet::EMBEDDER_NAME => {
-            let config = effnet_config_from(&identity.preprocessing)?;
+            let config = effnet_config_from(preprocessing)?;
             let gsd = config.working_gsd_m;
             let stride = config
                 .taps
@@ -65,6 +114,7 @@ pub fn load_embedder_for(
                 embedder: Box::new(model),
                 working_gsd_m: Some(gsd),
                 feature_period_m: Some(stride as f64 * gsd),
+                projected: false,
             }
         }
         other => {
@@ -74,7 +124,6 @@ pub fn load_embedder_for(
             })
         }
     };
-    check_identity(identity, loaded.embedder.identity())?;
     Ok(loaded)
 }
 

@@ -51,6 +51,8 @@ pub enum OnlineError {
     UnknownEmbedder { name: String, known: String },
     #[error("embedder: {0}")]
     Embed(#[from] EmbedError),
+    #[error(transparent)]
+    Projection(#[from] crate::embed::projection::ProjectionError),
     #[error("camera: {0}")]
     Camera(#[from] CameraError),
     #[error("no coverage at ({x:.1}, {y:.1}): {detail}; the frame is outside the field or over missing tiles")]
@@ -73,7 +75,7 @@ impl OnlineError {
             OnlineError::EmbedderMismatch { .. } | OnlineError::UnknownEmbedder { .. } => {
                 "embedder_mismatch"
             }
-            OnlineError::Embed(_) => "embed",
+            OnlineError::Embed(_) | OnlineError::Projection(_) => "embed",
             OnlineError::Camera(_) => "camera",
             OnlineError::NoCoverage { .. } => "no_coverage",
             OnlineError::Align(_) => "align",

@@ -96,11 +96,31 @@ impl SceneFixture {
         cell_m: f64,
         raster_gsd_m: f64,
     ) -> PathBuf {
+        self.prep_region(
+            Domain::Summer,
+            embedder,
+            dir,
+            keep_tile,
+            cell_m,
+            raster_gsd_m,
+        )
+    }
+
+    /// The field of `domain`'s map as a region in `dir`.
+    pub fn prep_region(
+        &self,
+        domain: Domain,
+        embedder: &dyn Embedder,
+        dir: &Path,
+        keep_tile: impl Fn(usize, usize) -> bool,
+        cell_m: f64,
+        raster_gsd_m: f64,
+    ) -> PathBuf {
         let px = (SCENE_M / raster_gsd_m) as u32;
         let tl = self.top_left();
         let summer = self
             .scene
-            .render_window(Domain::Summer, tl, raster_gsd_m, px, px)
+            .render_window(domain, tl, raster_gsd_m, px, px)
             .unwrap();
         let n = ((SCENE_M - WINDOW_M) / cell_m).floor() as usize + 1;
         let half = WINDOW_M / 2.0;
@@ -133,7 +153,7 @@ impl SceneFixture {
             window_m: WINDOW_M,
         };
         let source = SourceRaster {
-            path: format!("scene seed {} summer", self.scene.spec().seed),
+            path: format!("scene seed {} {domain:?}", self.scene.spec().seed),
             sha256: "0".repeat(64),
         };
         let meta = FieldMetadata::new(grid, id, vec![source], StorageDtype::F32);
