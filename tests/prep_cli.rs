@@ -30,7 +30,9 @@ const PREP_ARGS: [&str; 14] = [
 ];
 const CHILD_TIMEOUT: Duration = Duration::from_secs(60);
 const POLL: Duration = Duration::from_millis(5);
-const BAND_DELAY_MS: &str = "150";
+// Long enough that a poll every 5 ms sees each kill point even when the test
+// process is starved by parallel tests on two cores.
+const BAND_DELAY_MS: &str = "400";
 
 fn raster(dir: &Path) -> PathBuf {
     png_raster(dir, "map", (ORIGIN_X, ORIGIN_Y), (512, 384), 0.25, texture)
