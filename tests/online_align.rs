@@ -252,12 +252,11 @@ fn bad_requests_are_refused_before_any_work() {
     assert!(aligner.align_frame(&frame, &good).is_ok());
 }
 
-#[test]
-#[ignore = "cross-season accuracy target not met yet (median ≈ 1.6 m); run with --ignored"]
-fn autumn_frames_align_to_the_summer_field_with_the_dense_embedder() {
-    let Some(effnet) = effnet_or_skip("autumn_frames_align_to_the_summer_field") else {
-        return;
-    };
+/// Autumn frames (heading 0–360°, tilt ≤ 20°, altitude ±5 % with scale
+/// refinement) on the summer field, and priors whose truth is 15 m outside e_max:
+/// errors, and how many wrong priors the calibrated rule accepts.
+fn autumn_on_summer(test: &str) -> Option<(Vec<f64>, usize, usize)> {
+    let effnet = effnet_or_skip(test)?;
     let fx = SceneFixture::new(5);
     let dir = tempfile::tempdir().unwrap();
     let region = fx.prep_summer_region(&effnet, &dir.path().join("r"), |_, _| true);
@@ -269,45 +268,71 @@ fn autumn_frames_align_to_the_summer_field_with_the_dense_embedder() {
     let prior_err = 0.3 * FRAME_WIDTH_M;
     let mut errors = Vec::new();
     for case in cases(&fx, 8, 17, 20.0, 0.05, prior_err) {
-        let fix = aligner
-            .align_frame(&fx.frame(case.truth), &request(&case, 30.0))
-            .unwrap();
+        let req = AlignRequest {
+            refine: RefineSpec {
+                scale: Some(0.05),
+                ..Default::default()
+            },
+            ..request(&case, 30.0)
+        };
+        let fix = aligner.align_frame(&fx.frame(case.truth), &req).unwrap();
         let err = fix.fix.position.distance(case.truth.position);
         let c = &fix.fix.confidence;
         println!(
-            "heading {:5.1}°, altitude told {:5.1} m: error {err:.2} m, z {:.2}, margin {:.3}, accepted {}",
-            case.truth.heading_deg, case.told_altitude_m, c.z, c.margin, c.accepted
+            "heading {:5.1}°, altitude told {:5.1} m: error {err:.2} m, scale {:.3}, z {:.2}, margin {:.3}, accepted {}",
+            case.truth.heading_deg, case.told_altitude_m, fix.scale, c.z, c.margin, c.accepted
         );
-        if c.accepted {
-            // The calibrated rule keeps accepted fixes on the true hill.
-            assert!(err <= 6.0, "accepted fix {err:.2} m off: {case:?}");
-        }
         errors.push(err);
     }
     errors.sort_by(f64::total_cmp);
-    let within_1 = errors.iter().filter(|&&e| e <= 1.0).count();
-    let median = errors[errors.len() / 2];
+    let wrong = cases(&fx, 8, 18, 10.0, 0.0, 45.0);
+    let mut accepted_wrong = 0;
+    for case in &wrong {
+        let fix = aligner
+            .align_frame(&fx.frame(case.truth), &request(case, 30.0))
+            .unwrap();
+        accepted_wrong += usize::from(fix.fix.confidence.accepted);
+    }
     println!(
-        "dense embedder, autumn frames on a summer field: {within_1}/{} within 1 m, median {median:.2} m, worst {:.2} m",
+        "dense embedder, autumn frames on a summer field: {}/{} within 1 m, median {:.2} m, worst {:.2} m; wrong priors accepted {accepted_wrong}/{}",
+        errors.iter().filter(|&&e| e <= 1.0).count(),
         errors.len(),
-        errors[errors.len() - 1]
+        errors[errors.len() / 2],
+        errors[errors.len() - 1],
+        wrong.len()
     );
-    // Measured (README): every fix on the right hill, median 1–2 m; the 1 m goal
-    // is not reached across seasons with 16 m windows on 4 m cells.
-    assert!(median <= 2.5, "median error {median:.2} m");
+    Some((errors, accepted_wrong, wrong.len()))
+}
+
+/// What the dense embedder achieves across seasons (measured: median 1.12 m,
+/// worst 2.60 m, 4/8 within 1 m, no wrong prior accepted): every fix on the true
+/// MEA hill.
+#[test]
+fn autumn_frames_align_to_the_summer_field_with_the_dense_embedder() {
+    let Some((errors, accepted_wrong, wrong)) = autumn_on_summer("autumn_frames_align") else {
+        return;
+    };
+    let median = errors[errors.len() / 2];
+    assert!(median <= 1.5, "median error {median:.2} m");
     assert!(
-        errors[errors.len() - 1] <= 6.0,
+        errors[errors.len() - 1] <= 4.0,
         "a fix left the true hill: {errors:?}"
     );
-    // The truth 15 m outside e_max: the best position inside is not the truth,
-    // and the calibrated rule must not accept it.
-    for case in cases(&fx, 4, 18, 10.0, 0.0, 45.0) {
-        let fix = aligner
-            .align_frame(&fx.frame(case.truth), &request(&case, 30.0))
-            .unwrap();
-        assert!(
-            !fix.fix.confidence.accepted,
-            "wrong prior accepted: {case:?}"
-        );
-    }
+    // Measured 0/8; eval's larger samples accept up to 1 in 38.
+    assert!(
+        accepted_wrong <= 1,
+        "{accepted_wrong}/{wrong} wrong priors accepted"
+    );
+}
+
+/// The goal: every cross-season frame within 1 m, no wrong prior accepted.
+#[test]
+#[ignore = "cross-season goal not met: half the frames within 1 m (median 1.12 m); run with --ignored"]
+fn autumn_frames_reach_one_metre_and_refuse_every_wrong_prior() {
+    let Some((errors, accepted_wrong, _)) = autumn_on_summer("autumn_frames_reach_one_metre")
+    else {
+        return;
+    };
+    assert!(errors.iter().all(|&e| e <= 1.0), "{errors:?}");
+    assert_eq!(accepted_wrong, 0);
 }
