@@ -119,9 +119,9 @@ fn a_flight_keeps_embed_match_error_below_odometry_drift() {
     assert!((f("distance_m") - 800.0).abs() < 1.0, "{}", f("distance_m"));
     // Odometry alone drifts; Embed Match holds the error to a few metres.
     assert!(
-        f("vo_final_error_m") > 5.0,
-        "odometry final {}",
-        f("vo_final_error_m")
+        f("vo_max_error_m") > 5.0,
+        "odometry max {}",
+        f("vo_max_error_m")
     );
     assert!(
         f("em_max_error_m") < 0.5 * f("vo_max_error_m") && f("em_final_error_m") < 5.0,

@@ -93,6 +93,7 @@ fn fix_at(p: Point, accepted: bool) -> Fix {
             on_rim: false,
             peak_gap: 0.0,
             samples: 50,
+            eligible: true,
             accepted,
         },
     }

@@ -8,7 +8,7 @@ use embedmatch::embed::projection::{ProjectedEmbedder, Projection};
 use embedmatch::field::{Provenance, StorageDtype};
 use embedmatch::geo::Crs;
 use embedmatch::prep::inputs::{absolute, default_region_name, fingerprint, open_mosaic};
-use embedmatch::prep::settings::{DEFAULT_STRIDE_M, DEFAULT_TILE_M, DEFAULT_WINDOW_M};
+use embedmatch::prep::settings::{DEFAULT_STRIDE_M, DEFAULT_TILE_M};
 use embedmatch::prep::{
     run_prep, window_and_stride_from_camera, EmbedderChoice, PrepError, PrepEvent, PrepJob,
     PrepOutcome, PrepSettings, TOOL_NAME,
@@ -48,7 +48,8 @@ struct Args {
     /// stores projected vectors and records the file's SHA-256.
     #[arg(long)]
     projection: Option<PathBuf>,
-    /// Window side, metres [default: 16, or from --hfov/--altitude].
+    /// Window side, metres [default: 8 for effnet-lite0, 16 (the paper's) for
+    /// clip-vit-b32; or from --hfov/--altitude].
     #[arg(long)]
     window_m: Option<f64>,
     /// Distance between window centres (the field's cell), metres [default: 4].
@@ -133,7 +134,8 @@ fn run(args: Args) -> anyhow::Result<()> {
             anyhow::bail!("--altitude needs --hfov (the camera's horizontal field of view)")
         }
         (None, None) => (
-            args.window_m.unwrap_or(DEFAULT_WINDOW_M),
+            args.window_m
+                .unwrap_or_else(|| args.embedder.default_window_m()),
             args.stride_m.unwrap_or(DEFAULT_STRIDE_M),
         ),
     };

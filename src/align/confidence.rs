@@ -58,6 +58,11 @@ pub struct Confidence {
     pub peak_gap: f64,
     /// How many surface samples the statistics used.
     pub samples: usize,
+    /// The surface's shape allows acceptance (a second peak was measured, the
+    /// optimiser converged, the fix is off the rim); the rule's thresholds decide.
+    /// Kept apart so that a rule can be calibrated from recorded fixes.
+    #[serde(default)]
+    pub eligible: bool,
     pub accepted: bool,
 }
 
@@ -93,11 +98,8 @@ impl Confidence {
         let converged = peak_gap <= MAX_PEAK_GAP_FRACTION * (best - mean).max(0.0);
         let on_rim =
             prior.is_some_and(|p| fix.distance(p.position) > p.emax_m - RIM_BAND_CELLS * cell_m);
-        let accepted = second.is_some()
-            && converged
-            && !on_rim
-            && margin >= rule.min_margin
-            && z >= rule.min_z;
+        let eligible = second.is_some() && converged && !on_rim;
+        let accepted = eligible && margin >= rule.min_margin && z >= rule.min_z;
         Confidence {
             peak,
             second,
@@ -106,6 +108,7 @@ impl Confidence {
             on_rim,
             peak_gap,
             samples: samples.len(),
+            eligible,
             accepted,
         }
     }

@@ -401,6 +401,7 @@ fn align_case(
                     "score": fix.fix.score,
                     "margin": c.margin,
                     "z": c.z,
+                    "eligible": c.eligible,
                     "evaluations": fix.evaluations,
                     "scale": fix.scale_refined.then_some(fix.scale),
                     "scale_truth": case.truth.altitude_m / case.reported.altitude_m,

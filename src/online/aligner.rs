@@ -178,7 +178,7 @@ impl Aligner {
         }
         let accept = settings
             .accept
-            .unwrap_or_else(|| accept_rule_for(field.identity()));
+            .unwrap_or_else(|| accept_rule_for(field.identity(), field.field().grid().window_m));
         Ok(Aligner {
             field,
             embedder,
@@ -209,6 +209,12 @@ impl Aligner {
     /// embedder's working GSD, if it has one (else each frame's own nadir GSD).
     pub fn rectify_gsd_m(&self) -> Option<f64> {
         self.settings.rectify_gsd_m.or(self.working_gsd_m)
+    }
+
+    /// Replaces the acceptance rule (e.g. with [`super::loop_rule_for`] for a
+    /// tracking loop).
+    pub fn set_accept_rule(&mut self, rule: AcceptRule) {
+        self.accept = rule;
     }
 
     pub fn accept_rule(&self) -> AcceptRule {

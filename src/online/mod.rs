@@ -20,7 +20,7 @@ mod request;
 pub mod stream;
 
 pub use aligner::{Aligner, AlignerSettings, OnlineFix, StageTimings, DEFAULT_EMAX_M};
-pub use calibration::{accept_rule_for, CALIBRATED_RULES};
+pub use calibration::{accept_rule_for, loop_rule_for, CalibratedRule, CALIBRATED_RULES};
 pub use embedders::{check_identity, load_embedder_for, EmbedderOptions, LoadedEmbedder};
 pub use field_handle::LoadedField;
 pub use refine::{RefineSpec, MAX_REFINE_HEADING_DEG, MAX_REFINE_SCALE};

@@ -1,6 +1,7 @@
 //! The embedders `embedmatch-prep` can run, and how each wants its imagery.
 
 use super::cheap::{ColourStatsEmbedder, TEST_COLOUR_NAME};
+use super::settings::{DEFAULT_WINDOW_M, DENSE_DEFAULT_WINDOW_M};
 use super::PrepError;
 use crate::embed::clip::{ClipEmbedder, ClipOptions, HOW_TO_GET_WEIGHTS, WEIGHTS_CACHE_FILE};
 use crate::embed::effnet::{EffnetConfig, EffnetEmbedder, DEFAULT_WEIGHTS_PATH, FETCH_HINT};
@@ -54,6 +55,15 @@ impl EmbedderChoice {
             EmbedderChoice::EffnetLite0 => "effnet-lite0",
             EmbedderChoice::ClipVitB32 => "clip-vit-b32",
             EmbedderChoice::TestColour => TEST_COLOUR_NAME,
+        }
+    }
+
+    /// Window side when `--window-m` is not given: 8 m for the dense embedder
+    /// (see [`DENSE_DEFAULT_WINDOW_M`]), the paper's 16 m otherwise.
+    pub fn default_window_m(self) -> f64 {
+        match self {
+            EmbedderChoice::EffnetLite0 => DENSE_DEFAULT_WINDOW_M,
+            EmbedderChoice::ClipVitB32 | EmbedderChoice::TestColour => DEFAULT_WINDOW_M,
         }
     }
 

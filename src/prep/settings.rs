@@ -10,6 +10,14 @@ use crate::field::StorageDtype;
 /// Window side when none is given: the paper's 128 px window of a 512 px frame over
 /// a 64 m footprint (Karbowski et al., §3).
 pub const DEFAULT_WINDOW_M: f64 = 16.0;
+/// Window side when none is given for the dense embedder. Its block-10 features
+/// already see ~50 m of context each, so pooling them over the paper's 16 m
+/// window only blurs the MEA peak: on procedural two-season scenes (`embedmatch
+/// eval --refine-scale 0.05`, 150 frames) 8 m windows align 37 % / 58 % of
+/// autumn frames within 1 m where 16 m windows align 17 % / 35 %, and 97 % of
+/// same-season frames where 16 m align 83 %; 24 m and 32 m are worse still,
+/// 4 m (one feature cell) no better and harder to accept reliably.
+pub const DENSE_DEFAULT_WINDOW_M: f64 = 8.0;
 /// Stride when none is given: the paper's 32 px stride on the same frame.
 pub const DEFAULT_STRIDE_M: f64 = 4.0;
 /// Region tile side when none is given; at a 4 m stride a tile is 256×256 cells.
