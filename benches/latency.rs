@@ -77,6 +77,7 @@ fn main() {
         rayon::current_num_threads()
     );
     println!("load once (field + model): {load_ms:.1} ms");
+    println!("field of 16 m windows (the paper's proportions):");
     println!("| method | rectify ms | embed ms | align ms | frame to fix ms | MEA evaluations | error m |");
     println!("|---|---|---|---|---|---|---|");
     let mut paper_evals = 0;
@@ -162,4 +163,50 @@ fn main() {
         paper_eval_ms * paper_evals as f64,
         field_eval_ms * paper_evals as f64
     );
+
+    // The prep default for this embedder: 8 m windows on the same 4 m lattice,
+    // with and without scale refinement.
+    let region8 = fx.prep_region(
+        Domain::Summer,
+        &effnet,
+        &dir.path().join("r8"),
+        |_, _| true,
+        8.0,
+        CELL_M,
+        FIELD_GSD_M,
+    );
+    let aligner8 = Aligner::open(&region8, &options, AlignerSettings::default()).unwrap();
+    println!();
+    println!("field of 8 m windows (the prep default for this embedder):");
+    println!("| method | rectify ms | embed ms | align ms | frame to fix ms | MEA evaluations | error m |");
+    println!("|---|---|---|---|---|---|---|");
+    for (name, refine) in [
+        ("search", RefineSpec::default()),
+        (
+            "search --refine-scale 0.05",
+            RefineSpec {
+                scale: Some(0.05),
+                ..Default::default()
+            },
+        ),
+    ] {
+        let request = AlignRequest {
+            refine,
+            ..req(Method::Search)
+        };
+        let r: Vec<_> = (0..REPEATS)
+            .map(|_| aligner8.align_frame(&frame, &request).unwrap())
+            .collect();
+        let m =
+            |g: &dyn Fn(&embedmatch::online::OnlineFix) -> f64| median(r.iter().map(g).collect());
+        println!(
+            "| {name} | {:.1} | {:.1} | {:.2} | {:.1} | {} | {:.2} |",
+            m(&|x| x.timings.rectify_ms),
+            m(&|x| x.timings.embed_ms),
+            m(&|x| x.timings.align_ms),
+            m(&|x| x.timings.total_ms),
+            r[0].evaluations,
+            r[0].fix.position.distance(truth.position)
+        );
+    }
 }

@@ -101,18 +101,21 @@ impl SceneFixture {
             embedder,
             dir,
             keep_tile,
+            WINDOW_M,
             cell_m,
             raster_gsd_m,
         )
     }
 
-    /// The field of `domain`'s map as a region in `dir`.
+    /// The field of `domain`'s map as a region in `dir`, windows of `window_m`.
+    #[allow(clippy::too_many_arguments)]
     pub fn prep_region(
         &self,
         domain: Domain,
         embedder: &dyn Embedder,
         dir: &Path,
         keep_tile: impl Fn(usize, usize) -> bool,
+        window_m: f64,
         cell_m: f64,
         raster_gsd_m: f64,
     ) -> PathBuf {
@@ -122,8 +125,8 @@ impl SceneFixture {
             .scene
             .render_window(domain, tl, raster_gsd_m, px, px)
             .unwrap();
-        let n = ((SCENE_M - WINDOW_M) / cell_m).floor() as usize + 1;
-        let half = WINDOW_M / 2.0;
+        let n = ((SCENE_M - window_m) / cell_m).floor() as usize + 1;
+        let half = window_m / 2.0;
         let mut centres = Vec::with_capacity(n * n);
         for r in 0..n {
             for c in 0..n {
@@ -136,7 +139,7 @@ impl SceneFixture {
             valid: None,
         };
         let spec = WindowSpec {
-            side_m: WINDOW_M,
+            side_m: window_m,
             centres_m: centres,
         };
         let vectors = embedder.embed_windows(&image, &spec).unwrap();
@@ -150,7 +153,7 @@ impl SceneFixture {
             rows: n,
             cols: n,
             dims,
-            window_m: WINDOW_M,
+            window_m,
         };
         let source = SourceRaster {
             path: format!("scene seed {} {domain:?}", self.scene.spec().seed),
