@@ -44,6 +44,7 @@ fn a_projection_learned_from_two_seasons_aligns_autumn_frames_on_the_projected_f
             e,
             &dir.path().join(name),
             |_, _| true,
+            WINDOW_M,
             CELL_M,
             FIELD_GSD_M,
         )
