@@ -90,12 +90,17 @@ proptest! {
         let frame = frame_from_field(truth);
         let mea = Mea::new(f, &frame);
         let p = Point::new(x, y) + Point::new(0.013, 0.029);
+        // The windows lie a whole number of cells from p, so all of them cross a
+        // lattice line (a kink of the bilinear surface) together when p is within
+        // the difference step of one: stay a little away from those lines.
+        let c = f.grid().to_cell(p);
+        let away = |t: f64| (t - t.round()).abs() > 0.01;
+        prop_assume!(away(c.col) && away(c.row));
         let (s, g) = mea.score_with_gradient(p).unwrap();
         let h = 1e-3;
         let sx = (mea.score(p + Point::new(h, 0.0)).unwrap().score - mea.score(p - Point::new(h, 0.0)).unwrap().score) / (2.0 * h);
         let sy = (mea.score(p + Point::new(0.0, h)).unwrap().score - mea.score(p - Point::new(0.0, h)).unwrap().score) / (2.0 * h);
         prop_assert!((s.score - mea.score(p).unwrap().score).abs() < 1e-5);
-        // Windows whose centre sits within h of a cell edge see a kink: allow for it.
         prop_assert!((sx - g.x).abs() < 2e-3 && (sy - g.y).abs() < 2e-3, "({}, {}) vs ({}, {})", sx, sy, g.x, g.y);
     }
 
