@@ -123,6 +123,18 @@ fn a_projection_learned_from_two_seasons_aligns_autumn_frames_on_the_projected_f
         .expect("a missing projection file was not noticed")
         .to_string();
     assert!(e.contains("gone.json") && e.contains("--projection"), "{e}");
+    // A projection given for a field prepared without one is a mistake, not ignored.
+    let plain = region(
+        &fx,
+        Domain::Summer,
+        "plain",
+        &effnet_or_skip("plain").unwrap(),
+    );
+    let e = Aligner::open(&plain, &options, AlignerSettings::default())
+        .err()
+        .expect("a projection for a plain field was ignored")
+        .to_string();
+    assert!(e.contains("prepared without a season projection"), "{e}");
     // A projection learned for another embedder configuration cannot wrap this one.
     let mut foreign = projection;
     foreign.embedder.preprocessing.push_str(" (other)");

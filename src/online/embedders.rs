@@ -54,7 +54,16 @@ pub fn load_embedder_for(
     options: &EmbedderOptions,
 ) -> Result<LoadedEmbedder, OnlineError> {
     let loaded = match projection::split_identity(&identity.preprocessing) {
-        None => load_model(&identity.name, &identity.preprocessing, options)?,
+        None => {
+            if let Some(p) = &options.projection {
+                return Err(ProjectionError::File {
+                    path: p.display().to_string(),
+                    detail: "given, but the field was prepared without a season projection".into(),
+                }
+                .into());
+            }
+            load_model(&identity.name, &identity.preprocessing, options)?
+        }
         Some((inner, sha)) => {
             let mut loaded = load_model(&identity.name, inner, options)?;
             let path = options
