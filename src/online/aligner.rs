@@ -132,7 +132,6 @@ struct Hypothesis {
     fix: Fix,
     /// The frame's windows as this hypothesis rectified and embedded them.
     set: WindowSet,
-    windows: usize,
     coverage: f64,
     evaluations: usize,
 }
@@ -315,7 +314,7 @@ impl Aligner {
             scale,
             heading_refined: req.refine.heading_deg.is_some(),
             scale_refined: req.refine.scale.is_some(),
-            windows: best.windows,
+            windows: best.set.len(),
             evaluations: evaluations + scale_evaluations,
             hypotheses,
             coverage: best.coverage,
@@ -468,7 +467,6 @@ impl Aligner {
         let evaluations = mea.evaluations();
         Ok(Hypothesis {
             evaluations,
-            windows: set.len(),
             set,
             coverage,
             fix,
