@@ -15,9 +15,7 @@ mod common;
 
 use common::*;
 use embedmatch::align::{AcceptRule, Method};
-use embedmatch::online::{
-    AlignRequest, Aligner, AlignerSettings, EmbedderOptions, Lens, PriorInput, RefineSpec,
-};
+use embedmatch::online::{AlignRequest, Aligner, AlignerSettings, EmbedderOptions, RefineSpec};
 
 struct Args {
     frames: usize,
@@ -178,18 +176,13 @@ fn main() {
                 let frame = fx.frame(case.truth);
                 let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
                 let req = AlignRequest {
-                    lens: Lens::HfovDeg(FRAME_HFOV_DEG),
-                    prior: PriorInput::MapXy(case.prior),
-                    altitude_m: case.told_altitude_m,
                     heading_deg: case.truth.heading_deg + sign * args.heading_err,
-                    pitch_deg: case.truth.pitch_deg,
-                    roll_deg: case.truth.roll_deg,
-                    emax_m: args.emax,
                     method: args.method,
                     refine: RefineSpec {
                         heading_deg: args.refine_heading,
                         scale: args.refine_scale,
                     },
+                    ..request(case, args.emax)
                 };
                 match aligner.align_frame(&frame, &req) {
                     Ok(fix) => {

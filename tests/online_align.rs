@@ -10,7 +10,7 @@
 
 mod online_common;
 
-use embedmatch::align::{AcceptRule, Method};
+use embedmatch::align::AcceptRule;
 use embedmatch::geom::Point;
 use embedmatch::online::{
     AlignRequest, Aligner, AlignerSettings, EmbedderOptions, Lens, LoadedField, OnlineError,
@@ -20,20 +20,6 @@ use online_common::*;
 
 const THUMB_MIN_MARGIN: f64 = 0.03;
 const THUMB_MIN_Z: f64 = 1.0;
-
-fn request(case: &Case, emax_m: f64) -> AlignRequest {
-    AlignRequest {
-        lens: Lens::HfovDeg(FRAME_HFOV_DEG),
-        prior: PriorInput::MapXy(case.prior),
-        altitude_m: case.told_altitude_m,
-        heading_deg: case.truth.heading_deg,
-        pitch_deg: case.truth.pitch_deg,
-        roll_deg: case.truth.roll_deg,
-        emax_m,
-        method: Method::Search,
-        refine: RefineSpec::default(),
-    }
-}
 
 fn thumb_aligner(fx: &SceneFixture, dir: &std::path::Path, holes: bool) -> Aligner {
     let thumb = ThumbEmbedder::new();

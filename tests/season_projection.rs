@@ -6,29 +6,11 @@
 
 mod online_common;
 
-use embedmatch::align::Method;
 use embedmatch::embed::projection::{place_pairs, ProjectedEmbedder, Projection};
 use embedmatch::embed::Embedder;
-use embedmatch::online::{
-    AlignRequest, Aligner, AlignerSettings, EmbedderOptions, Lens, LoadedField, OnlineError,
-    PriorInput, RefineSpec,
-};
+use embedmatch::online::{Aligner, AlignerSettings, EmbedderOptions, LoadedField, OnlineError};
 use embedmatch::synth::scene::Domain;
 use online_common::*;
-
-fn request(case: &Case) -> AlignRequest {
-    AlignRequest {
-        lens: Lens::HfovDeg(FRAME_HFOV_DEG),
-        prior: PriorInput::MapXy(case.prior),
-        altitude_m: case.told_altitude_m,
-        heading_deg: case.truth.heading_deg,
-        pitch_deg: case.truth.pitch_deg,
-        roll_deg: case.truth.roll_deg,
-        emax_m: 30.0,
-        method: Method::Search,
-        refine: RefineSpec::default(),
-    }
-}
 
 #[test]
 fn a_projection_learned_from_two_seasons_aligns_autumn_frames_on_the_projected_field() {
@@ -84,7 +66,7 @@ fn a_projection_learned_from_two_seasons_aligns_autumn_frames_on_the_projected_f
     let mut errors = Vec::new();
     for case in cases(&fx, 6, 17, 20.0, 0.0, 0.3 * FRAME_WIDTH_M) {
         let fix = aligner
-            .align_frame(&fx.frame(case.truth), &request(&case))
+            .align_frame(&fx.frame(case.truth), &request(&case, 30.0))
             .unwrap();
         errors.push(fix.fix.position.distance(case.truth.position));
     }

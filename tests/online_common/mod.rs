@@ -3,12 +3,13 @@
 //! rendered from its autumn map at known poses.
 #![allow(dead_code)]
 
+use embedmatch::align::Method;
 use embedmatch::camera::{render_frame, Camera, Intrinsics, MapRaster, Pose, Supersample};
 use embedmatch::embed::effnet::{EffnetConfig, EffnetEmbedder, DEFAULT_WEIGHTS_PATH};
 use embedmatch::embed::{Embedder, NorthUpImage, WindowSpec};
 use embedmatch::field::{write_region, FieldMetadata, Grid, SourceRaster, StorageDtype};
 use embedmatch::geom::Point;
-use embedmatch::online::FrameInput;
+use embedmatch::online::{AlignRequest, FrameInput, Lens, PriorInput, RefineSpec};
 use embedmatch::synth::scene::{Domain, Scene, SceneSpec};
 use std::path::{Path, PathBuf};
 
@@ -217,6 +218,22 @@ pub struct Case {
 /// Cases with heading 0–360°, tilt up to `max_tilt_deg`, altitude told with up to
 /// ±`alt_err` relative error, priors `prior_err_m` from the truth in a random
 /// direction; truths in the scene's central square.
+/// The request a test sends for `case`: the told altitude and the true attitude,
+/// dense search, no refinement.
+pub fn request(case: &Case, emax_m: f64) -> AlignRequest {
+    AlignRequest {
+        lens: Lens::HfovDeg(FRAME_HFOV_DEG),
+        prior: PriorInput::MapXy(case.prior),
+        altitude_m: case.told_altitude_m,
+        heading_deg: case.truth.heading_deg,
+        pitch_deg: case.truth.pitch_deg,
+        roll_deg: case.truth.roll_deg,
+        emax_m,
+        method: Method::Search,
+        refine: RefineSpec::default(),
+    }
+}
+
 pub fn cases(
     fx: &SceneFixture,
     n: usize,
