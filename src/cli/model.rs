@@ -108,23 +108,15 @@ fn learn_projection(a: LearnArgs) -> anyhow::Result<()> {
         a.regularisation,
         trained_on,
     )?;
-    // The hash names the default file, so write to a temporary name first.
-    let out = match &a.out {
-        Some(out) => {
-            let sha = p.save(out)?;
-            (out.clone(), sha)
-        }
+    let path = match &a.out {
+        Some(out) => out.clone(),
         None => {
             let dir = std::path::Path::new(projection::DEFAULT_DIR);
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-            let tmp = dir.join(".learning.json");
-            let sha = p.save(&tmp)?;
-            let path = projection::default_path(&sha);
-            std::fs::rename(&tmp, &path)
-                .with_context(|| format!("renaming to {}", path.display()))?;
-            (path, sha)
+            projection::default_path(&p.sha256())
         }
     };
+    let out = (path.clone(), p.save(&path)?);
     println!(
         "wrote {} ({} → {} dims from {} place pairs; sha256 {}; between/within ratio of the kept directions {:.1}–{:.1})",
         out.0.display(),

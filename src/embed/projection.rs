@@ -15,10 +15,10 @@
 //! records its SHA-256 in the embedder identity, so a frame is only ever compared
 //! after the same projection.
 
+use super::weights::sha256_hex;
 use super::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
 use crate::field::EmbeddingField;
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 
 pub const FORMAT_NAME: &str = "embedmatch-projection";
@@ -184,17 +184,25 @@ impl Projection {
         true
     }
 
+    /// The file's bytes.
+    fn encode(&self) -> Vec<u8> {
+        // Plain numbers, strings and vectors: serialising cannot fail.
+        serde_json::to_vec(self).expect("a projection serialises")
+    }
+
+    /// The SHA-256 its file has (what a field prepared through it records).
+    pub fn sha256(&self) -> String {
+        sha256_hex(&self.encode())
+    }
+
     /// Writes the file atomically; returns its SHA-256.
     pub fn save(&self, path: &Path) -> Result<String, ProjectionError> {
-        let bytes = serde_json::to_vec(self).map_err(|e| ProjectionError::File {
-            path: path.display().to_string(),
-            detail: e.to_string(),
-        })?;
+        let bytes = self.encode();
         crate::fsutil::write_atomically(path, &bytes).map_err(|e| ProjectionError::File {
             path: path.display().to_string(),
             detail: e.to_string(),
         })?;
-        Ok(hex_sha256(&bytes))
+        Ok(sha256_hex(&bytes))
     }
 
     /// Reads and validates a file; returns it with its SHA-256.
@@ -235,7 +243,7 @@ impl Projection {
         if !p.mean.iter().chain(&p.matrix).all(|v| v.is_finite()) {
             return Err(err("holds non-finite values".into()));
         }
-        Ok((p, hex_sha256(&bytes)))
+        Ok((p, sha256_hex(&bytes)))
     }
 }
 
@@ -286,13 +294,6 @@ pub fn split_identity(preprocessing: &str) -> Option<(&str, &str)> {
     let (inner, rest) = preprocessing.rsplit_once(IDENTITY_MARKER)?;
     let hash = rest.split_whitespace().next()?;
     Some((inner, hash))
-}
-
-fn hex_sha256(bytes: &[u8]) -> String {
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
 }
 
 /// An embedder followed by a projection.

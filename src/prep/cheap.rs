@@ -6,7 +6,6 @@
 
 use crate::embed::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
 use rayon::prelude::*;
-use sha2::{Digest, Sha256};
 
 /// Name in identities and on the command line.
 pub const TEST_COLOUR_NAME: &str = "test-colour";
@@ -36,12 +35,11 @@ impl Default for ColourStatsEmbedder {
 
 impl ColourStatsEmbedder {
     pub fn new() -> Self {
-        let hash = Sha256::digest(RECIPE.as_bytes());
         Self {
             identity: EmbedderIdentity {
                 name: TEST_COLOUR_NAME.into(),
                 dims: TEST_COLOUR_DIMS,
-                weights_sha256: hash.iter().map(|b| format!("{b:02x}")).collect(),
+                weights_sha256: crate::embed::weights::sha256_hex(RECIPE.as_bytes()),
                 preprocessing: RECIPE.into(),
             },
         }

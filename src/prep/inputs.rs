@@ -74,7 +74,7 @@ pub fn sha256_file(path: &Path) -> Result<String, PrepError> {
         }
         h.update(&buf[..n]);
     }
-    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+    Ok(crate::embed::weights::hex(&h.finalize()))
 }
 
 /// The region name under `cache/fields/` for these inputs: the file stem of a single
