@@ -14,6 +14,13 @@ fn run(exe: &str, args: &[&str]) -> Output {
     Command::new(exe).args(args).output().unwrap()
 }
 
+/// `embedmatch-prep RASTER --embedder test-colour --out OUT EXTRA…`.
+fn prep_colour(raster: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![s(raster), "--embedder", "test-colour", "--out", s(out)];
+    args.extend_from_slice(extra);
+    run(PREP, &args)
+}
+
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).trim().to_string()
 }
@@ -43,17 +50,7 @@ fn two_seasons(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
         .iter()
         .map(|season| {
             let out = dir.join(season);
-            let o = run(
-                PREP,
-                &[
-                    s(&scene.join(format!("{season}.tif"))),
-                    "--embedder",
-                    "test-colour",
-                    "--out",
-                    s(&out),
-                    "--json",
-                ],
-            );
+            let o = prep_colour(&scene.join(format!("{season}.tif")), &out, &["--json"]);
             assert!(o.status.success(), "{}", stderr(&o));
             out
         })
@@ -106,18 +103,10 @@ fn a_field_prepared_through_a_learned_projection_records_it() {
     assert_eq!(sha.len(), 64);
 
     let projected = dir.path().join("projected");
-    let o = run(
-        PREP,
-        &[
-            s(&scene.join("summer.tif")),
-            "--embedder",
-            "test-colour",
-            "--projection",
-            s(&p),
-            "--out",
-            s(&projected),
-            "--json",
-        ],
+    let o = prep_colour(
+        &scene.join("summer.tif"),
+        &projected,
+        &["--projection", s(&p), "--json"],
     );
     assert!(o.status.success(), "{}", stderr(&o));
     let info = inspect(&projected);
@@ -187,18 +176,10 @@ fn wrong_inputs_to_learning_and_prep_are_refused_in_one_line() {
     refused(&learn(&summer, &other, &[], &out), "different embedders");
     // The same embedder on another lattice (8 m cells).
     let coarse = dir.path().join("coarse");
-    let o = run(
-        PREP,
-        &[
-            s(&scene.join("autumn.tif")),
-            "--embedder",
-            "test-colour",
-            "--stride-m",
-            "8",
-            "--out",
-            s(&coarse),
-            "--json",
-        ],
+    let o = prep_colour(
+        &scene.join("autumn.tif"),
+        &coarse,
+        &["--stride-m", "8", "--json"],
     );
     assert!(o.status.success(), "{}", stderr(&o));
     refused(&learn(&summer, &coarse, &[], &out), "different lattices");
@@ -206,17 +187,10 @@ fn wrong_inputs_to_learning_and_prep_are_refused_in_one_line() {
     // Prep refuses a damaged projection file and writes no field.
     std::fs::write(&out, b"{\"format\": \"embedmatch-projection\"").unwrap();
     let field = dir.path().join("projected");
-    let o = run(
-        PREP,
-        &[
-            s(&scene.join("summer.tif")),
-            "--embedder",
-            "test-colour",
-            "--projection",
-            s(&out),
-            "--out",
-            s(&field),
-        ],
+    let o = prep_colour(
+        &scene.join("summer.tif"),
+        &field,
+        &["--projection", s(&out)],
     );
     assert!(!o.status.success());
     let e = stderr(&o);
