@@ -11,7 +11,7 @@ use anyhow::{Context, Result};
 use embedmatch::align::Method;
 use embedmatch::camera::Pose;
 use embedmatch::geom::Point;
-use embedmatch::online::{loop_rule_for, AlignerSettings, FrameInput, Lens, StageTimings};
+use embedmatch::online::{AlignerSettings, FrameInput, Lens, StageTimings};
 use embedmatch::slam::report::flight_csv;
 use embedmatch::slam::{
     write_geojson, AlignerMatcher, EmbedMatchSlam, FlightReport, GeoJsonOptions, ImagePoint,
@@ -131,9 +131,7 @@ pub fn fly(args: &Args) -> Result<FlightOutcome> {
     let t_load = Instant::now();
     let mut world = args.world.open(&args.camera, AlignerSettings::default())?;
     // The loop fuses fixes weighted by σ and gates outliers: recall first.
-    let field = world.aligner.field();
-    let rule = loop_rule_for(field.identity(), field.field().grid().window_m);
-    world.aligner.set_accept_rule(rule);
+    world.aligner.use_loop_rule();
     let load_ms = t_load.elapsed().as_secs_f64() * 1e3;
     let area = world.usable_area(spec.altitude_m, spec.tilt_deg)?;
     if args.line_spacing_m.is_none() {

@@ -1,6 +1,6 @@
 //! The flight-time pipeline for one frame: rectify, lay windows, embed, align.
 
-use super::calibration::accept_rule_for;
+use super::calibration::{accept_rule_for, loop_rule_for};
 use super::embedders::{check_identity, load_embedder_for, EmbedderOptions};
 use super::field_handle::LoadedField;
 use super::refine::search_axis;
@@ -210,10 +210,11 @@ impl Aligner {
         self.settings.rectify_gsd_m.or(self.working_gsd_m)
     }
 
-    /// Replaces the acceptance rule (e.g. with [`super::loop_rule_for`] for a
-    /// tracking loop).
-    pub fn set_accept_rule(&mut self, rule: AcceptRule) {
-        self.accept = rule;
+    /// Accepts by the field's calibrated rule for a tracking loop
+    /// ([`super::loop_rule_for`]) instead of the precision-first one: the loop
+    /// weighs each fix by its σ and gates outliers itself.
+    pub fn use_loop_rule(&mut self) {
+        self.accept = loop_rule_for(self.field.identity(), self.field.field().grid().window_m);
     }
 
     pub fn accept_rule(&self) -> AcceptRule {
