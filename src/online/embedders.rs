@@ -42,8 +42,6 @@ pub struct LoadedEmbedder {
     /// whose features are computed on a strided lattice anchored at the raster's
     /// corner (a CNN): see [`crate::online::AlignerSettings::phase_lock`].
     pub feature_period_m: Option<f64>,
-    /// The vectors went through a season projection.
-    pub projected: bool,
 }
 
 /// Loads the embedder that produced `identity` — the model, and the season
@@ -89,7 +87,6 @@ pub fn load_embedder_for(
                 });
             }
             loaded.embedder = Box::new(ProjectedEmbedder::new(loaded.embedder, p, &file_sha)?);
-            loaded.projected = true;
             loaded
         }
     };
@@ -123,7 +120,6 @@ fn load_model(
                 embedder: Box::new(model),
                 working_gsd_m: Some(gsd),
                 feature_period_m: Some(stride as f64 * gsd),
-                projected: false,
             }
         }
         other => {

@@ -13,7 +13,8 @@ use super::OnlineError;
 pub const MAX_REFINE_HEADING_DEG: f64 = 45.0;
 /// Largest relative altitude (scale) half-range accepted.
 pub const MAX_REFINE_SCALE: f64 = 0.3;
-/// Hypotheses per side of the centre on each axis before the parabolic step:
+/// Heading hypotheses per side of the centre before the parabolic step (scale
+/// has its own 1 % steps, [`crate::align::scale`]):
 /// the range is sampled at −δ, −δ/2, 0, δ/2, δ.
 pub const STEPS_PER_SIDE: usize = 2;
 
