@@ -183,7 +183,20 @@ impl<'a> Mea<'a> {
     /// MEA with the frame centre at `position`; `None` when too few windows fall
     /// inside the field's coverage.
     pub fn score(&self, position: Point) -> Option<MeaSample> {
+        self.score_into(position, None)
+    }
+
+    /// [`Self::score`], also writing each window's cosine similarity into
+    /// `per_window` (NaN where the window falls outside coverage).
+    pub fn score_windows(&self, position: Point, per_window: &mut [f32]) -> Option<MeaSample> {
+        self.score_into(position, Some(per_window))
+    }
+
+    fn score_into(&self, position: Point, mut per_window: Option<&mut [f32]>) -> Option<MeaSample> {
         self.evaluations.fetch_add(1, Ordering::Relaxed);
+        if let Some(out) = per_window.as_deref_mut() {
+            out.fill(f32::NAN);
+        }
         let d = self.windows.dims();
         if self.field.dims() != d {
             return None;
@@ -214,7 +227,11 @@ impl<'a> Mea<'a> {
             if norm < MIN_FIELD_NORM {
                 continue;
             }
-            sum += (dot / norm) as f64;
+            let cos = dot / norm;
+            if let Some(out) = per_window.as_deref_mut() {
+                out[i] = cos;
+            }
+            sum += cos as f64;
             valid += 1;
         }
         self.enough(valid).then(|| MeaSample {

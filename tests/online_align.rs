@@ -34,6 +34,7 @@ fn thumb_aligner(fx: &SceneFixture, dir: &std::path::Path, holes: bool) -> Align
         accept: Some(AcceptRule {
             min_margin: THUMB_MIN_MARGIN,
             min_z: THUMB_MIN_Z,
+            min_votes: None,
         }),
         ..Default::default()
     };
@@ -241,11 +242,28 @@ fn bad_requests_are_refused_before_any_work() {
 /// Autumn frames (heading 0–360°, tilt ≤ 20°, altitude ±5 % with scale
 /// refinement) on the summer field, and priors whose truth is 15 m outside e_max:
 /// errors, and how many wrong priors the calibrated rule accepts.
-fn autumn_on_summer(test: &str) -> Option<(Vec<f64>, usize, usize)> {
+struct CrossSeason {
+    /// Errors of the correct-prior fixes, sorted.
+    errors: Vec<f64>,
+    /// Errors of the accepted ones.
+    accepted_errors: Vec<f64>,
+    accepted_wrong: usize,
+    wrong: usize,
+}
+
+fn autumn_on_summer(test: &str, window_m: f64) -> Option<CrossSeason> {
     let effnet = effnet_or_skip(test)?;
     let fx = SceneFixture::new(5);
     let dir = tempfile::tempdir().unwrap();
-    let region = fx.prep_summer_region(&effnet, &dir.path().join("r"), |_, _| true);
+    let region = fx.prep_region(
+        embedmatch::synth::scene::Domain::Summer,
+        &effnet,
+        &dir.path().join("r"),
+        |_, _| true,
+        window_m,
+        CELL_M,
+        FIELD_GSD_M,
+    );
     let options = EmbedderOptions {
         weights: weights_path(),
         ..Default::default()
@@ -253,6 +271,7 @@ fn autumn_on_summer(test: &str) -> Option<(Vec<f64>, usize, usize)> {
     let aligner = Aligner::open(&region, &options, AlignerSettings::default()).unwrap();
     let prior_err = 0.3 * FRAME_WIDTH_M;
     let mut errors = Vec::new();
+    let mut accepted_errors = Vec::new();
     for case in cases(&fx, 8, 17, 20.0, 0.05, prior_err) {
         let req = AlignRequest {
             refine: RefineSpec {
@@ -265,10 +284,19 @@ fn autumn_on_summer(test: &str) -> Option<(Vec<f64>, usize, usize)> {
         let err = fix.fix.position.distance(case.truth.position);
         let c = &fix.fix.confidence;
         println!(
-            "heading {:5.1}°, altitude told {:5.1} m: error {err:.2} m, scale {:.3}, z {:.2}, margin {:.3}, accepted {}",
-            case.truth.heading_deg, case.told_altitude_m, fix.scale, c.z, c.margin, c.accepted
+            "heading {:5.1}°, altitude told {:5.1} m: error {err:.2} m, scale {:.3}, z {:.2}, margin {:.3}, votes {:.2}, accepted {}",
+            case.truth.heading_deg,
+            case.told_altitude_m,
+            fix.scale,
+            c.z,
+            c.margin,
+            c.votes.unwrap_or(f64::NAN),
+            c.accepted
         );
         errors.push(err);
+        if c.accepted {
+            accepted_errors.push(err);
+        }
     }
     errors.sort_by(f64::total_cmp);
     let wrong = cases(&fx, 8, 18, 10.0, 0.0, 45.0);
@@ -277,48 +305,87 @@ fn autumn_on_summer(test: &str) -> Option<(Vec<f64>, usize, usize)> {
         let fix = aligner
             .align_frame(&fx.frame(case.truth), &request(case, 30.0))
             .unwrap();
-        accepted_wrong += usize::from(fix.fix.confidence.accepted);
+        let c = &fix.fix.confidence;
+        println!(
+            "wrong prior: z {:.2}, margin {:.3}, votes {:.2}, eligible {}, accepted {}",
+            c.z,
+            c.margin,
+            c.votes.unwrap_or(f64::NAN),
+            c.eligible,
+            c.accepted
+        );
+        accepted_wrong += usize::from(c.accepted);
     }
     println!(
-        "dense embedder, autumn frames on a summer field: {}/{} within 1 m, median {:.2} m, worst {:.2} m; wrong priors accepted {accepted_wrong}/{}",
+        "dense embedder, {window_m} m windows, autumn frames on a summer field: {}/{} within 1 m, median {:.2} m, worst {:.2} m; accepted {:?}; wrong priors accepted {accepted_wrong}/{}",
         errors.iter().filter(|&&e| e <= 1.0).count(),
         errors.len(),
         errors[errors.len() / 2],
         errors[errors.len() - 1],
+        accepted_errors,
         wrong.len()
     );
-    Some((errors, accepted_wrong, wrong.len()))
+    Some(CrossSeason {
+        errors,
+        accepted_errors,
+        accepted_wrong,
+        wrong: wrong.len(),
+    })
 }
 
-/// What the dense embedder achieves across seasons (measured: median 1.12 m,
-/// worst 2.60 m, 4/8 within 1 m, no wrong prior accepted): every fix on the true
-/// MEA hill.
+/// What the dense embedder achieves across seasons with the paper's 16 m windows
+/// (measured: median 1.12 m, worst 2.60 m, 4/8 within 1 m, no wrong prior
+/// accepted): every fix on the true MEA hill.
 #[test]
 fn autumn_frames_align_to_the_summer_field_with_the_dense_embedder() {
-    let Some((errors, accepted_wrong, wrong)) = autumn_on_summer("autumn_frames_align") else {
+    let Some(r) = autumn_on_summer("autumn_frames_align", 16.0) else {
         return;
     };
-    let median = errors[errors.len() / 2];
+    let median = r.errors[r.errors.len() / 2];
     assert!(median <= 1.5, "median error {median:.2} m");
     assert!(
-        errors[errors.len() - 1] <= 4.0,
-        "a fix left the true hill: {errors:?}"
+        r.errors[r.errors.len() - 1] <= 4.0,
+        "a fix left the true hill: {:?}",
+        r.errors
     );
     // Measured 0/8; eval's larger samples accept up to 1 in 38.
     assert!(
-        accepted_wrong <= 1,
-        "{accepted_wrong}/{wrong} wrong priors accepted"
+        r.accepted_wrong <= 1,
+        "{}/{} wrong priors accepted",
+        r.accepted_wrong,
+        r.wrong
     );
+}
+
+/// The prep default for the dense embedder, 8 m windows, under its calibrated
+/// window-vote rule: no wrong prior accepted, every accepted fix within 2 m.
+#[test]
+fn eight_metre_windows_accept_only_fixes_within_two_metres() {
+    let Some(r) = autumn_on_summer("eight_metre_windows", 8.0) else {
+        return;
+    };
+    assert_eq!(r.accepted_wrong, 0, "of {} wrong priors", r.wrong);
+    assert!(
+        !r.accepted_errors.is_empty(),
+        "no fix accepted: {:?}",
+        r.errors
+    );
+    assert!(
+        r.accepted_errors.iter().all(|&e| e <= 2.0),
+        "accepted {:?}",
+        r.accepted_errors
+    );
+    let median = r.errors[r.errors.len() / 2];
+    assert!(median <= 1.5, "median error {median:.2} m");
 }
 
 /// The goal: every cross-season frame within 1 m, no wrong prior accepted.
 #[test]
-#[ignore = "cross-season goal not met: half the frames within 1 m (median 1.12 m); run with --ignored"]
+#[ignore = "cross-season goal not met: 7 of 8 frames within 1 m, one at 2.35 m; run with --ignored"]
 fn autumn_frames_reach_one_metre_and_refuse_every_wrong_prior() {
-    let Some((errors, accepted_wrong, _)) = autumn_on_summer("autumn_frames_reach_one_metre")
-    else {
+    let Some(r) = autumn_on_summer("autumn_frames_reach_one_metre", 8.0) else {
         return;
     };
-    assert!(errors.iter().all(|&e| e <= 1.0), "{errors:?}");
-    assert_eq!(accepted_wrong, 0);
+    assert!(r.errors.iter().all(|&e| e <= 1.0), "{:?}", r.errors);
+    assert_eq!(r.accepted_wrong, 0);
 }

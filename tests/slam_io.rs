@@ -95,6 +95,7 @@ fn fix_at(p: Point, accepted: bool) -> Fix {
             samples: 50,
             eligible: true,
             accepted,
+            votes: None,
         },
     }
 }

@@ -1,15 +1,19 @@
 #!/usr/bin/env python3
 """Acceptance-rule calibration from `embedmatch eval` outputs.
 
-Reads the per-frame records of one method from a calibration run and any number of
-validation runs, and prints the (margin, z) thresholds on the precision/acceptance
-frontier of the calibration run that accept no wrong prior, each with what it gives
-on the validation runs. A fix counts as accepted when its surface allowed acceptance
-(`eligible`: a second peak measured, converged, off the e_max rim) and it passes the
-thresholds; precision is the share of accepted fixes within 2 m.
+Reads the per-frame records of one method from calibration runs (pooled) and any
+number of validation runs, and prints, for each window-vote threshold, the share of
+correct-prior frames accepted, the share of accepted fixes within 2 m and the wrong
+priors accepted, per run. A fix counts as accepted when its surface allowed
+acceptance (`eligible`: a second peak measured, converged, off the e_max rim) and
+its `votes` (share of windows whose own best node is within the exclusion radius
+of the fix) reach the threshold. The threshold marked `<-` is the lowest one at
+which the pooled calibration runs reach --precision with no wrong prior accepted.
 
-    tools/calibrate_rule.py CAL/eval.json [VAL/eval.json ...] [--method embedmatch-search]
+    tools/calibrate_rule.py CAL/eval.json [CAL2/eval.json ...] [--validate VAL/eval.json ...]
+        [--method embedmatch-search] [--precision 0.98]
 
+`--margin-z` sweeps the older (margin, z) pair instead and prints its frontier.
 Standard library only.
 """
 import argparse
@@ -22,37 +26,50 @@ def load(path, method):
         d = r["detail"]
         if r["method"] != method or not isinstance(d, dict) or "margin" not in d:
             continue
-        if "eligible" not in d:
-            raise SystemExit(f"{path}: no 'eligible' field (written by an older embedmatch eval)")
-        rows.append((d["margin"], d["z"], r["error_m"], r["wrong_prior"], d["eligible"]))
+        if "votes" not in d:
+            raise SystemExit(f"{path}: no 'votes' field (written by an older embedmatch eval)")
+        votes = d["votes"] if d["votes"] is not None else -1.0
+        rows.append((d["margin"], d["z"], votes, r["error_m"], r["wrong_prior"], d["eligible"]))
     if not rows:
         raise SystemExit(f"{path}: no records of method {method}")
     return rows
 
 
-def stats(rows, m, z):
-    acc = [r for r in rows if r[4] and r[0] >= m and r[1] >= z]
-    correct = [r for r in rows if not r[3]]
-    share = sum(1 for r in acc if not r[3]) / max(len(correct), 1)
-    prec = sum(1 for r in acc if r[2] is not None and r[2] <= 2.0) / max(len(acc), 1)
-    wrong = sum(1 for r in acc if r[3])
+def stats(rows, accept):
+    acc = [r for r in rows if r[5] and accept(r)]
+    correct = sum(1 for r in rows if not r[4])
+    share = sum(1 for r in acc if not r[4]) / max(correct, 1)
+    prec = sum(1 for r in acc if not r[4] and r[3] is not None and r[3] <= 2.0) / max(len(acc), 1)
+    wrong = sum(1 for r in acc if r[4])
     return share, prec, wrong, len(acc)
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("calibration")
-    ap.add_argument("validation", nargs="*")
-    ap.add_argument("--method", default="embedmatch-search")
-    a = ap.parse_args()
-    cal = load(a.calibration, a.method)
-    val = [load(p, a.method) for p in a.validation]
+def fmt(s):
+    share, prec, wrong, _ = s
+    return "%3.0f %% %5.1f %% %d" % (100 * share, 100 * prec, wrong)
+
+
+def votes_table(cal, val, names, target):
+    print("votes | " + " | ".join(names) + "   (accepted, within 2 m, wrong priors)")
+    marked = False
+    for i in range(20, 66, 2):
+        t = i / 100
+        rule = lambda r, t=t: r[2] >= t
+        c = stats(cal, rule)
+        mark = ""
+        if not marked and c[1] >= target and c[2] == 0 and c[3] >= 5:
+            mark, marked = "  <-", True
+        cols = [fmt(c)] + [fmt(stats(v, rule)) for v in val]
+        print(f"{t:.2f}  | " + " | ".join(cols) + mark)
+
+
+def margin_z_frontier(cal, val):
     frontier = []
     for i in range(0, 41):
         m = 0.005 * i
         for j in range(0, 23):
             z = 0.5 + 0.25 * j
-            share, prec, wrong, n = stats(cal, m, z)
+            share, prec, wrong, n = stats(cal, lambda r: r[0] >= m and r[1] >= z)
             if wrong == 0 and n >= 5:
                 frontier.append((share, prec, m, z))
     frontier.sort(key=lambda f: (-f[0], -f[1]))
@@ -61,8 +78,24 @@ def main():
     for share, prec, m, z in frontier:
         if prec > best + 1e-12:
             best = prec
-            v = "  ".join("%3.0f %%, %5.1f %%, %d" % (100 * s, 100 * p, w) for s, p, w, _ in (stats(r, m, z) for r in val))
+            v = "  ".join(fmt(stats(r, lambda q: q[0] >= m and q[1] >= z)) for r in val)
             print(f"             {100 * share:5.1f} %    {100 * prec:5.1f} %    {m:.3f}  {z:4.2f} | {v}")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("calibration", nargs="+")
+    ap.add_argument("--validate", nargs="*", default=[])
+    ap.add_argument("--method", default="embedmatch-search")
+    ap.add_argument("--precision", type=float, default=0.98)
+    ap.add_argument("--margin-z", action="store_true")
+    a = ap.parse_args()
+    cal = [row for p in a.calibration for row in load(p, a.method)]
+    val = [load(p, a.method) for p in a.validate]
+    if a.margin_z:
+        margin_z_frontier(cal, val)
+    else:
+        votes_table(cal, val, ["calibration (pooled)"] + a.validate, a.precision)
 
 
 if __name__ == "__main__":

@@ -12,12 +12,18 @@ use serde::{Deserialize, Serialize};
 pub const EXCLUSION_RADIUS_WINDOW_FRACTION: f64 = 0.5;
 
 /// The acceptance rule: a fix is accepted when its margin over the best score
-/// outside the exclusion radius and its z-score against the e_max surface both
-/// clear these bars, and its peak is not on the rim of the e_max disk.
+/// outside the exclusion radius, its z-score against the e_max surface and — if
+/// the rule sets one — the share of windows that vote for it
+/// ([`super::consensus`]) all clear these bars, and its peak is not on the rim of
+/// the e_max disk.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AcceptRule {
     pub min_margin: f64,
     pub min_z: f64,
+    /// Least share of windows whose own best node lies within the exclusion
+    /// radius of the fix; a fix whose votes were not counted fails it.
+    #[serde(default)]
+    pub min_votes: Option<f64>,
 }
 
 /// Calibrated with `embedmatch bench-synth --outside-share 0.3 --json --records` at
@@ -33,11 +39,17 @@ pub const RIM_BAND_CELLS: f64 = 0.5;
 /// optimiser stopped early. It is not accepted, even on the right hill.
 pub const MAX_PEAK_GAP_FRACTION: f64 = 0.05;
 
+/// Peaks (and window votes) closer than this to a fix belong to its hill.
+pub(crate) fn exclusion_radius(window_m: f64) -> f64 {
+    EXCLUSION_RADIUS_WINDOW_FRACTION * window_m
+}
+
 impl Default for AcceptRule {
     fn default() -> Self {
         Self {
             min_margin: DEFAULT_MIN_MARGIN,
             min_z: DEFAULT_MIN_Z,
+            min_votes: None,
         }
     }
 }
@@ -64,20 +76,27 @@ pub struct Confidence {
     #[serde(default)]
     pub eligible: bool,
     pub accepted: bool,
+    /// Share of the windows whose own best scanned node lies within the exclusion
+    /// radius of the fix; `None` where the optimiser did not count them.
+    #[serde(default)]
+    pub votes: Option<f64>,
 }
 
 impl Confidence {
-    /// Assesses a fix against surface samples (positions with their MEA).
+    /// Assesses a fix against surface samples (positions with their MEA) and the
+    /// windows' votes, where counted.
+    #[allow(clippy::too_many_arguments)]
     pub fn assess(
         fix: Point,
         peak: f64,
         samples: &[(Point, f64)],
+        votes: Option<f64>,
         prior: Option<Prior>,
         window_m: f64,
         cell_m: f64,
         rule: &AcceptRule,
     ) -> Confidence {
-        let radius = EXCLUSION_RADIUS_WINDOW_FRACTION * window_m;
+        let radius = exclusion_radius(window_m);
         let second = samples
             .iter()
             .filter(|(p, _)| p.distance(fix) > radius)
@@ -99,7 +118,11 @@ impl Confidence {
         let on_rim =
             prior.is_some_and(|p| fix.distance(p.position) > p.emax_m - RIM_BAND_CELLS * cell_m);
         let eligible = second.is_some() && converged && !on_rim;
-        let accepted = eligible && margin >= rule.min_margin && z >= rule.min_z;
+        let voted = match rule.min_votes {
+            None => true,
+            Some(min) => votes.is_some_and(|v| v >= min),
+        };
+        let accepted = eligible && margin >= rule.min_margin && z >= rule.min_z && voted;
         Confidence {
             peak,
             second,
@@ -110,6 +133,7 @@ impl Confidence {
             samples: samples.len(),
             eligible,
             accepted,
+            votes,
         }
     }
 }
@@ -145,9 +169,9 @@ mod tests {
     fn a_clear_peak_is_accepted_and_an_ambiguous_one_is_not() {
         let rule = AcceptRule::default();
         let o = Point::new(0.0, 0.0);
-        let clear = Confidence::assess(o, 0.9, &ring(o, 0.9, 0.5), None, 16.0, 4.0, &rule);
+        let clear = Confidence::assess(o, 0.9, &ring(o, 0.9, 0.5), None, None, 16.0, 4.0, &rule);
         assert!(clear.accepted, "{clear:?}");
-        let flat = Confidence::assess(o, 0.9, &ring(o, 0.9, 0.895), None, 16.0, 4.0, &rule);
+        let flat = Confidence::assess(o, 0.9, &ring(o, 0.9, 0.895), None, None, 16.0, 4.0, &rule);
         assert!(!flat.accepted && flat.margin < rule.min_margin, "{flat:?}");
     }
 
@@ -159,7 +183,16 @@ mod tests {
             position: Point::new(-18.0, 0.0),
             emax_m: 19.0,
         };
-        let c = Confidence::assess(o, 0.9, &ring(o, 0.9, 0.5), Some(prior), 16.0, 4.0, &rule);
+        let c = Confidence::assess(
+            o,
+            0.9,
+            &ring(o, 0.9, 0.5),
+            None,
+            Some(prior),
+            16.0,
+            4.0,
+            &rule,
+        );
         assert!(c.on_rim && !c.accepted);
     }
 
@@ -169,7 +202,7 @@ mod tests {
         let o = Point::new(0.0, 0.0);
         let mut surface = ring(o, 0.9, 0.5);
         surface.push((Point::new(2.0, 0.0), 0.95));
-        let c = Confidence::assess(o, 0.9, &surface, None, 16.0, 4.0, &rule);
+        let c = Confidence::assess(o, 0.9, &surface, None, None, 16.0, 4.0, &rule);
         assert!(c.peak_gap > 0.04 && !c.accepted, "{c:?}");
     }
 }

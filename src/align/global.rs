@@ -1,6 +1,8 @@
 //! Alignment with no prior (the paper's open question): a coarse scan of the whole
 //! field, then a dense local search around the best few distinct candidates.
 
+use super::confidence::exclusion_radius;
+use super::consensus::{scan_with_windows, VOTE_COMPETITION_RADIUS_M};
 use super::search::refine;
 use super::{AcceptRule, AlignError, Confidence, Fix, Prior, TraceStep};
 use crate::geom::Point;
@@ -102,10 +104,15 @@ pub(super) fn align(mea: &Mea, cfg: &GlobalConfig, rule: &AcceptRule) -> Result<
         x: centre.x,
         y: centre.y,
     })?;
+    let (_, windows) = scan_with_windows(
+        mea,
+        &super::lattice_disk(mea, position, VOTE_COMPETITION_RADIUS_M),
+    );
     let confidence = Confidence::assess(
         position,
         score,
         &coarse,
+        windows.votes(position, exclusion_radius(grid.window_m)),
         None::<Prior>,
         grid.window_m,
         grid.cell_m,

@@ -8,6 +8,7 @@
 
 mod adam;
 mod confidence;
+mod consensus;
 pub mod evaluation;
 mod global;
 mod paper;
@@ -202,12 +203,13 @@ pub(crate) fn local_fix(
     let (position, score) = confidence::best_of(&trace).unwrap_or((prior.position, f64::NAN));
     let before = mea.evaluations();
     let nodes = lattice_disk(mea, prior.position, prior.emax_m);
-    let samples = scan(mea, &nodes);
+    let (samples, windows) = consensus::scan_with_windows(mea, &nodes);
     let grid = mea.field().grid();
     let confidence = Confidence::assess(
         position,
         score,
         &samples,
+        windows.votes(position, confidence::exclusion_radius(grid.window_m)),
         Some(prior),
         grid.window_m,
         grid.cell_m,

@@ -4,7 +4,9 @@
 //! by a local maximum inside e_max.
 
 use super::confidence::best_of;
-use super::{lattice_disk, scan, AcceptRule, AlignError, Confidence, Fix, Prior, TraceStep};
+use super::confidence::exclusion_radius;
+use super::consensus::scan_with_windows;
+use super::{lattice_disk, AcceptRule, AlignError, Confidence, Fix, Prior, TraceStep};
 use crate::geom::Point;
 use crate::mea::Mea;
 
@@ -36,7 +38,7 @@ pub(super) fn align(
 ) -> Result<Fix, AlignError> {
     let before = mea.evaluations();
     let nodes = lattice_disk(mea, prior.position, prior.emax_m);
-    let samples = scan(mea, &nodes);
+    let (samples, windows) = scan_with_windows(mea, &nodes);
     let (node, node_score) = samples
         .iter()
         .copied()
@@ -61,6 +63,7 @@ pub(super) fn align(
         position,
         score,
         &samples,
+        windows.votes(position, exclusion_radius(grid.window_m)),
         Some(prior),
         grid.window_m,
         grid.cell_m,

@@ -174,7 +174,7 @@ fn print_text(r: &FixReport, fix: &embedmatch::online::OnlineFix) {
         _ => println!("fix: ({:.2}, {:.2} {})", r.x, r.y, r.crs),
     }
     println!(
-        "moved {:.2} m from the prior; MEA {:.4}; {} (margin {:.4}, z {:.2})",
+        "moved {:.2} m from the prior; MEA {:.4}; {} (margin {:.4}, z {:.2}{})",
         fix.fix.position.distance(fix.prior_xy),
         r.score,
         if r.confidence.accepted {
@@ -183,7 +183,11 @@ fn print_text(r: &FixReport, fix: &embedmatch::online::OnlineFix) {
             "NOT accepted"
         },
         r.confidence.margin,
-        r.confidence.z
+        r.confidence.z,
+        r.confidence.votes.map_or(String::new(), |v| format!(
+            ", window votes {:.0} %",
+            100.0 * v
+        ))
     );
     if let Some(h) = r.heading_deg {
         println!("heading {h:.2}°");

@@ -402,6 +402,7 @@ fn align_case(
                     "margin": c.margin,
                     "z": c.z,
                     "eligible": c.eligible,
+                    "votes": c.votes,
                     "evaluations": fix.evaluations,
                     "scale": fix.scale_refined.then_some(fix.scale),
                     "scale_truth": case.truth.altitude_m / case.reported.altitude_m,

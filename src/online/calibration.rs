@@ -20,24 +20,30 @@ pub struct CalibratedRule {
     pub loop_rule: AcceptRule,
 }
 
-/// EfficientNet-Lite0, 8 m windows on 4 m cells (the prep default). Calibrated
-/// on scene seed 3 (`embedmatch eval --frames 150 --seed 7 --methods search
-/// --refine-scale 0.05`, 150 correct priors ≤ 19 m off and 38 wrong ones 5–20 m
-/// beyond e_max), validated on scene seed 1 with the same draw: the rule with the
-/// highest precision that accepted no wrong prior and still accepts about half
-/// the frames. Calibration: 49 % accepted, 97.3 % of them within 2 m; validation:
-/// 29 % accepted, 97.7 % within 2 m; no wrong prior in either. No threshold pair
-/// reaches 99 % at a useful share: the 2–3 m fixes the rule lets through have the
-/// margins and z of correct ones (biased peaks on the true hill).
-pub const EFFNET_8M_MIN_MARGIN: f64 = 0.03;
-pub const EFFNET_8M_MIN_Z: f64 = 3.25;
-/// The loop's rule for the same field: on the calibration scene 77 % accepted,
-/// 90 % of them within 2 m, 1 of 38 wrong priors; on the validation scene 53 %,
-/// 91 %, none. On the 3 km demo flights (seeds 1–3) it keeps the maximum error at
-/// 4.46 / 4.86 / 3.07 m where the precision-first rule gives 8.38 / 6.38 / 4.34 m
-/// with half as many fixes.
+/// EfficientNet-Lite0, 8 m windows on 4 m cells (the prep default): the share of
+/// windows that vote for the fix ([`crate::align::AcceptRule::min_votes`]) and
+/// nothing else. Measured with `embedmatch eval --frames 300 --methods search
+/// --refine-scale 0.05` (300 correct priors ≤ 19 m off and 75 wrong ones beyond
+/// e_max per run) and `tools/calibrate_rule.py --precision 0.97`: the lowest
+/// threshold at which the pooled calibration runs (scenes 3 and 1, seed 7) reach
+/// 97 % within 2 m with no wrong prior accepted (28 % accepted, 97.1 %).
+/// Validation: scene 2 51 % accepted, 98.7 % within 2 m; scene 3 (seed 11) 37 %,
+/// 98.2 %; scene 1 (seed 11) 18 %, 87.0 % (2–4 m biased peaks that most windows
+/// agree with: a vote counts within half a window, 4 m); same-season scene 3 99 %,
+/// 100 %; wildnav tiles 100 %, 100 %. No wrong prior in any run (500). The
+/// margin/z rule this replaces (margin ≥ 0.03, z ≥ 3.25, calibrated on 150 frames
+/// of scene 3) accepted 20 of them and put 84–94 % of its cross-season fixes
+/// within 2 m.
+pub const EFFNET_8M_MIN_VOTES: f64 = 0.46;
+/// The loop's rule for the same field, recall first: margin ≥ 0.035 and z ≥ 2.0
+/// (77 % / 53 % accepted on the calibration scenes) and a low vote bar that only
+/// refuses what no window supports — on the same runs it cut the wrong priors
+/// accepted from 5/3/6/8/1 to 2/2/1/4/1 (wildnav 4 → 0) for 1–2 % of the
+/// accepted correct ones. A vote bar alone does not serve the loop: at 0.36 the
+/// demo flight goes 400 m without a fix and peaks at 14 m.
 pub const EFFNET_8M_LOOP_MIN_MARGIN: f64 = 0.035;
 pub const EFFNET_8M_LOOP_MIN_Z: f64 = 2.0;
+pub const EFFNET_8M_LOOP_MIN_VOTES: f64 = 0.20;
 
 /// EfficientNet-Lite0, 16 m windows on 4 m cells (the paper's proportions):
 /// measured on 80 correct-prior frames (19 m off) and 80 wrong-prior frames (truth
@@ -55,12 +61,14 @@ pub const CALIBRATED_RULES: &[CalibratedRule] = &[
         embedder: crate::embed::effnet::EMBEDDER_NAME,
         window_m: 8.0,
         rule: AcceptRule {
-            min_margin: EFFNET_8M_MIN_MARGIN,
-            min_z: EFFNET_8M_MIN_Z,
+            min_margin: 0.0,
+            min_z: 0.0,
+            min_votes: Some(EFFNET_8M_MIN_VOTES),
         },
         loop_rule: AcceptRule {
             min_margin: EFFNET_8M_LOOP_MIN_MARGIN,
             min_z: EFFNET_8M_LOOP_MIN_Z,
+            min_votes: Some(EFFNET_8M_LOOP_MIN_VOTES),
         },
     },
     CalibratedRule {
@@ -69,10 +77,12 @@ pub const CALIBRATED_RULES: &[CalibratedRule] = &[
         rule: AcceptRule {
             min_margin: EFFNET_16M_MIN_MARGIN,
             min_z: EFFNET_16M_MIN_Z,
+            min_votes: None,
         },
         loop_rule: AcceptRule {
             min_margin: EFFNET_16M_MIN_MARGIN,
             min_z: EFFNET_16M_MIN_Z,
+            min_votes: None,
         },
     },
 ];
@@ -117,15 +127,21 @@ mod tests {
     #[test]
     fn rules_follow_the_window_and_fall_back_to_the_nearest() {
         let e = id(crate::embed::effnet::EMBEDDER_NAME);
-        assert_eq!(accept_rule_for(&e, 8.0).min_z, EFFNET_8M_MIN_Z);
+        assert_eq!(
+            accept_rule_for(&e, 8.0).min_votes,
+            Some(EFFNET_8M_MIN_VOTES)
+        );
         assert_eq!(accept_rule_for(&e, 16.0).min_z, EFFNET_16M_MIN_Z);
-        assert_eq!(accept_rule_for(&e, 10.0).min_z, EFFNET_8M_MIN_Z);
+        assert_eq!(
+            accept_rule_for(&e, 10.0).min_votes,
+            Some(EFFNET_8M_MIN_VOTES)
+        );
         assert_eq!(accept_rule_for(&e, 32.0).min_z, EFFNET_16M_MIN_Z);
         assert_eq!(
             accept_rule_for(&id("synthetic"), 8.0),
             AcceptRule::default()
         );
         assert_eq!(loop_rule_for(&e, 8.0).min_z, EFFNET_8M_LOOP_MIN_Z);
-        assert!(loop_rule_for(&e, 8.0).min_z < accept_rule_for(&e, 8.0).min_z);
+        assert!(loop_rule_for(&e, 8.0).min_votes < accept_rule_for(&e, 8.0).min_votes);
     }
 }

@@ -8,6 +8,9 @@ use serde::{Deserialize, Serialize};
 pub struct ConfidenceReport {
     pub margin: f64,
     pub z: f64,
+    /// Share of the frame's windows that peak near the fix on their own.
+    #[serde(default)]
+    pub votes: Option<f64>,
     pub accepted: bool,
 }
 
@@ -72,6 +75,7 @@ impl FixReport {
             confidence: ConfidenceReport {
                 margin: c.margin,
                 z: c.z,
+                votes: c.votes,
                 accepted: c.accepted,
             },
             heading_deg: fix.heading_refined.then_some(fix.heading_deg),
