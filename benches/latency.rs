@@ -176,14 +176,24 @@ fn main() {
         FIELD_GSD_M,
     );
     let aligner8 = Aligner::open(&region8, &options, AlignerSettings::default()).unwrap();
+    // The same without counting the windows' votes: what the consensus costs.
+    let mut no_votes = AlignerSettings::default();
+    no_votes.align.search.count_votes = false;
+    let aligner8_no_votes = Aligner::open(&region8, &options, no_votes).unwrap();
     println!();
     println!("field of 8 m windows (the prep default for this embedder):");
     println!("| method | rectify ms | embed ms | align ms | frame to fix ms | MEA evaluations | error m |");
     println!("|---|---|---|---|---|---|---|");
-    for (name, refine) in [
-        ("search", RefineSpec::default()),
+    for (name, aligner8, refine) in [
+        ("search", &aligner8, RefineSpec::default()),
+        (
+            "search, window votes not counted",
+            &aligner8_no_votes,
+            RefineSpec::default(),
+        ),
         (
             "search --refine-scale 0.05",
+            &aligner8,
             RefineSpec {
                 scale: Some(0.05),
                 ..Default::default()

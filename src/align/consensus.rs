@@ -27,11 +27,16 @@ pub(crate) struct WindowScores {
 }
 
 impl WindowScores {
+    #[cfg(test)]
     fn new(windows: usize) -> Self {
+        Self::with_capacity(windows, 0)
+    }
+
+    fn with_capacity(windows: usize, nodes: usize) -> Self {
         Self {
             windows,
-            nodes: Vec::new(),
-            cosines: Vec::new(),
+            nodes: Vec::with_capacity(nodes),
+            cosines: Vec::with_capacity(nodes * windows),
         }
     }
 
@@ -40,33 +45,35 @@ impl WindowScores {
         self.cosines.extend_from_slice(per_window);
     }
 
+    /// Per window: whether its best node among those within
+    /// [`VOTE_COMPETITION_RADIUS_M`] of `fix` lies within `radius` of it; `None`
+    /// for a window never scored there.
+    pub(crate) fn best_is_near(&self, fix: Point, radius: f64) -> Vec<Option<bool>> {
+        let mut best: Vec<(f32, Option<bool>)> = vec![(f32::NEG_INFINITY, None); self.windows];
+        for (k, p) in self.nodes.iter().enumerate() {
+            let d = p.distance(fix);
+            if d > VOTE_COMPETITION_RADIUS_M {
+                continue;
+            }
+            let row = &self.cosines[k * self.windows..(k + 1) * self.windows];
+            for (b, &c) in best.iter_mut().zip(row) {
+                // NaN (window off coverage) never compares greater.
+                if c > b.0 {
+                    *b = (c, Some(d <= radius));
+                }
+            }
+        }
+        best.into_iter().map(|b| b.1).collect()
+    }
+
     /// Share of windows whose best node among those within
     /// [`VOTE_COMPETITION_RADIUS_M`] of `fix` lies within `radius` of it (windows
     /// never scored there do not vote); `None` when no window was scored.
     pub(crate) fn votes(&self, fix: Point, radius: f64) -> Option<f64> {
-        let rows: Vec<(usize, bool)> = self
-            .nodes
-            .iter()
-            .enumerate()
-            .filter_map(|(k, p)| {
-                let d = p.distance(fix);
-                (d <= VOTE_COMPETITION_RADIUS_M).then_some((k, d <= radius))
-            })
-            .collect();
         let (mut near, mut all) = (0usize, 0usize);
-        for w in 0..self.windows {
-            let mut best: Option<(f32, bool)> = None;
-            for &(k, close) in &rows {
-                let c = self.cosines[k * self.windows + w];
-                // NaN (window off coverage) never compares greater.
-                if best.is_none_or(|b| c > b.0) && !c.is_nan() {
-                    best = Some((c, close));
-                }
-            }
-            if let Some((_, close)) = best {
-                all += 1;
-                near += usize::from(close);
-            }
+        for close in self.best_is_near(fix, radius).into_iter().flatten() {
+            all += 1;
+            near += usize::from(close);
         }
         (all > 0).then(|| near as f64 / all as f64)
     }
@@ -75,7 +82,7 @@ impl WindowScores {
 /// MEA at each of `points` (those with a score), and every window's cosine there.
 pub(crate) fn scan_with_windows(mea: &Mea, points: &[Point]) -> (Vec<(Point, f64)>, WindowScores) {
     let mut per_window = vec![0.0f32; mea.windows().len()];
-    let mut scores = WindowScores::new(per_window.len());
+    let mut scores = WindowScores::with_capacity(per_window.len(), points.len());
     let mut samples = Vec::with_capacity(points.len());
     for &p in points {
         if let Some(s) = mea.score_windows(p, &mut per_window) {

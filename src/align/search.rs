@@ -6,7 +6,7 @@
 use super::confidence::best_of;
 use super::confidence::exclusion_radius;
 use super::consensus::scan_with_windows;
-use super::{lattice_disk, AcceptRule, AlignError, Confidence, Fix, Prior, TraceStep};
+use super::{lattice_disk, scan, AcceptRule, AlignError, Confidence, Fix, Prior, TraceStep};
 use crate::geom::Point;
 use crate::mea::Mea;
 
@@ -19,6 +19,10 @@ pub struct SearchConfig {
     /// Refine below the lattice (quadratic fit, then pattern search).
     pub refine: bool,
     pub refine_levels: usize,
+    /// Keep every window's score at every scanned node and count the windows'
+    /// votes for the fix ([`super::consensus`]); without them a rule that asks
+    /// for votes accepts nothing.
+    pub count_votes: bool,
 }
 
 impl Default for SearchConfig {
@@ -26,6 +30,7 @@ impl Default for SearchConfig {
         Self {
             refine: true,
             refine_levels: DEFAULT_REFINE_LEVELS,
+            count_votes: true,
         }
     }
 }
@@ -38,7 +43,12 @@ pub(super) fn align(
 ) -> Result<Fix, AlignError> {
     let before = mea.evaluations();
     let nodes = lattice_disk(mea, prior.position, prior.emax_m);
-    let (samples, windows) = scan_with_windows(mea, &nodes);
+    let (samples, windows) = if cfg.count_votes {
+        let (samples, windows) = scan_with_windows(mea, &nodes);
+        (samples, Some(windows))
+    } else {
+        (scan(mea, &nodes), None)
+    };
     let (node, node_score) = samples
         .iter()
         .copied()
@@ -63,7 +73,7 @@ pub(super) fn align(
         position,
         score,
         &samples,
-        windows.votes(position, exclusion_radius(grid.window_m)),
+        windows.and_then(|w| w.votes(position, exclusion_radius(grid.window_m))),
         Some(prior),
         grid.window_m,
         grid.cell_m,
