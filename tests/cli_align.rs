@@ -180,6 +180,9 @@ fn a_frame_gives_the_documented_json_and_other_weights_are_refused() {
     for k in ["margin", "z", "accepted"] {
         assert!(v["confidence"].get(k).is_some(), "{k}");
     }
+    // The search scores every window at every node, so the votes are counted.
+    let votes = v["confidence"]["votes"].as_f64().expect("votes counted");
+    assert!((0.0..=1.0).contains(&votes), "{votes}");
     let err = (v["x"].as_f64().unwrap() - case.truth.position.x)
         .hypot(v["y"].as_f64().unwrap() - case.truth.position.y);
     println!("cli fix {err:.2} m from the truth, scale {}", v["scale"]);

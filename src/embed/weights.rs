@@ -79,11 +79,17 @@ pub fn sha256_file(path: &Path) -> Result<String, WeightsError> {
         path: path.to_path_buf(),
         source,
     };
-    let mut file = std::fs::File::open(path).map_err(io_err)?;
+    let file = std::fs::File::open(path).map_err(io_err)?;
+    sha256_reader(file).map_err(io_err)
+}
+
+/// Lowercase hex SHA-256 of everything `reader` yields, read in 1 MiB chunks so
+/// that multi-gigabyte rasters and weights are hashed in constant memory.
+pub fn sha256_reader(mut reader: impl Read) -> std::io::Result<String> {
     let mut hasher = Sha256::new();
     let mut buf = vec![0u8; HASH_CHUNK_BYTES];
     loop {
-        let n = file.read(&mut buf).map_err(io_err)?;
+        let n = reader.read(&mut buf)?;
         if n == 0 {
             break;
         }

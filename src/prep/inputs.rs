@@ -6,16 +6,12 @@ use crate::field::SourceRaster;
 use crate::geo::world_file::find_world_file;
 use crate::geo::{Crs, Mosaic, OpenOptions};
 use rayon::prelude::*;
-use sha2::{Digest, Sha256};
-use std::io::Read;
 use std::path::{Path, PathBuf};
 
 /// Decoded-chunk cache per input raster during prep. Bands are read in order, so
 /// a small cache keeps the chunks a band shares with the next; many inputs times a
 /// large default cache would break the memory bound.
 pub const PREP_CACHE_BYTES_PER_RASTER: usize = 64 << 20;
-/// Read buffer for hashing.
-const HASH_BUFFER_BYTES: usize = 1 << 20;
 
 /// Opens `paths` as one mosaic rendered in `target` (None: the inputs' own metric
 /// CRS, or the UTM zone of their centre for geographic inputs). `crs` is the CRS of
@@ -62,19 +58,8 @@ pub fn fingerprint(paths: &[PathBuf]) -> Result<Vec<SourceRaster>, PrepError> {
 
 /// Lowercase hex SHA-256 of a file's bytes.
 pub fn sha256_file(path: &Path) -> Result<String, PrepError> {
-    let mut f = std::fs::File::open(path).map_err(|e| PrepError::io(path, "cannot open", e))?;
-    let mut h = Sha256::new();
-    let mut buf = vec![0u8; HASH_BUFFER_BYTES];
-    loop {
-        let n = f
-            .read(&mut buf)
-            .map_err(|e| PrepError::io(path, "cannot read", e))?;
-        if n == 0 {
-            break;
-        }
-        h.update(&buf[..n]);
-    }
-    Ok(crate::embed::weights::hex(&h.finalize()))
+    let f = std::fs::File::open(path).map_err(|e| PrepError::io(path, "cannot open", e))?;
+    crate::embed::weights::sha256_reader(f).map_err(|e| PrepError::io(path, "cannot read", e))
 }
 
 /// The region name under `cache/fields/` for these inputs: the file stem of a single
