@@ -11,6 +11,7 @@
 
 use crate::geom::Point;
 use crate::mea::Mea;
+use rayon::prelude::*;
 
 /// Windows compete for their best node only among the scanned nodes this close
 /// to the fix: the e_max the vote thresholds were calibrated with. Over a wider
@@ -80,17 +81,24 @@ impl WindowScores {
 }
 
 /// MEA at each of `points` (those with a score), and every window's cosine there.
+/// Nodes are scored in parallel; the result is in the order of `points`.
 pub(crate) fn scan_with_windows(mea: &Mea, points: &[Point]) -> (Vec<(Point, f64)>, WindowScores) {
-    let mut per_window = vec![0.0f32; mea.windows().len()];
-    let mut scores = WindowScores::with_capacity(per_window.len(), points.len());
+    let n = mea.windows().len();
+    let mut cosines = vec![0.0f32; points.len() * n];
+    let scores: Vec<Option<f64>> = cosines
+        .par_chunks_mut(n.max(1))
+        .zip(points.par_iter())
+        .map(|(row, &p)| mea.score_windows(p, row).map(|s| s.score))
+        .collect();
+    let mut windows = WindowScores::with_capacity(n, points.len());
     let mut samples = Vec::with_capacity(points.len());
-    for &p in points {
-        if let Some(s) = mea.score_windows(p, &mut per_window) {
-            samples.push((p, s.score));
-            scores.record(p, &per_window);
+    for (k, (&p, s)) in points.iter().zip(&scores).enumerate() {
+        if let Some(s) = *s {
+            samples.push((p, s));
+            windows.record(p, &cosines[k * n..(k + 1) * n]);
         }
     }
-    (samples, scores)
+    (samples, windows)
 }
 
 #[cfg(test)]

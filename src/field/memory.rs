@@ -156,14 +156,22 @@ pub fn copy_patch(
         ..g.clone()
     };
     let d = grid.dims;
+    let cols = grid.cols;
     let mut data = vec![0.0f32; grid.cells() * d];
-    let mut missing = Vec::new();
-    for (i, v) in data.chunks_exact_mut(d).enumerate() {
-        let (r, c) = (i / grid.cols, i % grid.cols);
-        if !field.accumulate_cell(r0 + r, c0 + c, &mut [(1.0, v)]) {
-            missing.push((r, c));
-        }
-    }
+    // Rows in parallel: the per-cell tile lookup and f16 decoding dominate, and
+    // the patch is copied on the latency path of every alignment.
+    let missing: Vec<(usize, usize)> = data
+        .par_chunks_mut(cols * d)
+        .enumerate()
+        .flat_map_iter(|(r, row)| {
+            row.chunks_exact_mut(d)
+                .enumerate()
+                .filter_map(|(c, v)| {
+                    (!field.accumulate_cell(r0 + r, c0 + c, &mut [(1.0, v)])).then_some((r, c))
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect();
     let mut patch = InMemoryField::new(grid, data).ok()?;
     for (r, c) in missing {
         patch.set_missing(r, c).ok()?;
