@@ -23,15 +23,20 @@ pub enum WindowSetError {
     BadOffset { index: usize },
     #[error("invalid frame window layout: {0}")]
     Layout(String),
+    #[error(
+        "{got} window weights for {windows} windows, or a weight that is not a positive number"
+    )]
+    Weights { windows: usize, got: usize },
 }
 
-/// A frame's windows: offsets in metres from the frame centre (north-up) and one
-/// unit vector each.
+/// A frame's windows: offsets in metres from the frame centre (north-up), one
+/// unit vector each and optionally a weight each (MEA is then the weighted mean).
 #[derive(Clone, Debug, Default)]
 pub struct WindowSet {
     dims: usize,
     offsets: Vec<Point>,
     vectors: Vec<f32>,
+    weights: Option<Vec<f32>>,
 }
 
 impl WindowSet {
@@ -40,6 +45,7 @@ impl WindowSet {
             dims,
             offsets: Vec::new(),
             vectors: Vec::new(),
+            weights: None,
         }
     }
 
@@ -87,7 +93,26 @@ impl WindowSet {
             dims: self.dims,
             offsets: self.offsets.iter().map(|&o| o * factor).collect(),
             vectors: self.vectors.clone(),
+            weights: self.weights.clone(),
         }
+    }
+
+    /// The same windows weighted: one finite positive weight per window.
+    pub fn with_weights(mut self, weights: Vec<f32>) -> Result<WindowSet, WindowSetError> {
+        if weights.len() != self.len() || !weights.iter().all(|w| w.is_finite() && *w > 0.0) {
+            return Err(WindowSetError::Weights {
+                windows: self.len(),
+                got: weights.len(),
+            });
+        }
+        self.weights = Some(weights);
+        Ok(self)
+    }
+
+    /// Weight of window `i` (1 when the set is unweighted).
+    #[inline]
+    pub fn weight(&self, i: usize) -> f64 {
+        self.weights.as_ref().map_or(1.0, |w| f64::from(w[i]))
     }
 
     pub fn vector(&self, i: usize) -> &[f32] {
@@ -203,7 +228,7 @@ impl<'a> Mea<'a> {
         }
         let grid = self.field.grid();
         let mut f = vec![0.0f32; d];
-        let mut sum = 0.0f64;
+        let (mut sum, mut weight) = (0.0f64, 0.0f64);
         let mut valid = 0usize;
         for (i, off) in self.windows.offsets().iter().enumerate() {
             let v = self.windows.vector(i);
@@ -231,11 +256,13 @@ impl<'a> Mea<'a> {
             if let Some(out) = per_window.as_deref_mut() {
                 out[i] = cos;
             }
-            sum += cos as f64;
+            let w = self.windows.weight(i);
+            sum += w * cos as f64;
+            weight += w;
             valid += 1;
         }
         self.enough(valid).then(|| MeaSample {
-            score: sum / valid as f64,
+            score: sum / weight,
             valid_windows: valid,
         })
     }
@@ -250,7 +277,7 @@ impl<'a> Mea<'a> {
             return None;
         }
         let (mut f, mut fx, mut fy) = (vec![0.0f32; d], vec![0.0f32; d], vec![0.0f32; d]);
-        let (mut sum, mut gx, mut gy) = (0.0f64, 0.0f64, 0.0f64);
+        let (mut sum, mut gx, mut gy, mut weight) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
         let mut valid = 0usize;
         for (i, off) in self.windows.offsets().iter().enumerate() {
             if self
@@ -270,15 +297,17 @@ impl<'a> Mea<'a> {
             let (vfx, ffx) = dots(v, &f, &fx);
             let (vfy, ffy) = dots(v, &f, &fy);
             let n3 = norm * norm * norm;
-            sum += (vf / norm) as f64;
-            gx += (vfx / norm - vf * ffx / n3) as f64;
-            gy += (vfy / norm - vf * ffy / n3) as f64;
+            let w = self.windows.weight(i);
+            sum += w * (vf / norm) as f64;
+            gx += w * (vfx / norm - vf * ffx / n3) as f64;
+            gy += w * (vfy / norm - vf * ffy / n3) as f64;
+            weight += w;
             valid += 1;
         }
         if !self.enough(valid) {
             return None;
         }
-        let n = valid as f64;
+        let n = weight;
         Some((
             MeaSample {
                 score: sum / n,

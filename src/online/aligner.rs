@@ -5,9 +5,10 @@ use super::embedders::{check_identity, load_embedder_for, EmbedderOptions};
 use super::field_handle::LoadedField;
 use super::refine::search_axis;
 use super::request::{AlignRequest, FrameInput};
+use super::window_weights::{weight_by_distinctiveness, DISTINCTIVENESS_POWER};
 use super::OnlineError;
 use crate::align::scale::{refine_scale, DEFAULT_SCALE_STEP};
-use crate::align::{align, AcceptRule, AlignConfig, Fix, Prior};
+use crate::align::{align, AcceptRule, AlignConfig, Fix, Method, Prior};
 use crate::camera::{
     rectify, Camera, Pose, Rectified, RectifyOptions, DEFAULT_MAX_RECTIFIED_PIXELS,
 };
@@ -54,6 +55,10 @@ pub struct AlignerSettings {
     /// raster corner lies half a window before its first cell centre (how fields
     /// are prepared). Needs an embedder with a working GSD and a feature period.
     pub phase_lock: bool,
+    /// Weight the frame's windows by distinctiveness with this exponent
+    /// ([`super::window_weights`]) for the scanning methods (`search`, `global`);
+    /// `None`: plain mean, as in the paper (always for `paper` and `adam`).
+    pub distinctiveness_power: Option<f32>,
 }
 
 impl Default for AlignerSettings {
@@ -67,6 +72,7 @@ impl Default for AlignerSettings {
             align: AlignConfig::default(),
             accept: None,
             phase_lock: false,
+            distinctiveness_power: Some(DISTINCTIVENESS_POWER),
         }
     }
 }
@@ -410,10 +416,21 @@ impl Aligner {
                 ),
             )));
         }
+        let bad = |e: crate::mea::WindowSetError| {
+            OnlineError::Embed(crate::embed::EmbedError::Model(e.to_string()))
+        };
         let mut set = WindowSet::new(dims);
         for (off, v) in windows.offsets_m.iter().zip(vectors.chunks_exact(dims)) {
-            set.push(*off, v)
-                .map_err(|e| OnlineError::Embed(crate::embed::EmbedError::Model(e.to_string())))?;
+            set.push(*off, v).map_err(bad)?;
+        }
+        // The paper's local optimisers keep its plain mean: the weighted surface
+        // helped them on the 60 demo frames (adam 72 → 77 % within 5 m) but cost
+        // adam four of ten frames within 5 m on a 400 m test scene, where a few
+        // heavy windows make the surface rugged for gradient ascent.
+        let scanning = matches!(req.method, Method::Search | Method::Global);
+        if let Some(power) = self.settings.distinctiveness_power.filter(|_| scanning) {
+            let side = self.field.field().grid().window_m;
+            set = weight_by_distinctiveness(set, side, power).map_err(bad)?;
         }
         timings.align_ms += ms(t);
         Ok((set, coverage))

@@ -18,6 +18,7 @@ mod refine;
 mod report;
 mod request;
 pub mod stream;
+pub mod window_weights;
 
 pub use aligner::{Aligner, AlignerSettings, OnlineFix, StageTimings, DEFAULT_EMAX_M};
 pub use calibration::{accept_rule_for, loop_rule_for, CalibratedRule, CALIBRATED_RULES};
