@@ -33,10 +33,14 @@ pub struct CalibratedRule {
 /// 100 %; wildnav tiles 100 %, 100 %. No wrong prior in any run (500). The
 /// margin/z rule this replaces (margin ≥ 0.03, z ≥ 3.25, calibrated on 150 frames
 /// of scene 3) accepted 20 of them and put 84–94 % of its cross-season fixes
-/// within 2 m.
+/// within 2 m. Those runs used the plain MEA; with the window weights
+/// ([`super::window_weights`]) the same runs give 42 / 14 % accepted at 97.6 /
+/// 97.6 % (calibration), and 50 % at 98.7 %, 37 % at 100 %, 18 % at 90.9 %,
+/// 100 % at 100 %, 98 % at 100 % (validation), still no wrong prior.
 pub const EFFNET_8M_MIN_VOTES: f64 = 0.46;
 /// The loop's rule for the same field, recall first: margin ≥ 0.035 and z ≥ 2.0
-/// (68 % / 49 % accepted on the calibration scenes) and a low vote bar that only
+/// (68 % / 49 % accepted on the calibration scenes, plain MEA; 72 % / 54 % with
+/// the window weights, 4 and 2 wrong priors) and a low vote bar that only
 /// refuses what few windows support — on the runs above it cut the wrong priors
 /// accepted from 5/3/6/8/1 to 2/2/2/5/1 (wildnav 4 → 0, same season 5 → 2) for
 /// 1–3 % of the accepted correct ones. On the 3 km demo flights (seeds 1–3) the
