@@ -6,19 +6,21 @@
 //! a season change, a bias (crops and shadows change texture most where there is
 //! the least structure). Weighting each window by `(1 − mean cosine with its four
 //! neighbours)^power` lets the windows that see edges, roads and parcel borders
-//! place the peak. Measured with `embedmatch eval --methods search --refine-scale
-//! 0.05` (8 m windows), within 1 m: scene 3 58 → 63 % (150 frames), scene 2
-//! 59 → 61 %, scene 3 (seed 11) 51 → 57 %, scene 1 (seed 11) 35 → 40 % (300
-//! frames each); same season 98 → 96 %, wildnav tiles 98 → 96 % (100 frames), all
-//! still within 2 m. Only the frame is needed: the weights come from its own
-//! windows, so the field and its preparation are unchanged.
+//! place the peak. Measured with `embedmatch eval --frames 300 --methods search
+//! --refine-scale 0.05` (8 m windows), within 1 m: scene 3 54 → 60 %, scene 1
+//! 35 → 38 %, scene 2 59 → 59 % (within 2 m 79 → 82 %), scene 3 (seed 11)
+//! 51 → 56 %, scene 1 (seed 11) 35 → 41 %; same season 98 → 96 %, wildnav tiles
+//! 100 → 99 % (200 frames), all still within 2 m. Only the frame is needed: the
+//! weights come from its own windows, so the field and its preparation are
+//! unchanged.
 
 use crate::geom::Point;
 use crate::mea::{WindowSet, WindowSetError};
 use std::collections::HashMap;
 
-/// Exponent on `1 − mean neighbour cosine`: 1 gave 61 / 37 % within 1 m on the
-/// scene 3 / scene 1 frames above, 2 gave 63 / 37 %.
+/// Exponent on `1 − mean neighbour cosine`. In a first version that averaged
+/// over a 6–10 m ring of neighbours, 1 gave 61 / 37 % within 1 m on 150 frames of
+/// scenes 3 / 1 and 2 gave 63 / 37 % (plain MEA 58 / 37 %).
 pub const DISTINCTIVENESS_POWER: f32 = 2.0;
 /// Floor on `1 − cosine` so that a window identical to its neighbours keeps a
 /// tiny positive weight.
