@@ -6,8 +6,9 @@
 //! like a correct one's. At the true position of a frame that matches its map,
 //! many windows peak there on their own; at a wrong one their own best positions
 //! scatter. Counting them is the inlier count of feature matching, with the MEA
-//! fix as the model, and it costs nothing extra: the scan that measures the
-//! surface already scores every window at every node.
+//! fix as the model, and it needs no extra MEA evaluation: the scan that
+//! measures the surface already scores every window at every node (keeping the
+//! scores costs 0.01–0.26 ms per frame, `cargo bench --bench latency`).
 
 use crate::geom::Point;
 use crate::mea::Mea;
@@ -49,7 +50,7 @@ impl WindowScores {
     /// Per window: whether its best node among those within
     /// [`VOTE_COMPETITION_RADIUS_M`] of `fix` lies within `radius` of it; `None`
     /// for a window never scored there.
-    pub(crate) fn best_is_near(&self, fix: Point, radius: f64) -> Vec<Option<bool>> {
+    fn best_is_near(&self, fix: Point, radius: f64) -> Vec<Option<bool>> {
         let mut best: Vec<(f32, Option<bool>)> = vec![(f32::NEG_INFINITY, None); self.windows];
         for (k, p) in self.nodes.iter().enumerate() {
             let d = p.distance(fix);
