@@ -31,17 +31,14 @@ pub(crate) struct WindowScores {
 impl WindowScores {
     #[cfg(test)]
     fn new(windows: usize) -> Self {
-        Self::with_capacity(windows, 0)
-    }
-
-    fn with_capacity(windows: usize, nodes: usize) -> Self {
         Self {
             windows,
-            nodes: Vec::with_capacity(nodes),
-            cosines: Vec::with_capacity(nodes * windows),
+            nodes: Vec::new(),
+            cosines: Vec::new(),
         }
     }
 
+    #[cfg(test)]
     fn record(&mut self, node: Point, per_window: &[f32]) {
         self.nodes.push(node);
         self.cosines.extend_from_slice(per_window);
@@ -82,23 +79,32 @@ impl WindowScores {
 }
 
 /// MEA at each of `points` (those with a score), and every window's cosine there.
-/// Nodes are scored in parallel; the result is in the order of `points`.
+/// Nodes are scored in parallel; the result is in the order of `points`. A node
+/// without a score keeps an all-NaN row, so it never wins a window's vote.
 pub(crate) fn scan_with_windows(mea: &Mea, points: &[Point]) -> (Vec<(Point, f64)>, WindowScores) {
     let n = mea.windows().len();
     let mut cosines = vec![0.0f32; points.len() * n];
     let scores: Vec<Option<f64>> = cosines
         .par_chunks_mut(n.max(1))
         .zip(points.par_iter())
-        .map(|(row, &p)| mea.score_windows(p, row).map(|s| s.score))
+        .map(|(row, &p)| {
+            let s = mea.score_windows(p, row).map(|s| s.score);
+            if s.is_none() {
+                row.fill(f32::NAN);
+            }
+            s
+        })
         .collect();
-    let mut windows = WindowScores::with_capacity(n, points.len());
-    let mut samples = Vec::with_capacity(points.len());
-    for (k, (&p, s)) in points.iter().zip(&scores).enumerate() {
-        if let Some(s) = *s {
-            samples.push((p, s));
-            windows.record(p, &cosines[k * n..(k + 1) * n]);
-        }
-    }
+    let samples = points
+        .iter()
+        .zip(&scores)
+        .filter_map(|(&p, s)| s.map(|s| (p, s)))
+        .collect();
+    let windows = WindowScores {
+        windows: n,
+        nodes: points.to_vec(),
+        cosines,
+    };
     (samples, windows)
 }
 

@@ -182,7 +182,6 @@ pub(crate) fn lattice_disk(mea: &Mea, centre: Point, radius: f64) -> Vec<Point> 
     nodes
 }
 
-/// Scores every point, keeping those where MEA is available.
 /// MEA at each of `points` that has a score, in their order; scored in parallel.
 pub(crate) fn scan(mea: &Mea, points: &[Point]) -> Vec<(Point, f64)> {
     use rayon::prelude::*;

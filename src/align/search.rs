@@ -3,8 +3,7 @@
 //! scanning the whole disk is cheaper than being clever — and it cannot be caught
 //! by a local maximum inside e_max.
 
-use super::confidence::best_of;
-use super::confidence::exclusion_radius;
+use super::confidence::{best_of, exclusion_radius};
 use super::consensus::scan_with_windows;
 use super::{lattice_disk, scan, AcceptRule, AlignError, Confidence, Fix, Prior, TraceStep};
 use crate::geom::Point;

@@ -44,8 +44,9 @@ pub const EFFNET_8M_MIN_VOTES: f64 = 0.46;
 /// refuses what few windows support — on the runs above it cut the wrong priors
 /// accepted from 5/3/6/8/1 to 2/2/2/5/1 (wildnav 4 → 0, same season 5 → 2) for
 /// 1–3 % of the accepted correct ones. On the 3 km demo flights (seeds 1–3) the
-/// maximum error is 4.75 / 4.86 / 3.01 m (margin/z alone: 4.46 / 4.86 / 3.07 m;
-/// votes ≥ 0.30 alone: 4.28 / 4.92 / 4.98 m).
+/// maximum error is 3.80 / 4.80 / 3.36 m with the window weights; with the plain
+/// MEA 4.75 / 4.86 / 3.01 m (margin/z alone: 4.46 / 4.86 / 3.07 m; votes ≥ 0.30
+/// alone: 4.28 / 4.92 / 4.98 m).
 pub const EFFNET_8M_LOOP_MIN_MARGIN: f64 = 0.035;
 pub const EFFNET_8M_LOOP_MIN_Z: f64 = 2.0;
 pub const EFFNET_8M_LOOP_MIN_VOTES: f64 = 0.20;

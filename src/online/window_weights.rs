@@ -14,6 +14,7 @@
 //! weights come from its own windows, so the field and its preparation are
 //! unchanged.
 
+use crate::field::dot;
 use crate::geom::Point;
 use crate::mea::{WindowSet, WindowSetError};
 use std::collections::HashMap;
@@ -68,7 +69,7 @@ pub fn weight_by_distinctiveness(
             let (mut sum, mut count) = (0.0f32, 0usize);
             for s in steps {
                 if let Some(j) = find(set.offsets()[i] + s) {
-                    sum += v.iter().zip(set.vector(j)).map(|(a, b)| a * b).sum::<f32>();
+                    sum += dot(v, set.vector(j));
                     count += 1;
                 }
             }
