@@ -147,7 +147,7 @@ fn main() {
             accept: Some(AcceptRule {
                 min_margin: f64::NEG_INFINITY,
                 min_z: f64::NEG_INFINITY,
-                min_votes: None,
+                ..Default::default()
             }),
             ..Default::default()
         };

@@ -34,7 +34,7 @@ fn thumb_aligner(fx: &SceneFixture, dir: &std::path::Path, holes: bool) -> Align
         accept: Some(AcceptRule {
             min_margin: THUMB_MIN_MARGIN,
             min_z: THUMB_MIN_Z,
-            min_votes: None,
+            ..Default::default()
         }),
         ..Default::default()
     };
@@ -358,7 +358,7 @@ fn autumn_frames_align_to_the_summer_field_with_the_dense_embedder() {
 }
 
 /// The prep default for the dense embedder, 8 m windows, under its calibrated
-/// window-vote rule: no wrong prior accepted, every accepted fix within 2 m.
+/// vote and peak rule: no wrong prior accepted, every accepted fix within 2 m.
 #[test]
 fn eight_metre_windows_accept_only_fixes_within_two_metres() {
     let Some(r) = autumn_on_summer("eight_metre_windows", 8.0) else {
@@ -381,7 +381,7 @@ fn eight_metre_windows_accept_only_fixes_within_two_metres() {
 
 /// The goal: every cross-season frame within 1 m, no wrong prior accepted.
 #[test]
-#[ignore = "cross-season goal not met: 7 of 8 frames within 1 m, one at 2.35 m; run with --ignored"]
+#[ignore = "cross-season goal not met: 7 of 8 frames within 1 m, one at 1.91 m; run with --ignored"]
 fn autumn_frames_reach_one_metre_and_refuse_every_wrong_prior() {
     let Some(r) = autumn_on_summer("autumn_frames_reach_one_metre", 8.0) else {
         return;

@@ -19,7 +19,7 @@ fn stream_answers_every_line_and_survives_bad_requests() {
         accept: Some(AcceptRule {
             min_margin: 0.03,
             min_z: 1.0,
-            min_votes: None,
+            ..Default::default()
         }),
         ..Default::default()
     };

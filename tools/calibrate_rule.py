@@ -11,9 +11,11 @@ of the fix) reach the threshold. The threshold marked `<-` is the lowest one at
 which the pooled calibration runs reach --precision with no wrong prior accepted.
 
     tools/calibrate_rule.py CAL/eval.json [CAL2/eval.json ...] [--validate VAL/eval.json ...]
-        [--method embedmatch-search] [--precision 0.98]
+        [--method embedmatch-search] [--precision 0.98] [--peak-at VOTES | --margin-z]
 
-`--margin-z` sweeps the older (margin, z) pair instead and prints its frontier.
+`--peak-at VOTES` sweeps the least MEA at the fix (how much the frame must look
+like the map) on top of votes >= VOTES; `--margin-z` sweeps the older (margin, z)
+pair instead and prints its frontier.
 Standard library only.
 """
 import argparse
@@ -29,7 +31,9 @@ def load(path, method):
         if "votes" not in d:
             raise SystemExit(f"{path}: no 'votes' field (written by an older embedmatch eval)")
         votes = d["votes"] if d["votes"] is not None else -1.0
-        rows.append((d["margin"], d["z"], votes, r["error_m"], r["wrong_prior"], d["eligible"]))
+        rows.append(
+            (d["margin"], d["z"], votes, r["error_m"], r["wrong_prior"], d["eligible"], d["score"])
+        )
     if not rows:
         raise SystemExit(f"{path}: no records of method {method}")
     return rows
@@ -55,6 +59,20 @@ def votes_table(cal, val, names, target):
     for i in range(20, 66, 2):
         t = i / 100
         rule = lambda r, t=t: r[2] >= t
+        c = stats(cal, rule)
+        mark = ""
+        if not marked and c[1] >= target and c[2] == 0 and c[3] >= 5:
+            mark, marked = "  <-", True
+        cols = [fmt(c)] + [fmt(stats(v, rule)) for v in val]
+        print(f"{t:.2f}  | " + " | ".join(cols) + mark)
+
+
+def peak_table(cal, val, names, target, votes):
+    print(f"peak (votes >= {votes:.2f}) | " + " | ".join(names) + "   (accepted, within 2 m, wrong priors)")
+    marked = False
+    for i in range(55, 76):
+        t = i / 100
+        rule = lambda r, t=t: r[2] >= votes and r[6] >= t
         c = stats(cal, rule)
         mark = ""
         if not marked and c[1] >= target and c[2] == 0 and c[3] >= 5:
@@ -89,13 +107,18 @@ def main():
     ap.add_argument("--method", default="embedmatch-search")
     ap.add_argument("--precision", type=float, default=0.98)
     ap.add_argument("--margin-z", action="store_true")
+    ap.add_argument("--peak-at", type=float, metavar="VOTES",
+                    help="sweep the least MEA at the fix, with votes >= VOTES")
     a = ap.parse_args()
     cal = [row for p in a.calibration for row in load(p, a.method)]
     val = [load(p, a.method) for p in a.validate]
+    names = ["calibration (pooled)"] + a.validate
     if a.margin_z:
         margin_z_frontier(cal, val)
+    elif a.peak_at is not None:
+        peak_table(cal, val, names, a.precision, a.peak_at)
     else:
-        votes_table(cal, val, ["calibration (pooled)"] + a.validate, a.precision)
+        votes_table(cal, val, names, a.precision)
 
 
 if __name__ == "__main__":

@@ -24,6 +24,12 @@ pub struct AcceptRule {
     /// radius of the fix; a fix whose votes were not counted fails it.
     #[serde(default)]
     pub min_votes: Option<f64>,
+    /// Least MEA at the fix: how much the frame must look like the map there.
+    /// Votes say the windows agree on a place; across a season change they can
+    /// agree on a peak that the changed shadows and crops have moved by 2–4 m,
+    /// and the frames that resemble the map least carry those peaks.
+    #[serde(default)]
+    pub min_peak: Option<f64>,
 }
 
 /// Calibrated with `embedmatch bench-synth --outside-share 0.3 --json --records` at
@@ -50,6 +56,7 @@ impl Default for AcceptRule {
             min_margin: DEFAULT_MIN_MARGIN,
             min_z: DEFAULT_MIN_Z,
             min_votes: None,
+            min_peak: None,
         }
     }
 }
@@ -122,7 +129,8 @@ impl Confidence {
             None => true,
             Some(min) => votes.is_some_and(|v| v >= min),
         };
-        let accepted = eligible && margin >= rule.min_margin && z >= rule.min_z && voted;
+        let alike = rule.min_peak.is_none_or(|min| peak >= min);
+        let accepted = eligible && margin >= rule.min_margin && z >= rule.min_z && voted && alike;
         Confidence {
             peak,
             second,
@@ -204,5 +212,21 @@ mod tests {
         surface.push((Point::new(2.0, 0.0), 0.95));
         let c = Confidence::assess(o, 0.9, &surface, None, None, 16.0, 4.0, &rule);
         assert!(c.peak_gap > 0.04 && !c.accepted, "{c:?}");
+    }
+
+    #[test]
+    fn a_clear_peak_that_resembles_the_map_too_little_is_rejected() {
+        let rule = AcceptRule {
+            min_peak: Some(0.69),
+            ..AcceptRule::default()
+        };
+        let o = Point::new(0.0, 0.0);
+        let faint = Confidence::assess(o, 0.68, &ring(o, 0.68, 0.3), None, None, 16.0, 4.0, &rule);
+        assert!(
+            faint.eligible && faint.margin > 0.3 && !faint.accepted,
+            "{faint:?}"
+        );
+        let alike = Confidence::assess(o, 0.7, &ring(o, 0.7, 0.3), None, None, 16.0, 4.0, &rule);
+        assert!(alike.accepted, "{alike:?}");
     }
 }

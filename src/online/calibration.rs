@@ -22,22 +22,33 @@ pub struct CalibratedRule {
 
 /// EfficientNet-Lite0, 8 m windows on 4 m cells (the prep default): the share of
 /// windows that vote for the fix ([`crate::align::AcceptRule::min_votes`]) and
-/// nothing else. Measured with `embedmatch eval --frames 300 --methods search
-/// --refine-scale 0.05` (300 correct priors ≤ 19 m off and 75 wrong ones beyond
-/// e_max per run) and `tools/calibrate_rule.py --precision 0.97`: the lowest
-/// threshold at which the pooled calibration runs (scenes 3 and 1, seed 7) reach
-/// 97 % within 2 m with no wrong prior accepted (28 % accepted, 97.1 %).
-/// Validation: scene 2 51 % accepted, 98.7 % within 2 m; scene 3 (seed 11) 37 %,
-/// 98.2 %; scene 1 (seed 11) 18 %, 87.0 % (2–4 m biased peaks that most windows
-/// agree with: a vote counts within half a window, 4 m); same-season scene 3 99 %,
-/// 100 %; wildnav tiles 100 %, 100 %. No wrong prior in any run (500). The
-/// margin/z rule this replaces (margin ≥ 0.03, z ≥ 3.25, calibrated on 150 frames
-/// of scene 3) accepted 20 of them and put 84–94 % of its cross-season fixes
-/// within 2 m. Those runs used the plain MEA; with the window weights
-/// ([`super::window_weights`]) the same runs give 42 / 14 % accepted at 97.6 /
-/// 97.6 % (calibration), and 50 % at 98.7 %, 37 % at 100 %, 18 % at 90.9 %,
-/// 100 % at 100 %, 98 % at 100 % (validation), still no wrong prior.
+/// the MEA at the fix ([`crate::align::AcceptRule::min_peak`]). Measured with
+/// `embedmatch eval --frames 300 --methods search --refine-scale 0.05` (300
+/// correct priors ≤ 19 m off and 75 wrong ones beyond e_max per run, window
+/// weights on) and `tools/calibrate_rule.py`.
+///
+/// Votes first (`--precision 0.97`): the lowest threshold at which the pooled
+/// calibration runs (scenes 3 and 1, seed 7) reach 97 % within 2 m with no wrong
+/// prior accepted, 0.46 (0.42 with the weights; 0.46 kept for margin). Votes alone
+/// reject every wrong prior (0 of 1,000 over the runs below) but not the 2–4 m
+/// biased peaks that most windows agree with (a vote counts within half a window,
+/// 4 m): validation runs put 90.9–100 % of their accepted fixes within 2 m
+/// (97.8 % pooled).
+///
+/// Then the peak (`--peak-at 0.46 --precision 0.99`): those biased peaks come
+/// from the frames that look least like the map — the season has changed their
+/// shadows and crops most — so a bar on the MEA at the fix removes them. 0.69 is
+/// the lowest that brings the calibration runs to 99 % (18 % accepted, 99.1 %).
+/// Validation, accepted / within 2 m: scene 2 seed 11 34 % / 100 %, scene 3 seed
+/// 11 24 % / 100 %, scene 1 seed 11 3 % / 100 %, seed 13 scenes 1/2/3 6 % /
+/// 94.7 %, 35 % / 98.1 %, 32 % / 100 %; pooled 22.6 % accepted at 99.3 % (3 of
+/// 407 beyond 2 m), where votes alone accepted 37 % at 97.8 %. Same-season
+/// scenes 3 and 2: 98 % / 100 % and 97 % / 99.7 %; wildnav tiles (seeds 7, 13):
+/// 100 % / 100 %. No wrong prior accepted. The margin/z rule that votes replaced
+/// (margin ≥ 0.03, z ≥ 3.25, calibrated on 150 frames) accepted 20 of 500 wrong
+/// priors on the first five of these runs.
 pub const EFFNET_8M_MIN_VOTES: f64 = 0.46;
+pub const EFFNET_8M_MIN_PEAK: f64 = 0.69;
 /// The loop's rule for the same field, recall first: margin ≥ 0.035 and z ≥ 2.0
 /// (68 % / 49 % accepted on the calibration scenes, plain MEA; 72 % / 54 % with
 /// the window weights, 4 and 2 wrong priors) and a low vote bar that only
@@ -70,11 +81,13 @@ pub const CALIBRATED_RULES: &[CalibratedRule] = &[
             min_margin: 0.0,
             min_z: 0.0,
             min_votes: Some(EFFNET_8M_MIN_VOTES),
+            min_peak: Some(EFFNET_8M_MIN_PEAK),
         },
         loop_rule: AcceptRule {
             min_margin: EFFNET_8M_LOOP_MIN_MARGIN,
             min_z: EFFNET_8M_LOOP_MIN_Z,
             min_votes: Some(EFFNET_8M_LOOP_MIN_VOTES),
+            min_peak: None,
         },
     },
     CalibratedRule {
@@ -84,11 +97,13 @@ pub const CALIBRATED_RULES: &[CalibratedRule] = &[
             min_margin: EFFNET_16M_MIN_MARGIN,
             min_z: EFFNET_16M_MIN_Z,
             min_votes: None,
+            min_peak: None,
         },
         loop_rule: AcceptRule {
             min_margin: EFFNET_16M_MIN_MARGIN,
             min_z: EFFNET_16M_MIN_Z,
             min_votes: None,
+            min_peak: None,
         },
     },
 ];
