@@ -183,6 +183,12 @@ fn a_frame_gives_the_documented_json_and_other_weights_are_refused() {
     // The search scores every window at every node, so the votes are counted.
     let votes = v["confidence"]["votes"].as_f64().expect("votes counted");
     assert!((0.0..=1.0).contains(&votes), "{votes}");
+    // A refused fix says which conditions it failed; an accepted one none.
+    let refused = v["confidence"]["refused"]
+        .as_array()
+        .expect("refused listed");
+    let accepted = v["confidence"]["accepted"].as_bool().unwrap();
+    assert_eq!(accepted, refused.is_empty(), "{stdout}");
     let err = (v["x"].as_f64().unwrap() - case.truth.position.x)
         .hypot(v["y"].as_f64().unwrap() - case.truth.position.y);
     println!("cli fix {err:.2} m from the truth, scale {}", v["scale"]);

@@ -1,7 +1,7 @@
 //! Trajectory I/O (TUM, GeoJSON) and the loop's bookkeeping with scripted
 //! odometry and fixes.
 
-use embedmatch::align::{AlignError, Confidence, Fix, Prior};
+use embedmatch::align::{AlignError, Confidence, Fix, Prior, Refusal};
 use embedmatch::geom::Point;
 use embedmatch::slam::tum::{aligned_poses, format_tum, parse_tum, TumOdometry};
 use embedmatch::slam::{
@@ -96,6 +96,14 @@ fn fix_at(p: Point, accepted: bool) -> Fix {
             eligible: true,
             accepted,
             votes: None,
+            refused: if accepted {
+                Vec::new()
+            } else {
+                vec![Refusal::Z {
+                    value: 1.0,
+                    min: 3.0,
+                }]
+            },
         },
     }
 }

@@ -61,6 +61,68 @@ impl Default for AcceptRule {
     }
 }
 
+/// One condition of the rule that a fix failed: what `align` tells its user
+/// instead of a bare "not accepted".
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "check", rename_all = "snake_case")]
+pub enum Refusal {
+    /// No sample farther than the exclusion radius: the margin is unmeasured.
+    NoSecondPeak,
+    /// A local optimiser stopped below the best surface sample.
+    NotConverged {
+        peak_gap: f64,
+    },
+    /// The fix lies on the e_max rim: the true maximum may lie outside.
+    OnRim,
+    Margin {
+        value: f64,
+        min: f64,
+    },
+    Z {
+        value: f64,
+        min: f64,
+    },
+    /// `value` is `None` when the optimiser did not count votes.
+    Votes {
+        value: Option<f64>,
+        min: f64,
+    },
+    Peak {
+        value: f64,
+        min: f64,
+    },
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Refusal::NoSecondPeak => write!(f, "no second peak to measure the margin against"),
+            Refusal::NotConverged { peak_gap } => {
+                write!(
+                    f,
+                    "optimiser stopped {peak_gap:.4} below the best surface sample"
+                )
+            }
+            Refusal::OnRim => write!(f, "fix on the e_max rim"),
+            Refusal::Margin { value, min } => write!(f, "margin {value:.4} < {min:.4}"),
+            Refusal::Z { value, min } => write!(f, "z {value:.2} < {min:.2}"),
+            Refusal::Votes { value: None, min } => {
+                write!(f, "window votes not counted (needed {:.0} %)", 100.0 * min)
+            }
+            Refusal::Votes {
+                value: Some(v),
+                min,
+            } => write!(f, "window votes {:.0} % < {:.0} %", 100.0 * v, 100.0 * min),
+            Refusal::Peak { value, min } => {
+                write!(
+                    f,
+                    "MEA at the fix {value:.3} < {min:.3} (frame too unlike the map)"
+                )
+            }
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Confidence {
     /// MEA at the fix.
@@ -87,6 +149,9 @@ pub struct Confidence {
     /// radius of the fix; `None` where the optimiser did not count them.
     #[serde(default)]
     pub votes: Option<f64>,
+    /// Every condition the fix failed; empty exactly when accepted.
+    #[serde(default)]
+    pub refused: Vec<Refusal>,
 }
 
 impl Confidence {
@@ -125,12 +190,39 @@ impl Confidence {
         let on_rim =
             prior.is_some_and(|p| fix.distance(p.position) > p.emax_m - RIM_BAND_CELLS * cell_m);
         let eligible = second.is_some() && converged && !on_rim;
-        let voted = match rule.min_votes {
-            None => true,
-            Some(min) => votes.is_some_and(|v| v >= min),
-        };
-        let alike = rule.min_peak.is_none_or(|min| peak >= min);
-        let accepted = eligible && margin >= rule.min_margin && z >= rule.min_z && voted && alike;
+        let mut refused = Vec::new();
+        if second.is_none() {
+            refused.push(Refusal::NoSecondPeak);
+        }
+        if !converged {
+            refused.push(Refusal::NotConverged { peak_gap });
+        }
+        if on_rim {
+            refused.push(Refusal::OnRim);
+        }
+        if !reaches(margin, rule.min_margin) {
+            refused.push(Refusal::Margin {
+                value: margin,
+                min: rule.min_margin,
+            });
+        }
+        if !reaches(z, rule.min_z) {
+            refused.push(Refusal::Z {
+                value: z,
+                min: rule.min_z,
+            });
+        }
+        if let Some(min) = rule.min_votes {
+            if !votes.is_some_and(|v| v >= min) {
+                refused.push(Refusal::Votes { value: votes, min });
+            }
+        }
+        if let Some(min) = rule.min_peak {
+            if !reaches(peak, min) {
+                refused.push(Refusal::Peak { value: peak, min });
+            }
+        }
+        let accepted = refused.is_empty();
         Confidence {
             peak,
             second,
@@ -142,8 +234,14 @@ impl Confidence {
             eligible,
             accepted,
             votes,
+            refused,
         }
     }
+}
+
+/// `value ≥ min`; a NaN statistic never reaches its bar.
+fn reaches(value: f64, min: f64) -> bool {
+    value >= min
 }
 
 /// The best-scoring step of a trace.
@@ -181,6 +279,13 @@ mod tests {
         assert!(clear.accepted, "{clear:?}");
         let flat = Confidence::assess(o, 0.9, &ring(o, 0.9, 0.895), None, None, 16.0, 4.0, &rule);
         assert!(!flat.accepted && flat.margin < rule.min_margin, "{flat:?}");
+        assert!(
+            flat.refused
+                .iter()
+                .any(|r| matches!(r, Refusal::Margin { .. })),
+            "{flat:?}"
+        );
+        assert!(clear.refused.is_empty());
     }
 
     #[test]
@@ -202,6 +307,7 @@ mod tests {
             &rule,
         );
         assert!(c.on_rim && !c.accepted);
+        assert_eq!(c.refused, vec![Refusal::OnRim]);
     }
 
     #[test]

@@ -16,7 +16,7 @@ pub mod scale;
 mod search;
 
 pub use adam::AdamConfig;
-pub use confidence::{AcceptRule, Confidence};
+pub use confidence::{AcceptRule, Confidence, Refusal};
 pub use global::GlobalConfig;
 pub use paper::PaperConfig;
 pub use search::SearchConfig;

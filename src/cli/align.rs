@@ -173,15 +173,15 @@ fn print_text(r: &FixReport, fix: &embedmatch::online::OnlineFix) {
         ),
         _ => println!("fix: ({:.2}, {:.2} {})", r.x, r.y, r.crs),
     }
+    let verdict = if r.confidence.accepted {
+        "accepted".to_string()
+    } else {
+        format!("NOT accepted: {}", r.confidence.refused.join("; "))
+    };
     println!(
-        "moved {:.2} m from the prior; MEA {:.4}; {} (margin {:.4}, z {:.2}{})",
+        "moved {:.2} m from the prior; MEA {:.4}; margin {:.4}, z {:.2}{}; {verdict}",
         fix.fix.position.distance(fix.prior_xy),
         r.score,
-        if r.confidence.accepted {
-            "accepted"
-        } else {
-            "NOT accepted"
-        },
         r.confidence.margin,
         r.confidence.z,
         r.confidence.votes.map_or(String::new(), |v| format!(

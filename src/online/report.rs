@@ -12,6 +12,9 @@ pub struct ConfidenceReport {
     #[serde(default)]
     pub votes: Option<f64>,
     pub accepted: bool,
+    /// Each condition of the acceptance rule the fix failed, in words.
+    #[serde(default)]
+    pub refused: Vec<String>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -77,6 +80,7 @@ impl FixReport {
                 z: c.z,
                 votes: c.votes,
                 accepted: c.accepted,
+                refused: c.refused.iter().map(ToString::to_string).collect(),
             },
             heading_deg: fix.heading_refined.then_some(fix.heading_deg),
             scale: fix.scale_refined.then_some(fix.scale),
