@@ -62,16 +62,31 @@ pub const EFFNET_8M_LOOP_MIN_MARGIN: f64 = 0.035;
 pub const EFFNET_8M_LOOP_MIN_Z: f64 = 2.0;
 pub const EFFNET_8M_LOOP_MIN_VOTES: f64 = 0.20;
 
-/// EfficientNet-Lite0, 16 m windows on 4 m cells (the paper's proportions):
-/// measured on 80 correct-prior frames (19 m off) and 80 wrong-prior frames (truth
-/// 45 m off, e_max 30 m), seeds 5 and 11: wrong-prior fixes that were not on the
-/// rim had margin ≤ 0.031 and z ≤ 2.4; with margin ≥ 0.035 and z ≥ 2.0, 79 % of
-/// correct-prior frames are accepted, no wrong-prior one, and every accepted fix
-/// is on the true hill (≤ 6 m) — but only 70 % are within 2 m. The synthetic
-/// default z ≥ 3 would reject nearly all: these MEA surfaces are broad (peak width
-/// ≈ the 16 m window), so their z-scores are low.
-pub const EFFNET_16M_MIN_MARGIN: f64 = 0.035;
-pub const EFFNET_16M_MIN_Z: f64 = 2.0;
+/// EfficientNet-Lite0, 16 m windows on 4 m cells (the paper's proportions).
+/// Measured like the 8 m rule (same eval runs on fields prepped with
+/// `--window-m 16`, window weights on). The field itself is the limit: 21–32 %
+/// of cross-season frames within 1 m and 45–68 % within 2 m (8 m: 38–60 /
+/// 65–82 %), so no rule brings its cross-season fixes to 99 % within 2 m at a
+/// useful acceptance. The margin/z rule used before (margin ≥ 0.035, z ≥ 2.0,
+/// set on 80 frames) accepted 19 of 500 wrong priors on these runs. `align`
+/// asks for votes ≥ 0.50, MEA at the fix ≥ 0.85 and margin ≥ 0.02, the rule with
+/// the most validation fixes among those that put every accepted calibration
+/// fix (scenes 3 and 1, seed 7) within 2 m; accepted / within 2 m: calibration
+/// 9 % / 100 % and 0 %; validation scene 2 (seed 11) 6 % / 94.1 %, scene 3
+/// (seed 11) 7 % / 100 %, scene 1 (seed 11) 0 %; same season 93 % / 98.9 %;
+/// wildnav tiles 97 % / 98.5 %; no wrong prior accepted.
+pub const EFFNET_16M_MIN_VOTES: f64 = 0.50;
+pub const EFFNET_16M_MIN_PEAK: f64 = 0.85;
+pub const EFFNET_16M_MIN_MARGIN: f64 = 0.02;
+/// The loop's rule for the 16 m field: the old margin/z pair plus votes ≥ 0.50,
+/// which cuts the wrong priors accepted on the runs above from 5/1/3/2/1 (same
+/// season 7) to 2/0/2/0/0 (2) for 6–10 points of acceptance (scene 3: 70 → 62 %).
+/// 3 km demo flights over the 16 m field, seeds 1–3, maximum error: 5.62 /
+/// 25.61 / 4.18 m → 4.33 / 6.82 / 4.12 m; the lawnmower, with fewer fixes over
+/// its forest, 17.2 → 34.3 m. Votes ≥ 0.40: 3.80 / 25.49 / 4.12, 34.3 m.
+pub const EFFNET_16M_LOOP_MIN_MARGIN: f64 = 0.035;
+pub const EFFNET_16M_LOOP_MIN_Z: f64 = 2.0;
+pub const EFFNET_16M_LOOP_MIN_VOTES: f64 = 0.50;
 
 pub const CALIBRATED_RULES: &[CalibratedRule] = &[
     CalibratedRule {
@@ -95,14 +110,14 @@ pub const CALIBRATED_RULES: &[CalibratedRule] = &[
         window_m: 16.0,
         rule: AcceptRule {
             min_margin: EFFNET_16M_MIN_MARGIN,
-            min_z: EFFNET_16M_MIN_Z,
-            min_votes: None,
-            min_peak: None,
+            min_z: 0.0,
+            min_votes: Some(EFFNET_16M_MIN_VOTES),
+            min_peak: Some(EFFNET_16M_MIN_PEAK),
         },
         loop_rule: AcceptRule {
-            min_margin: EFFNET_16M_MIN_MARGIN,
-            min_z: EFFNET_16M_MIN_Z,
-            min_votes: None,
+            min_margin: EFFNET_16M_LOOP_MIN_MARGIN,
+            min_z: EFFNET_16M_LOOP_MIN_Z,
+            min_votes: Some(EFFNET_16M_LOOP_MIN_VOTES),
             min_peak: None,
         },
     },
@@ -152,12 +167,18 @@ mod tests {
             accept_rule_for(&e, 8.0).min_votes,
             Some(EFFNET_8M_MIN_VOTES)
         );
-        assert_eq!(accept_rule_for(&e, 16.0).min_z, EFFNET_16M_MIN_Z);
+        assert_eq!(
+            accept_rule_for(&e, 16.0).min_peak,
+            Some(EFFNET_16M_MIN_PEAK)
+        );
         assert_eq!(
             accept_rule_for(&e, 10.0).min_votes,
             Some(EFFNET_8M_MIN_VOTES)
         );
-        assert_eq!(accept_rule_for(&e, 32.0).min_z, EFFNET_16M_MIN_Z);
+        assert_eq!(
+            accept_rule_for(&e, 32.0).min_votes,
+            Some(EFFNET_16M_MIN_VOTES)
+        );
         assert_eq!(
             accept_rule_for(&id("synthetic"), 8.0),
             AcceptRule::default()
