@@ -26,7 +26,7 @@ enum Command {
     Inspect(cli::inspect::Args),
     /// Write a synthetic embedding field (or a tiled region) to disk.
     SynthField(cli::synth_field::Args),
-    /// Synthetic data: procedural aerial scenes.
+    /// Synthetic data: procedural aerial scenes, camera frames at known poses.
     Synth(cli::synth_scene::SynthArgs),
     /// Import model weights into the project's safetensors format.
     Model(cli::model::Args),

@@ -10,4 +10,5 @@ pub mod inspect;
 pub mod model;
 pub mod sim;
 pub mod synth_field;
+pub mod synth_frame;
 pub mod synth_scene;

@@ -1,5 +1,6 @@
 //! `embedmatch synth …`: synthetic data generators. `synth scene` writes a
-//! procedural aerial scene as georeferenced GeoTIFFs, one per appearance domain.
+//! procedural aerial scene as georeferenced GeoTIFFs, one per appearance domain;
+//! `synth frame` (its own module) photographs a raster from a pose.
 
 use anyhow::{bail, Context};
 use embedmatch::geom::Point;
@@ -22,6 +23,9 @@ pub enum SynthCommand {
     /// Procedural aerial scene (one layout) as GeoTIFFs in two seasons:
     /// summer.tif (the satellite map) and autumn.tif (what the drone sees).
     Scene(SceneArgs),
+    /// A camera frame at a known pose over a georeferenced raster (PNG or JPEG),
+    /// e.g. for trying `embedmatch align` on a frame whose truth is known.
+    Frame(super::synth_frame::FrameArgs),
 }
 
 #[derive(clap::Args)]
@@ -54,6 +58,7 @@ pub struct SceneArgs {
 pub fn run(args: SynthArgs) -> anyhow::Result<()> {
     match args.command {
         SynthCommand::Scene(a) => run_scene(a),
+        SynthCommand::Frame(a) => super::synth_frame::run(a),
     }
 }
 
