@@ -3,7 +3,10 @@
 //!
 //! candle's grouped `conv2d` runs one convolution per group, i.e. up to 1152 tiny
 //! convolutions per layer here, which dominates the forward time; this op does the
-//! whole layer in a single sweep per channel plane on the CPU. Other devices use
+//! whole layer in a single sweep per channel plane on the CPU: the plane is
+//! zero-padded and split into column phases once, then each block of output
+//! columns gathers its k² taps in registers (AVX2 + FMA where the CPU has them)
+//! and is stored once. Other devices use
 //! [`depthwise_generic`], a sum of k² shifted, per-channel-scaled views that any
 //! backend runs (and that the CPU kernel is tested against).
 
@@ -23,52 +26,163 @@ pub struct DepthwiseOp {
     pub relu6: bool,
 }
 
+/// Output columns accumulated in registers at once: every tap is one fused
+/// multiply-add over the block, and the block is stored once, not k² times.
+const BLOCK: usize = 16;
+
+/// The largest kernel's taps (5 × 5).
+const MAX_TAPS: usize = 25;
+
+/// One channel plane's geometry.
+#[derive(Clone, Copy)]
+struct Plane {
+    kernel: usize,
+    stride: usize,
+    /// Output size.
+    ho: usize,
+    wo: usize,
+    /// Rows and columns of each column phase of the zero-padded input.
+    hp: usize,
+    wq: usize,
+}
+
 impl DepthwiseOp {
-    fn plane(&self, ch: usize, x: &[f32], h: usize, w: usize, out: &mut [f32]) {
-        let k = self.kernel;
-        let s = self.stride;
-        let ho = h.div_ceil(s);
-        let wo = w.div_ceil(s);
+    /// Copies a channel plane into `scratch` zero-padded and split into
+    /// `stride` column phases (phase p holds padded columns p, p + s, p + 2s, …),
+    /// so that the taps of consecutive output columns read consecutive values
+    /// for any stride.
+    fn pad_into(&self, x: &[f32], h: usize, w: usize, scratch: &mut Vec<f32>) -> Plane {
+        let (k, s) = (self.kernel, self.stride);
+        let (ho, wo) = (h.div_ceil(s), w.div_ceil(s));
         let (pt, _) = same_padding(h, k, s);
         let (pl, _) = same_padding(w, k, s);
-        let wk = &self.weights[ch * k * k..(ch + 1) * k * k];
-        let b = self.bias[ch];
-        for oy in 0..ho {
-            let orow = &mut out[oy * wo..(oy + 1) * wo];
-            orow.fill(b);
-            for ky in 0..k {
-                let iy = (oy * s + ky) as isize - pt as isize;
-                if iy < 0 || iy >= h as isize {
+        let hp = (ho - 1) * s + k;
+        let wq = wo + (k - 1) / s;
+        // Every value is written below (copied or zeroed), so a reused scratch
+        // is not cleared first.
+        scratch.resize(s * hp * wq, 0.0);
+        for p in 0..s {
+            // Phase columns j whose input column s·j + p − pl lies in [0, w).
+            let j0 = pl.saturating_sub(p).div_ceil(s).min(wq);
+            let j1 = (w + pl).saturating_sub(p).div_ceil(s).clamp(j0, wq);
+            for r in 0..hp {
+                let dst = &mut scratch[(p * hp + r) * wq..(p * hp + r + 1) * wq];
+                let Some(iy) = r.checked_sub(pt).filter(|&iy| iy < h) else {
+                    dst.fill(0.0);
+                    continue;
+                };
+                dst[..j0].fill(0.0);
+                dst[j1..].fill(0.0);
+                if j0 == j1 {
                     continue;
                 }
-                let irow = &x[iy as usize * w..(iy as usize + 1) * w];
-                for kx in 0..k {
-                    let wv = wk[ky * k + kx];
-                    // Output columns whose input column s·ox + kx − pl lies in [0, w).
-                    let lo = pl.saturating_sub(kx).div_ceil(s);
-                    let hi = ((w + pl).saturating_sub(kx)).div_ceil(s).min(wo);
-                    if lo >= hi {
-                        continue;
-                    }
-                    let first = lo * s + kx - pl;
-                    if s == 1 {
-                        let src = &irow[first..first + (hi - lo)];
-                        for (o, i) in orow[lo..hi].iter_mut().zip(src) {
-                            *o += wv * i;
-                        }
-                    } else {
-                        let src = irow[first..].iter().step_by(s);
-                        for (o, i) in orow[lo..hi].iter_mut().zip(src) {
-                            *o += wv * i;
-                        }
+                let irow = &x[iy * w..(iy + 1) * w];
+                let first = s * j0 + p - pl;
+                if s == 1 {
+                    dst[j0..j1].copy_from_slice(&irow[first..first + (j1 - j0)]);
+                } else {
+                    for (d, v) in dst[j0..j1].iter_mut().zip(irow[first..].iter().step_by(s)) {
+                        *d = *v;
                     }
                 }
             }
-            if self.relu6 {
-                for o in orow.iter_mut() {
-                    *o = o.clamp(0.0, RELU6_MAX);
+        }
+        Plane {
+            kernel: k,
+            stride: s,
+            ho,
+            wo,
+            hp,
+            wq,
+        }
+    }
+
+    fn plane(
+        &self,
+        ch: usize,
+        x: &[f32],
+        h: usize,
+        w: usize,
+        out: &mut [f32],
+        scratch: &mut Vec<f32>,
+    ) {
+        let geometry = self.pad_into(x, h, w, scratch);
+        let k = self.kernel;
+        let taps = &self.weights[ch * k * k..(ch + 1) * k * k];
+        let bias = self.bias[ch];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                // SAFETY: the CPU supports the features the function is compiled for.
+                unsafe { accumulate_avx2(geometry, taps, bias, self.relu6, scratch, out) };
+                return;
+            }
+        }
+        accumulate::<false>(geometry, taps, bias, self.relu6, scratch, out);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn accumulate_avx2(
+    g: Plane,
+    taps: &[f32],
+    bias: f32,
+    relu6: bool,
+    padded: &[f32],
+    out: &mut [f32],
+) {
+    accumulate::<true>(g, taps, bias, relu6, padded, out)
+}
+
+/// The output plane from the padded phases: bias plus the k² taps, in the
+/// order ky, kx, then ReLU6. `FMA`: fused multiply-add (only where the CPU has
+/// it; elsewhere `mul_add` is a library call).
+#[inline(always)]
+fn accumulate<const FMA: bool>(
+    g: Plane,
+    taps: &[f32],
+    bias: f32,
+    relu6: bool,
+    padded: &[f32],
+    out: &mut [f32],
+) {
+    let (k, s) = (g.kernel, g.stride);
+    let madd = |acc: f32, w: f32, v: f32| if FMA { w.mul_add(v, acc) } else { acc + w * v };
+    let finish = |v: f32| if relu6 { v.clamp(0.0, RELU6_MAX) } else { v };
+    // Where tap (ky, kx) of output (0, 0) reads in `padded`; row oy adds s·oy rows.
+    let mut base = [0usize; MAX_TAPS];
+    for ky in 0..k {
+        for kx in 0..k {
+            base[ky * k + kx] = ((kx % s) * g.hp + ky) * g.wq + kx / s;
+        }
+    }
+    let (base, taps) = (&base[..k * k], &taps[..k * k]);
+    for oy in 0..g.ho {
+        let row0 = s * oy * g.wq;
+        let orow = &mut out[oy * g.wo..(oy + 1) * g.wo];
+        let mut ox = 0;
+        while ox + BLOCK <= g.wo {
+            let mut acc = [bias; BLOCK];
+            for (&b, &w) in base.iter().zip(taps) {
+                let src = &padded[row0 + b + ox..row0 + b + ox + BLOCK];
+                for (a, v) in acc.iter_mut().zip(src) {
+                    *a = madd(*a, w, *v);
                 }
             }
+            for (o, a) in orow[ox..ox + BLOCK].iter_mut().zip(acc) {
+                *o = finish(a);
+            }
+            ox += BLOCK;
+        }
+        for (ox, o) in orow.iter_mut().enumerate().skip(ox) {
+            let mut acc = bias;
+            for (&b, &w) in base.iter().zip(taps) {
+                acc = madd(acc, w, padded[row0 + b + ox]);
+            }
+            *o = finish(acc);
         }
     }
 }
@@ -98,6 +212,13 @@ impl CustomOp1 for DepthwiseOp {
                 self.bias.len()
             );
         }
+        if self.stride == 0 || self.kernel == 0 || self.kernel * self.kernel > MAX_TAPS {
+            candle_core::bail!(
+                "depthwise: kernel {} stride {} unsupported",
+                self.kernel,
+                self.stride
+            );
+        }
         let x = &data[start..end];
         let ho = h.div_ceil(self.stride);
         let wo = w.div_ceil(self.stride);
@@ -105,7 +226,9 @@ impl CustomOp1 for DepthwiseOp {
         if ho * wo > 0 {
             out.par_chunks_mut(ho * wo)
                 .enumerate()
-                .for_each(|(ch, o)| self.plane(ch, &x[ch * h * w..(ch + 1) * h * w], h, w, o));
+                .for_each_init(Vec::new, |scratch, (ch, o)| {
+                    self.plane(ch, &x[ch * h * w..(ch + 1) * h * w], h, w, o, scratch)
+                });
         }
         Ok((CpuStorage::F32(out), Shape::from((c, ho, wo))))
     }
@@ -175,6 +298,32 @@ mod tests {
     }
 
     #[test]
+    fn portable_accumulation_matches_the_dispatched_one() {
+        let (c, h, w, k, s) = (1, 23, 45, 5, 2);
+        let x = pseudo_random(c * h * w, 4);
+        let op = DepthwiseOp {
+            kernel: k,
+            stride: s,
+            weights: Arc::new(pseudo_random(k * k, 5)),
+            bias: Arc::new(pseudo_random(1, 6)),
+            relu6: false,
+        };
+        let mut scratch = Vec::new();
+        let n = h.div_ceil(s) * w.div_ceil(s);
+        let mut dispatched = vec![0f32; n];
+        op.plane(0, &x, h, w, &mut dispatched, &mut scratch);
+        let g = op.pad_into(&x, h, w, &mut scratch);
+        let mut portable = vec![0f32; n];
+        accumulate::<false>(g, &op.weights, op.bias[0], false, &scratch, &mut portable);
+        let diff = dispatched
+            .iter()
+            .zip(&portable)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0f32, f32::max);
+        assert!(diff < 1e-5, "max diff {diff}");
+    }
+
+    #[test]
     fn cpu_kernel_matches_generic_ops_for_odd_and_even_sizes() {
         let dev = Device::Cpu;
         for (k, s, h, w) in [
@@ -183,6 +332,11 @@ mod tests {
             (5, 2, 10, 7),
             (5, 1, 6, 11),
             (3, 2, 2, 2),
+            // Wide enough for whole register blocks plus a tail.
+            (3, 1, 20, 37),
+            (5, 2, 33, 40),
+            (3, 2, 64, 64),
+            (5, 1, 17, 16),
         ] {
             let c = 4;
             let x = Tensor::from_vec(pseudo_random(c * h * w, 1), (c, h, w), &dev).unwrap();

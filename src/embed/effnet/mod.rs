@@ -15,6 +15,7 @@ pub mod checkpoint;
 mod depthwise;
 pub mod net;
 mod pointwise;
+mod stem;
 
 pub use arch::Tap;
 pub use checkpoint::{import_checkpoint, ImportReport, DEFAULT_WEIGHTS_PATH, FETCH_HINT};

@@ -9,6 +9,7 @@ use super::arch::{block_specs, same_padding, BlockSpec, Tap, BN_EPS, RELU6_MAX};
 use super::checkpoint::Checkpoint;
 use super::depthwise::{depthwise_generic, DepthwiseOp};
 use super::pointwise::PointwiseOp;
+use super::stem::StemOp;
 use super::EffnetError;
 use candle_core::{Device, Tensor};
 use std::sync::Arc;
@@ -209,6 +210,14 @@ impl EffnetNet {
     }
 
     fn stem(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        if self.device.is_cpu() {
+            let op = StemOp {
+                pointwise: self.stem.op(true),
+                kernel: 3,
+                stride: 2,
+            };
+            return x.contiguous()?.apply_op1_no_bwd(&op);
+        }
         let (_, h, w) = x.dims3()?;
         let (pt, pb) = same_padding(h, 3, 2);
         let (pl, pr) = same_padding(w, 3, 2);

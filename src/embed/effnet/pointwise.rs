@@ -26,7 +26,7 @@ pub struct PointwiseOp {
     pub relu6: bool,
 }
 
-fn f32_input<'a>(
+pub(super) fn f32_input<'a>(
     storage: &'a CpuStorage,
     layout: &Layout,
     what: &str,
@@ -44,7 +44,8 @@ fn f32_input<'a>(
 }
 
 impl PointwiseOp {
-    fn run(
+    /// `W·x + bias` (plus `residual`), ReLU6 if set: `x` is `c × hw` row-major.
+    pub(super) fn run(
         &self,
         x: &[f32],
         c: usize,
