@@ -13,6 +13,7 @@
 use super::arch::{same_padding, RELU6_MAX};
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use rayon::prelude::*;
+use std::mem::MaybeUninit;
 use std::sync::Arc;
 
 #[derive(Clone)]
@@ -51,6 +52,7 @@ impl DepthwiseOp {
     /// `stride` column phases (phase p holds padded columns p, p + s, p + 2s, …),
     /// so that the taps of consecutive output columns read consecutive values
     /// for any stride.
+    #[inline(always)]
     fn pad_into(&self, x: &[f32], h: usize, w: usize, scratch: &mut Vec<f32>) -> Plane {
         let (k, s) = (self.kernel, self.stride);
         let (ho, wo) = (h.div_ceil(s), w.div_ceil(s));
@@ -97,44 +99,60 @@ impl DepthwiseOp {
         }
     }
 
+    /// One channel plane into `out` (every element written).
     fn plane(
         &self,
         ch: usize,
         x: &[f32],
         h: usize,
         w: usize,
-        out: &mut [f32],
+        out: &mut [MaybeUninit<f32>],
         scratch: &mut Vec<f32>,
     ) {
-        let geometry = self.pad_into(x, h, w, scratch);
-        let k = self.kernel;
-        let taps = &self.weights[ch * k * k..(ch + 1) * k * k];
-        let bias = self.bias[ch];
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx2")
                 && std::arch::is_x86_feature_detected!("fma")
             {
                 // SAFETY: the CPU supports the features the function is compiled for.
-                unsafe { accumulate_avx2(geometry, taps, bias, self.relu6, scratch, out) };
+                unsafe { plane_avx2(self, ch, x, h, w, out, scratch) };
                 return;
             }
         }
-        accumulate::<false>(geometry, taps, bias, self.relu6, scratch, out);
+        plane_impl::<false>(self, ch, x, h, w, out, scratch);
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn accumulate_avx2(
-    g: Plane,
-    taps: &[f32],
-    bias: f32,
-    relu6: bool,
-    padded: &[f32],
-    out: &mut [f32],
+unsafe fn plane_avx2(
+    op: &DepthwiseOp,
+    ch: usize,
+    x: &[f32],
+    h: usize,
+    w: usize,
+    out: &mut [MaybeUninit<f32>],
+    scratch: &mut Vec<f32>,
 ) {
-    accumulate::<true>(g, taps, bias, relu6, padded, out)
+    plane_impl::<true>(op, ch, x, h, w, out, scratch)
+}
+
+/// Padding and accumulation together, so that both are compiled for the
+/// dispatched instruction set (the stride-2 phase split vectorises too).
+#[inline(always)]
+fn plane_impl<const FMA: bool>(
+    op: &DepthwiseOp,
+    ch: usize,
+    x: &[f32],
+    h: usize,
+    w: usize,
+    out: &mut [MaybeUninit<f32>],
+    scratch: &mut Vec<f32>,
+) {
+    let geometry = op.pad_into(x, h, w, scratch);
+    let k = op.kernel;
+    let taps = &op.weights[ch * k * k..(ch + 1) * k * k];
+    accumulate::<FMA>(geometry, taps, op.bias[ch], op.relu6, scratch, out);
 }
 
 /// The output plane from the padded phases: bias plus the k² taps, in the
@@ -147,7 +165,7 @@ fn accumulate<const FMA: bool>(
     bias: f32,
     relu6: bool,
     padded: &[f32],
-    out: &mut [f32],
+    out: &mut [MaybeUninit<f32>],
 ) {
     let (k, s) = (g.kernel, g.stride);
     let madd = |acc: f32, w: f32, v: f32| if FMA { w.mul_add(v, acc) } else { acc + w * v };
@@ -173,7 +191,7 @@ fn accumulate<const FMA: bool>(
                 }
             }
             for (o, a) in orow[ox..ox + BLOCK].iter_mut().zip(acc) {
-                *o = finish(a);
+                o.write(finish(a));
             }
             ox += BLOCK;
         }
@@ -182,7 +200,7 @@ fn accumulate<const FMA: bool>(
             for (&b, &w) in base.iter().zip(taps) {
                 acc = madd(acc, w, padded[row0 + b + ox]);
             }
-            *o = finish(acc);
+            o.write(finish(acc));
         }
     }
 }
@@ -222,13 +240,18 @@ impl CustomOp1 for DepthwiseOp {
         let x = &data[start..end];
         let ho = h.div_ceil(self.stride);
         let wo = w.div_ceil(self.stride);
-        let mut out = vec![0f32; c * ho * wo];
-        if ho * wo > 0 {
-            out.par_chunks_mut(ho * wo)
+        let n = c * ho * wo;
+        let mut out: Vec<f32> = Vec::with_capacity(n);
+        if n > 0 {
+            out.spare_capacity_mut()[..n]
+                .par_chunks_mut(ho * wo)
                 .enumerate()
                 .for_each_init(Vec::new, |scratch, (ch, o)| {
                     self.plane(ch, &x[ch * h * w..(ch + 1) * h * w], h, w, o, scratch)
                 });
+            // SAFETY: the chunks partition the first n values and `plane` writes
+            // every value of its chunk.
+            unsafe { out.set_len(n) };
         }
         Ok((CpuStorage::F32(out), Shape::from((c, ho, wo))))
     }
@@ -310,11 +333,17 @@ mod tests {
         };
         let mut scratch = Vec::new();
         let n = h.div_ceil(s) * w.div_ceil(s);
-        let mut dispatched = vec![0f32; n];
+        // Written with zeros first, so reading them back is sound either way.
+        let mut dispatched = vec![MaybeUninit::new(0f32); n];
         op.plane(0, &x, h, w, &mut dispatched, &mut scratch);
         let g = op.pad_into(&x, h, w, &mut scratch);
-        let mut portable = vec![0f32; n];
+        let mut portable = vec![MaybeUninit::new(0f32); n];
         accumulate::<false>(g, &op.weights, op.bias[0], false, &scratch, &mut portable);
+        // SAFETY: every element was initialised above.
+        let read = |v: &[MaybeUninit<f32>]| -> Vec<f32> {
+            v.iter().map(|x| unsafe { x.assume_init() }).collect()
+        };
+        let (dispatched, portable) = (read(&dispatched), read(&portable));
         let diff = dispatched
             .iter()
             .zip(&portable)

@@ -59,24 +59,35 @@ impl PointwiseOp {
                 self.weights.len() / co.max(1)
             );
         }
-        let mut out = vec![0f32; co * hw];
         if hw == 0 {
-            return Ok(out);
+            return Ok(Vec::new());
         }
-        out.par_chunks_mut(hw * ROWS_PER_TASK)
+        let n = co * hw;
+        let mut out: Vec<f32> = Vec::with_capacity(n);
+        out.spare_capacity_mut()[..n]
+            .par_chunks_mut(hw * ROWS_PER_TASK)
             .enumerate()
             .for_each(|(t, rows)| {
                 for (i, row) in rows.chunks_mut(hw).enumerate() {
                     let o = t * ROWS_PER_TASK + i;
+                    let b = self.bias[o];
                     match residual {
-                        Some(r) => row
-                            .iter_mut()
-                            .zip(&r[o * hw..(o + 1) * hw])
-                            .for_each(|(v, rv)| *v = self.bias[o] + rv),
-                        None => row.fill(self.bias[o]),
+                        Some(r) => {
+                            row.iter_mut()
+                                .zip(&r[o * hw..(o + 1) * hw])
+                                .for_each(|(v, rv)| {
+                                    v.write(b + rv);
+                                })
+                        }
+                        None => row.iter_mut().for_each(|v| {
+                            v.write(b);
+                        }),
                     }
                 }
             });
+        // SAFETY: the rows partition the first n values and each was written
+        // above (the GEMM below reads them as its accumulator).
+        unsafe { out.set_len(n) };
         let parallelism = crate::embed::gemm_parallelism();
         // SAFETY: W is co × c row-major, x is c × hw row-major, out is co × hw
         // row-major; the lengths were checked above and by the callers.
