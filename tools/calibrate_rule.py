@@ -53,32 +53,30 @@ def fmt(s):
     return "%3.0f %% %5.1f %% %d" % (100 * share, 100 * prec, wrong)
 
 
-def votes_table(cal, val, names, target):
-    print("votes | " + " | ".join(names) + "   (accepted, within 2 m, wrong priors)")
+def threshold_table(cal, val, names, target, header, thresholds, rule_at):
+    """One row per threshold t of `rule_at(t)`; marks the lowest at which the
+    pooled calibration runs reach `target` with no wrong prior accepted."""
+    print(header + " | " + " | ".join(names) + "   (accepted, within 2 m, wrong priors)")
     marked = False
-    for i in range(20, 66, 2):
-        t = i / 100
-        rule = lambda r, t=t: r[2] >= t
+    for t in thresholds:
+        rule = rule_at(t)
         c = stats(cal, rule)
         mark = ""
         if not marked and c[1] >= target and c[2] == 0 and c[3] >= 5:
             mark, marked = "  <-", True
         cols = [fmt(c)] + [fmt(stats(v, rule)) for v in val]
         print(f"{t:.2f}  | " + " | ".join(cols) + mark)
+
+
+def votes_table(cal, val, names, target):
+    threshold_table(cal, val, names, target, "votes", [i / 100 for i in range(20, 66, 2)],
+                    lambda t: lambda r: r[2] >= t)
 
 
 def peak_table(cal, val, names, target, votes):
-    print(f"peak (votes >= {votes:.2f}) | " + " | ".join(names) + "   (accepted, within 2 m, wrong priors)")
-    marked = False
-    for i in range(55, 76):
-        t = i / 100
-        rule = lambda r, t=t: r[2] >= votes and r[6] >= t
-        c = stats(cal, rule)
-        mark = ""
-        if not marked and c[1] >= target and c[2] == 0 and c[3] >= 5:
-            mark, marked = "  <-", True
-        cols = [fmt(c)] + [fmt(stats(v, rule)) for v in val]
-        print(f"{t:.2f}  | " + " | ".join(cols) + mark)
+    threshold_table(cal, val, names, target, f"peak (votes >= {votes:.2f})",
+                    [i / 100 for i in range(55, 76)],
+                    lambda t: lambda r: r[2] >= votes and r[6] >= t)
 
 
 def margin_z_frontier(cal, val):

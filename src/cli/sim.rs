@@ -98,14 +98,7 @@ impl WorldArgs {
         let aligner = Aligner::open(&self.field, &options, settings)
             .with_context(|| format!("field {}", self.field.display()))?;
         let crs = aligner.field().crs().cloned();
-        let opts = OpenOptions {
-            crs: self
-                .crs
-                .as_deref()
-                .map(|c| Crs::parse(c).with_context(|| format!("--crs {c}")))
-                .transpose()?,
-            ..OpenOptions::default()
-        };
+        let opts = raster_options(self.crs.as_deref())?;
         let mosaic = Mosaic::open(&self.drone_raster, &opts, crs.clone())
             .with_context(|| format!("drone raster {}", display_paths(&self.drone_raster)))?;
         if crs.is_none() {
@@ -186,6 +179,17 @@ impl SimWorld {
             None => (p.y, p.x),
         }
     }
+}
+
+/// How to open input rasters: with the CRS a `--crs` option gives world-file
+/// inputs, if any.
+pub fn raster_options(crs: Option<&str>) -> Result<OpenOptions> {
+    Ok(OpenOptions {
+        crs: crs
+            .map(|c| Crs::parse(c).with_context(|| format!("--crs {c}")))
+            .transpose()?,
+        ..OpenOptions::default()
+    })
 }
 
 pub fn display_paths(paths: &[PathBuf]) -> String {

@@ -2,10 +2,10 @@
 //! georeferenced raster, written as an image. It gives `embedmatch align` a frame
 //! whose truth is known, from any map, without a drone.
 
-use super::sim::{display_paths, CameraArgs};
+use super::sim::{display_paths, raster_options, CameraArgs};
 use anyhow::{bail, Context, Result};
 use embedmatch::camera::Pose;
-use embedmatch::geo::{Crs, LatLon, Mosaic, OpenOptions};
+use embedmatch::geo::{LatLon, Mosaic};
 use embedmatch::geom::Point;
 use embedmatch::synth::flight::FrameRenderer;
 use std::io::Cursor;
@@ -64,14 +64,7 @@ pub fn run(a: FrameArgs) -> Result<()> {
             bail!("{name} must be a number of degrees, got {v}");
         }
     }
-    let opts = OpenOptions {
-        crs: a
-            .crs
-            .as_deref()
-            .map(|c| Crs::parse(c).with_context(|| format!("--crs {c}")))
-            .transpose()?,
-        ..OpenOptions::default()
-    };
+    let opts = raster_options(a.crs.as_deref())?;
     let mosaic = Mosaic::open(&a.raster, &opts, None)
         .with_context(|| format!("raster {}", display_paths(&a.raster)))?;
     let crs = mosaic.target_crs().clone();

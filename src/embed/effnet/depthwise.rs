@@ -305,30 +305,19 @@ pub fn depthwise_generic(
 
 #[cfg(test)]
 mod tests {
+    use super::super::test_values::pseudo_random;
     use super::*;
     use candle_core::Device;
-
-    fn pseudo_random(n: usize, seed: u32) -> Vec<f32> {
-        let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
-        (0..n)
-            .map(|_| {
-                s ^= s << 13;
-                s ^= s >> 17;
-                s ^= s << 5;
-                (s as f32 / u32::MAX as f32) * 4.0 - 2.0
-            })
-            .collect()
-    }
 
     #[test]
     fn portable_accumulation_matches_the_dispatched_one() {
         let (c, h, w, k, s) = (1, 23, 45, 5, 2);
-        let x = pseudo_random(c * h * w, 4);
+        let x = pseudo_random(c * h * w, 4, 2.0);
         let op = DepthwiseOp {
             kernel: k,
             stride: s,
-            weights: Arc::new(pseudo_random(k * k, 5)),
-            bias: Arc::new(pseudo_random(1, 6)),
+            weights: Arc::new(pseudo_random(k * k, 5, 2.0)),
+            bias: Arc::new(pseudo_random(1, 6, 2.0)),
             relu6: false,
         };
         let mut scratch = Vec::new();
@@ -368,9 +357,9 @@ mod tests {
             (5, 1, 17, 16),
         ] {
             let c = 4;
-            let x = Tensor::from_vec(pseudo_random(c * h * w, 1), (c, h, w), &dev).unwrap();
-            let wv = pseudo_random(c * k * k, 2);
-            let bv = pseudo_random(c, 3);
+            let x = Tensor::from_vec(pseudo_random(c * h * w, 1, 2.0), (c, h, w), &dev).unwrap();
+            let wv = pseudo_random(c * k * k, 2, 2.0);
+            let bv = pseudo_random(c, 3, 2.0);
             let op = DepthwiseOp {
                 kernel: k,
                 stride: s,

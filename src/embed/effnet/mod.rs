@@ -16,6 +16,8 @@ mod depthwise;
 pub mod net;
 mod pointwise;
 mod stem;
+#[cfg(test)]
+mod test_values;
 
 pub use arch::Tap;
 pub use checkpoint::{import_checkpoint, ImportReport, DEFAULT_WEIGHTS_PATH, FETCH_HINT};

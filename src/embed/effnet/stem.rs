@@ -81,31 +81,20 @@ impl CustomOp1 for StemOp {
 
 #[cfg(test)]
 mod tests {
+    use super::super::test_values::pseudo_random;
     use super::*;
     use crate::embed::effnet::arch::RELU6_MAX;
     use candle_core::{Device, Tensor};
     use std::sync::Arc;
-
-    fn pseudo_random(n: usize, seed: u32) -> Vec<f32> {
-        let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
-        (0..n)
-            .map(|_| {
-                s ^= s << 13;
-                s ^= s >> 17;
-                s ^= s << 5;
-                (s as f32 / u32::MAX as f32) * 2.0 - 1.0
-            })
-            .collect()
-    }
 
     #[test]
     fn im2col_gemm_matches_candle_conv2d_with_same_padding() {
         let dev = Device::Cpu;
         for (h, w) in [(17, 22), (16, 16), (3, 40), (2, 2)] {
             let (co, ci, k, s) = (32, 3, 3, 2);
-            let x = Tensor::from_vec(pseudo_random(ci * h * w, 1), (ci, h, w), &dev).unwrap();
-            let wv = pseudo_random(co * ci * k * k, 2);
-            let bv = pseudo_random(co, 3);
+            let x = Tensor::from_vec(pseudo_random(ci * h * w, 1, 1.0), (ci, h, w), &dev).unwrap();
+            let wv = pseudo_random(co * ci * k * k, 2, 1.0);
+            let bv = pseudo_random(co, 3, 1.0);
             let op = StemOp {
                 pointwise: PointwiseOp {
                     weights: Arc::new(wv.clone()),
