@@ -6,15 +6,15 @@
 mod field_common;
 
 use embedmatch::field::{
-    fill_field, partial_path, EmfInfo, FieldError, FieldMetadata, FieldWriter, MmapField,
-    StorageDtype,
+    fill_field, partial_path, scratch_path, EmfInfo, FieldError, FieldMetadata, FieldWriter,
+    MmapField, StorageDtype,
 };
 use field_common::*;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
 use std::time::Duration;
 
@@ -27,6 +27,8 @@ const PRODUCERS: usize = 4;
 /// Per-row pause in the child, so that the kill lands while rows are in flight.
 const ROW_DELAY: Duration = Duration::from_millis(3);
 const TRIALS: u64 = 5;
+/// Children killed the moment their file appears.
+const KILL_AT_CREATION_TRIALS: u64 = 20;
 /// Rows are shuffled within windows of this many rows.
 const SHUFFLE_WINDOW: usize = 8;
 
@@ -88,11 +90,9 @@ fn crash_child_writer() {
     produce(Path::new(&path), seed, ROW_DELAY, true).expect("child writer failed");
 }
 
-/// Runs the child writer and SIGKILLs it once it has reported `kill_after` rows.
-/// Returns how many rows it reported.
-fn run_child_and_kill(path: &Path, seed: u64, kill_after: usize) -> usize {
-    let exe = std::env::current_exe().unwrap();
-    let mut child = Command::new(exe)
+/// Starts the child writer on `path`.
+fn spawn_child(path: &Path, seed: u64, stdout: Stdio) -> Child {
+    Command::new(std::env::current_exe().unwrap())
         .args([
             "--exact",
             "crash_child_writer",
@@ -102,10 +102,16 @@ fn run_child_and_kill(path: &Path, seed: u64, kill_after: usize) -> usize {
         ])
         .env(CHILD_PATH_ENV, path)
         .env(CHILD_SEED_ENV, seed.to_string())
-        .stdout(Stdio::piped())
+        .stdout(stdout)
         .stderr(Stdio::null())
         .spawn()
-        .unwrap();
+        .unwrap()
+}
+
+/// Runs the child writer and SIGKILLs it once it has reported `kill_after` rows.
+/// Returns how many rows it reported.
+fn run_child_and_kill(path: &Path, seed: u64, kill_after: usize) -> usize {
+    let mut child = spawn_child(path, seed, Stdio::piped());
     let stdout = child.stdout.take().unwrap();
     let mut reported = 0;
     for line in BufReader::new(stdout).lines() {
@@ -183,4 +189,94 @@ fn crash_mid_write_then_resume_gives_identical_data() {
         resumed_blocks_seen > 0,
         "no trial resumed any finished block"
     );
+}
+
+/// Fills and finishes a writer with the reference cells.
+fn complete(writer: FieldWriter) -> PathBuf {
+    fill_field(
+        &writer,
+        |r, c, out| {
+            cell_vector(r, c, out);
+            true
+        },
+        &|_| {},
+    )
+    .unwrap();
+    writer.finish().unwrap()
+}
+
+#[test]
+fn a_kill_while_the_file_is_being_created_leaves_a_state_that_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = produce(&dir.path().join("reference.emf"), 99, Duration::ZERO, false).unwrap();
+    let ref_data = data_section(&reference);
+
+    // Killed before the header was written: only the scratch name exists, sized
+    // but blank, or cut short.
+    for (name, leftover) in [("blank", vec![0u8; 4096]), ("empty", vec![])] {
+        let path = dir.path().join(format!("{name}.emf"));
+        let scratch = scratch_path(&partial_path(&path));
+        std::fs::write(&scratch, &leftover).unwrap();
+        let writer = FieldWriter::create(&path, crash_meta()).unwrap();
+        assert_eq!(writer.resumed_blocks(), 0, "{name}");
+        assert!(!scratch.exists(), "{name}: the scratch name was kept");
+        let done = complete(writer);
+        assert!(data_section(&done) == ref_data, "{name}: data differs");
+    }
+
+    // Killed after the link, before the scratch name was removed: both names
+    // are the one partial file, which resumes.
+    let path = dir.path().join("linked.emf");
+    let killed_after = run_child_and_kill(&path, 5, 8);
+    assert_eq!(killed_after, 8);
+    let partial = partial_path(&path);
+    let scratch = scratch_path(&partial);
+    std::fs::hard_link(&partial, &scratch).unwrap();
+    let writer = FieldWriter::create(&path, crash_meta()).unwrap();
+    assert!(!scratch.exists(), "the scratch link was kept");
+    let done = complete(writer);
+    assert!(data_section(&done) == ref_data, "linked: data differs");
+}
+
+#[test]
+fn a_partial_file_without_a_header_is_refused_with_what_to_do() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.emf");
+    let partial = partial_path(&path);
+    std::fs::write(&partial, vec![0u8; 8192]).unwrap();
+    let err = FieldWriter::create(&path, crash_meta()).err().unwrap();
+    assert!(matches!(err, FieldError::UnusablePartial { .. }), "{err}");
+    let msg = err.to_string();
+    assert!(msg.contains("t.emf.partial"), "{msg}");
+    assert!(msg.contains("delete it to start over"), "{msg}");
+    assert!(!msg.contains('\n'), "{msg}");
+}
+
+#[test]
+fn killed_as_soon_as_its_file_appears_a_writer_always_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = produce(&dir.path().join("reference.emf"), 99, Duration::ZERO, false).unwrap();
+    let ref_data = data_section(&reference);
+    for trial in 0..KILL_AT_CREATION_TRIALS {
+        let path = dir.path().join(format!("t{trial}.emf"));
+        let partial = partial_path(&path);
+        let scratch = scratch_path(&partial);
+        let mut child = spawn_child(&path, trial, Stdio::null());
+        // Busy-wait: the window between creating the file and writing its
+        // header is microseconds long.
+        while !partial.exists() && !scratch.exists() {
+            if child.try_wait().unwrap().is_some() {
+                break;
+            }
+        }
+        child.kill().unwrap();
+        child.wait().unwrap();
+        let writer = FieldWriter::create(&path, crash_meta())
+            .unwrap_or_else(|e| panic!("trial {trial}: {e}"));
+        let done = complete(writer);
+        assert!(
+            data_section(&done) == ref_data,
+            "trial {trial}: data differs"
+        );
+    }
 }

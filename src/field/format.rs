@@ -579,6 +579,14 @@ pub fn partial_path(path: &Path) -> PathBuf {
     PathBuf::from(s)
 }
 
+/// The name a new `.partial` file has while its header is written, before it is
+/// linked into place (see `FieldWriter`).
+pub fn scratch_path(partial: &Path) -> PathBuf {
+    let mut s = partial.as_os_str().to_owned();
+    s.push(".new");
+    PathBuf::from(s)
+}
+
 /// Current UTC time as `YYYY-MM-DDTHH:MM:SSZ`.
 pub fn utc_now_rfc3339() -> String {
     let secs = std::time::SystemTime::now()

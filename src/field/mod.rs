@@ -15,9 +15,9 @@ mod writer;
 
 pub use dtype::{StorageDtype, F16_MAX};
 pub use format::{
-    is_sha256_hex, partial_path, utc_now_rfc3339, EmfInfo, FieldMetadata, Layout, Provenance,
-    SourceRaster, DATA_ALIGN, DEFAULT_BLOCK_ROWS, FIXED_HEADER_LEN, FORMAT_VERSION, MAGIC,
-    PARTIAL_SUFFIX,
+    is_sha256_hex, partial_path, scratch_path, utc_now_rfc3339, EmfInfo, FieldMetadata, Layout,
+    Provenance, SourceRaster, DATA_ALIGN, DEFAULT_BLOCK_ROWS, FIXED_HEADER_LEN, FORMAT_VERSION,
+    MAGIC, PARTIAL_SUFFIX,
 };
 pub use grid::{CellCoord, Grid, Stencil};
 pub use kernels::{axpy, dot, dot_and_norm2};
@@ -97,6 +97,10 @@ pub enum FieldError {
     MetadataMismatch { path: PathBuf, field: String },
     #[error("{}: already exists", path.display())]
     AlreadyExists { path: PathBuf },
+    /// A `.partial` file whose header or index cannot be read: not one this
+    /// writer left (its files get their header before their partial name).
+    #[error("{source}; cannot resume from it: delete it to start over")]
+    UnusablePartial { source: Box<FieldError> },
     #[error("{}: another writer has it open", path.display())]
     Locked { path: PathBuf },
     #[error("row {row} is outside the field's {rows} rows")]

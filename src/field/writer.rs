@@ -1,6 +1,9 @@
 //! The crash-safe, resumable `.emf` writer.
 //!
-//! A field is written under `<name>.partial`, preallocated to its final size. Rows
+//! A field is written under `<name>.partial`, preallocated to its final size. That
+//! file is made whole-headed under a scratch name first and linked into place, so
+//! a kill while it is being created cannot leave a `.partial` that no run can
+//! resume. Rows
 //! arrive in any order from any number of threads; when the last row of a row block
 //! is in, the block's data is synced, then its checksum and completion bit are
 //! recorded. A crash at any point loses at most the unfinished blocks: reopening the
@@ -9,8 +12,8 @@
 //! to its final name, so a file under the final name is always whole.
 
 use super::format::{
-    empty_index, encode_header, partial_path, read_exact_at, write_all_at, EmfInfo, FieldMetadata,
-    Layout, STATE_COMPLETE, STATE_OFFSET_IN_INDEX,
+    empty_index, encode_header, partial_path, read_exact_at, scratch_path, write_all_at, EmfInfo,
+    FieldMetadata, Layout, STATE_COMPLETE, STATE_OFFSET_IN_INDEX,
 };
 use super::{dtype::EncodeError, FieldError};
 use rayon::prelude::*;
@@ -99,14 +102,20 @@ impl FieldWriter {
                 path: path.to_path_buf(),
                 what,
             })?;
+        let scratch = scratch_path(partial);
+        // Not truncated on open: a scratch file another run is creating is locked,
+        // and is refused below before anything in it changes.
         let file = OpenOptions::new()
             .read(true)
             .write(true)
-            .create_new(true)
-            .open(partial)
-            .map_err(|e| FieldError::io(partial, "cannot create", e))?;
-        lock(&file, partial)?;
+            .create(true)
+            .truncate(false)
+            .open(&scratch)
+            .map_err(|e| FieldError::io(&scratch, "cannot create", e))?;
+        lock(&file, &scratch)?;
         let io = |what: &'static str| move |e| FieldError::io(partial, what, e);
+        // A scratch file left by a run killed while creating it holds no rows.
+        file.set_len(0).map_err(io("cannot size"))?;
         file.set_len(layout.file_len()).map_err(io("cannot size"))?;
         if options.reserve_space {
             reserve_space(&file, layout.file_len()).map_err(io("cannot reserve disk space for"))?;
@@ -115,6 +124,19 @@ impl FieldWriter {
         write_all_at(&file, &empty_index(&layout), layout.index_offset)
             .map_err(io("cannot write index of"))?;
         file.sync_all().map_err(io("cannot sync"))?;
+        // A hard link never replaces: a `.partial` that appeared meanwhile (another
+        // run) is kept and this run stops.
+        let linked = std::fs::hard_link(&scratch, partial);
+        let _ = std::fs::remove_file(&scratch);
+        match linked {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                return Err(FieldError::Locked {
+                    path: partial.to_path_buf(),
+                })
+            }
+            Err(e) => return Err(FieldError::io(partial, "cannot create", e)),
+        }
         sync_parent_dir(partial)?;
         let blocks = layout.blocks as usize;
         Ok(FieldWriter {
@@ -143,7 +165,15 @@ impl FieldWriter {
             .open(partial)
             .map_err(|e| FieldError::io(partial, "cannot open", e))?;
         lock(&file, partial)?;
-        let info = EmfInfo::read_from(&file, partial)?;
+        // A kill between linking the new file into place and removing its scratch
+        // name leaves that name behind; it is the same file.
+        let _ = std::fs::remove_file(scratch_path(partial));
+        let info = EmfInfo::read_from(&file, partial).map_err(|e| match e {
+            FieldError::Io { .. } => e,
+            other => FieldError::UnusablePartial {
+                source: Box::new(other),
+            },
+        })?;
         if let Some(field) = info.meta.first_difference(meta) {
             return Err(FieldError::MetadataMismatch {
                 path: partial.to_path_buf(),
