@@ -195,6 +195,47 @@ fn a_frame_gives_the_documented_json_and_other_weights_are_refused() {
     assert!(err < 6.0, "{stdout}");
     assert!((v["lat"].as_f64().unwrap() - 50.1).abs() < 0.5, "{stdout}");
 
+    // A rule file replaces the built-in rule: a bar no fix clears refuses this
+    // one with that reason; a file measured for another embedder is refused.
+    let rule = |name: &str, embedder: &str| -> std::path::PathBuf {
+        let p = dir.path().join(name);
+        let doc = serde_json::json!({
+            "format": "embedmatch-accept-rule",
+            "version": 1,
+            "embedder": embedder,
+            "window_m": WINDOW_M,
+            "align": {"min_peak": 1.0},
+        });
+        std::fs::write(&p, doc.to_string()).unwrap();
+        p
+    };
+    let mut a = args(&region);
+    a.extend([
+        "--accept-rule".into(),
+        s(&rule("never.json", "effnet-lite0")),
+    ]);
+    let (ok, stdout, stderr) = embedmatch(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(ok, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["confidence"]["accepted"], false, "{stdout}");
+    let reasons = v["confidence"]["refused"].to_string();
+    assert!(
+        reasons.contains("MEA at the fix") && reasons.contains("< 1.000"),
+        "{reasons}"
+    );
+    let mut a = args(&region);
+    a.extend([
+        "--accept-rule".into(),
+        s(&rule("clip.json", "clip-vit-b32")),
+    ]);
+    let (ok, stdout, stderr) = embedmatch(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(!ok && stdout.is_empty(), "{stdout}");
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("clip.json") && stderr.contains("measured for clip-vit-b32"),
+        "{stderr}"
+    );
+
     let mut identity = effnet.identity().clone();
     identity.weights_sha256 = "0".repeat(64);
     let other = Relabelled {

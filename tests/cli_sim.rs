@@ -615,3 +615,131 @@ fn from_exif_takes_the_prior_and_pose_from_the_photo() {
     ]);
     assert!(!ok && err.contains("prior"), "{err}");
 }
+
+/// Writes an acceptance rule file for the test world's field (effnet-lite0, its
+/// prep default window) with these align bars.
+fn rule_file(dir: &Path, name: &str, window_m: f64, align: serde_json::Value) -> String {
+    let path = dir.join(name);
+    let doc = serde_json::json!({
+        "format": "embedmatch-accept-rule",
+        "version": 1,
+        "embedder": "effnet-lite0",
+        "window_m": window_m,
+        "align": align,
+    });
+    std::fs::write(&path, doc.to_string()).unwrap();
+    s(&path)
+}
+
+#[test]
+fn an_accept_rule_file_decides_what_eval_and_fly_accept() {
+    if !have_weights("an_accept_rule_file_decides_what_eval_and_fly_accept") {
+        return;
+    }
+    let w = world();
+    let tmp = tempfile::tempdir().unwrap();
+    let autumn = s(&w.scene.join("autumn.tif"));
+    let field = s(&w.field);
+    let eval = |out: &Path, rule: Option<&str>| -> serde_json::Value {
+        let o = s(out);
+        let mut args = vec![
+            "eval",
+            "--field",
+            &field,
+            "--drone-raster",
+            &autumn,
+            "--frames",
+            "10",
+            "--methods",
+            "search",
+            "--out",
+            &o,
+        ];
+        if let Some(r) = rule {
+            args.extend(["--accept-rule", r]);
+        }
+        let (ok, _, err) = embedmatch(&args);
+        assert!(ok, "{err}");
+        json(&out.join("eval.json"))
+    };
+    let built_in = eval(&tmp.path().join("built-in"), None);
+    let window_m = built_in["window_m"].as_f64().unwrap();
+    assert!(built_in["accept_rule_file"].is_null());
+
+    // No bars: every fix whose surface allows acceptance is accepted.
+    let open = rule_file(tmp.path(), "open.json", window_m, serde_json::json!({}));
+    let doc = eval(&tmp.path().join("open"), Some(&open));
+    assert_eq!(doc["accept_rule_file"], open.as_str());
+    let records = doc["per_frame"].as_array().unwrap();
+    assert_eq!(records.len(), 13);
+    for r in records {
+        let eligible = r["detail"]["eligible"].as_bool().unwrap_or(false);
+        assert_eq!(r["accepted"].as_bool().unwrap(), eligible, "{r}");
+    }
+    let accepted = |d: &serde_json::Value| {
+        d["per_frame"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|r| r["accepted"].as_bool().unwrap())
+            .count()
+    };
+    assert!(accepted(&doc) >= accepted(&built_in));
+    assert!(accepted(&doc) > 0);
+
+    // A bar no fix can clear: nothing is accepted, and a flight gets no fix, so
+    // its estimate is the odometry's.
+    let never = rule_file(
+        tmp.path(),
+        "never.json",
+        window_m,
+        serde_json::json!({"min_peak": 1.0}),
+    );
+    let doc = eval(&tmp.path().join("never"), Some(&never));
+    assert_eq!(accepted(&doc), 0);
+    assert_eq!(doc["accept_rule"]["min_peak"], 1.0);
+    let out = tmp.path().join("fly");
+    let (ok, _, err) = embedmatch(&[
+        "fly",
+        "--field",
+        &field,
+        "--drone-raster",
+        &autumn,
+        "--length-km",
+        "0.3",
+        "--path",
+        "smooth",
+        "--accept-rule",
+        &never,
+        "--out",
+        &s(&out),
+    ]);
+    assert!(ok, "{err}");
+    let summary = json(&out.join("summary.json"));
+    assert_eq!(summary["accepted_fixes"], 0);
+    assert_eq!(summary["em_max_error_m"], summary["vo_max_error_m"]);
+
+    // A rule measured on another window is refused before anything runs.
+    let other = rule_file(
+        tmp.path(),
+        "other.json",
+        2.0 * window_m,
+        serde_json::json!({}),
+    );
+    for cmd in ["eval", "fly"] {
+        assert_refused(
+            &[
+                cmd,
+                "--field",
+                &field,
+                "--drone-raster",
+                &autumn,
+                "--accept-rule",
+                &other,
+                "--out",
+                &s(&tmp.path().join(format!("refused-{cmd}"))),
+            ],
+            "but the field is effnet-lite0",
+        );
+    }
+}

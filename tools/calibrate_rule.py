@@ -12,14 +12,21 @@ which the pooled calibration runs reach --precision with no wrong prior accepted
 
     tools/calibrate_rule.py CAL/eval.json [CAL2/eval.json ...] [--validate VAL/eval.json ...]
         [--method embedmatch-search] [--precision 0.98] [--peak-at VOTES | --margin-z]
+        [--write-rule RULE.json]
 
 `--peak-at VOTES` sweeps the least MEA at the fix (how much the frame must look
 like the map) on top of votes >= VOTES; `--margin-z` sweeps the older (margin, z)
 pair instead and prints its frontier.
+
+`--write-rule RULE.json` writes the marked rule as an acceptance rule file for
+`embedmatch align|eval|fly|figures --accept-rule RULE.json`, naming the embedder
+and window of the calibration runs (which must agree); without a marked
+threshold nothing is written and the exit status is 1.
 Standard library only.
 """
 import argparse
 import json
+import os
 
 
 def load(path, method):
@@ -57,24 +64,25 @@ def threshold_table(cal, val, names, target, header, thresholds, rule_at):
     """One row per threshold t of `rule_at(t)`; marks the lowest at which the
     pooled calibration runs reach `target` with no wrong prior accepted."""
     print(header + " | " + " | ".join(names) + "   (accepted, within 2 m, wrong priors)")
-    marked = False
+    marked = None
     for t in thresholds:
         rule = rule_at(t)
         c = stats(cal, rule)
         mark = ""
-        if not marked and c[1] >= target and c[2] == 0 and c[3] >= 5:
-            mark, marked = "  <-", True
+        if marked is None and c[1] >= target and c[2] == 0 and c[3] >= 5:
+            mark, marked = "  <-", (t, c)
         cols = [fmt(c)] + [fmt(stats(v, rule)) for v in val]
         print(f"{t:.2f}  | " + " | ".join(cols) + mark)
+    return marked
 
 
 def votes_table(cal, val, names, target):
-    threshold_table(cal, val, names, target, "votes", [i / 100 for i in range(20, 66, 2)],
+    return threshold_table(cal, val, names, target, "votes", [i / 100 for i in range(20, 66, 2)],
                     lambda t: lambda r: r[2] >= t)
 
 
 def peak_table(cal, val, names, target, votes):
-    threshold_table(cal, val, names, target, f"peak (votes >= {votes:.2f})",
+    return threshold_table(cal, val, names, target, f"peak (votes >= {votes:.2f})",
                     [i / 100 for i in range(55, 76)],
                     lambda t: lambda r: r[2] >= votes and r[6] >= t)
 
@@ -98,6 +106,43 @@ def margin_z_frontier(cal, val):
             print(f"             {100 * share:5.1f} %    {100 * prec:5.1f} %    {m:.3f}  {z:4.2f} | {v}")
 
 
+def run_field(paths):
+    """The (embedder, window_m) the eval runs were made with; they must agree."""
+    seen = set()
+    for p in paths:
+        doc = json.load(open(p))
+        if "window_m" not in doc:
+            raise SystemExit(f"{p}: no 'window_m' (written by an older embedmatch eval)")
+        seen.add((doc["embedder"], float(doc["window_m"])))
+    if len(seen) != 1:
+        raise SystemExit("calibration runs come from different fields: " + ", ".join(
+            f"{e} {w:g} m" for e, w in sorted(seen)))
+    return seen.pop()
+
+
+def write_rule(path, paths, bars, marked, target):
+    embedder, window_m = run_field(paths)
+    t, (share, prec, wrong, n) = marked
+    doc = {
+        "format": "embedmatch-accept-rule",
+        "version": 1,
+        "embedder": embedder,
+        "window_m": window_m,
+        "align": bars,
+        "measured": (
+            f"tools/calibrate_rule.py on {', '.join(paths)}: the lowest threshold reaching "
+            f"{100 * target:.1f} % within 2 m with no wrong prior; accepted {100 * share:.1f} % "
+            f"of correct priors ({n} fixes), {100 * prec:.1f} % within 2 m"
+        ),
+    }
+    tmp = path + ".partial"
+    with open(tmp, "w") as f:
+        json.dump(doc, f, indent=2)
+        f.write("\n")
+    os.replace(tmp, path)
+    print(f"wrote {path}: {json.dumps(bars)}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("calibration", nargs="+")
@@ -107,16 +152,29 @@ def main():
     ap.add_argument("--margin-z", action="store_true")
     ap.add_argument("--peak-at", type=float, metavar="VOTES",
                     help="sweep the least MEA at the fix, with votes >= VOTES")
+    ap.add_argument("--write-rule", metavar="RULE.json",
+                    help="write the marked rule as an acceptance rule file")
     a = ap.parse_args()
+    if a.write_rule and a.margin_z:
+        raise SystemExit("--write-rule: --margin-z prints a frontier, not one rule; "
+                         "write the chosen pair into a rule file by hand")
     cal = [row for p in a.calibration for row in load(p, a.method)]
     val = [load(p, a.method) for p in a.validate]
     names = ["calibration (pooled)"] + a.validate
     if a.margin_z:
         margin_z_frontier(cal, val)
-    elif a.peak_at is not None:
-        peak_table(cal, val, names, a.precision, a.peak_at)
+        return
+    if a.peak_at is not None:
+        marked = peak_table(cal, val, names, a.precision, a.peak_at)
+        bars = marked and {"min_votes": a.peak_at, "min_peak": marked[0]}
     else:
-        votes_table(cal, val, names, a.precision)
+        marked = votes_table(cal, val, names, a.precision)
+        bars = marked and {"min_votes": marked[0]}
+    if a.write_rule:
+        if marked is None:
+            raise SystemExit(f"--write-rule: no threshold reaches {100 * a.precision:.1f} % "
+                             "within 2 m with no wrong prior on the calibration runs; nothing written")
+        write_rule(a.write_rule, a.calibration, bars, marked, a.precision)
 
 
 if __name__ == "__main__":

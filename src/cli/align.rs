@@ -1,5 +1,6 @@
 //! `embedmatch align`: one frame to a fix, or a JSON-lines stream of them.
 
+use super::sim::apply_align_rule_file;
 use anyhow::{bail, Context, Result};
 use embedmatch::align::Method;
 use embedmatch::camera::exif::PhotoMetadata;
@@ -78,6 +79,10 @@ pub struct Args {
     /// named by the hash the field records, under cache/models/projections).
     #[arg(long)]
     projection: Option<PathBuf>,
+    /// Acceptance rule file measured for this field's embedder and window
+    /// (`tools/calibrate_rule.py --write-rule`); default: the built-in rule.
+    #[arg(long)]
+    accept_rule: Option<PathBuf>,
 }
 
 impl Args {
@@ -118,8 +123,11 @@ pub fn run(args: Args) -> Result<()> {
         ..Default::default()
     };
     if args.stream {
-        let aligner = Aligner::open(&args.field, &options, AlignerSettings::default())
+        let mut aligner = Aligner::open(&args.field, &options, AlignerSettings::default())
             .with_context(|| format!("field {}", args.field.display()))?;
+        if let Some(rule) = &args.accept_rule {
+            apply_align_rule_file(&mut aligner, rule)?;
+        }
         eprintln!(
             "ready: field {} ({}), embedder {}, loaded in {:.0} ms",
             args.field.display(),
@@ -150,8 +158,11 @@ pub fn run(args: Args) -> Result<()> {
     }
     let request = parts.build()?;
     let decoded_ms = start.elapsed().as_secs_f64() * 1e3;
-    let aligner = Aligner::open(&args.field, &options, AlignerSettings::default())
+    let mut aligner = Aligner::open(&args.field, &options, AlignerSettings::default())
         .with_context(|| format!("field {}", args.field.display()))?;
+    if let Some(rule) = &args.accept_rule {
+        apply_align_rule_file(&mut aligner, rule)?;
+    }
     let fix = aligner
         .align_frame(&frame, &request)
         .with_context(|| format!("frame {}", frame_path.display()))?

@@ -8,7 +8,7 @@
 //! and the satellite map for the classical baselines (`tools/baselines.py`);
 //! `--baselines` also runs them and merges their rows into the table.
 
-use super::sim::{output_dir, write_output, CameraArgs, SimWorld, WorldArgs};
+use super::sim::{output_dir, write_output, CameraArgs, RuleUse, SimWorld, WorldArgs};
 use anyhow::{bail, Context, Result};
 use embedmatch::align::evaluation::{markdown_table, metrics, MethodMetrics, Outcome};
 use embedmatch::align::Method;
@@ -161,7 +161,8 @@ pub fn evaluate(args: &Args) -> Result<String> {
     }
     output_dir(&args.out)?;
     let settings = AlignerSettings::default();
-    let world = args.world.open(&args.camera, settings)?;
+    let mut world = args.world.open(&args.camera, settings)?;
+    world.use_rule(RuleUse::Align)?;
     let width_m = args.camera.frame_width_m();
     let area = world.usable_area(args.camera.altitude, args.tilt_deg)?;
     let mut rng = flight_rng(args.seed);
@@ -259,6 +260,11 @@ pub fn evaluate(args: &Args) -> Result<String> {
     let table = markdown_table(&rows, &embedder);
     let doc = json!({
         "embedder": embedder,
+        "window_m": world.aligner.field().field().grid().window_m,
+        // The rule behind the `accepted` columns; the records keep what any other
+        // rule needs (tools/calibrate_rule.py).
+        "accept_rule": world.aligner.accept_rule(),
+        "accept_rule_file": args.world.accept_rule.as_ref().map(|p| p.display().to_string()),
         "field": args.world.field.display().to_string(),
         "drone_raster": args.world.drone_raster.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
         "frames": args.frames,

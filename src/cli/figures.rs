@@ -6,7 +6,7 @@
 //! Fig. 6 the optimisers' paths over the MEA surface; Fig. 7 MEA per iteration;
 //! and, from a `fly` output, global error against distance flown.
 
-use super::sim::{output_dir, CameraArgs, WorldArgs};
+use super::sim::{output_dir, CameraArgs, RuleUse, WorldArgs};
 use anyhow::{bail, Context, Result};
 use embedmatch::align::{self, AlignConfig, Method, Prior};
 use embedmatch::camera::Pose;
@@ -79,7 +79,8 @@ pub fn draw(args: &Args) -> Result<Vec<PathBuf>> {
             );
         }
     }
-    let world = args.world.open(&args.camera, AlignerSettings::default())?;
+    let mut world = args.world.open(&args.camera, AlignerSettings::default())?;
+    world.use_rule(RuleUse::Align)?;
     let area = world.usable_area(args.camera.altitude, 0.0)?;
     let mut rng = flight_rng(args.seed);
     let width_m = args.camera.frame_width_m();

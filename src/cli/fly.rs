@@ -6,7 +6,7 @@
 //! (heading and altitude with sensor errors). `summary.json` is written last: a
 //! directory without it holds no finished flight.
 
-use super::sim::{output_dir, write_output, CameraArgs, SimWorld, WorldArgs};
+use super::sim::{output_dir, write_output, CameraArgs, RuleUse, SimWorld, WorldArgs};
 use anyhow::{Context, Result};
 use embedmatch::align::Method;
 use embedmatch::camera::Pose;
@@ -131,7 +131,7 @@ pub fn fly(args: &Args) -> Result<FlightOutcome> {
     let t_load = Instant::now();
     let mut world = args.world.open(&args.camera, AlignerSettings::default())?;
     // The loop fuses fixes weighted by σ and gates outliers: recall first.
-    world.aligner.use_loop_rule();
+    world.use_rule(RuleUse::Loop)?;
     let load_ms = t_load.elapsed().as_secs_f64() * 1e3;
     let area = world.usable_area(spec.altitude_m, spec.tilt_deg)?;
     if args.line_spacing_m.is_none() {

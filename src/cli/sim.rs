@@ -6,6 +6,7 @@ use anyhow::{bail, Context, Result};
 use embedmatch::camera::{Camera, Intrinsics, Pose};
 use embedmatch::geo::{Crs, Mosaic, OpenOptions};
 use embedmatch::geom::{Extent, Point};
+use embedmatch::online::rule_file::LoadedRuleFile;
 use embedmatch::online::{Aligner, AlignerSettings, EmbedderOptions};
 use embedmatch::synth::flight::FrameRenderer;
 use std::path::{Path, PathBuf};
@@ -54,6 +55,9 @@ impl CameraArgs {
 /// Field, embedder and drone raster, opened and checked against each other.
 pub struct SimWorld {
     pub aligner: Aligner,
+    /// The `--accept-rule` file, checked against the field
+    /// ([`SimWorld::use_rule`] makes one of its rules the aligner's).
+    pub rule_file: Option<LoadedRuleFile>,
     pub renderer: FrameRenderer,
     pub crs: Option<Crs>,
 }
@@ -78,6 +82,10 @@ pub struct WorldArgs {
     /// named by the hash the field records, under cache/models/projections).
     #[arg(long)]
     pub projection: Option<PathBuf>,
+    /// Acceptance rule file measured for this field's embedder and window
+    /// (`tools/calibrate_rule.py --write-rule`); default: the built-in rule.
+    #[arg(long)]
+    pub accept_rule: Option<PathBuf>,
 }
 
 impl WorldArgs {
@@ -97,6 +105,17 @@ impl WorldArgs {
         };
         let aligner = Aligner::open(&self.field, &options, settings)
             .with_context(|| format!("field {}", self.field.display()))?;
+        let rule_file = match &self.accept_rule {
+            Some(path) => {
+                let field = aligner.field();
+                Some(LoadedRuleFile::for_field(
+                    path,
+                    field.identity(),
+                    field.field().grid().window_m,
+                )?)
+            }
+            None => None,
+        };
         let crs = aligner.field().crs().cloned();
         let opts = raster_options(self.crs.as_deref())?;
         let mosaic = Mosaic::open(&self.drone_raster, &opts, crs.clone())
@@ -110,6 +129,7 @@ impl WorldArgs {
         let renderer = FrameRenderer::new(mosaic, camera.intrinsics()?);
         Ok(SimWorld {
             aligner,
+            rule_file,
             renderer,
             crs,
         })
@@ -117,6 +137,19 @@ impl WorldArgs {
 }
 
 impl SimWorld {
+    /// Accepts by the `--accept-rule` file's rule for this use, or by the
+    /// field's built-in calibration for it.
+    pub fn use_rule(&mut self, use_: RuleUse) -> Result<()> {
+        match (&self.rule_file, use_) {
+            (Some(file), RuleUse::Align) => self.aligner.set_accept_rule(file.align_rule()?),
+            (Some(file), RuleUse::Loop) => self.aligner.set_accept_rule(file.loop_rule()),
+            // Aligners start on the built-in align rule.
+            (None, RuleUse::Align) => {}
+            (None, RuleUse::Loop) => self.aligner.use_loop_rule(),
+        }
+        Ok(())
+    }
+
     /// Where a camera at `altitude_m`, tilted up to `tilt_deg`, can be placed so
     /// that its whole footprint lies on both the field and the drone raster.
     pub fn usable_area(&self, altitude_m: f64, tilt_deg: f64) -> Result<Extent> {
@@ -217,4 +250,23 @@ pub fn write_output(dir: &Path, name: &str, bytes: &[u8]) -> Result<PathBuf> {
     embedmatch::fsutil::write_atomically(&p, bytes)
         .with_context(|| format!("writing {}", p.display()))?;
     Ok(p)
+}
+
+/// Which of a rule file's rules an aligner is to accept by.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RuleUse {
+    /// The precision-first rule `align` reports by.
+    Align,
+    /// The recall-first rule of a tracking loop (the align rule if the file has
+    /// no loop rule).
+    Loop,
+}
+
+/// Reads `path`, checks it was measured for the aligner's field, and makes its
+/// align rule the aligner's.
+pub fn apply_align_rule_file(aligner: &mut Aligner, path: &Path) -> Result<()> {
+    let field = aligner.field();
+    let file = LoadedRuleFile::for_field(path, field.identity(), field.field().grid().window_m)?;
+    aligner.set_accept_rule(file.align_rule()?);
+    Ok(())
 }

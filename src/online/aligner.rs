@@ -223,6 +223,12 @@ impl Aligner {
         self.accept = loop_rule_for(self.field.identity(), self.field.field().grid().window_m);
     }
 
+    /// Accepts by `rule` from now on (a rule measured for this field elsewhere,
+    /// [`super::rule_file`]).
+    pub fn set_accept_rule(&mut self, rule: AcceptRule) {
+        self.accept = rule;
+    }
+
     pub fn accept_rule(&self) -> AcceptRule {
         self.accept
     }

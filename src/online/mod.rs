@@ -17,6 +17,7 @@ mod field_handle;
 mod refine;
 mod report;
 mod request;
+pub mod rule_file;
 pub mod stream;
 pub mod window_weights;
 
