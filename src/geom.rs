@@ -78,6 +78,13 @@ impl Extent {
         )
     }
 
+    /// Distance from `p` to the rectangle (0 inside).
+    pub fn distance_to(&self, p: Point) -> f64 {
+        let dx = (self.min_x - p.x).max(p.x - self.max_x).max(0.0);
+        let dy = (self.min_y - p.y).max(p.y - self.max_y).max(0.0);
+        dx.hypot(dy)
+    }
+
     /// The rectangle shrunk by `margin` on every side (may become empty: min > max).
     pub fn shrunk(&self, margin: f64) -> Extent {
         Extent {
@@ -90,5 +97,35 @@ impl Extent {
 
     pub fn is_empty(&self) -> bool {
         !(self.min_x <= self.max_x && self.min_y <= self.max_y)
+    }
+}
+
+/// A map coordinate for a message: decimetres, or powers of ten for values no
+/// map has (a prior in the wrong unit), which would otherwise print 300 digits.
+pub fn coordinate_text(v: f64) -> String {
+    if v.abs() < 1e9 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.3e}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn distance_to_a_rectangle_is_zero_inside_and_euclidean_outside() {
+        let e = Extent {
+            min_x: 0.0,
+            min_y: 0.0,
+            max_x: 10.0,
+            max_y: 5.0,
+        };
+        assert_eq!(e.distance_to(Point::new(3.0, 2.0)), 0.0);
+        assert_eq!(e.distance_to(Point::new(-4.0, 2.0)), 4.0);
+        assert_eq!(e.distance_to(Point::new(13.0, 9.0)), 5.0);
+        assert_eq!(coordinate_text(430500.04), "430500.0");
+        assert_eq!(coordinate_text(1e308), "1.000e308");
     }
 }

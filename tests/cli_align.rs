@@ -70,6 +70,15 @@ fn bad_input_is_refused_with_one_line_and_a_nonzero_exit() {
         (base(&f, "100", "190", &px), "field of view"),
         (base(&f, "100", "0", &px), "field of view"),
         (base(&f, "100", &fov, "NaN"), "prior"),
+        // A radius in the wrong unit would be a scan that never ends.
+        (
+            [
+                base(&f, "100", &fov, &px),
+                vec!["--emax-m".into(), "1e9".into()],
+            ]
+            .concat(),
+            "e_max must be a positive number of metres up to 1000",
+        ),
         // A field from an embedder this build cannot load for the frame side.
         (base(&f, "100", &fov, &px), "test-thumbnail"),
     ];
@@ -194,6 +203,21 @@ fn a_frame_gives_the_documented_json_and_other_weights_are_refused() {
     println!("cli fix {err:.2} m from the truth, scale {}", v["scale"]);
     assert!(err < 6.0, "{stdout}");
     assert!((v["lat"].as_f64().unwrap() - 50.1).abs() < 0.5, "{stdout}");
+
+    // A prior in degrees where metres belong is far off the field: no coverage,
+    // said as such.
+    let mut a = args(&region);
+    let at = a.iter().position(|x| x == "--prior-x").unwrap();
+    a[at + 1] = "20.03".into();
+    a[at + 3] = "50.10".into();
+    let (ok, stdout, stderr) = embedmatch(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(!ok && stdout.is_empty(), "{stdout}");
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("no coverage at (20.0, 50.1)")
+            && stderr.contains("from the field's extent"),
+        "{stderr}"
+    );
 
     // A rule file replaces the built-in rule: a bar no fix clears refuses this
     // one with that reason; a file measured for another embedder is refused.

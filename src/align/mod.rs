@@ -21,13 +21,13 @@ pub use global::GlobalConfig;
 pub use paper::PaperConfig;
 pub use search::SearchConfig;
 
-use crate::geom::Point;
+use crate::geom::{coordinate_text, Point};
 use crate::mea::Mea;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, thiserror::Error)]
 pub enum AlignError {
-    #[error("no field coverage for the frame around ({x:.1}, {y:.1}): MEA is not available")]
+    #[error("no field coverage for the frame around ({}, {}): MEA is not available", coordinate_text(*.x), coordinate_text(*.y))]
     NoCoverage { x: f64, y: f64 },
     #[error("invalid prior: {0}")]
     InvalidPrior(String),
@@ -38,6 +38,11 @@ pub enum AlignError {
     #[error("frame vectors are {frame}-d but the field holds {field}-d vectors")]
     DimsMismatch { frame: usize, field: usize },
 }
+
+/// Largest e_max a prior may carry. A scan of the e_max disk grows with its
+/// area: at 1 km it is some 200 000 nodes on a 4 m lattice (about a second),
+/// and a radius typed in the wrong unit must not become a scan that never ends.
+pub const MAX_EMAX_M: f64 = 1000.0;
 
 /// The position estimate before alignment and the radius the truth is assumed to
 /// lie within (the paper's e_max).
@@ -56,6 +61,13 @@ impl Prior {
             return Err(AlignError::InvalidPrior(
                 "e_max must be a positive number of metres".into(),
             ));
+        }
+        if self.emax_m > MAX_EMAX_M {
+            return Err(AlignError::InvalidPrior(format!(
+                "e_max {} m is more than the {MAX_EMAX_M} m a search around a prior covers; \
+                 method global searches without one",
+                self.emax_m
+            )));
         }
         Ok(())
     }
@@ -223,5 +235,32 @@ pub(crate) fn local_fix(
         confidence_evaluations: mea.evaluations() - before,
         trace,
         confidence,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_prior_needs_a_finite_position_and_a_bounded_emax() {
+        let at = |x: f64, emax_m: f64| Prior {
+            position: Point::new(x, 0.0),
+            emax_m,
+        };
+        assert!(at(0.0, 30.0).validate().is_ok());
+        assert!(at(0.0, MAX_EMAX_M).validate().is_ok());
+        for bad in [
+            at(f64::NAN, 30.0),
+            at(0.0, 0.0),
+            at(0.0, -5.0),
+            at(0.0, f64::INFINITY),
+            at(0.0, 1e9),
+        ] {
+            let e = bad.validate().unwrap_err().to_string();
+            assert!(e.contains("prior"), "{e}");
+        }
+        let e = at(0.0, 1e9).validate().unwrap_err().to_string();
+        assert!(e.contains("1000") && e.contains("global"), "{e}");
     }
 }

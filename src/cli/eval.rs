@@ -11,7 +11,7 @@
 use super::sim::{output_dir, write_output, CameraArgs, RuleUse, SimWorld, WorldArgs};
 use anyhow::{bail, Context, Result};
 use embedmatch::align::evaluation::{markdown_table, metrics, MethodMetrics, Outcome};
-use embedmatch::align::Method;
+use embedmatch::align::{Method, MAX_EMAX_M};
 use embedmatch::camera::{rectify, Camera, Pose, RectifyOptions};
 use embedmatch::geo::{Mosaic, OpenOptions};
 use embedmatch::geom::{Extent, Point};
@@ -119,9 +119,9 @@ pub fn evaluate(args: &Args) -> Result<String> {
     if !(args.prior_frac.is_finite() && (0.0..=2.0).contains(&args.prior_frac)) {
         bail!("--prior-frac must be 0–2, got {}", args.prior_frac);
     }
-    if !(args.emax_m.is_finite() && args.emax_m > 0.0) {
+    if !(args.emax_m.is_finite() && args.emax_m > 0.0 && args.emax_m <= MAX_EMAX_M) {
         bail!(
-            "--emax-m must be a positive number of metres, got {}",
+            "--emax-m must be a positive number of metres up to {MAX_EMAX_M}, got {}",
             args.emax_m
         );
     }

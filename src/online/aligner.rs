@@ -249,6 +249,7 @@ impl Aligner {
         let start = Instant::now();
         req.validate()?;
         let prior = req.prior.to_map(self.field.crs())?;
+        self.check_prior_near_field(prior, req)?;
         let intr = req.lens.intrinsics(frame.rgb.width(), frame.rgb.height())?;
         let mut timings = StageTimings::default();
         let mut evaluations = 0usize;
@@ -506,6 +507,7 @@ impl Aligner {
     ) -> Result<WindowSet, OnlineError> {
         req.validate()?;
         let prior = req.prior.to_map(self.field.crs())?;
+        self.check_prior_near_field(prior, req)?;
         let intr = req.lens.intrinsics(frame.rgb.width(), frame.rgb.height())?;
         let mut timings = StageTimings::default();
         let (set, _) = self.embed_hypothesis(
@@ -556,6 +558,28 @@ impl Aligner {
         let working = self.working_gsd_m?;
         let used = self.settings.rectify_gsd_m.unwrap_or(working);
         (self.settings.phase_lock && (used - working).abs() <= 1e-9 * working).then_some(period)
+    }
+
+    /// Refuses a prior so far from the field that no frame around it, wherever in
+    /// e_max, can see the field: the camera sees at most
+    /// [`PRIOR_REACH_ALTITUDES`] altitudes away (a 160° field of view). Without
+    /// this, a prior in the wrong CRS or unit gets a rectification error about
+    /// pixel counts instead of saying where it is.
+    fn check_prior_near_field(&self, prior: Point, req: &AlignRequest) -> Result<(), OnlineError> {
+        let extent = self.field.field().grid().extent();
+        let d = extent.distance_to(prior);
+        let reach = req.emax_m + PRIOR_REACH_ALTITUDES * req.altitude_m;
+        if d > reach {
+            return Err(OnlineError::NoCoverage {
+                x: prior.x,
+                y: prior.y,
+                detail: format!(
+                    "the prior is {:.3e} m from the field's extent ({:.0}..{:.0} × {:.0}..{:.0}), more than e_max plus what the camera can see",
+                    d, extent.min_x, extent.max_x, extent.min_y, extent.max_y
+                ),
+            });
+        }
+        Ok(())
     }
 
     /// Share of window centres, placed at `position`, where the field has data.
@@ -616,6 +640,10 @@ pub fn default_window_stride(window_m: f64, cell_m: f64) -> f64 {
         .max(1.0);
     cells * cell_m
 }
+
+/// How far from its nadir, in altitudes, a camera can see the ground: tan 80°
+/// (a 160° field of view, or a tilt that steep).
+const PRIOR_REACH_ALTITUDES: f64 = 5.7;
 
 fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3

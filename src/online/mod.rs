@@ -34,6 +34,7 @@ use crate::camera::CameraError;
 use crate::embed::EmbedError;
 use crate::field::FieldError;
 use crate::geo::CrsError;
+use crate::geom::coordinate_text;
 
 #[derive(Debug, thiserror::Error)]
 pub enum OnlineError {
@@ -57,7 +58,7 @@ pub enum OnlineError {
     Projection(#[from] crate::embed::projection::ProjectionError),
     #[error("camera: {0}")]
     Camera(#[from] CameraError),
-    #[error("no coverage at ({x:.1}, {y:.1}): {detail}; the frame is outside the field or over missing tiles")]
+    #[error("no coverage at ({}, {}): {detail}; the frame is outside the field or over missing tiles", coordinate_text(*.x), coordinate_text(*.y))]
     NoCoverage { x: f64, y: f64, detail: String },
     #[error("alignment: {0}")]
     Align(AlignError),

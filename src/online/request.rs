@@ -2,7 +2,7 @@
 
 use super::refine::RefineSpec;
 use super::OnlineError;
-use crate::align::Method;
+use crate::align::{Method, MAX_EMAX_M};
 use crate::camera::exif::PhotoMetadata;
 use crate::camera::{Intrinsics, Pose};
 use crate::geo::{Crs, LatLon};
@@ -206,9 +206,9 @@ impl AlignRequest {
                 return bad(format!("{name} {v} is not a finite angle"));
             }
         }
-        if !(self.emax_m.is_finite() && self.emax_m > 0.0) {
+        if !(self.emax_m.is_finite() && self.emax_m > 0.0 && self.emax_m <= MAX_EMAX_M) {
             return bad(format!(
-                "e_max must be a positive number of metres, got {}",
+                "e_max must be a positive number of metres up to {MAX_EMAX_M} (method global needs none), got {}",
                 self.emax_m
             ));
         }
