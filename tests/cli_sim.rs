@@ -321,6 +321,34 @@ fn nonsense_flights_and_evaluations_are_refused() {
     );
     assert_refused(
         &[
+            "fly",
+            "--field",
+            &missing,
+            "--drone-raster",
+            "x.tif",
+            "--out",
+            &out,
+            "--length-km",
+            "1e6",
+        ],
+        "more than 200000",
+    );
+    assert_refused(
+        &[
+            "eval",
+            "--field",
+            &missing,
+            "--drone-raster",
+            "x.tif",
+            "--out",
+            &out,
+            "--frames",
+            "1000000000",
+        ],
+        "--frames must be 1–100000",
+    );
+    assert_refused(
+        &[
             "eval",
             "--field",
             &missing,

@@ -33,6 +33,10 @@ pub const MIN_FRAME_VALID: f64 = 0.9;
 /// Random poses tried per frame before the raster is declared mostly holes.
 pub const MAX_FRAME_DRAWS: usize = 200;
 
+/// Most frames an evaluation may draw: hours of alignment, with every frame's
+/// record kept for the report.
+pub const MAX_EVAL_FRAMES: usize = 100_000;
+
 #[derive(clap::Args)]
 #[command(allow_negative_numbers = true)]
 pub struct Args {
@@ -113,8 +117,8 @@ pub fn run(args: Args) -> Result<()> {
 
 /// Runs the evaluation and returns the table (markdown).
 pub fn evaluate(args: &Args) -> Result<String> {
-    if args.frames == 0 {
-        bail!("--frames must be at least 1");
+    if args.frames == 0 || args.frames > MAX_EVAL_FRAMES {
+        bail!("--frames must be 1–{MAX_EVAL_FRAMES}, got {}", args.frames);
     }
     if !(args.prior_frac.is_finite() && (0.0..=2.0).contains(&args.prior_frac)) {
         bail!("--prior-frac must be 0–2, got {}", args.prior_frac);

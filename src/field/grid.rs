@@ -47,6 +47,12 @@ pub struct Stencil {
 /// floating-point rounding: such a point is covered, anything further out is not.
 const EDGE_TOLERANCE_CELLS: f64 = 1e-9;
 
+/// Largest embedding dimension a field holds (the models here give 40–1280).
+pub const MAX_DIMS: usize = 65_536;
+/// Most values (rows × cols × dims) in one field file: 4 TiB as f32. A region
+/// larger than that is several tiles.
+pub const MAX_VALUES: usize = 1 << 40;
+
 impl Grid {
     /// Checks that the grid describes a usable lattice.
     pub fn validate(&self) -> Result<(), FieldError> {
@@ -63,16 +69,25 @@ impl Grid {
         if self.rows < 2 || self.cols < 2 {
             return bad("a field needs at least 2×2 cells to interpolate");
         }
-        if self.dims == 0 {
-            return bad("embedding dimension must be at least 1");
+        if self.dims == 0 || self.dims > MAX_DIMS {
+            return Err(FieldError::InvalidGrid(format!(
+                "embedding dimension must be 1–{MAX_DIMS}, got {}",
+                self.dims
+            )));
         }
-        if self
+        match self
             .rows
             .checked_mul(self.cols)
             .and_then(|n| n.checked_mul(self.dims))
-            .is_none()
         {
-            return bad("rows × cols × dims overflows");
+            None => return bad("rows × cols × dims overflows"),
+            Some(n) if n > MAX_VALUES => {
+                return Err(FieldError::InvalidGrid(format!(
+                    "{} × {} cells × {} dims is {n} values, more than the {MAX_VALUES} a field file holds",
+                    self.rows, self.cols, self.dims
+                )))
+            }
+            Some(_) => {}
         }
         Ok(())
     }
@@ -192,5 +207,12 @@ mod tests {
         g.origin_x = f64::NAN;
         assert!(g.validate().is_err());
         assert!(grid().validate().is_ok());
+        // Sizes no file can hold are refused before anything is allocated.
+        let mut g = grid();
+        g.dims = MAX_DIMS + 1;
+        assert!(g.validate().unwrap_err().to_string().contains("1–65536"));
+        let mut g = grid();
+        (g.rows, g.cols) = (1 << 20, 1 << 20);
+        assert!(g.validate().unwrap_err().to_string().contains("more than"));
     }
 }

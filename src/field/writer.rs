@@ -114,16 +114,24 @@ impl FieldWriter {
             .map_err(|e| FieldError::io(&scratch, "cannot create", e))?;
         lock(&file, &scratch)?;
         let io = |what: &'static str| move |e| FieldError::io(partial, what, e);
-        // A scratch file left by a run killed while creating it holds no rows.
-        file.set_len(0).map_err(io("cannot size"))?;
-        file.set_len(layout.file_len()).map_err(io("cannot size"))?;
-        if options.reserve_space {
-            reserve_space(&file, layout.file_len()).map_err(io("cannot reserve disk space for"))?;
+        let prepare = || -> Result<(), FieldError> {
+            // A scratch file left by a run killed while creating it holds no rows.
+            file.set_len(0).map_err(io("cannot size"))?;
+            file.set_len(layout.file_len()).map_err(io("cannot size"))?;
+            if options.reserve_space {
+                reserve_space(&file, layout.file_len())
+                    .map_err(io("cannot reserve disk space for"))?;
+            }
+            write_all_at(&file, &header, 0).map_err(io("cannot write header of"))?;
+            write_all_at(&file, &empty_index(&layout), layout.index_offset)
+                .map_err(io("cannot write index of"))?;
+            file.sync_all().map_err(io("cannot sync"))
+        };
+        if let Err(e) = prepare() {
+            // Nothing of it is usable; a full disk must not keep a full-size file.
+            let _ = std::fs::remove_file(&scratch);
+            return Err(e);
         }
-        write_all_at(&file, &header, 0).map_err(io("cannot write header of"))?;
-        write_all_at(&file, &empty_index(&layout), layout.index_offset)
-            .map_err(io("cannot write index of"))?;
-        file.sync_all().map_err(io("cannot sync"))?;
         // A hard link never replaces: a `.partial` that appeared meanwhile (another
         // run) is kept and this run stops.
         let linked = std::fs::hard_link(&scratch, partial);

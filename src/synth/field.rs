@@ -28,8 +28,11 @@ pub struct RandomField {
 
 impl RandomField {
     pub fn new(dims: usize, corr_m: f64, seed: u64) -> Result<Self, SynthError> {
-        if dims == 0 {
-            return Err(SynthError::Invalid("dims must be at least 1".into()));
+        if dims == 0 || dims > crate::field::MAX_DIMS {
+            return Err(SynthError::Invalid(format!(
+                "dims must be 1–{}, got {dims}",
+                crate::field::MAX_DIMS
+            )));
         }
         if !(corr_m.is_finite() && corr_m > 0.0) {
             return Err(SynthError::Invalid(

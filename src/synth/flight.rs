@@ -69,6 +69,15 @@ pub struct FlightSpec {
     pub seed: u64,
 }
 
+/// Most frames a simulated flight may have: each is rendered, embedded and
+/// aligned (tens of milliseconds), so this is hours of work, and the flight's
+/// poses and records stay in memory.
+pub const MAX_FLIGHT_FRAMES: usize = 200_000;
+
+/// Closest lawnmower lines: frames tens of metres wide gain nothing from lines
+/// closer than this, and the pattern's corner list grows with their number.
+pub const MIN_LINE_SPACING_M: f64 = 1.0;
+
 impl FlightSpec {
     pub fn validate(&self) -> Result<(), FlightError> {
         let bad = |s: String| Err(FlightError::Invalid(s));
@@ -89,15 +98,22 @@ impl FlightSpec {
                 self.length_m, self.spacing_m
             ));
         }
+        let frames = self.length_m / self.spacing_m;
+        if frames > MAX_FLIGHT_FRAMES as f64 {
+            return bad(format!(
+                "a {} m flight with frames every {} m has {frames:.0} frames, more than {MAX_FLIGHT_FRAMES}",
+                self.length_m, self.spacing_m
+            ));
+        }
         if !positive(self.altitude_m) {
             return bad(format!(
                 "altitude must be positive, got {} m",
                 self.altitude_m
             ));
         }
-        if !positive(self.line_spacing_m) {
+        if !(self.line_spacing_m.is_finite() && self.line_spacing_m >= MIN_LINE_SPACING_M) {
             return bad(format!(
-                "line spacing must be positive, got {} m",
+                "line spacing must be at least {MIN_LINE_SPACING_M} m, got {} m",
                 self.line_spacing_m
             ));
         }
@@ -450,6 +466,15 @@ mod tests {
         let mut s = spec(PathShape::Lawnmower);
         s.altitude_m = -1.0;
         assert!(s.validate().is_err());
+        // A length in the wrong unit is not a billion frames held in memory.
+        let mut s = spec(PathShape::Smooth);
+        s.length_m = 1e9;
+        let e = s.validate().unwrap_err().to_string();
+        assert!(e.contains("more than 200000"), "{e}");
+        let mut s = spec(PathShape::Lawnmower);
+        s.line_spacing_m = 1e-9;
+        let e = s.validate().unwrap_err().to_string();
+        assert!(e.contains("at least 1 m"), "{e}");
         let tiny = Extent {
             min_x: 0.0,
             max_x: 5.0,

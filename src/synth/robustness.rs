@@ -76,11 +76,19 @@ impl RobustnessConfig {
     pub fn validate(&self) -> Result<(), SynthError> {
         let bad = |s: &str| Err(SynthError::Invalid(s.to_string()));
         let pos = |v: f64| v.is_finite() && v > 0.0;
-        if self.trials == 0 {
-            return bad("--trials must be at least 1");
+        const MAX_TRIALS: usize = 1_000_000;
+        if self.trials == 0 || self.trials > MAX_TRIALS {
+            return Err(SynthError::Invalid(format!(
+                "--trials must be 1–{MAX_TRIALS}, got {}",
+                self.trials
+            )));
         }
-        if self.dims == 0 {
-            return bad("--dims must be at least 1");
+        if self.dims == 0 || self.dims > crate::field::MAX_DIMS {
+            return Err(SynthError::Invalid(format!(
+                "--dims must be 1–{}, got {}",
+                crate::field::MAX_DIMS,
+                self.dims
+            )));
         }
         for (name, v) in [
             ("--frame-m", self.frame_m),
