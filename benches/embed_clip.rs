@@ -22,52 +22,17 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
 
+use embedmatch::embed::clip::random_weights::write_random_weights;
 use embedmatch::embed::clip::{
-    expected_tensors, ClipBackend, ClipEmbedder, ClipOptions, ClipVisionShape, ComputeDtype,
+    ClipBackend, ClipEmbedder, ClipOptions, ClipVisionShape, ComputeDtype,
 };
 use embedmatch::embed::{Embedder, NorthUpImage, WindowSpec};
 use rand::{Rng, SeedableRng};
-use rand_distr::{Distribution, Normal};
 
 const BATCH: usize = 169;
 const FRAME_PX: u32 = 512;
 const WINDOW_PX: f64 = 128.0;
 const STRIDE_PX: f64 = 32.0;
-/// Standard deviation of the random weights (Hugging Face's CLIP init range).
-const WEIGHT_STD: f32 = 0.02;
-
-fn write_random_weights(path: &Path, shape: &ClipVisionShape) {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
-    let normal = Normal::new(0.0f32, WEIGHT_STD).expect("normal");
-    let tensors: Vec<(String, Vec<usize>, Vec<u8>)> = expected_tensors(shape)
-        .into_iter()
-        .map(|t| {
-            let count: usize = t.shape.iter().product();
-            let is_norm_weight = t.name.contains("norm") && t.name.ends_with("weight");
-            let bytes: Vec<u8> = (0..count)
-                .flat_map(|_| {
-                    let v = if is_norm_weight {
-                        1.0
-                    } else {
-                        normal.sample(&mut rng)
-                    };
-                    v.to_le_bytes()
-                })
-                .collect();
-            (t.name, t.shape, bytes)
-        })
-        .collect();
-    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = tensors
-        .iter()
-        .map(|(n, s, b)| {
-            let v = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b)
-                .expect("view");
-            (n.clone(), v)
-        })
-        .collect();
-    safetensors::serialize_to_file(views, None, path).expect("write weights");
-}
-
 struct Row {
     name: String,
     forward_s: f64,
@@ -135,7 +100,7 @@ fn main() {
 
     let dir = tempfile::tempdir().expect("tempdir");
     let weights = dir.path().join("clip-random.safetensors");
-    write_random_weights(&weights, &shape);
+    write_random_weights(&weights, &shape, 7).expect("write weights");
 
     let mut rng = rand::rngs::StdRng::seed_from_u64(1);
     let s = shape.image_size;

@@ -11,6 +11,7 @@
 mod fused;
 mod layout;
 mod model;
+pub mod random_weights;
 
 use std::path::Path;
 

@@ -152,8 +152,9 @@ impl Aligner {
         let t = Instant::now();
         let field = LoadedField::open(path)?;
         let loaded = load_embedder_for(field.identity(), options)?;
+        let source_gsd_m = field.source_gsd_m();
         let mut a = Self::with_embedder(field, loaded.embedder, settings)?;
-        a.working_gsd_m = loaded.working_gsd_m;
+        a.working_gsd_m = loaded.working_gsd_m.or(source_gsd_m);
         a.feature_period_m = loaded.feature_period_m;
         a.load_ms = ms(t);
         Ok(a)

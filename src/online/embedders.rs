@@ -2,6 +2,7 @@
 //! that refuses any other.
 
 use super::OnlineError;
+use crate::embed::clip::{self, ClipEmbedder, ClipOptions};
 use crate::embed::effnet::{self, EffnetConfig, EffnetEmbedder, Tap};
 use crate::embed::projection::{self, ProjectedEmbedder, Projection, ProjectionError};
 use crate::embed::{Embedder, EmbedderIdentity};
@@ -9,7 +10,7 @@ use candle_core::Device;
 use std::path::PathBuf;
 
 /// Embedders this build can load for alignment, by identity name.
-pub const LOADABLE_EMBEDDERS: &[&str] = &[effnet::EMBEDDER_NAME];
+pub const LOADABLE_EMBEDDERS: &[&str] = &[effnet::EMBEDDER_NAME, clip::CLIP_VIT_B32_NAME];
 
 /// Where the weights are and which device runs the model.
 #[derive(Clone, Debug)]
@@ -120,6 +121,31 @@ fn load_model(
                 embedder: Box::new(model),
                 working_gsd_m: Some(gsd),
                 feature_period_m: Some(stride as f64 * gsd),
+            }
+        }
+        clip::CLIP_VIT_B32_NAME => {
+            let path = crate::embed::weights::resolve_weights_path(
+                options.weights.as_deref(),
+                clip::WEIGHTS_CACHE_FILE,
+                clip::HOW_TO_GET_WEIGHTS,
+            )
+            .map_err(|e| OnlineError::Embed(crate::embed::EmbedError::Model(e.to_string())))?;
+            let options = ClipOptions {
+                device: options.device.clone(),
+                ..ClipOptions::default()
+            };
+            let model = ClipEmbedder::load_vit_b32(&path, options).map_err(|e| {
+                OnlineError::Embed(crate::embed::EmbedError::Model(format!(
+                    "{}: {e}",
+                    path.display()
+                )))
+            })?;
+            // Per window: no feature lattice, and the frame is rectified at the
+            // GSD the field's windows were rendered at (`LoadedField::source_gsd_m`).
+            LoadedEmbedder {
+                embedder: Box::new(model),
+                working_gsd_m: None,
+                feature_period_m: None,
             }
         }
         other => {

@@ -3,7 +3,7 @@
 
 use super::OnlineError;
 use crate::embed::EmbedderIdentity;
-use crate::field::{EmbeddingField, MmapField, Region};
+use crate::field::{EmbeddingField, FieldMetadata, MmapField, Region};
 use crate::geo::Crs;
 use std::path::Path;
 
@@ -14,21 +14,27 @@ pub struct LoadedField {
     field: Box<dyn EmbeddingField>,
     identity: EmbedderIdentity,
     crs: Option<Crs>,
+    source_gsd_m: Option<f64>,
 }
 
 impl LoadedField {
     /// Opens a region directory or a single `.emf` file.
     pub fn open(path: &Path) -> Result<LoadedField, OnlineError> {
-        let (field, identity): (Box<dyn EmbeddingField>, EmbedderIdentity) = if path.is_dir() {
-            let region = Region::open(path)?;
-            let id = region.manifest().embedder.clone();
-            (Box::new(region), id)
-        } else {
-            let file = MmapField::open(path)?;
-            let id = file.metadata().embedder.clone();
-            (Box::new(file), id)
-        };
-        Self::from_parts(field, identity)
+        let (field, identity, meta): (Box<dyn EmbeddingField>, EmbedderIdentity, _) =
+            if path.is_dir() {
+                let region = Region::open(path)?;
+                let id = region.manifest().embedder.clone();
+                let meta = region.tiles().next().map(|(_, t)| t.metadata().clone());
+                (Box::new(region), id, meta)
+            } else {
+                let file = MmapField::open(path)?;
+                let id = file.metadata().embedder.clone();
+                let meta = Some(file.metadata().clone());
+                (Box::new(file), id, meta)
+            };
+        let mut loaded = Self::from_parts(field, identity)?;
+        loaded.source_gsd_m = meta.as_ref().and_then(source_gsd_m);
+        Ok(loaded)
     }
 
     /// A field already in memory (tests, tools) with the identity of its vectors.
@@ -53,7 +59,15 @@ impl LoadedField {
             field,
             identity,
             crs,
+            source_gsd_m: None,
         })
+    }
+
+    /// The GSD the map was rendered at for embedding, as the prep recorded it.
+    /// A per-window model resizes every window to its input, so a frame
+    /// rectified at this GSD shows each window at the map's resolution.
+    pub fn source_gsd_m(&self) -> Option<f64> {
+        self.source_gsd_m
     }
 
     pub fn field(&self) -> &dyn EmbeddingField {
@@ -73,4 +87,9 @@ impl LoadedField {
     pub fn crs_name(&self) -> &str {
         &self.field.grid().crs
     }
+}
+
+fn source_gsd_m(meta: &FieldMetadata) -> Option<f64> {
+    let gsd = meta.provenance.as_ref()?.settings.get("gsd_m")?.as_f64()?;
+    (gsd.is_finite() && gsd > 0.0).then_some(gsd)
 }

@@ -1,0 +1,154 @@
+//! The paper's embedder in flight: a field prepared with CLIP ViT-B/32 is aligned
+//! against by `embedmatch align`, which loads the model the field records. No
+//! pretrained CLIP weights exist here, so the weights are random (the plumbing,
+//! the identity checks and the rectification scale are what is tested; random
+//! features do not localise).
+
+use embedmatch::embed::clip::random_weights::write_random_weights;
+use embedmatch::embed::clip::ClipVisionShape;
+use embedmatch::online::{Aligner, AlignerSettings, EmbedderOptions};
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn run(exe: &str, args: &[&str], cwd: &Path) -> Output {
+    Command::new(exe)
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .unwrap()
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+#[test]
+fn a_clip_field_is_aligned_against_with_the_model_it_records() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let s = |p: &str| d.join(p).display().to_string();
+    let weights = d.join("clip.safetensors");
+    write_random_weights(&weights, &ClipVisionShape::VIT_B32, 1).unwrap();
+    let em = env!("CARGO_BIN_EXE_embedmatch");
+    let o = run(
+        em,
+        &[
+            "synth",
+            "scene",
+            "--out",
+            &s("scene"),
+            "--size-m",
+            "120",
+            "--seed",
+            "4",
+        ],
+        d,
+    );
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let o = run(
+        env!("CARGO_BIN_EXE_embedmatch-prep"),
+        &[
+            &s("scene/summer.tif"),
+            "--embedder",
+            "clip-vit-b32",
+            "--weights",
+            &s("clip.safetensors"),
+            "--stride-m",
+            "8",
+            "--out",
+            &s("field"),
+        ],
+        d,
+    );
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let o = run(
+        em,
+        &[
+            "synth",
+            "frame",
+            "--raster",
+            &s("scene/summer.tif"),
+            "--x",
+            "430060",
+            "--y",
+            "5550940",
+            "--frame-px",
+            "256",
+            "--altitude",
+            "60",
+            "--hfov",
+            "36.87",
+            "--out",
+            &s("frame.png"),
+        ],
+        d,
+    );
+    assert!(o.status.success(), "{}", text(&o.stderr));
+
+    // The frame is rectified at the GSD the prep rendered the map's windows at.
+    let aligner = Aligner::open(
+        &d.join("field"),
+        &EmbedderOptions {
+            weights: Some(weights.clone()),
+            ..Default::default()
+        },
+        AlignerSettings::default(),
+    )
+    .unwrap();
+    assert_eq!(aligner.embedder().identity().name, "clip-vit-b32");
+    assert_eq!(aligner.rectify_gsd_m(), Some(0.25));
+    drop(aligner);
+
+    let align = |weights: Option<&str>| {
+        let mut a = vec![
+            "align",
+            "--field",
+            "field",
+            "--frame",
+            "frame.png",
+            "--prior-x",
+            "430066",
+            "--prior-y",
+            "5550936",
+            "--altitude",
+            "60",
+            "--hfov",
+            "36.87",
+            "--emax-m",
+            "15",
+            "--json",
+        ];
+        if let Some(w) = weights {
+            a.extend(["--weights", w]);
+        }
+        run(em, &a, d)
+    };
+    let o = align(Some("clip.safetensors"));
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let v: serde_json::Value = serde_json::from_str(text(&o.stdout).trim()).unwrap();
+    let (x, y) = (v["x"].as_f64().unwrap(), v["y"].as_f64().unwrap());
+    assert!((x - 430066.0).hypot(y - 5550936.0) <= 15.0, "{v}");
+    assert!(v["confidence"]["votes"].as_f64().is_some(), "{v}");
+    assert!(v["timings_ms"]["embed"].as_f64().unwrap() > 0.0, "{v}");
+
+    // Other weights (one value changed) are another model: refused.
+    let mut other = std::fs::read(&weights).unwrap();
+    let last = other.len() - 1;
+    other[last] ^= 0x01;
+    std::fs::write(d.join("other.safetensors"), other).unwrap();
+    let o = align(Some("other.safetensors"));
+    assert!(!o.status.success());
+    let err = text(&o.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("weights SHA-256 differs"), "{err}");
+
+    // Without --weights the default file is looked for, and its absence says how
+    // to get it.
+    let o = align(None);
+    assert!(!o.status.success());
+    let err = text(&o.stderr);
+    assert!(
+        err.contains("clip-vit-base-patch32.safetensors not found") && err.contains("--weights"),
+        "{err}"
+    );
+}
