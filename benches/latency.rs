@@ -24,6 +24,8 @@ use std::time::Instant;
 const FRAME_SIDE_PX: u32 = 512;
 const REPEATS: usize = 10;
 const PAPER_EVAL_REPEATS: usize = 5;
+/// A CLIP frame takes seconds on the CPU.
+const CLIP_REPEATS: usize = 3;
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -219,4 +221,92 @@ fn main() {
             r[0].fix.position.distance(truth.position)
         );
     }
+    clip_latency(&fx, &frame, &req(Method::Search), dir.path());
+}
+
+/// Stands in for CLIP when writing the field: the vectors' values do not change
+/// what an alignment step costs, and embedding a whole field with CLIP on the
+/// CPU takes minutes (25 windows/s).
+struct CheapStandIn {
+    identity: embedmatch::embed::EmbedderIdentity,
+}
+
+impl Embedder for CheapStandIn {
+    fn identity(&self) -> &embedmatch::embed::EmbedderIdentity {
+        &self.identity
+    }
+
+    fn embed_windows(
+        &self,
+        _image: &NorthUpImage,
+        windows: &WindowSpec,
+    ) -> Result<Vec<f32>, embedmatch::embed::EmbedError> {
+        let mut mix = Mix(7);
+        Ok((0..windows.centres_m.len() * self.identity.dims)
+            .map(|_| mix.next_f64() as f32 - 0.5)
+            .collect())
+    }
+}
+
+/// The paper's model: random full-size ViT-B/32 weights (the forward costs the
+/// same whatever the values), a field of 16 m windows with its identity, the
+/// frame rectified at the prep's per-window GSD. Fix errors mean nothing here.
+fn clip_latency(
+    fx: &SceneFixture,
+    frame: &FrameInput,
+    request: &AlignRequest,
+    dir: &std::path::Path,
+) {
+    use embedmatch::embed::clip::random_weights::write_random_weights;
+    use embedmatch::embed::clip::{ClipEmbedder, ClipOptions, ClipVisionShape};
+    let weights = dir.join("clip-random.safetensors");
+    write_random_weights(&weights, &ClipVisionShape::VIT_B32, 7).unwrap();
+    let t = Instant::now();
+    let clip = ClipEmbedder::load_vit_b32(&weights, ClipOptions::default()).unwrap();
+    let model_ms = t.elapsed().as_secs_f64() * 1e3;
+    let stand_in = CheapStandIn {
+        identity: clip.identity().clone(),
+    };
+    let region = fx.prep_summer_region(&stand_in, &dir.join("clip"), |_, _| true);
+    let t = Instant::now();
+    let field = embedmatch::online::LoadedField::open(&region).unwrap();
+    let mut aligner =
+        Aligner::with_embedder(field, Box::new(clip), AlignerSettings::default()).unwrap();
+    aligner.set_working_scale(
+        Some(embedmatch::prep::embedders::DEFAULT_PER_WINDOW_GSD_M),
+        None,
+    );
+    let field_ms = t.elapsed().as_secs_f64() * 1e3;
+    println!();
+    println!(
+        "clip-vit-b32 (random weights; field of 16 m windows, frame rectified at {} m/px): load once {:.0} ms (model {model_ms:.0}, field {field_ms:.1})",
+        embedmatch::prep::embedders::DEFAULT_PER_WINDOW_GSD_M,
+        model_ms + field_ms
+    );
+    println!("| method | rectify ms | embed ms | align ms | frame to fix ms | MEA evaluations | windows |");
+    println!("|---|---|---|---|---|---|---|");
+    let r: Vec<_> = (0..CLIP_REPEATS)
+        .map(|_| aligner.align_frame(frame, request).unwrap())
+        .collect();
+    let m = |g: &dyn Fn(&embedmatch::online::OnlineFix) -> f64| median(r.iter().map(g).collect());
+    let align_ms = m(&|x| x.timings.align_ms);
+    println!(
+        "| search | {:.1} | {:.1} | {:.2} | {:.1} | {} | {} |",
+        m(&|x| x.timings.rectify_ms),
+        m(&|x| x.timings.embed_ms),
+        align_ms,
+        m(&|x| x.timings.total_ms),
+        r[0].evaluations,
+        r[0].windows
+    );
+    // The paper's MEA with its own model: the satellite windows under the frame
+    // embedded at every evaluation; one frame's windows cost what one evaluation
+    // does.
+    let embed_ms = m(&|x| x.timings.embed_ms);
+    let field_eval_ms = align_ms / r[0].evaluations.max(1) as f64;
+    println!(
+        "paper's MEA with CLIP: about {embed_ms:.0} ms per evaluation (embedding {} satellite windows) against {field_eval_ms:.4} ms from the field: {:.0}×",
+        r[0].windows,
+        embed_ms / field_eval_ms.max(1e-9)
+    );
 }
