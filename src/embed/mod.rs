@@ -71,6 +71,7 @@ pub trait Embedder: Send + Sync {
     ) -> Result<Vec<f32>, EmbedError>;
 }
 
+pub mod amx;
 pub mod clip;
 pub mod effnet;
 pub mod pool;
