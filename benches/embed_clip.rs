@@ -13,7 +13,8 @@
 //! `EMBEDMATCH_PYTHON` (default `python3`; it needs torch, transformers, pillow);
 //! when that fails the table says so and gives no ratio.
 //! Rows: `EMBEDMATCH_BENCH_ROWS`, comma-separated from `fused`, `candle`,
-//! `candle-f16` (default `fused,candle`). Threads: `EMBEDMATCH_BENCH_THREADS`
+//! `candle-f16`, `fused-bf16` (AMX tiles; default `fused,candle`, plus
+//! `fused-bf16` where the CPU has AMX-BF16). Threads: `EMBEDMATCH_BENCH_THREADS`
 //! (default: all cores), applied to both sides.
 //!
 //!     cargo bench --bench embed_clip
@@ -35,6 +36,8 @@ const WINDOW_PX: f64 = 128.0;
 const STRIDE_PX: f64 = 32.0;
 struct Row {
     name: String,
+    /// `f32` or `bf16`: rows are compared with PyTorch in the same precision.
+    dtype: &'static str,
     forward_s: f64,
     frame_s: f64,
 }
@@ -45,7 +48,7 @@ fn time<T>(f: impl FnOnce() -> T) -> f64 {
     t0.elapsed().as_secs_f64()
 }
 
-fn python_reference(threads: usize) -> Result<(String, f64, f64), String> {
+fn python_reference(threads: usize, dtype: &str) -> Result<(String, f64, f64), String> {
     let python = std::env::var("EMBEDMATCH_PYTHON").unwrap_or_else(|_| "python3".into());
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/bench_reference.py");
     let out = Command::new(&python)
@@ -57,6 +60,8 @@ fn python_reference(threads: usize) -> Result<(String, f64, f64), String> {
             &BATCH.to_string(),
             "--repeats",
             "1",
+            "--dtype",
+            dtype,
         ])
         .output()
         .map_err(|e| format!("cannot run {python}: {e}"))?;
@@ -95,8 +100,13 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let rows_wanted =
-        std::env::var("EMBEDMATCH_BENCH_ROWS").unwrap_or_else(|_| "fused,candle".into());
+    let rows_wanted = std::env::var("EMBEDMATCH_BENCH_ROWS").unwrap_or_else(|_| {
+        if embedmatch::embed::amx::available() {
+            "fused,fused-bf16,candle".into()
+        } else {
+            "fused,candle".into()
+        }
+    });
 
     let dir = tempfile::tempdir().expect("tempdir");
     let weights = dir.path().join("clip-random.safetensors");
@@ -129,12 +139,13 @@ fn main() {
     };
     assert_eq!(windows.centres_m.len(), BATCH);
 
-    let mut impls: Vec<(String, ClipEmbedder)> = Vec::new();
+    let mut impls: Vec<(String, &'static str, ClipEmbedder)> = Vec::new();
     for name in rows_wanted.split(',').map(str::trim) {
         let (backend, dtype) = match name {
             "fused" => (ClipBackend::Fused, ComputeDtype::F32),
             "candle" => (ClipBackend::Candle, ComputeDtype::F32),
             "candle-f16" => (ClipBackend::Candle, ComputeDtype::F16),
+            "fused-bf16" => (ClipBackend::Fused, ComputeDtype::Bf16),
             other => panic!("unknown bench row {other}"),
         };
         let options = ClipOptions {
@@ -148,21 +159,31 @@ fn main() {
         // Warm-up on a few inputs (allocator, thread pool).
         clip.project_pixels(&pixels[..4 * 3 * s * s], 4)
             .expect("warm-up");
-        impls.push((format!("embedmatch {name}"), clip));
+        let precision = if dtype == ComputeDtype::Bf16 {
+            "bf16"
+        } else {
+            "f32"
+        };
+        impls.push((format!("embedmatch {name}"), precision, clip));
     }
 
     let mut rows: Vec<Row> = impls
         .iter()
-        .map(|(n, _)| Row {
+        .map(|(n, dtype, _)| Row {
             name: n.clone(),
+            dtype,
             forward_s: f64::INFINITY,
             frame_s: f64::INFINITY,
         })
         .collect();
-    let mut reference: Option<Row> = None;
+    let mut precisions: Vec<&'static str> = vec!["f32"];
+    if rows.iter().any(|r| r.dtype == "bf16") {
+        precisions.push("bf16");
+    }
+    let mut references: Vec<Row> = Vec::new();
     let mut reference_error = None;
     for round in 0..rounds {
-        for ((_, clip), row) in impls.iter().zip(rows.iter_mut()) {
+        for ((_, _, clip), row) in impls.iter().zip(rows.iter_mut()) {
             row.forward_s = row.forward_s.min(time(|| {
                 clip.project_pixels(&pixels, BATCH).expect("forward")
             }));
@@ -170,14 +191,21 @@ fn main() {
                 clip.embed_windows(&frame, &windows).expect("frame")
             }));
         }
-        if reference_error.is_none() {
-            match python_reference(threads) {
+        for &dtype in &precisions {
+            if reference_error.is_some() {
+                break;
+            }
+            match python_reference(threads, dtype) {
                 Ok((name, fwd, frm)) => {
-                    let r = reference.get_or_insert(Row {
-                        name,
-                        forward_s: f64::INFINITY,
-                        frame_s: f64::INFINITY,
-                    });
+                    if !references.iter().any(|r| r.dtype == dtype) {
+                        references.push(Row {
+                            name,
+                            dtype,
+                            forward_s: f64::INFINITY,
+                            frame_s: f64::INFINITY,
+                        });
+                    }
+                    let r = references.iter_mut().find(|r| r.dtype == dtype).unwrap();
                     r.forward_s = r.forward_s.min(fwd);
                     r.frame_s = r.frame_s.min(frm);
                 }
@@ -191,12 +219,13 @@ fn main() {
         "CLIP ViT-B/32 on the CPU, {threads} threads, best of {rounds} rounds (random full-size weights)"
     );
     println!(
-        "| implementation | batch {BATCH} forward (windows/s) | one {BATCH}-window frame (windows/s) | forward vs PyTorch | frame vs PyTorch |"
+        "| implementation | batch {BATCH} forward (windows/s) | one {BATCH}-window frame (windows/s) | forward vs PyTorch (same precision) | frame vs PyTorch (same precision) |"
     );
     println!("|---|---|---|---|---|");
     let per_s = |t: f64| BATCH as f64 / t;
-    let all: Vec<&Row> = reference.iter().chain(rows.iter()).collect();
+    let all: Vec<&Row> = references.iter().chain(rows.iter()).collect();
     for r in all {
+        let theirs = references.iter().find(|x| x.dtype == r.dtype);
         let ratio = |mine: f64, theirs: Option<f64>| {
             theirs.map_or("n/a".to_string(), |t| format!("{:.2}x", t / mine))
         };
@@ -205,8 +234,8 @@ fn main() {
             r.name,
             per_s(r.forward_s),
             per_s(r.frame_s),
-            ratio(r.forward_s, reference.as_ref().map(|x| x.forward_s)),
-            ratio(r.frame_s, reference.as_ref().map(|x| x.frame_s)),
+            ratio(r.forward_s, theirs.map(|x| x.forward_s)),
+            ratio(r.frame_s, theirs.map(|x| x.frame_s)),
         );
     }
     if let Some(e) = reference_error {

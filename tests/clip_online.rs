@@ -131,6 +131,41 @@ fn a_clip_field_is_aligned_against_with_the_model_it_records() {
     assert!(v["confidence"]["votes"].as_f64().is_some(), "{v}");
     assert!(v["timings_ms"]["embed"].as_f64().unwrap() > 0.0, "{v}");
 
+    // In bf16 on AMX tiles the frame's vectors agree with f32 to ~1e-3, so the
+    // same field accepts them; without AMX-BF16 the option is refused.
+    let mut a = vec![
+        "align",
+        "--field",
+        "field",
+        "--frame",
+        "frame.png",
+        "--prior-x",
+        "430066",
+        "--prior-y",
+        "5550936",
+        "--altitude",
+        "60",
+        "--hfov",
+        "36.87",
+        "--emax-m",
+        "15",
+        "--json",
+        "--weights",
+        "clip.safetensors",
+        "--bf16",
+    ];
+    let o = run(em, &a, d);
+    if embedmatch::embed::amx::available() {
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        let b: serde_json::Value = serde_json::from_str(text(&o.stdout).trim()).unwrap();
+        let (s32, s16) = (v["score"].as_f64().unwrap(), b["score"].as_f64().unwrap());
+        assert!((s32 - s16).abs() < 1e-2, "f32 {s32} vs bf16 {s16}");
+    } else {
+        assert!(!o.status.success());
+        assert!(text(&o.stderr).contains("AMX-BF16"), "{}", text(&o.stderr));
+    }
+    a.clear();
+
     // Other weights (one value changed) are another model: refused.
     let mut other = std::fs::read(&weights).unwrap();
     let last = other.len() - 1;

@@ -16,6 +16,8 @@ use embedmatch::embed::{Embedder, NorthUpImage, WindowSpec};
 /// The bound for f32 parity.
 const F32_TOLERANCE: f32 = 1e-4;
 /// f16 arithmetic through two layers of a small tower, on unit vectors.
+/// Least cosine between a bf16-computed embedding and PyTorch's f32 one.
+const BF16_MIN_COSINE: f32 = 0.999;
 const F16_COMPUTE_TOLERANCE: f32 = 1e-2;
 
 fn fixtures() -> PathBuf {
@@ -135,6 +137,47 @@ fn f16_compute_stays_close_on_unit_vectors() {
     let diff = max_abs_diff(&got, &want);
     println!("f16 compute: max diff on unit vectors {diff:.3e}");
     assert!(diff <= F16_COMPUTE_TOLERANCE, "{diff}");
+}
+
+/// bf16 products on AMX tiles against PyTorch's f32 embedding: 8 bits of
+/// mantissa in every product's inputs.
+#[test]
+fn bf16_compute_stays_close_on_unit_vectors() {
+    let dir = fixtures();
+    let (dims, pixels) = expected(&dir, "pixel_values");
+    let (_, want) = expected(&dir, "image_embeds");
+    let bf16 = |backend| ClipOptions {
+        dtype: ComputeDtype::Bf16,
+        backend,
+        ..ClipOptions::default()
+    };
+    // Refused where it cannot run: candle has no bf16 matmul on the CPU, and the
+    // fused pass needs AMX-BF16.
+    let Err(refused) = ClipEmbedder::load(
+        &dir.join("weights.safetensors"),
+        &shape(&dir),
+        bf16(ClipBackend::Candle),
+    ) else {
+        panic!("candle bf16 loaded");
+    };
+    assert!(refused.to_string().contains("AMX-BF16"), "{refused}");
+    if !embedmatch::embed::amx::available() {
+        println!("skipped the bf16 forward: no AMX-BF16 on this CPU");
+        return;
+    }
+    {
+        let clip = load(&dir, "weights.safetensors", bf16(ClipBackend::Auto));
+        let got = clip.embed_pixels(&pixels, dims[0]).expect("forward");
+        let p = clip.shape().projection_dim;
+        let mut worst_cos = 1.0f32;
+        for (g, w) in got.chunks(p).zip(want.chunks(p)) {
+            let n = w.iter().map(|x| x * x).sum::<f32>().sqrt();
+            let cos = g.iter().zip(w).map(|(a, b)| a * b / n).sum::<f32>();
+            worst_cos = worst_cos.min(cos);
+        }
+        println!("bf16 compute (AMX tiles): worst cosine to the f32 reference {worst_cos:.5}");
+        assert!(worst_cos >= BF16_MIN_COSINE, "{worst_cos}");
+    }
 }
 
 #[derive(serde::Deserialize)]

@@ -4,6 +4,7 @@ use super::sim::apply_align_rule_file;
 use anyhow::{bail, Context, Result};
 use embedmatch::align::Method;
 use embedmatch::camera::exif::PhotoMetadata;
+use embedmatch::embed::clip::ComputeDtype;
 use embedmatch::geo::LatLon;
 use embedmatch::geom::Point;
 use embedmatch::online::{
@@ -83,6 +84,10 @@ pub struct Args {
     /// (`tools/calibrate_rule.py --write-rule`); default: the built-in rule.
     #[arg(long)]
     accept_rule: Option<PathBuf>,
+    /// CLIP fields: embed the frame in bf16 on AMX tiles (CPUs with AMX-BF16;
+    /// about twice as fast, vectors within ~1e-3 of f32).
+    #[arg(long)]
+    bf16: bool,
 }
 
 impl Args {
@@ -120,6 +125,11 @@ pub fn run(args: Args) -> Result<()> {
     let options = EmbedderOptions {
         weights: args.weights.clone(),
         projection: args.projection.clone(),
+        clip_dtype: if args.bf16 {
+            ComputeDtype::Bf16
+        } else {
+            ComputeDtype::F32
+        },
         ..Default::default()
     };
     if args.stream {

@@ -50,8 +50,12 @@ pub struct Args {
     #[arg(long)]
     pub threads: Option<usize>,
     /// Compute in f16 instead of f32.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "bf16")]
     pub f16: bool,
+    /// CLIP: compute the products in bf16 on AMX tiles (CPUs with AMX-BF16;
+    /// about twice the f32 speed, embeddings within ~1e-3 of f32).
+    #[arg(long)]
+    pub bf16: bool,
     /// CLIP vision tower sizes as JSON (Hugging Face `vision_config` field names),
     /// for checkpoints other than ViT-B/32; default: ViT-B/32.
     #[arg(long)]
@@ -119,6 +123,8 @@ fn embed_clip(args: &Args, images: &[image::RgbImage]) -> Result<Vec<ImageEmbedd
         threads: args.threads,
         dtype: if args.f16 {
             ComputeDtype::F16
+        } else if args.bf16 {
+            ComputeDtype::Bf16
         } else {
             ComputeDtype::F32
         },

@@ -16,6 +16,12 @@ use std::sync::OnceLock;
 /// Output rows and columns per kernel block, and the inner step.
 const BLOCK: usize = 32;
 const TILE: usize = 16;
+/// Row blocks per parallel task, and output columns per weight panel: a task
+/// sweeps all its row blocks over one panel of the weights before the next, so
+/// that the panel (128 columns × k bf16, at most 768 KiB for CLIP's k = 3072)
+/// stays in L2 instead of streaming the whole matrix per 32 rows.
+const TASK_ROW_BLOCKS: usize = 8;
+const PANEL_COLS: usize = 128;
 
 /// Whether this process may run AMX-BF16: the CPU has it and the kernel granted
 /// the tile state (Linux asks each process to request it).
@@ -62,13 +68,34 @@ pub struct PackedBf16 {
     data: Vec<u16>,
 }
 
-/// Round to nearest even, as PyTorch converts.
+/// Round to nearest even, as PyTorch converts; NaN stays NaN. Branch-free, so
+/// that a loop of it vectorises.
+#[inline(always)]
 pub fn to_bf16(v: f32) -> u16 {
     let b = v.to_bits();
-    if v.is_nan() {
-        return ((b >> 16) | 0x40) as u16;
+    let rounded = (b.wrapping_add(0x7fff + ((b >> 16) & 1)) >> 16) as u16;
+    let quiet_nan = ((b >> 16) | 0x40) as u16;
+    if (b & 0x7fff_ffff) > 0x7f80_0000 {
+        quiet_nan
+    } else {
+        rounded
     }
-    ((b + 0x7fff + ((b >> 16) & 1)) >> 16) as u16
+}
+
+/// [`to_bf16`] over a slice, built for AVX-512 where the CPU has it.
+fn convert_row(dst: &mut [u16], src: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the feature was detected at run time.
+        return unsafe { convert_row_avx512(dst, src) };
+    }
+    dst.iter_mut().zip(src).for_each(|(d, &v)| *d = to_bf16(v));
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw")]
+fn convert_row_avx512(dst: &mut [u16], src: &[f32]) {
+    dst.iter_mut().zip(src).for_each(|(d, &v)| *d = to_bf16(v));
 }
 
 pub fn from_bf16(h: u16) -> f32 {
@@ -127,16 +154,17 @@ pub fn matmul_acc(y: &mut [f32], x: &[f32], rows: usize, w: &PackedBf16) {
     let mut xb = vec![0u16; padded * k];
     xb.par_chunks_mut(k)
         .zip(x[..rows * k].par_chunks(k))
-        .for_each(|(d, s)| d.iter_mut().zip(s).for_each(|(d, &v)| *d = to_bf16(v)));
+        .for_each(|(d, s)| convert_row(d, s));
     let mut tail: Vec<f32>;
     let full = rows / BLOCK * BLOCK;
     let run = |yb: &mut [f32], xb: &[u16]| {
-        yb.par_chunks_mut(BLOCK * out)
-            .zip(xb.par_chunks(BLOCK * k))
+        yb.par_chunks_mut(TASK_ROW_BLOCKS * BLOCK * out)
+            .zip(xb.par_chunks(TASK_ROW_BLOCKS * BLOCK * k))
             .for_each(|(c, a)| {
-                // SAFETY: c is BLOCK × out f32, a is BLOCK × k bf16, the packed
-                // weights cover out × k; AMX is available (asserted above).
-                unsafe { block_rows(c, a, w) }
+                // SAFETY: c is whole BLOCK-row blocks of out f32 each, a the same
+                // rows of k bf16, the packed weights cover out × k; AMX is
+                // available (asserted above).
+                unsafe { task(c, a, w) }
             })
     };
     run(&mut y[..full * out], &xb[..full * k]);
@@ -164,19 +192,38 @@ fn tile_config() -> TileConfig {
     TileConfig(c)
 }
 
-/// One 32-row block of the output: every 32-column block, the inner dimension
-/// walked 32 at a time with the output block held in tiles.
-unsafe fn block_rows(c: &mut [f32], a: &[u16], w: &PackedBf16) {
+/// A run of 32-row blocks of the output, weight panel by weight panel.
+unsafe fn task(c: &mut [f32], a: &[u16], w: &PackedBf16) {
+    use std::arch::asm;
+    let (out, k) = (w.out, w.k);
+    let blocks = c.len() / (BLOCK * out);
+    let cfg = tile_config();
+    asm!("ldtilecfg [{}]", in(reg) cfg.0.as_ptr(), options(nostack, readonly));
+    for panel in (0..out).step_by(PANEL_COLS) {
+        let cols = PANEL_COLS.min(out - panel);
+        for b in 0..blocks {
+            block(
+                c.as_mut_ptr().add(b * BLOCK * out),
+                a.as_ptr().add(b * BLOCK * k),
+                w,
+                panel..panel + cols,
+            );
+        }
+    }
+    asm!("tilerelease", options(nostack, nomem));
+}
+
+/// One 32-row block of the output over `cols` (whole 32-column blocks): the
+/// inner dimension walked 32 at a time with each 32×32 output block in tiles.
+unsafe fn block(c: *mut f32, a: *const u16, w: &PackedBf16, cols: std::ops::Range<usize>) {
     use std::arch::asm;
     let (out, k) = (w.out, w.k);
     let steps = k / BLOCK;
-    let cfg = tile_config();
-    asm!("ldtilecfg [{}]", in(reg) cfg.0.as_ptr(), options(nostack, readonly));
     let lda = (k * 2) as isize;
     let ldc = (out * 4) as isize;
     let ldb: isize = (BLOCK * 2) as isize;
-    for nb in (0..out / TILE).step_by(2) {
-        let c00 = c.as_mut_ptr().add(nb * TILE);
+    for nb in (cols.start / TILE..cols.end / TILE).step_by(2) {
+        let c00 = c.add(nb * TILE);
         let c01 = c00.add(TILE);
         let c10 = c00.add(TILE * out);
         let c11 = c10.add(TILE);
@@ -191,7 +238,7 @@ unsafe fn block_rows(c: &mut [f32], a: &[u16], w: &PackedBf16) {
         let b_cols0 = w.data.as_ptr().add(nb * steps * TILE * BLOCK);
         let b_cols1 = b_cols0.add(steps * TILE * BLOCK);
         for step in 0..steps {
-            let a0 = a.as_ptr().add(step * BLOCK);
+            let a0 = a.add(step * BLOCK);
             let a1 = a0.add(TILE * k);
             let b0 = b_cols0.add(step * TILE * BLOCK);
             let b1 = b_cols1.add(step * TILE * BLOCK);
@@ -217,7 +264,6 @@ unsafe fn block_rows(c: &mut [f32], a: &[u16], w: &PackedBf16) {
             ldc = in(reg) ldc, options(nostack),
         );
     }
-    asm!("tilerelease", options(nostack, nomem));
 }
 
 #[cfg(test)]

@@ -21,6 +21,7 @@ use rayon::prelude::*;
 use safetensors::Dtype;
 use serde::{Deserialize, Serialize};
 
+use super::amx;
 use super::preprocess::{self, BOX_TOLERANCE_PX};
 use super::weights::{self, Expectation, SafetensorsFile, WeightsError};
 use super::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
@@ -151,6 +152,10 @@ pub enum ComputeDtype {
     #[default]
     F32,
     F16,
+    /// bf16 products with f32 accumulation on AMX-BF16 tiles, in the fused
+    /// pass ([`crate::embed::amx`]): about twice the f32 speed. Refused on a
+    /// CPU without AMX-BF16 (candle's CPU kernels have no bf16 matmul).
+    Bf16,
 }
 
 impl ComputeDtype {
@@ -158,6 +163,7 @@ impl ComputeDtype {
         match self {
             Self::F32 => DType::F32,
             Self::F16 => DType::F16,
+            Self::Bf16 => DType::BF16,
         }
     }
 }
@@ -292,15 +298,24 @@ impl ClipEmbedder {
             ),
         };
         let on_cpu = matches!(options.device, Device::Cpu);
-        let fused_fits = on_cpu && options.dtype == ComputeDtype::F32;
+        let fused_bf16 = on_cpu && options.dtype == ComputeDtype::Bf16 && amx::available();
+        // candle's CPU kernels have no bf16 matmul.
+        if options.dtype == ComputeDtype::Bf16
+            && !(fused_bf16 && options.backend != ClipBackend::Candle)
+        {
+            return Err(ClipError::Config(
+                "bf16 compute runs in the fused pass on a CPU with AMX-BF16 only; use f32 or f16"
+                    .into(),
+            ));
+        }
+        let fused_fits = on_cpu && options.dtype == ComputeDtype::F32 || fused_bf16;
         let forward = match options.backend {
-            ClipBackend::Fused if !fused_fits => {
-                return Err(ClipError::Config(
-                    "the fused backend computes in f32 on the CPU only".into(),
-                ))
-            }
+            ClipBackend::Fused if !fused_fits => return Err(ClipError::Config(
+                "the fused backend computes in f32 on the CPU, or in bf16 on a CPU with AMX-BF16"
+                    .into(),
+            )),
             ClipBackend::Fused | ClipBackend::Auto if fused_fits => {
-                Forward::Fused(fused::FusedClip::new(&file, shape)?)
+                Forward::Fused(fused::FusedClip::new(&file, shape, fused_bf16)?)
             }
             _ => Forward::Candle(model::CandleClip::new(
                 &file,

@@ -2,7 +2,7 @@
 //! that refuses any other.
 
 use super::OnlineError;
-use crate::embed::clip::{self, ClipEmbedder, ClipOptions};
+use crate::embed::clip::{self, ClipEmbedder, ClipOptions, ComputeDtype};
 use crate::embed::effnet::{self, EffnetConfig, EffnetEmbedder, Tap};
 use crate::embed::projection::{self, ProjectedEmbedder, Projection, ProjectionError};
 use crate::embed::{Embedder, EmbedderIdentity};
@@ -21,6 +21,10 @@ pub struct EmbedderOptions {
     /// file named by its hash under `cache/models/projections/`.
     pub projection: Option<PathBuf>,
     pub device: Device,
+    /// Precision of a per-window model's forward pass (CLIP; bf16 needs
+    /// AMX-BF16). The field's identity does not change with it: the vectors
+    /// agree to ~1e-3.
+    pub clip_dtype: ComputeDtype,
 }
 
 impl Default for EmbedderOptions {
@@ -29,6 +33,7 @@ impl Default for EmbedderOptions {
             weights: None,
             projection: None,
             device: Device::Cpu,
+            clip_dtype: ComputeDtype::F32,
         }
     }
 }
@@ -132,6 +137,7 @@ fn load_model(
             .map_err(|e| OnlineError::Embed(crate::embed::EmbedError::Model(e.to_string())))?;
             let options = ClipOptions {
                 device: options.device.clone(),
+                dtype: options.clip_dtype,
                 ..ClipOptions::default()
             };
             let model = ClipEmbedder::load_vit_b32(&path, options).map_err(|e| {

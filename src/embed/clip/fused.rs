@@ -16,6 +16,7 @@
 use rayon::prelude::*;
 
 use super::{ClipError, ClipVisionShape};
+use crate::embed::amx::{self, PackedBf16};
 use crate::embed::weights::SafetensorsFile;
 
 /// Layer-norm epsilon of CLIP (`layer_norm_eps` in the Hugging Face config).
@@ -27,26 +28,44 @@ const QUICK_GELU_SLOPE: f32 = 1.702;
 /// Rows per task for the row-wise passes (layer norm, activation).
 const ROWS_PER_TASK: usize = 32;
 
+/// A `Linear.weight` (`out × k`), in f32, or packed for the AMX bf16 tiles
+/// when the pass computes in bf16 and the product's sizes allow.
+enum Weight {
+    F32(Vec<f32>),
+    Bf16(PackedBf16),
+}
+
+impl Weight {
+    fn new(w: Vec<f32>, k: usize, bf16: bool) -> Weight {
+        if bf16 && k > 0 {
+            if let Some(p) = PackedBf16::pack(&w, w.len() / k, k) {
+                return Weight::Bf16(p);
+            }
+        }
+        Weight::F32(w)
+    }
+}
+
 struct Layer {
     ln1_w: Vec<f32>,
     ln1_b: Vec<f32>,
     /// q (pre-scaled by `head_dim^-0.5`), k, v stacked: `3D × D`.
-    qkv_w: Vec<f32>,
+    qkv_w: Weight,
     qkv_b: Vec<f32>,
-    out_w: Vec<f32>,
+    out_w: Weight,
     out_b: Vec<f32>,
     ln2_w: Vec<f32>,
     ln2_b: Vec<f32>,
-    fc1_w: Vec<f32>,
+    fc1_w: Weight,
     fc1_b: Vec<f32>,
-    fc2_w: Vec<f32>,
+    fc2_w: Weight,
     fc2_b: Vec<f32>,
 }
 
 pub struct FusedClip {
     shape: ClipVisionShape,
     /// `D × (3·P·P)`, the conv kernel flattened in `(c, ky, kx)` order.
-    patch_w: Vec<f32>,
+    patch_w: Weight,
     class_emb: Vec<f32>,
     pos_emb: Vec<f32>,
     pre_ln_w: Vec<f32>,
@@ -54,7 +73,7 @@ pub struct FusedClip {
     layers: Vec<Layer>,
     post_ln_w: Vec<f32>,
     post_ln_b: Vec<f32>,
-    proj_w: Vec<f32>,
+    proj_w: Weight,
 }
 
 fn read(file: &SafetensorsFile, name: &str) -> Result<Vec<f32>, ClipError> {
@@ -65,7 +84,15 @@ fn read(file: &SafetensorsFile, name: &str) -> Result<Vec<f32>, ClipError> {
 }
 
 impl FusedClip {
-    pub fn new(file: &SafetensorsFile, shape: &ClipVisionShape) -> Result<Self, ClipError> {
+    /// With `bf16`, the large products run on AMX tiles in bf16 (the caller
+    /// checks [`amx::available`]).
+    pub fn new(
+        file: &SafetensorsFile,
+        shape: &ClipVisionShape,
+        bf16: bool,
+    ) -> Result<Self, ClipError> {
+        let (d, inter) = (shape.hidden_size, shape.intermediate_size);
+        let patch_k = 3 * shape.patch_size * shape.patch_size;
         let scale = ((shape.hidden_size / shape.num_attention_heads) as f32).powf(-0.5);
         let v = |n: &str| read(file, &format!("vision_model.{n}"));
         let mut layers = Vec::with_capacity(shape.num_hidden_layers);
@@ -82,21 +109,21 @@ impl FusedClip {
             layers.push(Layer {
                 ln1_w: p("layer_norm1.weight")?,
                 ln1_b: p("layer_norm1.bias")?,
-                qkv_w,
+                qkv_w: Weight::new(qkv_w, d, bf16),
                 qkv_b,
-                out_w: p("self_attn.out_proj.weight")?,
+                out_w: Weight::new(p("self_attn.out_proj.weight")?, d, bf16),
                 out_b: p("self_attn.out_proj.bias")?,
                 ln2_w: p("layer_norm2.weight")?,
                 ln2_b: p("layer_norm2.bias")?,
-                fc1_w: p("mlp.fc1.weight")?,
+                fc1_w: Weight::new(p("mlp.fc1.weight")?, d, bf16),
                 fc1_b: p("mlp.fc1.bias")?,
-                fc2_w: p("mlp.fc2.weight")?,
+                fc2_w: Weight::new(p("mlp.fc2.weight")?, inter, bf16),
                 fc2_b: p("mlp.fc2.bias")?,
             });
         }
         Ok(Self {
             shape: shape.clone(),
-            patch_w: v("embeddings.patch_embedding.weight")?,
+            patch_w: Weight::new(v("embeddings.patch_embedding.weight")?, patch_k, bf16),
             class_emb: v("embeddings.class_embedding")?,
             pos_emb: v("embeddings.position_embedding.weight")?,
             pre_ln_w: v("pre_layrnorm.weight")?,
@@ -104,7 +131,7 @@ impl FusedClip {
             layers,
             post_ln_w: v("post_layernorm.weight")?,
             post_ln_b: v("post_layernorm.bias")?,
-            proj_w: read(file, "visual_projection.weight")?,
+            proj_w: Weight::new(read(file, "visual_projection.weight")?, d, bf16),
         })
     }
 
@@ -309,10 +336,13 @@ enum Init {
 
 /// `y (rows × out) ⊕= x (rows × k) · Wᵀ`, with `W` `out × k` row-major (PyTorch's
 /// `Linear.weight`), bias folded in as `init` says.
-fn linear(y: &mut [f32], x: &[f32], rows: usize, k: usize, w: &[f32], b: &[f32], init: Init) {
-    let out = w.len() / k;
+fn linear(y: &mut [f32], x: &[f32], rows: usize, k: usize, w: &Weight, b: &[f32], init: Init) {
+    let out = match w {
+        Weight::F32(w) => w.len() / k,
+        Weight::Bf16(p) => p.out(),
+    };
     assert!(
-        y.len() >= rows * out && x.len() >= rows * k && w.len() == out * k,
+        y.len() >= rows * out && x.len() >= rows * k,
         "linear: inconsistent buffer sizes"
     );
     let read_dst = match init {
@@ -333,6 +363,17 @@ fn linear(y: &mut [f32], x: &[f32], rows: usize, k: usize, w: &[f32], b: &[f32],
             true
         }
     };
+    let w = match w {
+        Weight::F32(w) => w,
+        Weight::Bf16(p) => {
+            if !read_dst {
+                y[..rows * out].fill(0.0);
+            }
+            amx::matmul_acc(&mut y[..rows * out], &x[..rows * k], rows, p);
+            return;
+        }
+    };
+    assert_eq!(w.len(), out * k, "linear: inconsistent weight size");
     let parallelism = crate::embed::gemm_parallelism();
     // SAFETY: sizes checked above; x is rows × k, W is out × k read transposed
     // (element (kk, o) at o·k + kk), y is rows × out.
@@ -461,7 +502,19 @@ mod simd {
         exp_kernel(v)
     }
 
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    fn gelu_avx512(v: &mut [f32]) {
+        gelu_kernel(v)
+    }
+
     pub fn quick_gelu(v: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the features were detected at run time (AVX-512F implies
+            // AVX2 and FMA on every CPU that has it).
+            return unsafe { gelu_avx512(v) };
+        }
         #[cfg(target_arch = "x86_64")]
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
             // SAFETY: the features were detected at run time.
