@@ -258,50 +258,67 @@ fn clip_latency(
     dir: &std::path::Path,
 ) {
     use embedmatch::embed::clip::random_weights::write_random_weights;
-    use embedmatch::embed::clip::{ClipEmbedder, ClipOptions, ClipVisionShape};
+    use embedmatch::embed::clip::{ClipEmbedder, ClipOptions, ClipVisionShape, ComputeDtype};
+    use embedmatch::prep::embedders::DEFAULT_PER_WINDOW_GSD_M;
     let weights = dir.join("clip-random.safetensors");
     write_random_weights(&weights, &ClipVisionShape::VIT_B32, 7).unwrap();
-    let t = Instant::now();
-    let clip = ClipEmbedder::load_vit_b32(&weights, ClipOptions::default()).unwrap();
-    let model_ms = t.elapsed().as_secs_f64() * 1e3;
     let stand_in = CheapStandIn {
-        identity: clip.identity().clone(),
+        identity: ClipEmbedder::load_vit_b32(&weights, ClipOptions::default())
+            .unwrap()
+            .identity()
+            .clone(),
     };
     let region = fx.prep_summer_region(&stand_in, &dir.join("clip"), |_, _| true);
-    let t = Instant::now();
-    let field = embedmatch::online::LoadedField::open(&region).unwrap();
-    let mut aligner =
-        Aligner::with_embedder(field, Box::new(clip), AlignerSettings::default()).unwrap();
-    aligner.set_working_scale(
-        Some(embedmatch::prep::embedders::DEFAULT_PER_WINDOW_GSD_M),
-        None,
-    );
-    let field_ms = t.elapsed().as_secs_f64() * 1e3;
-    println!();
-    println!(
-        "clip-vit-b32 (random weights; field of 16 m windows, frame rectified at {} m/px): load once {:.0} ms (model {model_ms:.0}, field {field_ms:.1})",
-        embedmatch::prep::embedders::DEFAULT_PER_WINDOW_GSD_M,
-        model_ms + field_ms
-    );
-    println!("| method | rectify ms | embed ms | align ms | frame to fix ms | MEA evaluations | windows |");
-    println!("|---|---|---|---|---|---|---|");
-    let r: Vec<_> = (0..CLIP_REPEATS)
-        .map(|_| aligner.align_frame(frame, request).unwrap())
-        .collect();
+    let mut dtypes = vec![ComputeDtype::F32];
+    if embedmatch::embed::amx::available() {
+        dtypes.push(ComputeDtype::Bf16);
+    }
+    let mut f32_run = None;
+    for dtype in dtypes {
+        let t = Instant::now();
+        let options = ClipOptions {
+            dtype,
+            ..ClipOptions::default()
+        };
+        let clip = ClipEmbedder::load_vit_b32(&weights, options).unwrap();
+        let model_ms = t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        let field = embedmatch::online::LoadedField::open(&region).unwrap();
+        let mut aligner =
+            Aligner::with_embedder(field, Box::new(clip), AlignerSettings::default()).unwrap();
+        aligner.set_working_scale(Some(DEFAULT_PER_WINDOW_GSD_M), None);
+        let field_ms = t.elapsed().as_secs_f64() * 1e3;
+        println!();
+        println!(
+            "clip-vit-b32 {dtype:?} (random weights; field of 16 m windows, frame rectified at {DEFAULT_PER_WINDOW_GSD_M} m/px): load once {:.0} ms (model {model_ms:.0}, field {field_ms:.1})",
+            model_ms + field_ms
+        );
+        println!("| method | rectify ms | embed ms | align ms | frame to fix ms | MEA evaluations | windows |");
+        println!("|---|---|---|---|---|---|---|");
+        let r: Vec<_> = (0..CLIP_REPEATS)
+            .map(|_| aligner.align_frame(frame, request).unwrap())
+            .collect();
+        let m =
+            |g: &dyn Fn(&embedmatch::online::OnlineFix) -> f64| median(r.iter().map(g).collect());
+        println!(
+            "| search | {:.1} | {:.1} | {:.2} | {:.1} | {} | {} |",
+            m(&|x| x.timings.rectify_ms),
+            m(&|x| x.timings.embed_ms),
+            m(&|x| x.timings.align_ms),
+            m(&|x| x.timings.total_ms),
+            r[0].evaluations,
+            r[0].windows
+        );
+        if dtype == ComputeDtype::F32 {
+            f32_run = Some(r);
+        }
+    }
+    let r = f32_run.unwrap();
     let m = |g: &dyn Fn(&embedmatch::online::OnlineFix) -> f64| median(r.iter().map(g).collect());
     let align_ms = m(&|x| x.timings.align_ms);
-    println!(
-        "| search | {:.1} | {:.1} | {:.2} | {:.1} | {} | {} |",
-        m(&|x| x.timings.rectify_ms),
-        m(&|x| x.timings.embed_ms),
-        align_ms,
-        m(&|x| x.timings.total_ms),
-        r[0].evaluations,
-        r[0].windows
-    );
-    // The paper's MEA with its own model: the satellite windows under the frame
-    // embedded at every evaluation; one frame's windows cost what one evaluation
-    // does.
+    // The paper's MEA with its own model (f32): the satellite windows under the
+    // frame embedded at every evaluation; one frame's windows cost what one
+    // evaluation does.
     let embed_ms = m(&|x| x.timings.embed_ms);
     let field_eval_ms = align_ms / r[0].evaluations.max(1) as f64;
     println!(
