@@ -166,6 +166,35 @@ fn a_clip_field_is_aligned_against_with_the_model_it_records() {
     }
     a.clear();
 
+    // A field prepared in bf16 records it, so that a resume must agree.
+    let o = run(
+        env!("CARGO_BIN_EXE_embedmatch-prep"),
+        &[
+            &s("scene/summer.tif"),
+            "--embedder",
+            "clip-vit-b32",
+            "--weights",
+            &s("clip.safetensors"),
+            "--stride-m",
+            "8",
+            "--bf16",
+            "--out",
+            &s("field-bf16"),
+        ],
+        d,
+    );
+    if embedmatch::embed::amx::available() {
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        let region = embedmatch::field::Region::open(&d.join("field-bf16")).unwrap();
+        let (_, tile) = region.tiles().next().unwrap();
+        let p = tile.metadata().provenance.clone().unwrap();
+        assert_eq!(p.settings["compute"], "bf16");
+        assert!(p.command.iter().any(|a| a == "--bf16"), "{:?}", p.command);
+    } else {
+        assert!(!o.status.success());
+        assert!(text(&o.stderr).contains("AMX-BF16"), "{}", text(&o.stderr));
+    }
+
     // Other weights (one value changed) are another model: refused.
     let mut other = std::fs::read(&weights).unwrap();
     let last = other.len() - 1;

@@ -257,6 +257,10 @@ fn bad_inputs_are_one_line_errors() {
     );
     expect_error(&with(&[input, "--crs", "EPSG:1"]), "EPSG:1");
     expect_error(
+        &with(&[&geo[..], &["--bf16"]].concat()),
+        "--bf16 is for clip-vit-b32",
+    );
+    expect_error(
         &with(&[&geo[..], &["--window-m", "2000", "--stride-m", "4"]].concat()),
         "too little",
     );

@@ -68,6 +68,10 @@ struct Args {
     /// Storage dtype: f32, f16 or int8.
     #[arg(long, default_value = "f16")]
     dtype: StorageDtype,
+    /// clip-vit-b32: compute in bf16 on AMX tiles (CPUs with AMX-BF16; about
+    /// twice as fast, vectors within ~1e-3 of f32). Recorded: a resume must agree.
+    #[arg(long)]
+    bf16: bool,
     /// Region tile side, metres (a whole number of strides).
     #[arg(long, default_value_t = DEFAULT_TILE_M)]
     tile_m: f64,
@@ -145,7 +149,9 @@ fn run(args: Args) -> anyhow::Result<()> {
         .map(|c| Crs::parse(c).with_context(|| format!("--crs {c}")))
         .transpose()?;
     let mosaic = open_mosaic(&args.rasters, crs, None)?;
-    let mut loaded = args.embedder.load(args.weights.as_deref(), args.gsd)?;
+    let mut loaded = args
+        .embedder
+        .load_with(args.weights.as_deref(), args.gsd, args.bf16)?;
     if let Some(path) = &args.projection {
         let (projection, sha) = Projection::load(path)?;
         loaded.embedder = Box::new(ProjectedEmbedder::new(loaded.embedder, projection, &sha)?);
@@ -157,6 +163,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         context_m: loaded.profile.context_m,
         tile_m: args.tile_m,
         dtype: args.dtype,
+        bf16: args.bf16,
         ..PrepSettings::new(loaded.profile.gsd_m)
     };
     settings.validate()?;
@@ -234,6 +241,9 @@ fn reproducing_command(args: &Args, s: &PrepSettings, weights: Option<&PathBuf>)
         c.extend([flag.to_string(), v.to_string()]);
     }
     c.extend(["--dtype".into(), s.dtype.to_string()]);
+    if s.bf16 {
+        c.push("--bf16".into());
+    }
     if let Some(crs) = &args.crs {
         c.extend(["--crs".into(), crs.clone()]);
     }

@@ -3,7 +3,9 @@
 use super::cheap::{ColourStatsEmbedder, TEST_COLOUR_NAME};
 use super::settings::{DEFAULT_WINDOW_M, DENSE_DEFAULT_WINDOW_M};
 use super::PrepError;
-use crate::embed::clip::{ClipEmbedder, ClipOptions, HOW_TO_GET_WEIGHTS, WEIGHTS_CACHE_FILE};
+use crate::embed::clip::{
+    ClipEmbedder, ClipOptions, ComputeDtype, HOW_TO_GET_WEIGHTS, WEIGHTS_CACHE_FILE,
+};
 use crate::embed::effnet::{EffnetConfig, EffnetEmbedder, DEFAULT_WEIGHTS_PATH, FETCH_HINT};
 use crate::embed::weights::resolve_weights_path;
 use crate::embed::Embedder;
@@ -74,6 +76,23 @@ impl EmbedderChoice {
         weights: Option<&Path>,
         gsd_m: Option<f64>,
     ) -> Result<LoadedEmbedder, PrepError> {
+        self.load_with(weights, gsd_m, false)
+    }
+
+    /// As [`Self::load`]; with `bf16`, CLIP computes in bf16 on AMX tiles
+    /// (refused for the other embedders and on CPUs without AMX-BF16).
+    pub fn load_with(
+        self,
+        weights: Option<&Path>,
+        gsd_m: Option<f64>,
+        bf16: bool,
+    ) -> Result<LoadedEmbedder, PrepError> {
+        if bf16 && self != EmbedderChoice::ClipVitB32 {
+            return Err(PrepError::Embedder(format!(
+                "--bf16 is for clip-vit-b32, not {}",
+                self.name()
+            )));
+        }
         match self {
             EmbedderChoice::TestColour => Ok(LoadedEmbedder {
                 embedder: Box::new(ColourStatsEmbedder::new()),
@@ -85,7 +104,7 @@ impl EmbedderChoice {
                 weights: None,
             }),
             EmbedderChoice::EffnetLite0 => load_effnet(weights, gsd_m),
-            EmbedderChoice::ClipVitB32 => load_clip(weights, gsd_m),
+            EmbedderChoice::ClipVitB32 => load_clip(weights, gsd_m, bf16),
         }
     }
 }
@@ -123,10 +142,22 @@ fn load_effnet(weights: Option<&Path>, gsd_m: Option<f64>) -> Result<LoadedEmbed
 /// CLIP ViT-B/32: each window cropped from the band and embedded on its own, so no
 /// context is needed; windows go to the model in batches of [`PER_WINDOW_CALL`] so
 /// that progress moves.
-fn load_clip(weights: Option<&Path>, gsd_m: Option<f64>) -> Result<LoadedEmbedder, PrepError> {
+fn load_clip(
+    weights: Option<&Path>,
+    gsd_m: Option<f64>,
+    bf16: bool,
+) -> Result<LoadedEmbedder, PrepError> {
     let path = resolve_weights_path(weights, WEIGHTS_CACHE_FILE, HOW_TO_GET_WEIGHTS)
         .map_err(|e| PrepError::Embedder(e.to_string()))?;
-    let embedder = ClipEmbedder::load_vit_b32(&path, ClipOptions::default())
+    let options = ClipOptions {
+        dtype: if bf16 {
+            ComputeDtype::Bf16
+        } else {
+            ComputeDtype::F32
+        },
+        ..ClipOptions::default()
+    };
+    let embedder = ClipEmbedder::load_vit_b32(&path, options)
         .map_err(|e| PrepError::Embedder(e.to_string()))?;
     Ok(LoadedEmbedder {
         embedder: Box::new(embedder),

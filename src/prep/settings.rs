@@ -57,6 +57,9 @@ pub struct PrepSettings {
     pub dtype: StorageDtype,
     /// See [`MIN_WINDOW_COVERAGE`].
     pub min_window_coverage: f64,
+    /// A per-window model computed in bf16 (CLIP on AMX tiles): the vectors
+    /// move by ~1e-3, so a resume must agree on it.
+    pub bf16: bool,
 }
 
 impl PrepSettings {
@@ -70,6 +73,7 @@ impl PrepSettings {
             tile_m: DEFAULT_TILE_M,
             dtype: StorageDtype::F16,
             min_window_coverage: MIN_WINDOW_COVERAGE,
+            bf16: false,
         }
     }
 
@@ -146,6 +150,10 @@ impl PrepSettings {
         m.insert("context_m".into(), self.context_m.into());
         m.insert("tile_m".into(), self.tile_m.into());
         m.insert("dtype".into(), self.dtype.to_string().into());
+        // Only when set: fields made before the option keep their settings.
+        if self.bf16 {
+            m.insert("compute".into(), "bf16".into());
+        }
         m.insert(
             "min_window_coverage".into(),
             self.min_window_coverage.into(),
