@@ -15,8 +15,8 @@ use embedmatch::align::Method;
 use embedmatch::camera::{render_frame, Camera, Intrinsics, Pose, Supersample};
 use embedmatch::embed::{Embedder, NorthUpImage, WindowSpec};
 use embedmatch::online::{
-    AlignRequest, Aligner, AlignerSettings, EmbedderOptions, FrameInput, Lens, PriorInput,
-    RefineSpec,
+    AlignRequest, Aligner, AlignerSettings, EmbedderOptions, FrameInput, Lens, OnlineFix,
+    PriorInput, RefineSpec,
 };
 use embedmatch::synth::scene::Domain;
 use std::time::Instant;
@@ -30,6 +30,32 @@ const CLIP_REPEATS: usize = 3;
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
+}
+
+/// Median per-stage times of repeated alignments of one frame, milliseconds.
+struct Stages {
+    rectify: f64,
+    embed: f64,
+    align: f64,
+    total: f64,
+}
+
+fn stages(r: &[OnlineFix]) -> Stages {
+    let m = |g: fn(&OnlineFix) -> f64| median(r.iter().map(g).collect());
+    Stages {
+        rectify: m(|x| x.timings.rectify_ms),
+        embed: m(|x| x.timings.embed_ms),
+        align: m(|x| x.timings.align_ms),
+        total: m(|x| x.timings.total_ms),
+    }
+}
+
+/// One table row: name, the stage medians, MEA evaluations, and a last column.
+fn print_row(name: &str, s: &Stages, evaluations: usize, last: &str) {
+    println!(
+        "| {name} | {:.1} | {:.1} | {:.2} | {:.1} | {evaluations} | {last} |",
+        s.rectify, s.embed, s.align, s.total
+    );
 }
 
 fn main() {
@@ -89,26 +115,16 @@ fn main() {
         for _ in 0..REPEATS {
             r.push(aligner.align_frame(&frame, &req(method)).unwrap());
         }
-        let m =
-            |g: &dyn Fn(&embedmatch::online::OnlineFix) -> f64| median(r.iter().map(g).collect());
+        let st = stages(&r);
         let evals = r[0].evaluations;
         if method == Method::Paper {
             paper_evals = evals;
         }
-        let align_ms = m(&|x| x.timings.align_ms);
         if method == Method::Search {
-            field_eval_ms = align_ms / evals.max(1) as f64;
+            field_eval_ms = st.align / evals.max(1) as f64;
         }
-        println!(
-            "| {} | {:.1} | {:.1} | {:.2} | {:.1} | {} | {:.2} |",
-            method.name(),
-            m(&|x| x.timings.rectify_ms),
-            m(&|x| x.timings.embed_ms),
-            align_ms,
-            m(&|x| x.timings.total_ms),
-            evals,
-            r[0].fix.position.distance(truth.position)
-        );
+        let error = r[0].fix.position.distance(truth.position);
+        print_row(method.name(), &st, evals, &format!("{error:.2}"));
     }
     // The paper's MEA: at a candidate position, embed the satellite windows under
     // the frame's windows from the map raster, then average the cosines.
@@ -209,17 +225,8 @@ fn main() {
         let r: Vec<_> = (0..REPEATS)
             .map(|_| aligner8.align_frame(&frame, &request).unwrap())
             .collect();
-        let m =
-            |g: &dyn Fn(&embedmatch::online::OnlineFix) -> f64| median(r.iter().map(g).collect());
-        println!(
-            "| {name} | {:.1} | {:.1} | {:.2} | {:.1} | {} | {:.2} |",
-            m(&|x| x.timings.rectify_ms),
-            m(&|x| x.timings.embed_ms),
-            m(&|x| x.timings.align_ms),
-            m(&|x| x.timings.total_ms),
-            r[0].evaluations,
-            r[0].fix.position.distance(truth.position)
-        );
+        let error = r[0].fix.position.distance(truth.position);
+        print_row(name, &stages(&r), r[0].evaluations, &format!("{error:.2}"));
     }
     clip_latency(&fx, &frame, &req(Method::Search), dir.path());
 }
@@ -298,29 +305,23 @@ fn clip_latency(
         let r: Vec<_> = (0..CLIP_REPEATS)
             .map(|_| aligner.align_frame(frame, request).unwrap())
             .collect();
-        let m =
-            |g: &dyn Fn(&embedmatch::online::OnlineFix) -> f64| median(r.iter().map(g).collect());
-        println!(
-            "| search | {:.1} | {:.1} | {:.2} | {:.1} | {} | {} |",
-            m(&|x| x.timings.rectify_ms),
-            m(&|x| x.timings.embed_ms),
-            m(&|x| x.timings.align_ms),
-            m(&|x| x.timings.total_ms),
+        print_row(
+            "search",
+            &stages(&r),
             r[0].evaluations,
-            r[0].windows
+            &r[0].windows.to_string(),
         );
         if dtype == ComputeDtype::F32 {
             f32_run = Some(r);
         }
     }
     let r = f32_run.unwrap();
-    let m = |g: &dyn Fn(&embedmatch::online::OnlineFix) -> f64| median(r.iter().map(g).collect());
-    let align_ms = m(&|x| x.timings.align_ms);
     // The paper's MEA with its own model (f32): the satellite windows under the
     // frame embedded at every evaluation; one frame's windows cost what one
     // evaluation does.
-    let embed_ms = m(&|x| x.timings.embed_ms);
-    let field_eval_ms = align_ms / r[0].evaluations.max(1) as f64;
+    let st = stages(&r);
+    let embed_ms = st.embed;
+    let field_eval_ms = st.align / r[0].evaluations.max(1) as f64;
     println!(
         "paper's MEA with CLIP: about {embed_ms:.0} ms per evaluation (embedding {} satellite windows) against {field_eval_ms:.4} ms from the field: {:.0}×",
         r[0].windows,

@@ -267,125 +267,51 @@ fn nonsense_flights_and_evaluations_are_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let out = s(&tmp.path().join("o"));
     let missing = s(&tmp.path().join("nowhere"));
-    assert_refused(
-        &[
-            "fly",
+    // `cmd --field F --drone-raster R --out O extra…` fails with one line naming `needle`.
+    let refused = |cmd: &str, field: &str, raster: &str, extra: &[&str], needle: &str| {
+        let mut args = vec![
+            cmd,
             "--field",
-            "",
+            field,
             "--drone-raster",
-            "x.tif",
+            raster,
             "--out",
             &out,
-        ],
-        "--field",
-    );
-    assert_refused(
-        &[
-            "fly",
-            "--field",
-            &missing,
-            "--drone-raster",
-            "x.tif",
-            "--out",
-            &out,
-            "--length-km",
-            "0.005",
-        ],
+        ];
+        args.extend(extra);
+        assert_refused(&args, needle);
+    };
+    refused("fly", "", "x.tif", &[], "--field");
+    refused(
+        "fly",
+        &missing,
+        "x.tif",
+        &["--length-km", "0.005"],
         "fewer than two",
     );
-    assert_refused(
-        &[
-            "fly",
-            "--field",
-            &missing,
-            "--drone-raster",
-            "x.tif",
-            "--out",
-            &out,
-            "--spacing-m",
-            "-3",
-        ],
-        "spacing",
-    );
-    assert_refused(
-        &[
-            "fly",
-            "--field",
-            &missing,
-            "--drone-raster",
-            "x.tif",
-            "--out",
-            &out,
-        ],
-        "nowhere",
-    );
-    assert_refused(
-        &[
-            "fly",
-            "--field",
-            &missing,
-            "--drone-raster",
-            "x.tif",
-            "--out",
-            &out,
-            "--length-km",
-            "1e6",
-        ],
+    refused("fly", &missing, "x.tif", &["--spacing-m", "-3"], "spacing");
+    refused("fly", &missing, "x.tif", &[], "nowhere");
+    refused(
+        "fly",
+        &missing,
+        "x.tif",
+        &["--length-km", "1e6"],
         "more than 200000",
     );
-    assert_refused(
-        &[
-            "eval",
-            "--field",
-            &missing,
-            "--drone-raster",
-            "x.tif",
-            "--out",
-            &out,
-            "--frames",
-            "1000000000",
-        ],
+    refused(
+        "eval",
+        &missing,
+        "x.tif",
+        &["--frames", "1000000000"],
         "--frames must be 1–100000",
     );
-    assert_refused(
-        &[
-            "eval",
-            "--field",
-            &missing,
-            "--drone-raster",
-            "x.tif",
-            "--out",
-            &out,
-            "--frames",
-            "0",
-        ],
-        "--frames",
-    );
-    assert_refused(
-        &[
-            "eval",
-            "--field",
-            &missing,
-            "--drone-raster",
-            "x.tif",
-            "--out",
-            &out,
-            "--export",
-        ],
-        "--map-raster",
-    );
-    assert_refused(
-        &[
-            "figures",
-            "--field",
-            &missing,
-            "--drone-raster",
-            "x.tif",
-            "--out",
-            &out,
-            "--flight",
-            &missing,
-        ],
+    refused("eval", &missing, "x.tif", &["--frames", "0"], "--frames");
+    refused("eval", &missing, "x.tif", &["--export"], "--map-raster");
+    refused(
+        "figures",
+        &missing,
+        "x.tif",
+        &["--flight", &missing],
         "flight.csv",
     );
     if !have_weights("nonsense_flights_and_evaluations_are_refused (with a field)") {
@@ -393,46 +319,9 @@ fn nonsense_flights_and_evaluations_are_refused() {
     }
     let w = world();
     let (f, d) = (s(&w.field), s(&w.scene.join("autumn.tif")));
-    assert_refused(
-        &[
-            "fly",
-            "--field",
-            &f,
-            "--drone-raster",
-            &d,
-            "--out",
-            &out,
-            "--altitude",
-            "2000",
-        ],
-        "lower --altitude",
-    );
-    assert_refused(
-        &[
-            "fly",
-            "--field",
-            &f,
-            "--drone-raster",
-            &missing,
-            "--out",
-            &out,
-        ],
-        "nowhere",
-    );
-    assert_refused(
-        &[
-            "eval",
-            "--field",
-            &f,
-            "--drone-raster",
-            &d,
-            "--out",
-            &out,
-            "--altitude",
-            "0",
-        ],
-        "--altitude",
-    );
+    refused("fly", &f, &d, &["--altitude", "2000"], "lower --altitude");
+    refused("fly", &f, &missing, &[], "nowhere");
+    refused("eval", &f, &d, &["--altitude", "0"], "--altitude");
 }
 
 /// A nadir frame rendered from the autumn map at `truth` with `heading`, written

@@ -45,21 +45,23 @@ fn a_clip_field_is_aligned_against_with_the_model_it_records() {
         d,
     );
     assert!(o.status.success(), "{}", text(&o.stderr));
-    let o = run(
-        env!("CARGO_BIN_EXE_embedmatch-prep"),
-        &[
-            &s("scene/summer.tif"),
+    let prep = |out: &str, extra: &[&str]| {
+        let (raster, weights, out) = (s("scene/summer.tif"), s("clip.safetensors"), s(out));
+        let mut a = vec![
+            raster.as_str(),
             "--embedder",
             "clip-vit-b32",
             "--weights",
-            &s("clip.safetensors"),
+            &weights,
             "--stride-m",
             "8",
             "--out",
-            &s("field"),
-        ],
-        d,
-    );
+            &out,
+        ];
+        a.extend(extra);
+        run(env!("CARGO_BIN_EXE_embedmatch-prep"), &a, d)
+    };
+    let o = prep("field", &[]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     let o = run(
         em,
@@ -99,7 +101,7 @@ fn a_clip_field_is_aligned_against_with_the_model_it_records() {
     assert_eq!(aligner.rectify_gsd_m(), Some(0.25));
     drop(aligner);
 
-    let align = |weights: Option<&str>| {
+    let align = |extra: &[&str]| {
         let mut a = vec![
             "align",
             "--field",
@@ -118,12 +120,10 @@ fn a_clip_field_is_aligned_against_with_the_model_it_records() {
             "15",
             "--json",
         ];
-        if let Some(w) = weights {
-            a.extend(["--weights", w]);
-        }
+        a.extend(extra);
         run(em, &a, d)
     };
-    let o = align(Some("clip.safetensors"));
+    let o = align(&["--weights", "clip.safetensors"]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     let v: serde_json::Value = serde_json::from_str(text(&o.stdout).trim()).unwrap();
     let (x, y) = (v["x"].as_f64().unwrap(), v["y"].as_f64().unwrap());
@@ -133,28 +133,7 @@ fn a_clip_field_is_aligned_against_with_the_model_it_records() {
 
     // In bf16 on AMX tiles the frame's vectors agree with f32 to ~1e-3, so the
     // same field accepts them; without AMX-BF16 the option is refused.
-    let mut a = vec![
-        "align",
-        "--field",
-        "field",
-        "--frame",
-        "frame.png",
-        "--prior-x",
-        "430066",
-        "--prior-y",
-        "5550936",
-        "--altitude",
-        "60",
-        "--hfov",
-        "36.87",
-        "--emax-m",
-        "15",
-        "--json",
-        "--weights",
-        "clip.safetensors",
-        "--bf16",
-    ];
-    let o = run(em, &a, d);
+    let o = align(&["--weights", "clip.safetensors", "--bf16"]);
     if embedmatch::embed::amx::available() {
         assert!(o.status.success(), "{}", text(&o.stderr));
         let b: serde_json::Value = serde_json::from_str(text(&o.stdout).trim()).unwrap();
@@ -164,25 +143,9 @@ fn a_clip_field_is_aligned_against_with_the_model_it_records() {
         assert!(!o.status.success());
         assert!(text(&o.stderr).contains("AMX-BF16"), "{}", text(&o.stderr));
     }
-    a.clear();
 
     // A field prepared in bf16 records it, so that a resume must agree.
-    let o = run(
-        env!("CARGO_BIN_EXE_embedmatch-prep"),
-        &[
-            &s("scene/summer.tif"),
-            "--embedder",
-            "clip-vit-b32",
-            "--weights",
-            &s("clip.safetensors"),
-            "--stride-m",
-            "8",
-            "--bf16",
-            "--out",
-            &s("field-bf16"),
-        ],
-        d,
-    );
+    let o = prep("field-bf16", &["--bf16"]);
     if embedmatch::embed::amx::available() {
         assert!(o.status.success(), "{}", text(&o.stderr));
         let region = embedmatch::field::Region::open(&d.join("field-bf16")).unwrap();
@@ -200,7 +163,7 @@ fn a_clip_field_is_aligned_against_with_the_model_it_records() {
     let last = other.len() - 1;
     other[last] ^= 0x01;
     std::fs::write(d.join("other.safetensors"), other).unwrap();
-    let o = align(Some("other.safetensors"));
+    let o = align(&["--weights", "other.safetensors"]);
     assert!(!o.status.success());
     let err = text(&o.stderr);
     assert_eq!(err.trim().lines().count(), 1, "{err}");
@@ -208,7 +171,7 @@ fn a_clip_field_is_aligned_against_with_the_model_it_records() {
 
     // Without --weights the default file is looked for, and its absence says how
     // to get it.
-    let o = align(None);
+    let o = align(&[]);
     assert!(!o.status.success());
     let err = text(&o.stderr);
     assert!(

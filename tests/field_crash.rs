@@ -6,8 +6,8 @@
 mod field_common;
 
 use embedmatch::field::{
-    fill_field, partial_path, scratch_path, EmfInfo, FieldError, FieldMetadata, FieldWriter,
-    MmapField, StorageDtype,
+    partial_path, scratch_path, EmfInfo, FieldError, FieldMetadata, FieldWriter, MmapField,
+    StorageDtype,
 };
 use field_common::*;
 use rand::seq::SliceRandom;
@@ -162,16 +162,7 @@ fn crash_mid_write_then_resume_gives_identical_data() {
         }
         let writer = FieldWriter::create(&path, crash_meta()).unwrap();
         resumed_blocks_seen += writer.resumed_blocks();
-        fill_field(
-            &writer,
-            |r, c, out| {
-                cell_vector(r, c, out);
-                true
-            },
-            &|_| {},
-        )
-        .unwrap();
-        let done = writer.finish().unwrap();
+        let done = fill_and_finish(writer);
         let field = MmapField::open(&done).unwrap();
         field.verify().unwrap();
         assert_eq!(
@@ -191,20 +182,6 @@ fn crash_mid_write_then_resume_gives_identical_data() {
     );
 }
 
-/// Fills and finishes a writer with the reference cells.
-fn complete(writer: FieldWriter) -> PathBuf {
-    fill_field(
-        &writer,
-        |r, c, out| {
-            cell_vector(r, c, out);
-            true
-        },
-        &|_| {},
-    )
-    .unwrap();
-    writer.finish().unwrap()
-}
-
 #[test]
 fn a_kill_while_the_file_is_being_created_leaves_a_state_that_resumes() {
     let dir = tempfile::tempdir().unwrap();
@@ -220,7 +197,7 @@ fn a_kill_while_the_file_is_being_created_leaves_a_state_that_resumes() {
         let writer = FieldWriter::create(&path, crash_meta()).unwrap();
         assert_eq!(writer.resumed_blocks(), 0, "{name}");
         assert!(!scratch.exists(), "{name}: the scratch name was kept");
-        let done = complete(writer);
+        let done = fill_and_finish(writer);
         assert!(data_section(&done) == ref_data, "{name}: data differs");
     }
 
@@ -234,7 +211,7 @@ fn a_kill_while_the_file_is_being_created_leaves_a_state_that_resumes() {
     std::fs::hard_link(&partial, &scratch).unwrap();
     let writer = FieldWriter::create(&path, crash_meta()).unwrap();
     assert!(!scratch.exists(), "the scratch link was kept");
-    let done = complete(writer);
+    let done = fill_and_finish(writer);
     assert!(data_section(&done) == ref_data, "linked: data differs");
 }
 
@@ -273,7 +250,7 @@ fn killed_as_soon_as_its_file_appears_a_writer_always_resumes() {
         child.wait().unwrap();
         let writer = FieldWriter::create(&path, crash_meta())
             .unwrap_or_else(|e| panic!("trial {trial}: {e}"));
-        let done = complete(writer);
+        let done = fill_and_finish(writer);
         assert!(
             data_section(&done) == ref_data,
             "trial {trial}: data differs"

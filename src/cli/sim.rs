@@ -106,14 +106,7 @@ impl WorldArgs {
         let aligner = Aligner::open(&self.field, &options, settings)
             .with_context(|| format!("field {}", self.field.display()))?;
         let rule_file = match &self.accept_rule {
-            Some(path) => {
-                let field = aligner.field();
-                Some(LoadedRuleFile::for_field(
-                    path,
-                    field.identity(),
-                    field.field().grid().window_m,
-                )?)
-            }
+            Some(path) => Some(aligner.read_rule_file(path)?),
             None => None,
         };
         let crs = aligner.field().crs().cloned();
@@ -265,8 +258,7 @@ pub enum RuleUse {
 /// Reads `path`, checks it was measured for the aligner's field, and makes its
 /// align rule the aligner's.
 pub fn apply_align_rule_file(aligner: &mut Aligner, path: &Path) -> Result<()> {
-    let field = aligner.field();
-    let file = LoadedRuleFile::for_field(path, field.identity(), field.field().grid().window_m)?;
+    let file = aligner.read_rule_file(path)?;
     aligner.set_accept_rule(file.align_rule()?);
     Ok(())
 }

@@ -155,7 +155,6 @@ pub fn matmul_acc(y: &mut [f32], x: &[f32], rows: usize, w: &PackedBf16) {
     xb.par_chunks_mut(k)
         .zip(x[..rows * k].par_chunks(k))
         .for_each(|(d, s)| convert_row(d, s));
-    let mut tail: Vec<f32>;
     let full = rows / BLOCK * BLOCK;
     let run = |yb: &mut [f32], xb: &[u16]| {
         yb.par_chunks_mut(TASK_ROW_BLOCKS * BLOCK * out)
@@ -169,7 +168,8 @@ pub fn matmul_acc(y: &mut [f32], x: &[f32], rows: usize, w: &PackedBf16) {
     };
     run(&mut y[..full * out], &xb[..full * k]);
     if full < rows {
-        tail = vec![0f32; BLOCK * out];
+        // The last, partial block runs on a zero-padded copy of its rows.
+        let mut tail = vec![0f32; BLOCK * out];
         tail[..(rows - full) * out].copy_from_slice(&y[full * out..rows * out]);
         run(&mut tail, &xb[full * k..]);
         y[full * out..rows * out].copy_from_slice(&tail[..(rows - full) * out]);

@@ -22,6 +22,20 @@ pub struct EmbedderIdentity {
     pub preprocessing: String,
 }
 
+#[cfg(test)]
+impl EmbedderIdentity {
+    /// An identity that only has a name (and 112 dims): what rules keyed by
+    /// embedder name look at.
+    pub(crate) fn named(name: &str) -> EmbedderIdentity {
+        EmbedderIdentity {
+            name: name.into(),
+            dims: 112,
+            weights_sha256: String::new(),
+            preprocessing: String::new(),
+        }
+    }
+}
+
 /// A north-up RGB raster at a known ground sample distance, with an optional
 /// validity mask (pixels outside the imaged area of a rectified frame, nodata).
 #[derive(Clone, Debug)]

@@ -5,6 +5,7 @@ use super::embedders::{check_identity, load_embedder_for, EmbedderOptions};
 use super::field_handle::LoadedField;
 use super::refine::search_axis;
 use super::request::{AlignRequest, FrameInput};
+use super::rule_file::{LoadedRuleFile, RuleFileError};
 use super::window_weights::{weight_by_distinctiveness, DISTINCTIVENESS_POWER};
 use super::OnlineError;
 use crate::align::scale::{refine_scale, DEFAULT_SCALE_STEP};
@@ -228,6 +229,16 @@ impl Aligner {
     /// [`super::rule_file`]).
     pub fn set_accept_rule(&mut self, rule: AcceptRule) {
         self.accept = rule;
+    }
+
+    /// Reads a rule file and checks it was measured for this field's embedder
+    /// and window.
+    pub fn read_rule_file(&self, path: &Path) -> Result<LoadedRuleFile, RuleFileError> {
+        LoadedRuleFile::for_field(
+            path,
+            self.field.identity(),
+            self.field.field().grid().window_m,
+        )
     }
 
     pub fn accept_rule(&self) -> AcceptRule {

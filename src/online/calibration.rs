@@ -151,18 +151,9 @@ fn calibrated(identity: &EmbedderIdentity, window_m: f64) -> Option<&'static Cal
 mod tests {
     use super::*;
 
-    fn id(name: &str) -> EmbedderIdentity {
-        EmbedderIdentity {
-            name: name.into(),
-            dims: 112,
-            weights_sha256: String::new(),
-            preprocessing: String::new(),
-        }
-    }
-
     #[test]
     fn rules_follow_the_window_and_fall_back_to_the_nearest() {
-        let e = id(crate::embed::effnet::EMBEDDER_NAME);
+        let e = EmbedderIdentity::named(crate::embed::effnet::EMBEDDER_NAME);
         assert_eq!(
             accept_rule_for(&e, 8.0).min_votes,
             Some(EFFNET_8M_MIN_VOTES)
@@ -180,7 +171,7 @@ mod tests {
             Some(EFFNET_16M_MIN_VOTES)
         );
         assert_eq!(
-            accept_rule_for(&id("synthetic"), 8.0),
+            accept_rule_for(&EmbedderIdentity::named("synthetic"), 8.0),
             AcceptRule::default()
         );
         assert_eq!(loop_rule_for(&e, 8.0).min_z, EFFNET_8M_LOOP_MIN_Z);

@@ -20,20 +20,23 @@ pub struct LoadedField {
 impl LoadedField {
     /// Opens a region directory or a single `.emf` file.
     pub fn open(path: &Path) -> Result<LoadedField, OnlineError> {
-        let (field, identity, meta): (Box<dyn EmbeddingField>, EmbedderIdentity, _) =
+        let (field, identity, gsd): (Box<dyn EmbeddingField>, EmbedderIdentity, _) =
             if path.is_dir() {
                 let region = Region::open(path)?;
                 let id = region.manifest().embedder.clone();
-                let meta = region.tiles().next().map(|(_, t)| t.metadata().clone());
-                (Box::new(region), id, meta)
+                let gsd = region
+                    .tiles()
+                    .next()
+                    .and_then(|(_, t)| source_gsd_m(t.metadata()));
+                (Box::new(region), id, gsd)
             } else {
                 let file = MmapField::open(path)?;
                 let id = file.metadata().embedder.clone();
-                let meta = Some(file.metadata().clone());
-                (Box::new(file), id, meta)
+                let gsd = source_gsd_m(file.metadata());
+                (Box::new(file), id, gsd)
             };
         let mut loaded = Self::from_parts(field, identity)?;
-        loaded.source_gsd_m = meta.as_ref().and_then(source_gsd_m);
+        loaded.source_gsd_m = gsd;
         Ok(loaded)
     }
 

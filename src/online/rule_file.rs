@@ -224,15 +224,6 @@ mod tests {
         p
     }
 
-    fn identity(name: &str) -> EmbedderIdentity {
-        EmbedderIdentity {
-            name: name.into(),
-            dims: 112,
-            weights_sha256: String::new(),
-            preprocessing: String::new(),
-        }
-    }
-
     #[test]
     fn a_written_rule_reads_back_and_applies_to_its_field_only() {
         let dir = tempfile::tempdir().unwrap();
@@ -262,9 +253,13 @@ mod tests {
         assert_eq!((rule.min_margin, rule.min_z), (0.0, 0.0));
         // Without a loop rule the loop fuses by the align rule.
         assert_eq!(loaded.loop_rule(), rule);
-        loaded.check_field(&identity("clip-vit-b32"), 16.0).unwrap();
+        loaded
+            .check_field(&EmbedderIdentity::named("clip-vit-b32"), 16.0)
+            .unwrap();
         for (name, w) in [("clip-vit-b32", 8.0), ("effnet-lite0", 16.0)] {
-            let e = loaded.check_field(&identity(name), w).unwrap_err();
+            let e = loaded
+                .check_field(&EmbedderIdentity::named(name), w)
+                .unwrap_err();
             let msg = e.to_string();
             assert!(
                 msg.contains("r.json") && msg.contains("but the field is"),

@@ -55,7 +55,11 @@ pub fn cell_vector(row: usize, col: usize, out: &mut [f32]) {
 }
 
 pub fn write_field(path: &Path, meta: &FieldMetadata) -> PathBuf {
-    let writer = FieldWriter::create(path, meta.clone()).unwrap();
+    fill_and_finish(FieldWriter::create(path, meta.clone()).unwrap())
+}
+
+/// Writes every missing row of `writer` with [`cell_vector`] and finishes it.
+pub fn fill_and_finish(writer: FieldWriter) -> PathBuf {
     fill_field(
         &writer,
         |r, c, out| {
