@@ -5,11 +5,11 @@
 //! `cargo bench --bench camera_warp`
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use embedmatch::camera::{
+use embedmatch_core::camera::{
     rectify, render_frame, Camera, Intrinsics, MapRaster, Pose, RectifyOptions, Supersample,
 };
-use embedmatch::geom::Point;
-use embedmatch::synth::scene::{Domain, Scene, SceneSpec};
+use embedmatch_core::geom::Point;
+use embedmatch_sim::scene::{Domain, Scene, SceneSpec};
 use std::hint::black_box;
 
 const MAP_GSD: f64 = 0.25;

@@ -7,8 +7,8 @@
 
 use candle_core::Device;
 use criterion::{criterion_group, criterion_main, Criterion};
-use embedmatch::embed::effnet::{EffnetConfig, EffnetEmbedder, Tap};
-use embedmatch::embed::{Embedder, NorthUpImage, WindowSpec};
+use embedmatch_embed::effnet::{EffnetConfig, EffnetEmbedder, Tap};
+use embedmatch_embed::{Embedder, NorthUpImage, WindowSpec};
 use std::hint::black_box;
 use std::path::PathBuf;
 

@@ -23,11 +23,11 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
 
-use embedmatch::embed::clip::random_weights::write_random_weights;
-use embedmatch::embed::clip::{
+use embedmatch_embed::clip::random_weights::write_random_weights;
+use embedmatch_embed::clip::{
     ClipBackend, ClipEmbedder, ClipOptions, ClipVisionShape, ComputeDtype,
 };
-use embedmatch::embed::{Embedder, NorthUpImage, WindowSpec};
+use embedmatch_embed::{Embedder, NorthUpImage, WindowSpec};
 use rand::{Rng, SeedableRng};
 
 const BATCH: usize = 169;
@@ -101,7 +101,7 @@ fn main() {
         .and_then(|v| v.parse().ok())
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let rows_wanted = std::env::var("EMBEDMATCH_BENCH_ROWS").unwrap_or_else(|_| {
-        if embedmatch::embed::amx::available() {
+        if embedmatch_embed::amx::available() {
             "fused,fused-bf16,candle".into()
         } else {
             "fused,candle".into()

@@ -7,12 +7,14 @@
 //!
 //! Run: `cargo bench --bench field_dtype` (add `-- --trials N` to change the count).
 
-use embedmatch::align::{align, AlignConfig, Method, Prior};
-use embedmatch::embed::EmbedderIdentity;
-use embedmatch::field::{fill_field, FieldMetadata, FieldWriter, Grid, MmapField, StorageDtype};
-use embedmatch::geom::Point;
-use embedmatch::mea::{square_layout, Mea};
-use embedmatch::synth::{FrameNoise, FrameSynth, RandomField};
+use embedmatch_core::align::{align, AlignConfig, Method, Prior};
+use embedmatch_core::field::{
+    fill_field, FieldMetadata, FieldWriter, Grid, MmapField, StorageDtype,
+};
+use embedmatch_core::geom::Point;
+use embedmatch_core::mea::{square_layout, Mea};
+use embedmatch_embed::EmbedderIdentity;
+use embedmatch_sim::{FrameNoise, FrameSynth, RandomField};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 

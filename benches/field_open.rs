@@ -5,10 +5,10 @@
 //! Run: `cargo bench --bench field_open`.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use embedmatch::embed::EmbedderIdentity;
-use embedmatch::field::{
+use embedmatch_core::field::{
     write_zero_field, EmbeddingField, EmfInfo, FieldMetadata, Grid, MmapField, StorageDtype,
 };
+use embedmatch_embed::EmbedderIdentity;
 use std::hint::black_box;
 
 /// Cells per side: 2290² cells × 512 dims × 4 B ≈ 10.7 GB, and a 64 MB one.

@@ -5,12 +5,12 @@
 //! 4096 random points (bilinear, 512 dims); throughput is samples per second.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use embedmatch::embed::EmbedderIdentity;
-use embedmatch::field::{
+use embedmatch_core::field::{
     fill_field, write_region, EmbeddingField, FieldMetadata, FieldWriter, Grid, InMemoryField,
     MmapField, Region, StorageDtype,
 };
-use embedmatch::geom::Point;
+use embedmatch_core::geom::Point;
+use embedmatch_embed::EmbedderIdentity;
 use rand::{Rng, SeedableRng};
 use std::hint::black_box;
 use std::path::Path;

@@ -11,14 +11,14 @@
 mod common;
 
 use common::*;
-use embedmatch::align::Method;
-use embedmatch::camera::{render_frame, Camera, Intrinsics, Pose, Supersample};
-use embedmatch::embed::{Embedder, NorthUpImage, WindowSpec};
-use embedmatch::online::{
+use embedmatch_core::align::Method;
+use embedmatch_core::camera::{render_frame, Camera, Intrinsics, Pose, Supersample};
+use embedmatch_embed::{Embedder, NorthUpImage, WindowSpec};
+use embedmatch_online::{
     AlignRequest, Aligner, AlignerSettings, EmbedderOptions, FrameInput, Lens, OnlineFix,
     PriorInput, RefineSpec,
 };
-use embedmatch::synth::scene::Domain;
+use embedmatch_sim::scene::Domain;
 use std::time::Instant;
 
 const FRAME_SIDE_PX: u32 = 512;
@@ -86,7 +86,7 @@ fn main() {
         rgb: f.rgb,
         valid: Some(f.valid),
     };
-    let prior = truth.position + embedmatch::geom::Point::new(13.0, -14.0);
+    let prior = truth.position + embedmatch_core::geom::Point::new(13.0, -14.0);
     let req = |method| AlignRequest {
         lens: Lens::HfovDeg(FRAME_HFOV_DEG),
         prior: PriorInput::MapXy(prior),
@@ -134,9 +134,9 @@ fn main() {
     let px = (frame_m / FIELD_GSD_M) as u32;
     let mut per_eval = Vec::new();
     for k in 0..PAPER_EVAL_REPEATS {
-        let centre = prior + embedmatch::geom::Point::new(k as f64, 0.0);
+        let centre = prior + embedmatch_core::geom::Point::new(k as f64, 0.0);
         let t = Instant::now();
-        let tl = centre + embedmatch::geom::Point::new(-frame_m / 2.0, frame_m / 2.0);
+        let tl = centre + embedmatch_core::geom::Point::new(-frame_m / 2.0, frame_m / 2.0);
         let rgb = fx
             .scene
             .render_window(Domain::Summer, tl, FIELD_GSD_M, px, px)
@@ -235,11 +235,11 @@ fn main() {
 /// what an alignment step costs, and embedding a whole field with CLIP on the
 /// CPU takes minutes (25 windows/s).
 struct CheapStandIn {
-    identity: embedmatch::embed::EmbedderIdentity,
+    identity: embedmatch_embed::EmbedderIdentity,
 }
 
 impl Embedder for CheapStandIn {
-    fn identity(&self) -> &embedmatch::embed::EmbedderIdentity {
+    fn identity(&self) -> &embedmatch_embed::EmbedderIdentity {
         &self.identity
     }
 
@@ -247,7 +247,7 @@ impl Embedder for CheapStandIn {
         &self,
         _image: &NorthUpImage,
         windows: &WindowSpec,
-    ) -> Result<Vec<f32>, embedmatch::embed::EmbedError> {
+    ) -> Result<Vec<f32>, embedmatch_embed::EmbedError> {
         let mut mix = Mix(7);
         Ok((0..windows.centres_m.len() * self.identity.dims)
             .map(|_| mix.next_f64() as f32 - 0.5)
@@ -264,9 +264,9 @@ fn clip_latency(
     request: &AlignRequest,
     dir: &std::path::Path,
 ) {
-    use embedmatch::embed::clip::random_weights::write_random_weights;
-    use embedmatch::embed::clip::{ClipEmbedder, ClipOptions, ClipVisionShape, ComputeDtype};
-    use embedmatch::prep::embedders::DEFAULT_PER_WINDOW_GSD_M;
+    use embedmatch_embed::clip::random_weights::write_random_weights;
+    use embedmatch_embed::clip::{ClipEmbedder, ClipOptions, ClipVisionShape, ComputeDtype};
+    use embedmatch_online::prep::embedders::DEFAULT_PER_WINDOW_GSD_M;
     let weights = dir.join("clip-random.safetensors");
     write_random_weights(&weights, &ClipVisionShape::VIT_B32, 7).unwrap();
     let stand_in = CheapStandIn {
@@ -277,7 +277,7 @@ fn clip_latency(
     };
     let region = fx.prep_summer_region(&stand_in, &dir.join("clip"), |_, _| true);
     let mut dtypes = vec![ComputeDtype::F32];
-    if embedmatch::embed::amx::available() {
+    if embedmatch_embed::amx::available() {
         dtypes.push(ComputeDtype::Bf16);
     }
     let mut f32_run = None;
@@ -290,7 +290,7 @@ fn clip_latency(
         let clip = ClipEmbedder::load_vit_b32(&weights, options).unwrap();
         let model_ms = t.elapsed().as_secs_f64() * 1e3;
         let t = Instant::now();
-        let field = embedmatch::online::LoadedField::open(&region).unwrap();
+        let field = embedmatch_online::LoadedField::open(&region).unwrap();
         let mut aligner =
             Aligner::with_embedder(field, Box::new(clip), AlignerSettings::default()).unwrap();
         aligner.set_working_scale(Some(DEFAULT_PER_WINDOW_GSD_M), None);

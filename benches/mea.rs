@@ -3,11 +3,11 @@
 //! `cargo bench --bench mea`
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use embedmatch::align::{align, AlignConfig, Method, Prior};
-use embedmatch::field::{Grid, InMemoryField};
-use embedmatch::geom::Point;
-use embedmatch::mea::{square_layout, Mea, WindowSet};
-use embedmatch::synth::{FrameNoise, FrameSynth, RandomField};
+use embedmatch_core::align::{align, AlignConfig, Method, Prior};
+use embedmatch_core::field::{Grid, InMemoryField};
+use embedmatch_core::geom::Point;
+use embedmatch_core::mea::{square_layout, Mea, WindowSet};
+use embedmatch_sim::{FrameNoise, FrameSynth, RandomField};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 use std::hint::black_box;

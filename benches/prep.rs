@@ -13,7 +13,7 @@
 //! the bench writes randomly initialised weights of the real ViT-B/32 shapes (the
 //! forward pass costs the same), and labels the row as speed only.
 
-use embedmatch::synth::scene::{Domain, Scene, SceneSpec};
+use embedmatch_sim::scene::{Domain, Scene, SceneSpec};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;

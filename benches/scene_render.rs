@@ -5,8 +5,8 @@
 //! `cargo bench --bench scene_render`
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use embedmatch::geom::Point;
-use embedmatch::synth::scene::{Domain, Scene, SceneSpec};
+use embedmatch_core::geom::Point;
+use embedmatch_sim::scene::{Domain, Scene, SceneSpec};
 use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {

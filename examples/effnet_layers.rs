@@ -16,8 +16,8 @@
 //! max MEA beyond 8 m, and the z-score of MEA(truth) over the search grid.
 
 use candle_core::Device;
-use embedmatch::embed::effnet::{EffnetConfig, EffnetEmbedder, Tap};
-use embedmatch::embed::{NorthUpImage, WindowSpec};
+use embedmatch_embed::effnet::{EffnetConfig, EffnetEmbedder, Tap};
+use embedmatch_embed::{NorthUpImage, WindowSpec};
 use rand::{Rng, SeedableRng};
 use std::path::PathBuf;
 

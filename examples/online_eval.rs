@@ -14,8 +14,8 @@
 mod common;
 
 use common::*;
-use embedmatch::align::{AcceptRule, Method};
-use embedmatch::online::{AlignRequest, Aligner, AlignerSettings, EmbedderOptions, RefineSpec};
+use embedmatch_core::align::{AcceptRule, Method};
+use embedmatch_online::{AlignRequest, Aligner, AlignerSettings, EmbedderOptions, RefineSpec};
 
 struct Args {
     frames: usize,
@@ -113,7 +113,7 @@ fn main() {
             .unwrap_or(d)
     };
     let (cell_m, gsd) = (env("FIELD_CELL", CELL_M), env("EFFNET_GSD", FIELD_GSD_M));
-    let config = embedmatch::embed::effnet::EffnetConfig {
+    let config = embedmatch_embed::effnet::EffnetConfig {
         working_gsd_m: gsd,
         ..Default::default()
     };
@@ -127,7 +127,7 @@ fn main() {
             fx.autumn = fx
                 .scene
                 .map_raster(
-                    embedmatch::synth::scene::Domain::Summer,
+                    embedmatch_sim::scene::Domain::Summer,
                     fx.top_left(),
                     FRAME_MAP_GSD_M,
                     px,
@@ -222,7 +222,7 @@ fn main() {
         errs.get(errs.len() / 2).copied().unwrap_or(f64::NAN),
         errs.get(errs.len() * 9 / 10).copied().unwrap_or(f64::NAN)
     );
-    let med = |f: &dyn Fn(&embedmatch::online::StageTimings) -> f64| {
+    let med = |f: &dyn Fn(&embedmatch_online::StageTimings) -> f64| {
         let mut v: Vec<f64> = times.iter().map(f).collect();
         v.sort_by(f64::total_cmp);
         v.get(v.len() / 2).copied().unwrap_or(f64::NAN)

@@ -1,22 +1,36 @@
-//! embedmatch: global alignment of a drone's down-facing camera frame to a
-//! georeferenced satellite map by window embeddings — Embed Match (Karbowski et al.,
-//! "Aerial SLAM algorithm with global alignment using satellite imagery", AGH Kraków).
-//!
-//! The satellite side is embedded once, offline, into an [`field::EmbeddingField`];
-//! in flight only the frame is embedded ([`embed`]) and its mean embedding alignment
-//! ([`mea`]) is maximised over position ([`align`]).
+//! The command line of embedmatch: both binaries (`embedmatch`, `embedmatch-prep`)
+//! parse their arguments here, call the libraries, and print. Errors become one
+//! line at this edge ([`error_line`]); nothing a library user needs lives here.
 
-pub mod align;
-pub mod camera;
-pub mod embed;
+pub mod choice;
+pub mod commands;
 pub mod error_line;
-pub mod field;
-pub mod fsutil;
-pub mod geo;
-pub mod geom;
-pub mod mea;
-pub mod online;
-pub mod prep;
-pub mod slam;
-pub mod synth;
-pub mod viz;
+
+use clap::Parser;
+use std::process::ExitCode;
+
+/// The `main` of both binaries: parses `P`, runs it, and turns the outcome into an
+/// exit code. Help and version go to stdout as clap prints them; a usage error is
+/// clap's first line (exit 2); a failure is `error: ` and the error's one line
+/// (exit 1).
+pub fn main_with<P: Parser>(run: impl FnOnce(P) -> anyhow::Result<()>) -> ExitCode {
+    let parsed = match P::try_parse() {
+        Ok(parsed) => parsed,
+        Err(e) if !e.use_stderr() => e.exit(),
+        Err(e) => {
+            let text = e.to_string();
+            eprintln!(
+                "{}",
+                text.lines().next().unwrap_or("error: invalid arguments")
+            );
+            return ExitCode::from(2);
+        }
+    };
+    match run(parsed) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", error_line::one_line(&e));
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -2,7 +2,7 @@
 //! reads, with the threshold the table marks; runs from different fields are
 //! refused and leave no file.
 
-use embedmatch::online::rule_file::LoadedRuleFile;
+use embedmatch_online::rule_file::LoadedRuleFile;
 use serde_json::json;
 use std::path::Path;
 use std::process::Command;

@@ -1,8 +1,8 @@
 //! Property tests of the camera geometry: projection and back-projection invert
 //! each other for any valid pose, with and without distortion.
 
-use embedmatch::camera::{Camera, Intrinsics, Pose};
-use embedmatch::geom::Point;
+use embedmatch_core::camera::{Camera, Intrinsics, Pose};
+use embedmatch_core::geom::Point;
 use proptest::prelude::*;
 
 fn any_camera() -> impl Strategy<Value = Camera> {

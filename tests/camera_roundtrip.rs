@@ -1,11 +1,11 @@
 //! Render a frame from a north-up map raster at a pose, rectify it back to north-up,
 //! and measure how closely the result matches the map.
 
-use embedmatch::camera::{
+use embedmatch_core::camera::{
     rectify, render_frame, Camera, CameraError, Intrinsics, MapRaster, Pose, RectifyOptions,
     Supersample,
 };
-use embedmatch::geom::Point;
+use embedmatch_core::geom::Point;
 use image::{Rgb, RgbImage};
 
 const SOURCE_GSD: f64 = 0.25;
@@ -168,7 +168,7 @@ fn round_trip_recovers_the_map_for_all_headings_and_tilts() {
 /// Intensity-weighted centroid of darkness within `radius_px` of `guess`, or None if
 /// any pixel there is not imaged.
 fn dark_centroid(
-    rect: &embedmatch::camera::Rectified,
+    rect: &embedmatch_core::camera::Rectified,
     guess: [f64; 2],
     radius_px: f64,
 ) -> Option<[f64; 2]> {

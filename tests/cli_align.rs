@@ -4,7 +4,7 @@
 
 mod online_common;
 
-use embedmatch::embed::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
+use embedmatch_embed::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
 use online_common::*;
 use std::path::Path;
 use std::process::Command;

@@ -327,15 +327,15 @@ fn nonsense_flights_and_evaluations_are_refused() {
 /// A nadir frame rendered from the autumn map at `truth` with `heading`, written
 /// as PNG; returns its path and the frame's CRS position.
 fn autumn_frame(dir: &Path, name: &str, truth: (f64, f64), heading: f64) -> PathBuf {
-    use embedmatch::camera::{Intrinsics, Pose};
-    use embedmatch::geo::{Mosaic, OpenOptions};
-    use embedmatch::synth::flight::FrameRenderer;
+    use embedmatch_core::camera::{Intrinsics, Pose};
+    use embedmatch_core::geo::{Mosaic, OpenOptions};
+    use embedmatch_sim::flight::FrameRenderer;
     let w = world();
     let mosaic =
         Mosaic::open(&[w.scene.join("autumn.tif")], &OpenOptions::default(), None).unwrap();
     let renderer = FrameRenderer::new(mosaic, Intrinsics::from_hfov(512, 512, 35.489).unwrap());
     let pose = Pose::nadir(
-        embedmatch::geom::Point::new(truth.0, truth.1),
+        embedmatch_core::geom::Point::new(truth.0, truth.1),
         100.0,
         heading,
     );
@@ -481,7 +481,7 @@ fn from_exif_takes_the_prior_and_pose_from_the_photo() {
             image::ImageFormat::Jpeg,
         )
         .unwrap();
-    let crs = embedmatch::geo::Crs::from_epsg(32634).unwrap();
+    let crs = embedmatch_core::geo::Crs::from_epsg(32634).unwrap();
     let ll = crs.xy_to_wgs84(CENTRE.0 + 9.0, CENTRE.1 - 12.0).unwrap();
     let xmp = format!(
         r#"<x:xmpmeta xmlns:x="adobe:ns:meta/"><rdf:RDF><rdf:Description

@@ -4,9 +4,9 @@
 //! the identity checks and the rectification scale are what is tested; random
 //! features do not localise).
 
-use embedmatch::embed::clip::random_weights::write_random_weights;
-use embedmatch::embed::clip::ClipVisionShape;
-use embedmatch::online::{Aligner, AlignerSettings, EmbedderOptions};
+use embedmatch_embed::clip::random_weights::write_random_weights;
+use embedmatch_embed::clip::ClipVisionShape;
+use embedmatch_online::{Aligner, AlignerSettings, EmbedderOptions};
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -134,7 +134,7 @@ fn a_clip_field_is_aligned_against_with_the_model_it_records() {
     // In bf16 on AMX tiles the frame's vectors agree with f32 to ~1e-3, so the
     // same field accepts them; without AMX-BF16 the option is refused.
     let o = align(&["--weights", "clip.safetensors", "--bf16"]);
-    if embedmatch::embed::amx::available() {
+    if embedmatch_embed::amx::available() {
         assert!(o.status.success(), "{}", text(&o.stderr));
         let b: serde_json::Value = serde_json::from_str(text(&o.stdout).trim()).unwrap();
         let (s32, s16) = (v["score"].as_f64().unwrap(), b["score"].as_f64().unwrap());
@@ -146,9 +146,9 @@ fn a_clip_field_is_aligned_against_with_the_model_it_records() {
 
     // A field prepared in bf16 records it, so that a resume must agree.
     let o = prep("field-bf16", &["--bf16"]);
-    if embedmatch::embed::amx::available() {
+    if embedmatch_embed::amx::available() {
         assert!(o.status.success(), "{}", text(&o.stderr));
-        let region = embedmatch::field::Region::open(&d.join("field-bf16")).unwrap();
+        let region = embedmatch_core::field::Region::open(&d.join("field-bf16")).unwrap();
         let (_, tile) = region.tiles().next().unwrap();
         let p = tile.metadata().provenance.clone().unwrap();
         assert_eq!(p.settings["compute"], "bf16");

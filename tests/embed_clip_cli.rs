@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use candle_core::{DType, Device};
-use embedmatch::embed::weights::SafetensorsFile;
+use embedmatch_embed::weights::SafetensorsFile;
 
 const F32_TOLERANCE: f32 = 1e-4;
 

@@ -6,12 +6,12 @@
 use std::path::{Path, PathBuf};
 
 use candle_core::{DType, Device};
-use embedmatch::embed::clip::{
+use embedmatch_embed::clip::{
     ClipBackend, ClipEmbedder, ClipOptions, ClipVisionShape, ComputeDtype,
 };
-use embedmatch::embed::preprocess::resize_bicubic_box;
-use embedmatch::embed::weights::SafetensorsFile;
-use embedmatch::embed::{Embedder, NorthUpImage, WindowSpec};
+use embedmatch_embed::preprocess::resize_bicubic_box;
+use embedmatch_embed::weights::SafetensorsFile;
+use embedmatch_embed::{Embedder, NorthUpImage, WindowSpec};
 
 /// The bound for f32 parity.
 const F32_TOLERANCE: f32 = 1e-4;
@@ -161,7 +161,7 @@ fn bf16_compute_stays_close_on_unit_vectors() {
         panic!("candle bf16 loaded");
     };
     assert!(refused.to_string().contains("AMX-BF16"), "{refused}");
-    if !embedmatch::embed::amx::available() {
+    if !embedmatch_embed::amx::available() {
         println!("skipped the bf16 forward: no AMX-BF16 on this CPU");
         return;
     }

@@ -3,8 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
-use embedmatch::embed::clip::{ClipEmbedder, ClipOptions, ClipVisionShape, HOW_TO_GET_WEIGHTS};
-use embedmatch::embed::weights::{resolve_weights_path, SafetensorsFile};
+use embedmatch_embed::clip::{ClipEmbedder, ClipOptions, ClipVisionShape, HOW_TO_GET_WEIGHTS};
+use embedmatch_embed::weights::{resolve_weights_path, SafetensorsFile};
 use safetensors::tensor::TensorView;
 use safetensors::Dtype;
 

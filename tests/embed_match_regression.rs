@@ -2,12 +2,12 @@
 //! the paper's Fig. 4 experiment, the optimisers' success rates, global search and
 //! the rejection of wrong priors.
 
-use embedmatch::align::Method;
-use embedmatch::field::Grid;
-use embedmatch::geom::Point;
-use embedmatch::mea::{square_layout, Mea};
-use embedmatch::synth::robustness::{self, RobustnessConfig};
-use embedmatch::synth::{FrameNoise, FrameSynth, RandomField};
+use embedmatch_core::align::Method;
+use embedmatch_core::field::Grid;
+use embedmatch_core::geom::Point;
+use embedmatch_core::mea::{square_layout, Mea};
+use embedmatch_sim::robustness::{self, RobustnessConfig};
+use embedmatch_sim::{FrameNoise, FrameSynth, RandomField};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 

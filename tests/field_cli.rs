@@ -5,7 +5,7 @@
 
 mod field_common;
 
-use embedmatch::field::{partial_path, EmfInfo, MANIFEST_NAME};
+use embedmatch_core::field::{partial_path, EmfInfo, MANIFEST_NAME};
 use field_common::data_section;
 use rand::{Rng, SeedableRng};
 use std::path::{Path, PathBuf};

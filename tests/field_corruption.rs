@@ -3,7 +3,9 @@
 
 mod field_common;
 
-use embedmatch::field::{partial_path, EmfInfo, FieldError, FieldWriter, MmapField, StorageDtype};
+use embedmatch_core::field::{
+    partial_path, EmfInfo, FieldError, FieldWriter, MmapField, StorageDtype,
+};
 use field_common::*;
 use proptest::prelude::*;
 use std::path::{Path, PathBuf};
@@ -102,7 +104,7 @@ fn damaged_headers_each_give_one_clear_error() {
     let dir = tempfile::tempdir().unwrap();
     let good = fixture_path(dir.path());
     let len = std::fs::metadata(&good).unwrap().len() as usize;
-    let json_at = embedmatch::field::FIXED_HEADER_LEN + 10;
+    let json_at = embedmatch_core::field::FIXED_HEADER_LEN + 10;
     let state_at = (EmfInfo::read(&good).unwrap().layout.index_offset + 8) as usize;
 
     type IsKind = fn(&FieldError) -> bool;

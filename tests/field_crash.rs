@@ -5,7 +5,7 @@
 
 mod field_common;
 
-use embedmatch::field::{
+use embedmatch_core::field::{
     partial_path, scratch_path, EmfInfo, FieldError, FieldMetadata, FieldWriter, MmapField,
     StorageDtype,
 };

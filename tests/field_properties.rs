@@ -1,9 +1,9 @@
 //! Property tests of bilinear sampling and MEA.
 
-use embedmatch::field::{EmbeddingField, Grid, InMemoryField};
-use embedmatch::geom::Point;
-use embedmatch::mea::{square_layout, Mea, WindowSet};
-use embedmatch::synth::RandomField;
+use embedmatch_core::field::{EmbeddingField, Grid, InMemoryField};
+use embedmatch_core::geom::Point;
+use embedmatch_core::mea::{square_layout, Mea, WindowSet};
+use embedmatch_sim::RandomField;
 use proptest::prelude::*;
 use std::sync::OnceLock;
 

@@ -4,11 +4,11 @@
 
 mod field_common;
 
-use embedmatch::field::{
+use embedmatch_core::field::{
     open_field, write_region, EmbeddingField, FieldError, FieldMetadata, Grid, Region,
     StorageDtype, MANIFEST_NAME,
 };
-use embedmatch::geom::Point;
+use embedmatch_core::geom::Point;
 use field_common::*;
 use rand::{Rng, SeedableRng};
 use std::path::Path;
@@ -327,7 +327,7 @@ fn inspect_describes_a_region_and_verify_names_a_damaged_tile() {
         .all(|t| t["checksums"] == "ok"));
 
     let tile = dir.path().join("tile_r002_c001.emf");
-    let info = embedmatch::field::EmfInfo::read(&tile).unwrap();
+    let info = embedmatch_core::field::EmfInfo::read(&tile).unwrap();
     let mut bytes = std::fs::read(&tile).unwrap();
     bytes[info.layout.data_offset as usize + 3 * info.layout.row_bytes as usize] ^= 0x80;
     std::fs::write(&tile, bytes).unwrap();

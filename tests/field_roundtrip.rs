@@ -2,17 +2,17 @@
 
 mod field_common;
 
-use embedmatch::field::{
+use embedmatch_core::field::{
     fill_field, partial_path, EmbeddingField, EmfInfo, FieldError, FieldWriter, MmapField,
     StorageDtype,
 };
-use embedmatch::geom::Point;
+use embedmatch_core::geom::Point;
 use field_common::*;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use std::sync::Mutex;
 
-fn random_points(grid: &embedmatch::field::Grid, n: usize, seed: u64) -> Vec<Point> {
+fn random_points(grid: &embedmatch_core::field::Grid, n: usize, seed: u64) -> Vec<Point> {
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let e = grid.extent();
     (0..n)
@@ -285,7 +285,7 @@ fn resume_rewrites_a_block_whose_bytes_no_longer_match() {
 fn zero_field_is_sparse_complete_and_verifies() {
     let dir = tempfile::tempdir().unwrap();
     let g = grid(37, 20, 16);
-    let path = embedmatch::field::write_zero_field(
+    let path = embedmatch_core::field::write_zero_field(
         &dir.path().join("z.emf"),
         meta(g.clone(), StorageDtype::Int8, 8),
     )

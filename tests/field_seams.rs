@@ -2,15 +2,15 @@
 //! frames identically — including frames that straddle tile edges and corners —
 //! and a frame over a missing tile gets "not available", not a wrong fix.
 
-use embedmatch::align::{align, AlignConfig, AlignError, Method, Prior};
-use embedmatch::embed::EmbedderIdentity;
-use embedmatch::field::{
+use embedmatch_core::align::{align, AlignConfig, AlignError, Method, Prior};
+use embedmatch_core::field::{
     fill_field, write_region, EmbeddingField, FieldMetadata, FieldWriter, Grid, MmapField, Region,
     StorageDtype,
 };
-use embedmatch::geom::Point;
-use embedmatch::mea::{square_layout, Mea, WindowSet};
-use embedmatch::synth::{FrameNoise, FrameSynth, RandomField};
+use embedmatch_core::geom::Point;
+use embedmatch_core::mea::{square_layout, Mea, WindowSet};
+use embedmatch_embed::EmbedderIdentity;
+use embedmatch_sim::{FrameNoise, FrameSynth, RandomField};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use std::path::Path;

@@ -1,6 +1,6 @@
 //! Randomly corrupted fixtures must give an error or pixels, never a panic.
 
-use embedmatch::geo::{OpenOptions, Raster};
+use embedmatch_core::geo::{OpenOptions, Raster};
 use rand::{Rng, SeedableRng};
 use std::path::PathBuf;
 

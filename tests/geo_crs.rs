@@ -2,8 +2,8 @@
 //! `tests/fixtures/geotiff/proj_reference.txt`, made by `tools/make_geotiff_fixtures.sh`)
 //! and lat/lon → projected → lat/lon round trips for every supported system.
 
-use embedmatch::geo::crs::{supported_epsg_codes, EPSG_WEB_MERCATOR};
-use embedmatch::geo::{Crs, LatLon};
+use embedmatch_core::geo::crs::{supported_epsg_codes, EPSG_WEB_MERCATOR};
+use embedmatch_core::geo::{Crs, LatLon};
 use proptest::prelude::*;
 
 /// The accuracy asked of forward conversions, against PROJ.

@@ -2,9 +2,9 @@
 //! invalid, geographic sources resampled to where PROJ-grade conversion puts them,
 //! and only the chunks a render needs are decoded.
 
-use embedmatch::geo::raster::VALID;
-use embedmatch::geo::{Crs, Mosaic, MosaicError, OpenOptions, Raster};
-use embedmatch::geom::{Extent, Point};
+use embedmatch_core::geo::raster::VALID;
+use embedmatch_core::geo::{Crs, Mosaic, MosaicError, OpenOptions, Raster};
+use embedmatch_core::geom::{Extent, Point};
 use std::path::PathBuf;
 
 fn fixture(name: &str) -> PathBuf {

@@ -2,8 +2,8 @@
 //! GDAL, committed): every layout decodes to the source pixels, georeferencing and
 //! EPSG codes are read as GDAL wrote them, and bad files give clear errors.
 
-use embedmatch::geo::raster::VALID;
-use embedmatch::geo::{Crs, OpenOptions, PixelWindow, Raster, RasterError};
+use embedmatch_core::geo::raster::VALID;
+use embedmatch_core::geo::{Crs, OpenOptions, PixelWindow, Raster, RasterError};
 use std::path::PathBuf;
 
 const W: u32 = 70;

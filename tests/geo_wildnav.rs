@@ -1,8 +1,8 @@
 //! The real wildnav basemap (12 PNG tiles + world files, EPSG:4326, tiles 07/09/10
 //! missing) as one mosaic in UTM. Skipped with one line when the data is absent.
 
-use embedmatch::geo::raster::VALID;
-use embedmatch::geo::{Crs, LatLon, Mosaic, OpenOptions};
+use embedmatch_core::geo::raster::VALID;
+use embedmatch_core::geo::{Crs, LatLon, Mosaic, OpenOptions};
 use std::path::PathBuf;
 
 /// Metres kept clear of each tile's edge when probing it (tiles overlap by a few px).
@@ -32,7 +32,7 @@ fn tile_corners(dir: &std::path::Path) -> Vec<(u32, [f64; 4])> {
 }
 
 /// Shoelace area of a closed outline.
-fn polygon_area(p: &[embedmatch::geom::Point]) -> f64 {
+fn polygon_area(p: &[embedmatch_core::geom::Point]) -> f64 {
     let n = p.len();
     let twice: f64 = (0..n)
         .map(|i| {

@@ -10,9 +10,9 @@
 
 mod online_common;
 
-use embedmatch::align::AcceptRule;
-use embedmatch::geom::Point;
-use embedmatch::online::{
+use embedmatch_core::align::AcceptRule;
+use embedmatch_core::geom::Point;
+use embedmatch_online::{
     AlignRequest, Aligner, AlignerSettings, EmbedderOptions, Lens, LoadedField, OnlineError,
     PriorInput, RefineSpec,
 };
@@ -256,7 +256,7 @@ fn autumn_on_summer(test: &str, window_m: f64) -> Option<CrossSeason> {
     let fx = SceneFixture::new(5);
     let dir = tempfile::tempdir().unwrap();
     let region = fx.prep_region(
-        embedmatch::synth::scene::Domain::Summer,
+        embedmatch_sim::scene::Domain::Summer,
         &effnet,
         &dir.path().join("r"),
         |_, _| true,

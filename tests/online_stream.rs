@@ -3,9 +3,9 @@
 
 mod online_common;
 
-use embedmatch::align::AcceptRule;
-use embedmatch::online::stream::run_stream;
-use embedmatch::online::{Aligner, AlignerSettings, LoadedField, RequestParts};
+use embedmatch_core::align::AcceptRule;
+use embedmatch_online::stream::run_stream;
+use embedmatch_online::{Aligner, AlignerSettings, LoadedField, RequestParts};
 use online_common::*;
 use serde_json::Value;
 
@@ -72,7 +72,7 @@ fn stream_answers_every_line_and_survives_bad_requests() {
     // The command line's defaults: lens and altitude for every request.
     let defaults = RequestParts {
         altitude_m: Some(ALTITUDE_M),
-        lens: Some(embedmatch::online::Lens::HfovDeg(FRAME_HFOV_DEG)),
+        lens: Some(embedmatch_online::Lens::HfovDeg(FRAME_HFOV_DEG)),
         ..Default::default()
     };
     let mut out = Vec::new();

@@ -3,7 +3,7 @@
 
 mod prep_common;
 
-use embedmatch::field::{partial_path, EmfInfo, Region, MANIFEST_NAME};
+use embedmatch_core::field::{partial_path, EmfInfo, Region, MANIFEST_NAME};
 use prep_common::*;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -184,8 +184,8 @@ fn the_metadata_records_how_to_remake_the_field() {
     assert_eq!(
         hashes,
         [
-            embedmatch::prep::inputs::sha256_file(&input).unwrap(),
-            embedmatch::prep::inputs::sha256_file(&input.with_extension("pgw")).unwrap()
+            embedmatch_online::prep::inputs::sha256_file(&input).unwrap(),
+            embedmatch_online::prep::inputs::sha256_file(&input.with_extension("pgw")).unwrap()
         ]
     );
     assert_eq!(meta.embedder.name, "test-colour");

@@ -4,12 +4,12 @@
 
 mod prep_common;
 
-use embedmatch::embed::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
-use embedmatch::field::{EmbeddingField, Region, StorageDtype};
-use embedmatch::geo::{Crs, Mosaic};
-use embedmatch::geom::Point;
-use embedmatch::prep::inputs::{fingerprint, open_mosaic};
-use embedmatch::prep::{run_prep, PrepError, PrepJob, PrepOutcome, PrepSettings, RunMode};
+use embedmatch_core::field::{EmbeddingField, Region, StorageDtype};
+use embedmatch_core::geo::{Crs, Mosaic};
+use embedmatch_core::geom::Point;
+use embedmatch_embed::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
+use embedmatch_online::prep::inputs::{fingerprint, open_mosaic};
+use embedmatch_online::prep::{run_prep, PrepError, PrepJob, PrepOutcome, PrepSettings, RunMode};
 use prep_common::*;
 use rand::{Rng, SeedableRng};
 use std::path::{Path, PathBuf};
@@ -242,7 +242,7 @@ fn nodata_of_a_geotiff_fixture_becomes_holes() {
     assert_eq!(meta.sources.len(), 1);
     assert_eq!(
         meta.sources[0].sha256,
-        embedmatch::prep::inputs::sha256_file(&fixture).unwrap()
+        embedmatch_online::prep::inputs::sha256_file(&fixture).unwrap()
     );
     let settings = &meta.provenance.as_ref().unwrap().settings;
     assert_eq!(settings["gsd_m"], 0.5);

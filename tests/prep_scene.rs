@@ -6,9 +6,9 @@
 
 mod prep_common;
 
-use embedmatch::embed::Embedder;
-use embedmatch::prep::{ColourStatsEmbedder, EmbedderChoice, PrepSettings};
-use embedmatch::synth::scene::{Domain, Scene, SceneSpec};
+use embedmatch_embed::Embedder;
+use embedmatch_online::prep::{ColourStatsEmbedder, EmbedderChoice, PrepSettings};
+use embedmatch_sim::scene::{Domain, Scene, SceneSpec};
 use prep_common::scene_align::{align_frames, prep_scene, write_scene, EMAX_M, SUCCESS_M};
 use std::path::Path;
 
@@ -77,7 +77,7 @@ fn frames_cut_from_a_scene_align_on_its_prepped_field() {
 #[ignore = "EfficientNet on CPU: about a minute"]
 fn effnet_frames_from_the_other_season_align_on_the_summer_field() {
     let weights =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join(embedmatch::embed::effnet::DEFAULT_WEIGHTS_PATH);
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(embedmatch_embed::effnet::DEFAULT_WEIGHTS_PATH);
     if !weights.is_file() {
         println!("skipped: no {} (tools/fetch-weights.sh)", weights.display());
         return;

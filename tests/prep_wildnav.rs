@@ -7,11 +7,13 @@
 
 mod prep_common;
 
-use embedmatch::embed::Embedder;
-use embedmatch::field::{EmbeddingField, Provenance, Region};
-use embedmatch::geo::{Crs, LatLon};
-use embedmatch::prep::inputs::{fingerprint, open_mosaic};
-use embedmatch::prep::{run_prep, ColourStatsEmbedder, EmbedderChoice, PrepJob, PrepSettings};
+use embedmatch_core::field::{EmbeddingField, Provenance, Region};
+use embedmatch_core::geo::{Crs, LatLon};
+use embedmatch_embed::Embedder;
+use embedmatch_online::prep::inputs::{fingerprint, open_mosaic};
+use embedmatch_online::prep::{
+    run_prep, ColourStatsEmbedder, EmbedderChoice, PrepJob, PrepSettings,
+};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -72,7 +74,7 @@ fn wildnav_mosaic_preps_into_one_region_with_holes_at_the_missing_tiles() {
 #[ignore = "EfficientNet on CPU over 0.5 km²: minutes"]
 fn wildnav_mosaic_preps_with_effnet() {
     let weights =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join(embedmatch::embed::effnet::DEFAULT_WEIGHTS_PATH);
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(embedmatch_embed::effnet::DEFAULT_WEIGHTS_PATH);
     if !weights.is_file() {
         println!("skipped: no {} (tools/fetch-weights.sh)", weights.display());
         return;
@@ -164,8 +166,8 @@ fn prep_wildnav(name: &str, embedder: &dyn Embedder, settings: PrepSettings) {
     let tile_cells = settings.tile_cells();
     assert_eq!(
         outcome.tiles + outcome.skipped_tiles,
-        embedmatch::field::tile_spans(g.rows, tile_cells).len()
-            * embedmatch::field::tile_spans(g.cols, tile_cells).len()
+        embedmatch_core::field::tile_spans(g.rows, tile_cells).len()
+            * embedmatch_core::field::tile_spans(g.cols, tile_cells).len()
     );
     // Every window inside a present tile is embedded; every window inside a
     // missing tile is a hole.

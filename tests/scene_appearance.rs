@@ -2,9 +2,9 @@
 //! structure; shadows fall away from each domain's sun; 16 m windows are mostly
 //! textured, with some hard uniform ones; cars move between domains.
 
-use embedmatch::geom::Point;
-use embedmatch::synth::scene::layout::BuildingKind;
-use embedmatch::synth::scene::{Domain, Scene, SceneSpec};
+use embedmatch_core::geom::Point;
+use embedmatch_sim::scene::layout::BuildingKind;
+use embedmatch_sim::scene::{Domain, Scene, SceneSpec};
 use image::RgbImage;
 
 const GSD: f64 = 0.5;
@@ -89,7 +89,7 @@ fn shadows_fall_away_from_each_domains_sun() {
     assert!(houses.len() >= 10, "{} houses", houses.len());
     for domain in Domain::ALL {
         let sun = domain.sun();
-        let probe = |b: &&embedmatch::synth::scene::layout::Building, side: f64| {
+        let probe = |b: &&embedmatch_sim::scene::layout::Building, side: f64| {
             // A point just outside the footprint, towards (+1) or away from (−1) the sun.
             let reach = b.shape.hl.max(b.shape.hw) + 1.0;
             let p = [

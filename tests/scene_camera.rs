@@ -2,11 +2,11 @@
 //! a tilted, rotated pose rectifies back onto the autumn map, and differs from the
 //! summer map over the same ground (the cross-domain pair alignment must bridge).
 
-use embedmatch::camera::{
+use embedmatch_core::camera::{
     rectify, render_frame, Camera, Intrinsics, Pose, RectifyOptions, Supersample,
 };
-use embedmatch::geom::Point;
-use embedmatch::synth::scene::{Domain, Scene, SceneSpec};
+use embedmatch_core::geom::Point;
+use embedmatch_sim::scene::{Domain, Scene, SceneSpec};
 
 #[test]
 fn autumn_frame_rectifies_onto_the_autumn_map_not_the_summer_one() {

@@ -1,8 +1,8 @@
 //! Scenes written as GeoTIFF: georeferencing tags, tiling, pixels equal to
 //! in-memory windows, determinism per seed, and atomic output.
 
-use embedmatch::geom::Point;
-use embedmatch::synth::scene::{Domain, Scene, SceneError, SceneSpec, EPSG_UTM_34N, TILE_PX};
+use embedmatch_core::geom::Point;
+use embedmatch_sim::scene::{Domain, Scene, SceneError, SceneSpec, EPSG_UTM_34N, TILE_PX};
 use std::fs::File;
 use tiff::decoder::{Decoder, DecodingResult};
 use tiff::tags::Tag;
@@ -138,7 +138,7 @@ fn invalid_specs_are_refused() {
 
 #[test]
 fn the_project_geotiff_reader_reads_scene_files() {
-    use embedmatch::geo::{OpenOptions, PixelWindow, Raster};
+    use embedmatch_core::geo::{OpenOptions, PixelWindow, Raster};
     let dir = tempfile::tempdir().unwrap();
     let scene = Scene::generate(small_spec(5)).unwrap();
     let path = dir.path().join("autumn.tif");

@@ -6,10 +6,11 @@
 
 mod online_common;
 
-use embedmatch::embed::projection::{place_pairs, ProjectedEmbedder, Projection};
-use embedmatch::embed::Embedder;
-use embedmatch::online::{Aligner, AlignerSettings, EmbedderOptions, LoadedField, OnlineError};
-use embedmatch::synth::scene::Domain;
+use embedmatch_core::field::place_pairs;
+use embedmatch_embed::projection::{ProjectedEmbedder, Projection};
+use embedmatch_embed::Embedder;
+use embedmatch_online::{Aligner, AlignerSettings, EmbedderOptions, LoadedField, OnlineError};
+use embedmatch_sim::scene::Domain;
 use online_common::*;
 
 #[test]

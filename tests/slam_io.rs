@@ -1,10 +1,10 @@
 //! Trajectory I/O (TUM, GeoJSON) and the loop's bookkeeping with scripted
 //! odometry and fixes.
 
-use embedmatch::align::{AlignError, Confidence, Fix, Prior, Refusal};
-use embedmatch::geom::Point;
-use embedmatch::slam::tum::{aligned_poses, format_tum, parse_tum, TumOdometry};
-use embedmatch::slam::{
+use embedmatch_core::align::{AlignError, Confidence, Fix, Prior, Refusal};
+use embedmatch_core::geom::Point;
+use embedmatch_online::slam::tum::{aligned_poses, format_tum, parse_tum, TumOdometry};
+use embedmatch_online::slam::{
     geojson::geojson, read_tum, write_geojson, write_tum, EmbedMatchSlam, FixOutcome,
     GeoJsonOptions, LocalAlign, LocalAlignError, Motion, SlamConfig, SlamError, TumPose,
 };

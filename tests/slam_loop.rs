@@ -4,15 +4,15 @@
 //! white noise. Odometry alone must drift with the distance flown; with Embed
 //! Match the global error must stay under a bound that does not grow.
 
-use embedmatch::align::{self, AlignConfig, AlignError, Fix, Method, Prior};
-use embedmatch::field::{Grid, InMemoryField};
-use embedmatch::geom::Point;
-use embedmatch::mea::{square_layout, Mea, WindowSet};
-use embedmatch::slam::{
+use embedmatch_core::align::{self, AlignConfig, AlignError, Fix, Method, Prior};
+use embedmatch_core::field::{Grid, InMemoryField};
+use embedmatch_core::geom::Point;
+use embedmatch_core::mea::{square_layout, Mea, WindowSet};
+use embedmatch_online::slam::{
     report::flight_csv, tracker::DEFAULT_MIN_EMAX_M, EmbedMatchSlam, FixOutcome, FlightReport,
     ImagePoint, LocalAlign, LocalAlignError, Motion, SlamConfig, TrajectoryErrors,
 };
-use embedmatch::synth::{FrameNoise, FrameSynth, RandomField};
+use embedmatch_sim::{FrameNoise, FrameSynth, RandomField};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};

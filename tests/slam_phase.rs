@@ -2,9 +2,9 @@
 //! procedural textures rendered at exact sub-pixel positions (core suite), and
 //! crops of the real wildnav basemap (skipped when the data folder is absent).
 
-use embedmatch::embed::NorthUpImage;
-use embedmatch::geom::Point;
-use embedmatch::slam::{
+use embedmatch_core::geom::Point;
+use embedmatch_embed::NorthUpImage;
+use embedmatch_online::slam::{
     LocalAlign, LocalAlignError, PhaseCorrelation, PhaseCorrelationConfig, RectifiedFrame,
 };
 use image::{GrayImage, Luma, Rgb, RgbImage};
@@ -466,7 +466,7 @@ fn recovers_known_shifts_on_real_basemap_crops() {
 /// and what Embed Match needs (window vectors).
 struct ImageFrame {
     image: NorthUpImage,
-    windows: embedmatch::mea::WindowSet,
+    windows: embedmatch_core::mea::WindowSet,
 }
 
 impl RectifiedFrame for ImageFrame {
@@ -477,11 +477,11 @@ impl RectifiedFrame for ImageFrame {
 
 #[test]
 fn phase_correlation_is_the_odometry_of_the_embed_match_loop() {
-    use embedmatch::align::{self, AlignConfig, AlignError, Fix, Method, Prior};
-    use embedmatch::field::Grid;
-    use embedmatch::mea::{square_layout, Mea};
-    use embedmatch::slam::{EmbedMatchSlam, FlightReport, SlamConfig};
-    use embedmatch::synth::{FrameNoise, FrameSynth, RandomField};
+    use embedmatch_core::align::{self, AlignConfig, AlignError, Fix, Method, Prior};
+    use embedmatch_core::field::Grid;
+    use embedmatch_core::mea::{square_layout, Mea};
+    use embedmatch_online::slam::{EmbedMatchSlam, FlightReport, SlamConfig};
+    use embedmatch_sim::{FrameNoise, FrameSynth, RandomField};
 
     let (gsd, side, spacing) = (0.25, 256u32, 12.0);
     let truth: Vec<Point> = (0..40)

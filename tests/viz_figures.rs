@@ -2,14 +2,15 @@
 //! not one colour, and with text (dark pixels in the title band), which proves
 //! the embedded font is used. Set EMBEDMATCH_FIGURES_DIR to keep the PNGs.
 
-use embedmatch::align::{self, AlignConfig, Method, Prior};
-use embedmatch::field::Grid;
-use embedmatch::geom::{Extent, Point};
-use embedmatch::mea::{square_layout, Mea};
-use embedmatch::synth::{FrameNoise, FrameSynth, RandomField};
-use embedmatch::viz::{
-    self, field_vectors, ErrorSeries, FrameOutline, IterationSeries, MapImage, MeaSurface,
-    OptimiserPath, PcaBasis, PcaPanel, SurfaceMarker,
+use embedmatch_core::align::{self, AlignConfig, Method, Prior};
+use embedmatch_core::field::Grid;
+use embedmatch_core::geom::{Extent, Point};
+use embedmatch_core::mea::{square_layout, Mea};
+use embedmatch_sim::{FrameNoise, FrameSynth, RandomField};
+use embedmatch_viz as viz;
+use embedmatch_viz::{
+    field_vectors, ErrorSeries, FrameOutline, IterationSeries, MapImage, MeaSurface, OptimiserPath,
+    PcaBasis, PcaPanel, SurfaceMarker,
 };
 use image::RgbImage;
 use plotters::style::RGBColor;
@@ -89,7 +90,7 @@ fn check_png(path: &Path, min_w: u32, min_h: u32, min_drawn: f64) -> (u32, u32) 
     (w, h)
 }
 
-fn world() -> (RandomField, embedmatch::field::InMemoryField) {
+fn world() -> (RandomField, embedmatch_core::field::InMemoryField) {
     let model = RandomField::new(32, 8.0, 3).unwrap();
     let grid = Grid {
         crs: "LOCAL".into(),

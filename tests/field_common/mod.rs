@@ -2,10 +2,10 @@
 //! unit-vector field that can be evaluated per cell, on disk and in memory.
 #![allow(dead_code)]
 
-use embedmatch::embed::EmbedderIdentity;
-use embedmatch::field::{
+use embedmatch_core::field::{
     fill_field, FieldMetadata, FieldWriter, Grid, InMemoryField, SourceRaster, StorageDtype,
 };
+use embedmatch_embed::EmbedderIdentity;
 use std::path::{Path, PathBuf};
 
 pub fn grid(rows: usize, cols: usize, dims: usize) -> Grid {
@@ -82,7 +82,7 @@ pub fn memory_field(grid: &Grid) -> InMemoryField {
 
 /// The data section of a complete or partial `.emf` file.
 pub fn data_section(path: &Path) -> Vec<u8> {
-    let info = embedmatch::field::EmfInfo::read(path).unwrap();
+    let info = embedmatch_core::field::EmfInfo::read(path).unwrap();
     let bytes = std::fs::read(path).unwrap();
     let l = info.layout;
     bytes[l.data_offset as usize..(l.data_offset + l.data_len) as usize].to_vec()

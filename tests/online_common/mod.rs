@@ -3,14 +3,14 @@
 //! rendered from its autumn map at known poses.
 #![allow(dead_code)]
 
-use embedmatch::align::Method;
-use embedmatch::camera::{render_frame, Camera, Intrinsics, MapRaster, Pose, Supersample};
-use embedmatch::embed::effnet::{EffnetConfig, EffnetEmbedder, DEFAULT_WEIGHTS_PATH};
-use embedmatch::embed::{Embedder, NorthUpImage, WindowSpec};
-use embedmatch::field::{write_region, FieldMetadata, Grid, SourceRaster, StorageDtype};
-use embedmatch::geom::Point;
-use embedmatch::online::{AlignRequest, FrameInput, Lens, PriorInput, RefineSpec};
-use embedmatch::synth::scene::{Domain, Scene, SceneSpec};
+use embedmatch_core::align::Method;
+use embedmatch_core::camera::{render_frame, Camera, Intrinsics, MapRaster, Pose, Supersample};
+use embedmatch_core::field::{write_region, FieldMetadata, Grid, SourceRaster, StorageDtype};
+use embedmatch_core::geom::Point;
+use embedmatch_embed::effnet::{EffnetConfig, EffnetEmbedder, DEFAULT_WEIGHTS_PATH};
+use embedmatch_embed::{Embedder, NorthUpImage, WindowSpec};
+use embedmatch_online::{AlignRequest, FrameInput, Lens, PriorInput, RefineSpec};
+use embedmatch_sim::scene::{Domain, Scene, SceneSpec};
 use std::path::{Path, PathBuf};
 
 /// Scene side (metres): frames with their priors and e_max disks fit well inside.
@@ -274,7 +274,7 @@ pub fn cases(
 /// 4×4 cells of RGB, mean-removed. It matches a frame to a map of the same season
 /// (not across seasons), which is all the pipeline tests need.
 pub struct ThumbEmbedder {
-    pub identity: embedmatch::embed::EmbedderIdentity,
+    pub identity: embedmatch_embed::EmbedderIdentity,
 }
 
 pub const THUMB_CELLS: usize = 4;
@@ -286,7 +286,7 @@ impl ThumbEmbedder {
 
     pub fn with_sha(sha: &str) -> Self {
         ThumbEmbedder {
-            identity: embedmatch::embed::EmbedderIdentity {
+            identity: embedmatch_embed::EmbedderIdentity {
                 name: "test-thumbnail".into(),
                 dims: THUMB_CELLS * THUMB_CELLS * 3,
                 weights_sha256: sha.into(),
@@ -297,7 +297,7 @@ impl ThumbEmbedder {
 }
 
 impl Embedder for ThumbEmbedder {
-    fn identity(&self) -> &embedmatch::embed::EmbedderIdentity {
+    fn identity(&self) -> &embedmatch_embed::EmbedderIdentity {
         &self.identity
     }
 
@@ -305,7 +305,7 @@ impl Embedder for ThumbEmbedder {
         &self,
         image: &NorthUpImage,
         windows: &WindowSpec,
-    ) -> Result<Vec<f32>, embedmatch::embed::EmbedError> {
+    ) -> Result<Vec<f32>, embedmatch_embed::EmbedError> {
         let (w, h) = image.rgb.dimensions();
         let g = image.gsd_m;
         let n = THUMB_CELLS;
@@ -319,7 +319,7 @@ impl Embedder for ThumbEmbedder {
                 || x0 + side > w as f64 + 1e-6
                 || y0 + side > h as f64 + 1e-6
             {
-                return Err(embedmatch::embed::EmbedError::WindowOutside {
+                return Err(embedmatch_embed::EmbedError::WindowOutside {
                     index,
                     x: cx,
                     y: cy,

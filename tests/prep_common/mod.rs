@@ -2,7 +2,7 @@
 //! and byte-level views of region files.
 #![allow(dead_code)]
 
-use embedmatch::field::EmfInfo;
+use embedmatch_core::field::EmfInfo;
 use std::path::{Path, PathBuf};
 
 /// UTM 34N near Kraków, on a multiple of 32 px × 0.25 m, so that prep's render
@@ -93,13 +93,13 @@ pub fn assert_same_region(a: &Path, b: &Path) {
 /// A deterministic test embedder: the validity-weighted mean colour of each of a
 /// window's four quadrants (12 dims), plus a constant, L2-normalised.
 pub struct QuadrantMeans {
-    identity: embedmatch::embed::EmbedderIdentity,
+    identity: embedmatch_embed::EmbedderIdentity,
 }
 
 impl QuadrantMeans {
     pub fn new() -> Self {
         Self {
-            identity: embedmatch::embed::EmbedderIdentity {
+            identity: embedmatch_embed::EmbedderIdentity {
                 name: "test-quadrant-means".into(),
                 dims: 13,
                 weights_sha256: "0".repeat(64),
@@ -109,16 +109,16 @@ impl QuadrantMeans {
     }
 }
 
-impl embedmatch::embed::Embedder for QuadrantMeans {
-    fn identity(&self) -> &embedmatch::embed::EmbedderIdentity {
+impl embedmatch_embed::Embedder for QuadrantMeans {
+    fn identity(&self) -> &embedmatch_embed::EmbedderIdentity {
         &self.identity
     }
 
     fn embed_windows(
         &self,
-        image: &embedmatch::embed::NorthUpImage,
-        windows: &embedmatch::embed::WindowSpec,
-    ) -> Result<Vec<f32>, embedmatch::embed::EmbedError> {
+        image: &embedmatch_embed::NorthUpImage,
+        windows: &embedmatch_embed::WindowSpec,
+    ) -> Result<Vec<f32>, embedmatch_embed::EmbedError> {
         let g = image.gsd_m;
         let (w, h) = image.rgb.dimensions();
         let mut out = Vec::with_capacity(windows.centres_m.len() * 13);
@@ -128,7 +128,7 @@ impl embedmatch::embed::Embedder for QuadrantMeans {
             let y0 = ((cy - half) / g).round() as i64;
             let n = (windows.side_m / g).round() as i64;
             if x0 < 0 || y0 < 0 || x0 + n > i64::from(w) || y0 + n > i64::from(h) {
-                return Err(embedmatch::embed::EmbedError::WindowOutside {
+                return Err(embedmatch_embed::EmbedError::WindowOutside {
                     index,
                     x: cx,
                     y: cy,
@@ -169,8 +169,8 @@ impl embedmatch::embed::Embedder for QuadrantMeans {
 }
 
 /// Provenance for library-level test runs.
-pub fn test_provenance() -> embedmatch::field::Provenance {
-    embedmatch::field::Provenance {
+pub fn test_provenance() -> embedmatch_core::field::Provenance {
+    embedmatch_core::field::Provenance {
         tool: "prep-test".into(),
         tool_version: "0".into(),
         command: vec!["prep-test".into()],

@@ -2,14 +2,14 @@
 //! season at known truth, embed them with the same embedder, align with the dense
 //! search from a perturbed prior, count the fixes near the truth.
 
-use embedmatch::align::{align, AlignConfig, Method, Prior};
-use embedmatch::embed::{Embedder, NorthUpImage, WindowSpec};
-use embedmatch::field::{Provenance, Region};
-use embedmatch::geom::Point;
-use embedmatch::mea::{square_layout, Mea, WindowSet};
-use embedmatch::prep::inputs::{fingerprint, open_mosaic};
-use embedmatch::prep::{run_prep, PrepJob, PrepOutcome, PrepSettings};
-use embedmatch::synth::scene::{Domain, Scene, SceneSpec};
+use embedmatch_core::align::{align, AlignConfig, Method, Prior};
+use embedmatch_core::field::{Provenance, Region};
+use embedmatch_core::geom::Point;
+use embedmatch_core::mea::{square_layout, Mea, WindowSet};
+use embedmatch_embed::{Embedder, NorthUpImage, WindowSpec};
+use embedmatch_online::prep::inputs::{fingerprint, open_mosaic};
+use embedmatch_online::prep::{run_prep, PrepJob, PrepOutcome, PrepSettings};
+use embedmatch_sim::scene::{Domain, Scene, SceneSpec};
 use rand::{Rng, SeedableRng};
 use std::path::Path;
 use std::time::Duration;

@@ -1,0 +1,136 @@
+//! Points and rectangles in the map CRS (metres, x east, y north), and the
+//! north-up raster with its windows that embedders read.
+
+mod north_up;
+
+pub use north_up::{NorthUpImage, WindowSpec};
+
+use serde::{Deserialize, Serialize};
+use std::ops::{Add, Mul, Sub};
+
+/// A point in metres in the projected, north-up map CRS (x east, y north).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Point {
+    pub x: f64,
+    pub y: f64,
+}
+
+impl Point {
+    pub const fn new(x: f64, y: f64) -> Self {
+        Self { x, y }
+    }
+
+    pub fn norm(self) -> f64 {
+        self.x.hypot(self.y)
+    }
+
+    pub fn distance(self, other: Point) -> f64 {
+        (self - other).norm()
+    }
+
+    pub fn is_finite(self) -> bool {
+        self.x.is_finite() && self.y.is_finite()
+    }
+}
+
+impl Add for Point {
+    type Output = Point;
+    fn add(self, o: Point) -> Point {
+        Point::new(self.x + o.x, self.y + o.y)
+    }
+}
+
+impl Sub for Point {
+    type Output = Point;
+    fn sub(self, o: Point) -> Point {
+        Point::new(self.x - o.x, self.y - o.y)
+    }
+}
+
+impl Mul<f64> for Point {
+    type Output = Point;
+    fn mul(self, k: f64) -> Point {
+        Point::new(self.x * k, self.y * k)
+    }
+}
+
+/// An axis-aligned rectangle in map metres, bounds inclusive.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Extent {
+    pub min_x: f64,
+    pub min_y: f64,
+    pub max_x: f64,
+    pub max_y: f64,
+}
+
+impl Extent {
+    pub fn contains(&self, p: Point) -> bool {
+        p.x >= self.min_x && p.x <= self.max_x && p.y >= self.min_y && p.y <= self.max_y
+    }
+
+    pub fn width(&self) -> f64 {
+        self.max_x - self.min_x
+    }
+
+    pub fn height(&self) -> f64 {
+        self.max_y - self.min_y
+    }
+
+    pub fn center(&self) -> Point {
+        Point::new(
+            0.5 * (self.min_x + self.max_x),
+            0.5 * (self.min_y + self.max_y),
+        )
+    }
+
+    /// Distance from `p` to the rectangle (0 inside).
+    pub fn distance_to(&self, p: Point) -> f64 {
+        let dx = (self.min_x - p.x).max(p.x - self.max_x).max(0.0);
+        let dy = (self.min_y - p.y).max(p.y - self.max_y).max(0.0);
+        dx.hypot(dy)
+    }
+
+    /// The rectangle shrunk by `margin` on every side (may become empty: min > max).
+    pub fn shrunk(&self, margin: f64) -> Extent {
+        Extent {
+            min_x: self.min_x + margin,
+            min_y: self.min_y + margin,
+            max_x: self.max_x - margin,
+            max_y: self.max_y - margin,
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        !(self.min_x <= self.max_x && self.min_y <= self.max_y)
+    }
+}
+
+/// A map coordinate for a message: decimetres, or powers of ten for values no
+/// map has (a prior in the wrong unit), which would otherwise print 300 digits.
+pub fn coordinate_text(v: f64) -> String {
+    if v.abs() < 1e9 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.3e}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn distance_to_a_rectangle_is_zero_inside_and_euclidean_outside() {
+        let e = Extent {
+            min_x: 0.0,
+            min_y: 0.0,
+            max_x: 10.0,
+            max_y: 5.0,
+        };
+        assert_eq!(e.distance_to(Point::new(3.0, 2.0)), 0.0);
+        assert_eq!(e.distance_to(Point::new(-4.0, 2.0)), 4.0);
+        assert_eq!(e.distance_to(Point::new(13.0, 9.0)), 5.0);
+        assert_eq!(coordinate_text(430500.04), "430500.0");
+        assert_eq!(coordinate_text(1e308), "1.000e308");
+    }
+}

@@ -1,0 +1,165 @@
+//! 1×1 convolution with folded BatchNorm bias, optional ReLU6 and optional
+//! residual, as one GEMM on the CPU.
+//!
+//! candle's `matmul` + `broadcast_add` + `clamp` (+ the block's residual `add`)
+//! walk the `C' × H·W` output up to four times and allocate for each; at the
+//! dense frame sizes here the early layers' outputs are several MB, so those
+//! passes cost as much as the products. Here the output is filled with the bias
+//! (or the bias plus the residual) once, the GEMM accumulates into it, and ReLU6
+//! clamps it in place.
+
+use super::arch::RELU6_MAX;
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape};
+use rayon::prelude::*;
+use std::sync::Arc;
+
+/// Output rows per task when filling and clamping.
+const ROWS_PER_TASK: usize = 8;
+
+#[derive(Clone)]
+pub struct PointwiseOp {
+    /// (out channels, in channels), BatchNorm scale folded in.
+    pub weights: Arc<Vec<f32>>,
+    /// (out channels), BatchNorm shift.
+    pub bias: Arc<Vec<f32>>,
+    pub out_channels: usize,
+    pub relu6: bool,
+}
+
+pub(super) fn f32_input<'a>(
+    storage: &'a CpuStorage,
+    layout: &Layout,
+    what: &str,
+) -> candle_core::Result<(&'a [f32], usize, usize, usize)> {
+    let CpuStorage::F32(data) = storage else {
+        candle_core::bail!("pointwise: f32 {what} expected");
+    };
+    let Some((start, end)) = layout.contiguous_offsets() else {
+        candle_core::bail!("pointwise: contiguous {what} expected");
+    };
+    let &[c, h, w] = layout.dims() else {
+        candle_core::bail!("pointwise: (channels, height, width) {what} expected");
+    };
+    Ok((&data[start..end], c, h, w))
+}
+
+impl PointwiseOp {
+    /// `W·x + bias` (plus `residual`), ReLU6 if set: `x` is `c × hw` row-major.
+    pub(super) fn run(
+        &self,
+        x: &[f32],
+        c: usize,
+        hw: usize,
+        residual: Option<&[f32]>,
+    ) -> candle_core::Result<Vec<f32>> {
+        let co = self.out_channels;
+        if self.weights.len() != co * c || self.bias.len() != co {
+            candle_core::bail!(
+                "pointwise: {c} input channels, weights for {}",
+                self.weights.len() / co.max(1)
+            );
+        }
+        if hw == 0 {
+            return Ok(Vec::new());
+        }
+        let n = co * hw;
+        let mut out: Vec<f32> = Vec::with_capacity(n);
+        out.spare_capacity_mut()[..n]
+            .par_chunks_mut(hw * ROWS_PER_TASK)
+            .enumerate()
+            .for_each(|(t, rows)| {
+                for (i, row) in rows.chunks_mut(hw).enumerate() {
+                    let o = t * ROWS_PER_TASK + i;
+                    let b = self.bias[o];
+                    match residual {
+                        Some(r) => {
+                            row.iter_mut()
+                                .zip(&r[o * hw..(o + 1) * hw])
+                                .for_each(|(v, rv)| {
+                                    v.write(b + rv);
+                                })
+                        }
+                        None => row.iter_mut().for_each(|v| {
+                            v.write(b);
+                        }),
+                    }
+                }
+            });
+        // SAFETY: the rows partition the first n values and each was written
+        // above (the GEMM below reads them as its accumulator).
+        unsafe { out.set_len(n) };
+        let parallelism = crate::gemm_parallelism();
+        // SAFETY: W is co × c row-major, x is c × hw row-major, out is co × hw
+        // row-major; the lengths were checked above and by the callers.
+        unsafe {
+            gemm::gemm(
+                co,
+                hw,
+                c,
+                out.as_mut_ptr(),
+                1,
+                hw as isize,
+                true,
+                self.weights.as_ptr(),
+                1,
+                c as isize,
+                x.as_ptr(),
+                1,
+                hw as isize,
+                1.0,
+                1.0,
+                false,
+                false,
+                false,
+                parallelism,
+            );
+        }
+        if self.relu6 {
+            out.par_chunks_mut(hw * ROWS_PER_TASK)
+                .for_each(|r| r.iter_mut().for_each(|v| *v = v.clamp(0.0, RELU6_MAX)));
+        }
+        Ok(out)
+    }
+}
+
+impl CustomOp1 for PointwiseOp {
+    fn name(&self) -> &'static str {
+        "effnet-pointwise"
+    }
+
+    fn cpu_fwd(
+        &self,
+        storage: &CpuStorage,
+        layout: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let (x, c, h, w) = f32_input(storage, layout, "input")?;
+        let out = self.run(x, c, h * w, None)?;
+        Ok((CpuStorage::F32(out), Shape::from((self.out_channels, h, w))))
+    }
+}
+
+/// The projection of a block with a skip connection: `op(x) + residual`.
+impl CustomOp2 for PointwiseOp {
+    fn name(&self) -> &'static str {
+        "effnet-pointwise-residual"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let (x, c, h, w) = f32_input(s1, l1, "input")?;
+        let (r, rc, rh, rw) = f32_input(s2, l2, "residual")?;
+        if (rc, rh, rw) != (self.out_channels, h, w) {
+            candle_core::bail!(
+                "pointwise: residual is {rc}×{rh}×{rw}, output {}×{h}×{w}",
+                self.out_channels
+            );
+        }
+        let out = self.run(x, c, h * w, Some(r))?;
+        Ok((CpuStorage::F32(out), Shape::from((self.out_channels, h, w))))
+    }
+}

@@ -1,0 +1,57 @@
+//! Embedders: a north-up raster at a known ground sample distance and a grid of
+//! square windows in metres in, one L2-normalised vector per window out.
+//!
+//! Two kinds share the one trait: per-window models (CLIP ViT-B/32, the paper's)
+//! crop and embed each window, dense models (EfficientNet-Lite0) run once over the
+//! raster and pool their feature map per window.
+
+pub use embedmatch_core::geom::{NorthUpImage, WindowSpec};
+pub use embedmatch_core::EmbedderIdentity;
+
+#[derive(Debug, thiserror::Error)]
+pub enum EmbedError {
+    #[error(
+        "window {index} at ({x:.1} m, {y:.1} m) does not fit inside the {width}×{height} px image"
+    )]
+    WindowOutside {
+        index: usize,
+        x: f64,
+        y: f64,
+        width: u32,
+        height: u32,
+    },
+    #[error("invalid input: {0}")]
+    InvalidInput(String),
+    #[error("model: {0}")]
+    Model(String),
+}
+
+/// A model that turns image windows into unit vectors.
+pub trait Embedder: Send + Sync {
+    fn identity(&self) -> &EmbedderIdentity;
+
+    /// One L2-normalised vector per window, concatenated: `windows.len() × dims`.
+    fn embed_windows(
+        &self,
+        image: &NorthUpImage,
+        windows: &WindowSpec,
+    ) -> Result<Vec<f32>, EmbedError>;
+}
+
+pub mod amx;
+pub mod clip;
+pub mod effnet;
+pub mod pool;
+pub mod preprocess;
+pub mod projection;
+pub mod torch_pickle;
+pub mod weights;
+
+/// gemm's threading for a product on the current rayon pool: all its threads,
+/// or none when there is one.
+pub(crate) fn gemm_parallelism() -> gemm::Parallelism {
+    match rayon::current_num_threads() {
+        0 | 1 => gemm::Parallelism::None,
+        n => gemm::Parallelism::Rayon(n),
+    }
+}

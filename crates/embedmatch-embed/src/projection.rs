@@ -1,0 +1,638 @@
+//! A learned linear map on window vectors that keeps what survives a change of
+//! season and drops what does not.
+//!
+//! An ImageNet feature is as sensitive to a field turning from green to brown as to
+//! the field boundary moving, and MEA weighs both alike. Given two co-registered
+//! fields of the same ground in two conditions (summer and autumn, two capture
+//! dates), the directions to keep are those along which vectors of *different
+//! places* differ much and vectors of *the same place* in the two conditions
+//! differ little: the generalised eigenvectors of the total scatter `S_t` against
+//! the within-place scatter `S_w` (Fisher's discriminant with each place a
+//! class). The map is `W (v − μ)`, re-normalised; `W`'s rows are the leading
+//! eigenvectors, scaled so that `W S_w Wᵀ = I`.
+//!
+//! The projection is a file next to the weights; a field prepared through one
+//! records its SHA-256 in the embedder identity, so a frame is only ever compared
+//! after the same projection.
+
+use super::weights::sha256_hex;
+use super::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+pub const FORMAT_NAME: &str = "embedmatch-projection";
+pub const FORMAT_VERSION: u32 = 1;
+/// Where `embedmatch model learn-projection` writes and alignment looks, by hash.
+pub const DEFAULT_DIR: &str = "cache/models/projections";
+/// Ridge on `S_w`, as a share of its mean eigenvalue: without it directions the
+/// training pairs happen never to vary along get unbounded weight.
+pub const DEFAULT_REGULARISATION: f64 = 0.01;
+/// Output dimensions: measured best of 16/32/64 on procedural two-season scenes.
+pub const DEFAULT_DIMS: usize = 16;
+/// Fewer pairs than this per input dimension leave the scatter matrices noisy.
+pub const MIN_PAIRS_PER_DIM: usize = 10;
+/// Marker between the inner embedder's preprocessing and the projection's hash in
+/// a projected embedder's identity.
+const IDENTITY_MARKER: &str = "; projection sha256:";
+
+#[derive(Debug, thiserror::Error)]
+pub enum ProjectionError {
+    #[error("{path}: {detail}")]
+    File { path: String, detail: String },
+    #[error("cannot learn a projection: {0}")]
+    Learn(String),
+    #[error("projection learned for {learned}, the embedder is {embedder}")]
+    WrongEmbedder { learned: String, embedder: String },
+}
+
+/// The vectors of one place in the two conditions (read from two co-registered
+/// fields by [`embedmatch_core::field::place_pairs`]).
+pub use embedmatch_core::field::PlacePair;
+
+/// The file's contents.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Projection {
+    pub format: String,
+    pub version: u32,
+    /// The embedder whose vectors this maps (its identity before projection).
+    pub embedder: EmbedderIdentity,
+    pub dims_in: usize,
+    pub dims_out: usize,
+    pub regularisation: f64,
+    /// Place pairs it was learned from, and where they came from.
+    pub pairs: usize,
+    pub trained_on: Vec<String>,
+    /// Generalised eigenvalues of the kept directions (between/within ratio).
+    pub eigenvalues: Vec<f64>,
+    /// μ, `dims_in` values.
+    pub mean: Vec<f32>,
+    /// W, `dims_out` rows of `dims_in`.
+    pub matrix: Vec<f32>,
+}
+
+impl Projection {
+    /// Learns from pairs of unit vectors of the same place in two conditions.
+    pub fn learn(
+        embedder: EmbedderIdentity,
+        pairs: &[PlacePair],
+        dims_out: usize,
+        regularisation: f64,
+        trained_on: Vec<String>,
+    ) -> Result<Self, ProjectionError> {
+        let d = embedder.dims;
+        let bad = |m: String| Err(ProjectionError::Learn(m));
+        if dims_out == 0 || dims_out > d {
+            return bad(format!("output dimensions must be 1–{d}, got {dims_out}"));
+        }
+        if !(regularisation.is_finite() && regularisation > 0.0) {
+            return bad(format!(
+                "regularisation must be positive, got {regularisation}"
+            ));
+        }
+        if pairs.len() < MIN_PAIRS_PER_DIM * d {
+            return bad(format!(
+                "{} place pairs for {d}-d vectors, at least {} needed",
+                pairs.len(),
+                MIN_PAIRS_PER_DIM * d
+            ));
+        }
+        if let Some(i) = pairs.iter().position(|(a, b)| a.len() != d || b.len() != d) {
+            return bad(format!("pair {i} does not hold two {d}-d vectors"));
+        }
+        let n = pairs.len() as f64;
+        let mut mean = vec![0f64; d];
+        for (a, b) in pairs {
+            for k in 0..d {
+                mean[k] += (a[k] as f64 + b[k] as f64) / (2.0 * n);
+            }
+        }
+        let mut total = vec![0f64; d * d];
+        let mut within = vec![0f64; d * d];
+        let (mut xa, mut xb, mut dw) = (vec![0f64; d], vec![0f64; d], vec![0f64; d]);
+        for (a, b) in pairs {
+            for k in 0..d {
+                xa[k] = a[k] as f64 - mean[k];
+                xb[k] = b[k] as f64 - mean[k];
+                dw[k] = a[k] as f64 - b[k] as f64;
+            }
+            for i in 0..d {
+                for j in i..d {
+                    total[i * d + j] += xa[i] * xa[j] + xb[i] * xb[j];
+                    within[i * d + j] += dw[i] * dw[j];
+                }
+            }
+        }
+        for i in 0..d {
+            for j in i..d {
+                total[i * d + j] /= 2.0 * n;
+                within[i * d + j] /= 2.0 * n;
+                total[j * d + i] = total[i * d + j];
+                within[j * d + i] = within[i * d + j];
+            }
+        }
+        if !(total.iter().chain(&within).all(|v| v.is_finite())) {
+            return bad("the vectors hold non-finite values".into());
+        }
+        let ridge = regularisation * (0..d).map(|i| within[i * d + i]).sum::<f64>() / d as f64;
+        if ridge.is_nan() || ridge <= 0.0 {
+            return bad("the two conditions' vectors are identical: nothing to learn".into());
+        }
+        for i in 0..d {
+            within[i * d + i] += ridge;
+        }
+        let (values, vectors) = generalised_eigen(&total, &within, d)
+            .ok_or_else(|| ProjectionError::Learn("eigen decomposition failed".into()))?;
+        let mut order: Vec<usize> = (0..d).collect();
+        order.sort_by(|&i, &j| values[j].total_cmp(&values[i]));
+        let keep = &order[..dims_out];
+        let vectors = &vectors;
+        let matrix = keep
+            .iter()
+            .flat_map(|&c| (0..d).map(move |r| vectors[r * d + c] as f32))
+            .collect();
+        Ok(Self {
+            format: FORMAT_NAME.into(),
+            version: FORMAT_VERSION,
+            embedder,
+            dims_in: d,
+            dims_out,
+            regularisation,
+            pairs: pairs.len(),
+            trained_on,
+            eigenvalues: keep.iter().map(|&c| values[c]).collect(),
+            mean: mean.iter().map(|&m| m as f32).collect(),
+            matrix,
+        })
+    }
+
+    /// `out = W (v − μ)`, L2-normalised; `false` when the result has no direction.
+    pub fn apply(&self, v: &[f32], out: &mut [f32]) -> bool {
+        debug_assert_eq!(v.len(), self.dims_in);
+        debug_assert_eq!(out.len(), self.dims_out);
+        for (o, row) in out.iter_mut().zip(self.matrix.chunks_exact(self.dims_in)) {
+            *o = row
+                .iter()
+                .zip(v.iter().zip(&self.mean))
+                .map(|(w, (x, m))| w * (x - m))
+                .sum();
+        }
+        let norm = out.iter().map(|x| x * x).sum::<f32>().sqrt();
+        if !(norm.is_finite() && norm > 0.0) {
+            return false;
+        }
+        out.iter_mut().for_each(|x| *x /= norm);
+        true
+    }
+
+    /// The file's bytes.
+    fn encode(&self) -> Vec<u8> {
+        // Plain numbers, strings and vectors: serialising cannot fail.
+        serde_json::to_vec(self).expect("a projection serialises")
+    }
+
+    /// The SHA-256 its file has (what a field prepared through it records).
+    pub fn sha256(&self) -> String {
+        sha256_hex(&self.encode())
+    }
+
+    /// Writes the file atomically; returns its SHA-256.
+    pub fn save(&self, path: &Path) -> Result<String, ProjectionError> {
+        let bytes = self.encode();
+        embedmatch_core::fsutil::write_atomically(path, &bytes).map_err(|e| {
+            ProjectionError::File {
+                path: path.display().to_string(),
+                detail: e.to_string(),
+            }
+        })?;
+        Ok(sha256_hex(&bytes))
+    }
+
+    /// Reads and validates a file; returns it with its SHA-256.
+    pub fn load(path: &Path) -> Result<(Self, String), ProjectionError> {
+        let err = |detail: String| ProjectionError::File {
+            path: path.display().to_string(),
+            detail,
+        };
+        let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
+        let p: Projection = serde_json::from_slice(&bytes)
+            .map_err(|e| err(format!("not a projection file: {e}")))?;
+        if p.format != FORMAT_NAME {
+            return Err(err(format!(
+                "format is {:?}, not {FORMAT_NAME:?}",
+                p.format
+            )));
+        }
+        if p.version > FORMAT_VERSION {
+            return Err(err(format!(
+                "version {} is newer than this build reads ({FORMAT_VERSION})",
+                p.version
+            )));
+        }
+        if p.dims_in != p.embedder.dims
+            || p.dims_out == 0
+            || p.dims_out > p.dims_in
+            || p.mean.len() != p.dims_in
+            || p.matrix.len() != p.dims_in * p.dims_out
+        {
+            return Err(err(format!(
+                "shapes do not agree: {} → {} with a {}-value mean and a {}-value matrix",
+                p.dims_in,
+                p.dims_out,
+                p.mean.len(),
+                p.matrix.len()
+            )));
+        }
+        if !p.mean.iter().chain(&p.matrix).all(|v| v.is_finite()) {
+            return Err(err("holds non-finite values".into()));
+        }
+        Ok((p, sha256_hex(&bytes)))
+    }
+}
+
+/// The default file of the projection with this hash.
+pub fn default_path(sha256: &str) -> PathBuf {
+    Path::new(DEFAULT_DIR).join(format!("{sha256}.json"))
+}
+
+/// For a projected embedder's identity: the inner embedder's preprocessing and the
+/// projection's SHA-256.
+pub fn split_identity(preprocessing: &str) -> Option<(&str, &str)> {
+    let (inner, rest) = preprocessing.rsplit_once(IDENTITY_MARKER)?;
+    let hash = rest.split_whitespace().next()?;
+    Some((inner, hash))
+}
+
+/// An embedder followed by a projection.
+pub struct ProjectedEmbedder {
+    inner: Box<dyn Embedder>,
+    projection: Projection,
+    identity: EmbedderIdentity,
+}
+
+impl ProjectedEmbedder {
+    /// Refuses a projection learned for another embedder.
+    pub fn new(
+        inner: Box<dyn Embedder>,
+        projection: Projection,
+        sha256: &str,
+    ) -> Result<Self, ProjectionError> {
+        let id = inner.identity();
+        if *id != projection.embedder {
+            return Err(ProjectionError::WrongEmbedder {
+                learned: describe(&projection.embedder),
+                embedder: describe(id),
+            });
+        }
+        let identity = EmbedderIdentity {
+            name: id.name.clone(),
+            dims: projection.dims_out,
+            weights_sha256: id.weights_sha256.clone(),
+            preprocessing: format!(
+                "{}{IDENTITY_MARKER}{sha256} {}→{}",
+                id.preprocessing, projection.dims_in, projection.dims_out
+            ),
+        };
+        Ok(Self {
+            inner,
+            projection,
+            identity,
+        })
+    }
+}
+
+fn describe(id: &EmbedderIdentity) -> String {
+    format!(
+        "{} ({}-d, weights {}…, {})",
+        id.name,
+        id.dims,
+        &id.weights_sha256[..id.weights_sha256.len().min(12)],
+        id.preprocessing
+    )
+}
+
+impl Embedder for ProjectedEmbedder {
+    fn identity(&self) -> &EmbedderIdentity {
+        &self.identity
+    }
+
+    fn embed_windows(
+        &self,
+        image: &NorthUpImage,
+        windows: &WindowSpec,
+    ) -> Result<Vec<f32>, EmbedError> {
+        let raw = self.inner.embed_windows(image, windows)?;
+        let (din, dout) = (self.projection.dims_in, self.projection.dims_out);
+        let mut out = vec![0f32; raw.len() / din * dout];
+        for (i, (v, o)) in raw
+            .chunks_exact(din)
+            .zip(out.chunks_exact_mut(dout))
+            .enumerate()
+        {
+            if !self.projection.apply(v, o) {
+                return Err(EmbedError::Model(format!(
+                    "window {i} projects to a zero vector"
+                )));
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// Solves `A v = λ B v` for symmetric `A` and symmetric positive definite `B`
+/// (both `n×n`, row-major): Cholesky `B = L Lᵀ`, Jacobi on `L⁻¹ A L⁻ᵀ`, back-
+/// substitution. Returns eigenvalues and eigenvectors as columns, `Vᵀ B V = I`.
+fn generalised_eigen(a: &[f64], b: &[f64], n: usize) -> Option<(Vec<f64>, Vec<f64>)> {
+    let l = cholesky(b, n)?;
+    // C = L⁻¹ A L⁻ᵀ: solve L X = A, then L Cᵀ = Xᵀ (C is symmetric).
+    let x = solve_lower_columns(&l, a, n);
+    let xt = transpose(&x, n);
+    let c = solve_lower_columns(&l, &xt, n);
+    let (values, u) = jacobi_eigen(&c, n)?;
+    // V = L⁻ᵀ U: solve Lᵀ V = U.
+    let mut v = vec![0f64; n * n];
+    for col in 0..n {
+        for i in (0..n).rev() {
+            let mut s = u[i * n + col];
+            for k in i + 1..n {
+                s -= l[k * n + i] * v[k * n + col];
+            }
+            v[i * n + col] = s / l[i * n + i];
+        }
+    }
+    Some((values, v))
+}
+
+fn cholesky(b: &[f64], n: usize) -> Option<Vec<f64>> {
+    let mut l = vec![0f64; n * n];
+    for i in 0..n {
+        for j in 0..=i {
+            let mut s = b[i * n + j];
+            for k in 0..j {
+                s -= l[i * n + k] * l[j * n + k];
+            }
+            if i == j {
+                if s.is_nan() || s <= 0.0 {
+                    return None;
+                }
+                l[i * n + i] = s.sqrt();
+            } else {
+                l[i * n + j] = s / l[j * n + j];
+            }
+        }
+    }
+    Some(l)
+}
+
+/// Solves `L X = M` column by column for lower-triangular `L`.
+fn solve_lower_columns(l: &[f64], m: &[f64], n: usize) -> Vec<f64> {
+    let mut x = vec![0f64; n * n];
+    for col in 0..n {
+        for i in 0..n {
+            let mut s = m[i * n + col];
+            for k in 0..i {
+                s -= l[i * n + k] * x[k * n + col];
+            }
+            x[i * n + col] = s / l[i * n + i];
+        }
+    }
+    x
+}
+
+fn transpose(m: &[f64], n: usize) -> Vec<f64> {
+    let mut t = vec![0f64; n * n];
+    for i in 0..n {
+        for j in 0..n {
+            t[j * n + i] = m[i * n + j];
+        }
+    }
+    t
+}
+
+/// Cyclic Jacobi rotations until the off-diagonal mass is negligible. Returns
+/// eigenvalues and orthonormal eigenvectors as columns.
+fn jacobi_eigen(m: &[f64], n: usize) -> Option<(Vec<f64>, Vec<f64>)> {
+    let mut a = m.to_vec();
+    let mut v = vec![0f64; n * n];
+    for i in 0..n {
+        v[i * n + i] = 1.0;
+    }
+    let scale: f64 = a
+        .iter()
+        .map(|x| x * x)
+        .sum::<f64>()
+        .sqrt()
+        .max(f64::MIN_POSITIVE);
+    for _sweep in 0..100 {
+        let off: f64 = (0..n)
+            .flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j)))
+            .map(|(i, j)| a[i * n + j] * a[i * n + j])
+            .sum::<f64>()
+            .sqrt();
+        if off <= 1e-13 * scale {
+            return Some(((0..n).map(|i| a[i * n + i]).collect(), v));
+        }
+        for p in 0..n {
+            for q in p + 1..n {
+                let apq = a[p * n + q];
+                if apq.abs() <= 1e-300 {
+                    continue;
+                }
+                let theta = (a[q * n + q] - a[p * n + p]) / (2.0 * apq);
+                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+                let c = 1.0 / (t * t + 1.0).sqrt();
+                let s = t * c;
+                for k in 0..n {
+                    let akp = a[k * n + p];
+                    let akq = a[k * n + q];
+                    a[k * n + p] = c * akp - s * akq;
+                    a[k * n + q] = s * akp + c * akq;
+                }
+                for k in 0..n {
+                    let apk = a[p * n + k];
+                    let aqk = a[q * n + k];
+                    a[p * n + k] = c * apk - s * aqk;
+                    a[q * n + k] = s * apk + c * aqk;
+                }
+                for k in 0..n {
+                    let vkp = v[k * n + p];
+                    let vkq = v[k * n + q];
+                    v[k * n + p] = c * vkp - s * vkq;
+                    v[k * n + q] = s * vkp + c * vkq;
+                }
+            }
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{rngs::StdRng, Rng, SeedableRng};
+    use rand_distr::StandardNormal;
+
+    fn identity(dims: usize) -> EmbedderIdentity {
+        EmbedderIdentity {
+            name: "synthetic".into(),
+            dims,
+            weights_sha256: "00".repeat(32),
+            preprocessing: "none".into(),
+        }
+    }
+
+    fn unit(mut v: Vec<f32>) -> Vec<f32> {
+        let n = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+        v.iter_mut().for_each(|x| *x /= n);
+        v
+    }
+
+    /// Places differ in dims 0..4 (weakly); the condition adds strong noise to
+    /// dims 4..12 and a little everywhere.
+    fn pairs(n: usize, seed: u64) -> Vec<PlacePair> {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let mut g = || rng.sample::<f64, _>(StandardNormal) as f32;
+        (0..n)
+            .map(|_| {
+                let place: Vec<f32> = (0..12).map(|k| if k < 4 { g() } else { 0.0 }).collect();
+                let mut cond = || -> Vec<f32> {
+                    (0..12)
+                        .map(|k| place[k] + if k >= 4 { 3.0 * g() } else { 0.1 * g() })
+                        .collect()
+                };
+                (unit(cond()), unit(cond()))
+            })
+            .collect()
+    }
+
+    fn cos(a: &[f32], b: &[f32]) -> f32 {
+        a.iter().zip(b).map(|(x, y)| x * y).sum()
+    }
+
+    #[test]
+    fn the_learned_map_keeps_place_and_drops_condition() {
+        let train = pairs(2000, 1);
+        let p = Projection::learn(identity(12), &train, 4, DEFAULT_REGULARISATION, vec![]).unwrap();
+        // The kept directions live in the place dims.
+        for row in p.matrix.chunks_exact(12) {
+            let place: f32 = row[..4].iter().map(|w| w * w).sum();
+            let rest: f32 = row[4..].iter().map(|w| w * w).sum();
+            assert!(place > 20.0 * rest, "row {row:?}");
+        }
+        // Same place, other condition: more similar than another place after
+        // projection, and much more so than before.
+        let test = pairs(300, 2);
+        let (mut same_raw, mut same_proj, mut other_proj) = (0.0, 0.0, 0.0);
+        let (mut a, mut b, mut c) = (vec![0f32; 4], vec![0f32; 4], vec![0f32; 4]);
+        for (i, (x, y)) in test.iter().enumerate() {
+            let z = &test[(i + 1) % test.len()].1;
+            assert!(p.apply(x, &mut a) && p.apply(y, &mut b) && p.apply(z, &mut c));
+            same_raw += cos(x, y);
+            same_proj += cos(&a, &b);
+            other_proj += cos(&a, &c);
+        }
+        let n = test.len() as f32;
+        println!(
+            "same place raw {:.3}, projected {:.3}; other place projected {:.3}",
+            same_raw / n,
+            same_proj / n,
+            other_proj / n
+        );
+        assert!(same_proj / n > 0.9, "{}", same_proj / n);
+        assert!(same_raw / n < 0.5, "{}", same_raw / n);
+        assert!(other_proj / n < 0.2, "{}", other_proj / n);
+    }
+
+    #[test]
+    fn generalised_eigenvectors_are_b_orthonormal() {
+        let n = 6;
+        let mut rng = StdRng::seed_from_u64(3);
+        let r: Vec<f64> = (0..n * n).map(|_| rng.sample(StandardNormal)).collect();
+        let s: Vec<f64> = (0..n * n).map(|_| rng.sample(StandardNormal)).collect();
+        let gram = |m: &[f64], ridge: f64| -> Vec<f64> {
+            let mut g = vec![0f64; n * n];
+            for i in 0..n {
+                for j in 0..n {
+                    g[i * n + j] = (0..n).map(|k| m[k * n + i] * m[k * n + j]).sum::<f64>()
+                        + if i == j { ridge } else { 0.0 };
+                }
+            }
+            g
+        };
+        let (a, b) = (gram(&r, 0.0), gram(&s, 0.5));
+        let (values, v) = generalised_eigen(&a, &b, n).unwrap();
+        for c in 0..n {
+            // A v = λ B v
+            for i in 0..n {
+                let av: f64 = (0..n).map(|k| a[i * n + k] * v[k * n + c]).sum();
+                let bv: f64 = (0..n).map(|k| b[i * n + k] * v[k * n + c]).sum();
+                assert!(
+                    (av - values[c] * bv).abs() < 1e-8,
+                    "{av} vs {}",
+                    values[c] * bv
+                );
+            }
+            for d in 0..n {
+                let vbv: f64 = (0..n)
+                    .map(|i| {
+                        v[i * n + c] * (0..n).map(|k| b[i * n + k] * v[k * n + d]).sum::<f64>()
+                    })
+                    .sum();
+                let want = if c == d { 1.0 } else { 0.0 };
+                assert!((vbv - want).abs() < 1e-8);
+            }
+        }
+    }
+
+    #[test]
+    fn files_round_trip_and_bad_files_are_refused() {
+        let p = Projection::learn(identity(12), &pairs(500, 4), 3, 0.01, vec!["a".into()]).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("p.json");
+        let sha = p.save(&path).unwrap();
+        let (back, sha2) = Projection::load(&path).unwrap();
+        // f32 parameters round-trip exactly; the informative f64 eigenvalues to
+        // within serde_json's last digit.
+        assert_eq!(
+            (&back.mean, &back.matrix, &back.embedder),
+            (&p.mean, &p.matrix, &p.embedder)
+        );
+        for (a, b) in back.eigenvalues.iter().zip(&p.eigenvalues) {
+            assert!((a - b).abs() <= 1e-12 * b.abs());
+        }
+        assert_eq!(sha, sha2);
+        let mut wrong = p.clone();
+        wrong.matrix.pop();
+        std::fs::write(&path, serde_json::to_vec(&wrong).unwrap()).unwrap();
+        let e = Projection::load(&path).unwrap_err().to_string();
+        assert!(e.contains("shapes do not agree"), "{e}");
+        std::fs::write(&path, b"{\"format\": 3").unwrap();
+        let e = Projection::load(&path).unwrap_err().to_string();
+        assert!(e.contains("not a projection file"), "{e}");
+        let e = Projection::load(&dir.path().join("missing.json"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("missing.json"), "{e}");
+    }
+
+    #[test]
+    fn learning_refuses_too_few_pairs_and_bad_dims() {
+        let few = pairs(50, 5);
+        let e = Projection::learn(identity(12), &few, 4, 0.01, vec![]).unwrap_err();
+        assert!(e.to_string().contains("at least 120 needed"), "{e}");
+        let e = Projection::learn(identity(12), &pairs(500, 5), 13, 0.01, vec![]).unwrap_err();
+        assert!(e.to_string().contains("1–12"), "{e}");
+        let same: Vec<_> = pairs(500, 6)
+            .into_iter()
+            .map(|(a, _)| (a.clone(), a))
+            .collect();
+        let e = Projection::learn(identity(12), &same, 4, 0.01, vec![]).unwrap_err();
+        assert!(e.to_string().contains("identical"), "{e}");
+    }
+
+    #[test]
+    fn identity_names_the_projection() {
+        let pre = "v1; taps block10; projection sha256:abcd 112→16";
+        assert_eq!(split_identity(pre), Some(("v1; taps block10", "abcd")));
+        assert_eq!(split_identity("v1; taps block10"), None);
+    }
+}

@@ -1,0 +1,90 @@
+//! Offline pre-embedding (`embedmatch-prep`): georeferenced imagery in, an
+//! embedding-field region out (DESIGN.md §2).
+//!
+//! The run is planned as a pure function of the imagery's footprints and the
+//! settings ([`plan`]): a lattice of window centres on multiples of the stride,
+//! square tiles of it (those that touch imagery), and bands of whole writer row
+//! blocks inside each tile. [`run`] renders each band's imagery (with a context
+//! margin) from the [`Mosaic`](embedmatch_core::geo::Mosaic), embeds the windows whose ground
+//! is imaged with any [`Embedder`](embedmatch_embed::Embedder), and writes the rows into
+//! the tile's crash-safe `.emf` as they are done. Memory is bounded by a few bands,
+//! whatever the region's size; an interrupted run resumes block by block to the
+//! same bytes, because every band is recomputed from the same pixels.
+//!
+//! Output directory layout: the region's tiles and `region.json` (written last,
+//! so that its presence means the region is whole), plus `prep.json`, the plan and
+//! provenance that a resume must agree with.
+
+pub mod cheap;
+pub mod coverage;
+pub mod embedders;
+pub mod inputs;
+pub mod plan;
+pub mod resources;
+pub mod run;
+pub mod settings;
+pub mod state;
+
+pub use cheap::ColourStatsEmbedder;
+pub use coverage::{region_coverage, Coverage, HoleComponent};
+pub use embedders::{EmbedderChoice, EmbedderProfile, LoadedEmbedder};
+pub use plan::{BandRender, PrepPlan};
+pub use run::{run_prep, PrepEvent, PrepJob, PrepOutcome, RunMode};
+pub use settings::{window_and_stride_from_camera, PrepSettings};
+
+use std::path::PathBuf;
+
+/// Name of the tool in provenance records.
+pub const TOOL_NAME: &str = "embedmatch-prep";
+
+#[derive(Debug, thiserror::Error)]
+pub enum PrepError {
+    #[error("no input rasters: give at least one GeoTIFF, or a PNG/JPEG/TIFF with a world file and --crs")]
+    NoInputs,
+    #[error(transparent)]
+    Mosaic(#[from] embedmatch_core::geo::MosaicError),
+    #[error("{0}")]
+    Settings(String),
+    #[error("{0}")]
+    TooSmall(String),
+    #[error("{}: already exists; pass --resume to continue that run, or choose another --out", path.display())]
+    OutputExists { path: PathBuf },
+    #[error("{}: exists but holds no prep run to resume (no {}); choose another --out", path.display(), state::STATE_NAME)]
+    NothingToResume { path: PathBuf },
+    #[error("{}: cannot resume: {what} differs (was {was}, now {now}); rerun with the original settings, or choose another --out", path.display())]
+    ResumeMismatch {
+        path: PathBuf,
+        what: String,
+        was: String,
+        now: String,
+    },
+    #[error("{}: {what}", path.display())]
+    State { path: PathBuf, what: String },
+    #[error("embedder {embedder} on {tile} rows {rows:?}: {source}")]
+    Embed {
+        embedder: String,
+        tile: String,
+        rows: std::ops::Range<usize>,
+        source: embedmatch_embed::EmbedError,
+    },
+    #[error("embedder: {0}")]
+    Embedder(String),
+    #[error(transparent)]
+    Field(#[from] embedmatch_core::field::FieldError),
+    #[error("{}: {op}: {error}", path.display())]
+    Io {
+        path: PathBuf,
+        op: &'static str,
+        error: std::io::Error,
+    },
+}
+
+impl PrepError {
+    pub(crate) fn io(path: &std::path::Path, op: &'static str, error: std::io::Error) -> Self {
+        PrepError::Io {
+            path: path.to_path_buf(),
+            op,
+            error,
+        }
+    }
+}

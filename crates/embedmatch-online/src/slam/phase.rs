@@ -1,0 +1,716 @@
+//! Phase correlation between two consecutive nadir frames rectified to north-up.
+//!
+//! Rectification with the pose heading has already removed rotation, so the
+//! frames differ by a translation (plus noise, lighting and the edge of the imaged
+//! area). The normalised cross-power spectrum of the two frames is a pure phase
+//! ramp whose inverse transform peaks at that translation; normalising the
+//! spectrum makes the result indifferent to brightness and contrast.
+//!
+//! Details that decide its accuracy:
+//! - each frame is multiplied by a Hann window over its own extent and by its
+//!   validity mask feathered over a few pixels, so neither the image border nor the
+//!   edge of the imaged area correlates with itself at zero shift;
+//! - the cross-power spectrum is weighted by a Gaussian, which turns the ideal
+//!   delta peak into a Gaussian of known width, so a three-point log-parabola fit
+//!   locates it to a fraction of a pixel without the bias a plain parabola has on
+//!   a sinc-shaped peak;
+//! - a second pass correlates the two frames again over the ground they share at
+//!   the coarse shift, each windowed over that same ground, which removes the
+//!   bias towards zero shift that per-frame windows cause;
+//! - the peak-to-sidelobe ratio (PSR) of the correlation surface is the match's
+//!   strength: below [`DEFAULT_MIN_PSR`] the pair is refused, and above it the
+//!   error estimate shrinks with the PSR.
+//!
+//! Residual rotation (a heading error) is not estimated: there is no log-polar
+//! stage. A heading error of δ rad shifts a pixel at radius r by about r·δ, which
+//! blurs the peak and lowers the PSR; the error estimate follows the PSR.
+
+use super::fft2d::{fast_len, Fft2d};
+use super::local::{LocalAlign, LocalAlignError, Motion, RectifiedFrame};
+use embedmatch_core::geom::Point;
+use embedmatch_embed::NorthUpImage;
+use rustfft::num_complex::Complex32;
+use rustfft::FftPlanner;
+
+/// Width (standard deviation, pixels) of the Gaussian the correlation peak is
+/// shaped into. One pixel keeps the peak sharp yet sampled by its neighbours.
+pub const DEFAULT_PEAK_SIGMA_PX: f64 = 1.0;
+/// Pairs whose correlation peak stands fewer standard deviations above the rest of
+/// the surface are refused: below this, wrong peaks on textureless or
+/// non-overlapping pairs were common in our measurements (tests/slam_phase.rs).
+pub const DEFAULT_MIN_PSR: f64 = 10.0;
+/// A shift beyond this fraction of the frame side leaves too little common ground
+/// to trust (and aliases with the opposite shift in a circular correlation).
+pub const DEFAULT_MAX_SHIFT_FRACTION: f64 = 0.4;
+/// Ramp, pixels, over which the validity mask fades to zero at its edge.
+pub const DEFAULT_MASK_FEATHER_PX: usize = 6;
+/// Least share of the smaller frame's imaged area that must be imaged in both
+/// frames at the found shift.
+pub const DEFAULT_MIN_OVERLAP: f64 = 0.25;
+/// Frames larger than this (pixels, longer side) are box-averaged down before
+/// correlating: the shift is found to a fraction of a pixel either way, and the
+/// FFT cost grows with the square of the side.
+pub const DEFAULT_MAX_SIDE_PX: usize = 512;
+/// Relative difference of GSD under which two frames count as having the same.
+const GSD_TOLERANCE: f64 = 1e-3;
+/// Error model `σ = floor + k / PSR` (pixels), fitted to the measured errors of
+/// tests/slam_phase.rs so that σ covers the observed RMS error.
+pub const SIGMA_FLOOR_PX: f64 = 0.05;
+pub const SIGMA_PSR_PX: f64 = 2.0;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct PhaseCorrelationConfig {
+    pub peak_sigma_px: f64,
+    pub min_psr: f64,
+    pub max_shift_fraction: f64,
+    pub mask_feather_px: usize,
+    pub min_overlap: f64,
+    pub max_side_px: usize,
+}
+
+impl Default for PhaseCorrelationConfig {
+    fn default() -> Self {
+        Self {
+            peak_sigma_px: DEFAULT_PEAK_SIGMA_PX,
+            min_psr: DEFAULT_MIN_PSR,
+            max_shift_fraction: DEFAULT_MAX_SHIFT_FRACTION,
+            mask_feather_px: DEFAULT_MASK_FEATHER_PX,
+            min_overlap: DEFAULT_MIN_OVERLAP,
+            max_side_px: DEFAULT_MAX_SIDE_PX,
+        }
+    }
+}
+
+impl PhaseCorrelationConfig {
+    pub fn validate(&self) -> Result<(), LocalAlignError> {
+        let bad = |s: &str| Err(LocalAlignError::InvalidConfig(s.to_string()));
+        if !(self.peak_sigma_px.is_finite() && self.peak_sigma_px >= 0.0) {
+            return bad("peak sigma must be a non-negative number of pixels");
+        }
+        if !(self.min_psr.is_finite() && self.min_psr >= 0.0) {
+            return bad("minimum PSR must be a non-negative number");
+        }
+        if !(self.max_shift_fraction > 0.0 && self.max_shift_fraction <= 0.5) {
+            return bad("maximum shift must be a fraction of the frame in (0, 0.5]");
+        }
+        if !(self.min_overlap >= 0.0 && self.min_overlap <= 1.0) {
+            return bad("minimum overlap must be in [0, 1]");
+        }
+        if self.max_side_px < 16 {
+            return bad("maximum side must be at least 16 pixels");
+        }
+        Ok(())
+    }
+}
+
+/// A correlation result in pixels of the (possibly downsampled) frames, before it
+/// is turned into metres.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PeakShift {
+    /// Shift of the second frame's content relative to the first (x right, y down).
+    pub dx_px: f64,
+    pub dy_px: f64,
+    pub psr: f64,
+    /// Metres per pixel at which the shift was measured.
+    pub gsd_m: f64,
+}
+
+/// [`LocalAlign`] for nadir frames by phase correlation. Keeps its FFT plans
+/// between calls, so consecutive frames of one size pay the planning once.
+pub struct PhaseCorrelation {
+    config: PhaseCorrelationConfig,
+    planner: FftPlanner<f32>,
+    /// Recently used 2-D plans (the coarse canvas and the refinement crops).
+    plans: Vec<Fft2d>,
+}
+
+/// 2-D plans kept between calls.
+const PLAN_CACHE: usize = 6;
+/// Common ground smaller than this (pixels per side) is not refined on.
+const MIN_REFINE_SIDE_PX: i64 = 32;
+/// A refinement that moves the coarse peak by more than this (pixels) found a
+/// different peak; the coarse result is kept.
+const MAX_REFINE_REST_PX: f64 = 1.5;
+
+/// A part of a prepared frame and where it lies on the FFT canvas.
+#[derive(Clone, Copy)]
+struct Placed<'a> {
+    frame: &'a Prepared,
+    rect: Rect,
+    offset: (usize, usize),
+}
+
+/// A pixel rectangle of a prepared frame.
+#[derive(Clone, Copy, Debug)]
+struct Rect {
+    x0: usize,
+    y0: usize,
+    w: usize,
+    h: usize,
+}
+
+impl Rect {
+    fn whole(p: &Prepared) -> Self {
+        Self {
+            x0: 0,
+            y0: 0,
+            w: p.width,
+            h: p.height,
+        }
+    }
+}
+
+impl Default for PhaseCorrelation {
+    fn default() -> Self {
+        Self {
+            config: PhaseCorrelationConfig::default(),
+            planner: FftPlanner::new(),
+            plans: Vec::new(),
+        }
+    }
+}
+
+/// One frame prepared for correlation: grey levels and weights on its own pixels.
+struct Prepared {
+    width: usize,
+    height: usize,
+    luma: Vec<f32>,
+    /// The validity mask feathered at its edges (no Hann window yet).
+    feather: Vec<f32>,
+    /// Strictly imaged pixels (before feathering).
+    valid: Vec<bool>,
+    /// Where the camera point lies, in these pixels.
+    centre: [f64; 2],
+}
+
+impl PhaseCorrelation {
+    pub fn new(config: PhaseCorrelationConfig) -> Result<Self, LocalAlignError> {
+        config.validate()?;
+        Ok(Self {
+            config,
+            ..Default::default()
+        })
+    }
+
+    pub fn config(&self) -> &PhaseCorrelationConfig {
+        &self.config
+    }
+
+    /// Phase correlation of two placed frame parts on a `w × h` canvas: the
+    /// content shift of `b` relative to `a` in canvas pixels.
+    fn correlate(
+        &mut self,
+        a: Placed,
+        b: Placed,
+        (w, h): (usize, usize),
+    ) -> Result<Peak, LocalAlignError> {
+        let mut fa = windowed(a.frame, a.rect, a.offset, w, h)?;
+        let mut fb = windowed(b.frame, b.rect, b.offset, w, h)?;
+        let sigma = self.config.peak_sigma_px;
+        let fft = self.plan(w, h);
+        fft.forward(&mut fa);
+        fft.forward(&mut fb);
+        cross_power(&mut fa, &fb, w, h, sigma);
+        fft.inverse(&mut fa);
+        let surface: Vec<f32> = fa.iter().map(|c| c.re).collect();
+        Ok(find_peak(&surface, w, h, sigma))
+    }
+
+    /// The second pass: both frames cropped to the ground they share at the
+    /// coarse integer shift and windowed over that same ground, then correlated
+    /// again for the sub-pixel rest. A window over each frame's own extent pulls
+    /// the peak towards zero shift (the windows overlap most there): we measured
+    /// 0.08 px per pair at shifts of a fifth of the frame, which summed to 0.8 m
+    /// of drift over 40 frames (tests/slam_phase.rs); windows over common ground
+    /// do not, and the same flight drifted 0.16 m.
+    /// `None` where the common ground is too small to refine on.
+    fn refine(
+        &mut self,
+        a: &Prepared,
+        oa: (usize, usize),
+        b: &Prepared,
+        ob: (usize, usize),
+        coarse: &Peak,
+    ) -> Result<Option<Peak>, LocalAlignError> {
+        // A pixel x shows the ground that B pixel x + d shows.
+        let d = [
+            coarse.dx.round() as i64 + oa.0 as i64 - ob.0 as i64,
+            coarse.dy.round() as i64 + oa.1 as i64 - ob.1 as i64,
+        ];
+        let x0 = 0.max(-d[0]);
+        let x1 = (a.width as i64).min(b.width as i64 - d[0]);
+        let y0 = 0.max(-d[1]);
+        let y1 = (a.height as i64).min(b.height as i64 - d[1]);
+        if x1 - x0 < MIN_REFINE_SIDE_PX || y1 - y0 < MIN_REFINE_SIDE_PX {
+            return Ok(None);
+        }
+        let (cw, ch) = ((x1 - x0) as usize, (y1 - y0) as usize);
+        let ra = Rect {
+            x0: x0 as usize,
+            y0: y0 as usize,
+            w: cw,
+            h: ch,
+        };
+        let rb = Rect {
+            x0: (x0 + d[0]) as usize,
+            y0: (y0 + d[1]) as usize,
+            w: cw,
+            h: ch,
+        };
+        let (w, h) = (fast_len(cw), fast_len(ch));
+        let at = |frame, rect| Placed {
+            frame,
+            rect,
+            offset: (0, 0),
+        };
+        let Ok(rest) = self.correlate(at(a, ra), at(b, rb), (w, h)) else {
+            return Ok(None);
+        };
+        if rest.dx.hypot(rest.dy) > MAX_REFINE_REST_PX {
+            return Ok(None);
+        }
+        Ok(Some(Peak {
+            dx: coarse.dx.round() + rest.dx,
+            dy: coarse.dy.round() + rest.dy,
+            psr: rest.psr,
+        }))
+    }
+
+    fn plan(&mut self, w: usize, h: usize) -> &mut Fft2d {
+        if let Some(i) = self
+            .plans
+            .iter()
+            .position(|p| p.width == w && p.height == h)
+        {
+            return &mut self.plans[i];
+        }
+        if self.plans.len() >= PLAN_CACHE {
+            self.plans.remove(0);
+        }
+        self.plans.push(Fft2d::new(&mut self.planner, w, h));
+        let last = self.plans.len() - 1;
+        &mut self.plans[last]
+    }
+
+    /// The translation between the camera points of two rectified frames, in
+    /// pixels; `*_camera_px` is where the camera (nadir) point lies in each image.
+    pub fn shift(
+        &mut self,
+        previous: &NorthUpImage,
+        previous_camera_px: [f64; 2],
+        current: &NorthUpImage,
+        current_camera_px: [f64; 2],
+    ) -> Result<PeakShift, LocalAlignError> {
+        check_frame(previous, previous_camera_px, "previous")?;
+        check_frame(current, current_camera_px, "current")?;
+        let (ga, gb) = (previous.gsd_m, current.gsd_m);
+        if ((ga - gb) / ga).abs() > GSD_TOLERANCE {
+            return Err(LocalAlignError::GsdMismatch { a: ga, b: gb });
+        }
+        let side = [previous, current]
+            .iter()
+            .map(|f| f.rgb.width().max(f.rgb.height()) as usize)
+            .max()
+            .unwrap_or(1);
+        let factor = side.div_ceil(self.config.max_side_px).max(1);
+        let a = prepare(
+            previous,
+            previous_camera_px,
+            factor,
+            self.config.mask_feather_px,
+        );
+        let b = prepare(
+            current,
+            current_camera_px,
+            factor,
+            self.config.mask_feather_px,
+        );
+        let gsd = ga * factor as f64;
+        let (w, h) = (
+            fast_len(a.width.max(b.width)),
+            fast_len(a.height.max(b.height)),
+        );
+        let oa = canvas_offset(&a, w, h);
+        let ob = canvas_offset(&b, w, h);
+        let whole = |frame, offset| Placed {
+            frame,
+            rect: Rect::whole(frame),
+            offset,
+        };
+        let coarse = self.correlate(whole(&a, oa), whole(&b, ob), (w, h))?;
+        let peak = match self.refine(&a, oa, &b, ob, &coarse)? {
+            Some(fine) => Peak {
+                psr: coarse.psr,
+                ..fine
+            },
+            None => coarse,
+        };
+        let (sx, sy) = (peak.dx, peak.dy);
+        let max_px = self.config.max_shift_fraction * a.width.min(a.height) as f64;
+        let shift_px = sx.hypot(sy);
+        if shift_px > max_px {
+            return Err(LocalAlignError::ShiftTooLarge { shift_px, max_px });
+        }
+        if peak.psr < self.config.min_psr {
+            return Err(LocalAlignError::Ambiguous {
+                psr: peak.psr,
+                need: self.config.min_psr,
+            });
+        }
+        let share = overlap_share(&a, oa, &b, ob, sx.round() as i64, sy.round() as i64);
+        if share < self.config.min_overlap {
+            return Err(LocalAlignError::TooLittleOverlap {
+                share: 100.0 * share,
+                need: 100.0 * self.config.min_overlap,
+            });
+        }
+        // Express the shift between the frame centres rather than the canvases.
+        let ca = [oa.0 as f64 + a.centre[0], oa.1 as f64 + a.centre[1]];
+        let cb = [ob.0 as f64 + b.centre[0], ob.1 as f64 + b.centre[1]];
+        Ok(PeakShift {
+            dx_px: sx - (cb[0] - ca[0]),
+            dy_px: sy - (cb[1] - ca[1]),
+            psr: peak.psr,
+            gsd_m: gsd,
+        })
+    }
+}
+
+/// `σ` of a shift measured with this PSR, pixels.
+pub fn sigma_px(psr: f64) -> f64 {
+    SIGMA_FLOOR_PX + SIGMA_PSR_PX / psr.max(1e-9)
+}
+
+impl<F: RectifiedFrame + ?Sized> LocalAlign<F> for PhaseCorrelation {
+    fn relative_motion(&mut self, previous: &F, current: &F) -> Result<Motion, LocalAlignError> {
+        let s = self.shift(
+            previous.rectified(),
+            previous.camera_px(),
+            current.rectified(),
+            current.camera_px(),
+        )?;
+        // Content moving right (east) in the image means the camera moved west;
+        // content moving down (south) means it moved north.
+        Ok(Motion {
+            delta: Point::new(-s.dx_px * s.gsd_m, s.dy_px * s.gsd_m),
+            sigma_m: sigma_px(s.psr) * s.gsd_m,
+            quality: s.psr,
+        })
+    }
+}
+
+fn check_frame(
+    f: &NorthUpImage,
+    camera_px: [f64; 2],
+    which: &'static str,
+) -> Result<(), LocalAlignError> {
+    let bad = |problem: String| Err(LocalAlignError::BadFrame { which, problem });
+    if !(camera_px[0].is_finite() && camera_px[1].is_finite()) {
+        return bad("camera pixel position is not finite".into());
+    }
+    let (w, h) = f.rgb.dimensions();
+    if w < 16 || h < 16 {
+        return bad(format!("{w}×{h} px is too small to correlate (need 16×16)"));
+    }
+    if !(f.gsd_m.is_finite() && f.gsd_m > 0.0) {
+        return bad(format!(
+            "ground sample distance {} is not a positive number of metres",
+            f.gsd_m
+        ));
+    }
+    if let Some(m) = &f.valid {
+        if m.dimensions() != (w, h) {
+            let (mw, mh) = m.dimensions();
+            return bad(format!("validity mask is {mw}×{mh} px, the image {w}×{h}"));
+        }
+        if m.as_raw().iter().all(|&v| v == 0) {
+            return bad("validity mask marks no pixel as imaged".into());
+        }
+    }
+    Ok(())
+}
+
+/// Grey levels (box-averaged by `factor`), strict validity and the correlation
+/// weight of one frame.
+fn prepare(f: &NorthUpImage, camera_px: [f64; 2], factor: usize, feather_px: usize) -> Prepared {
+    let (w0, h0) = (f.rgb.width() as usize, f.rgb.height() as usize);
+    let (w, h) = (w0 / factor, h0 / factor);
+    let raw = f.rgb.as_raw();
+    let mask = f.valid.as_ref().map(|m| m.as_raw());
+    let mut luma = vec![0.0f32; w * h];
+    let mut valid = vec![true; w * h];
+    let inv = 1.0 / (factor * factor) as f32;
+    for y in 0..h {
+        for x in 0..w {
+            let (mut s, mut ok) = (0.0f32, true);
+            for yy in y * factor..(y + 1) * factor {
+                for xx in x * factor..(x + 1) * factor {
+                    let i = yy * w0 + xx;
+                    let p = &raw[3 * i..3 * i + 3];
+                    s += 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32;
+                    ok &= mask.is_none_or(|m| m[i] != 0);
+                }
+            }
+            luma[y * w + x] = s * inv;
+            valid[y * w + x] = ok;
+        }
+    }
+    let feather = feathered(&valid, w, h, feather_px);
+    Prepared {
+        width: w,
+        height: h,
+        luma,
+        feather,
+        valid,
+        centre: [camera_px[0] / factor as f64, camera_px[1] / factor as f64],
+    }
+}
+
+/// Hann window of `n` samples, zero at both ends.
+fn hann(n: usize) -> Vec<f32> {
+    if n < 2 {
+        return vec![1.0; n];
+    }
+    (0..n)
+        .map(|i| {
+            let t = i as f64 / (n - 1) as f64;
+            (0.5 - 0.5 * (std::f64::consts::TAU * t).cos()) as f32
+        })
+        .collect()
+}
+
+/// The mask faded to zero over `r` pixels inside its edge: a box blur of the mask
+/// mapped so that 0.5 (the edge) becomes 0 and 1 (r pixels in) stays 1.
+fn feathered(valid: &[bool], w: usize, h: usize, r: usize) -> Vec<f32> {
+    let m: Vec<f32> = valid.iter().map(|&v| f32::from(u8::from(v))).collect();
+    if r == 0 || valid.iter().all(|&v| v) {
+        return m;
+    }
+    let blurred = box_blur(&box_blur(&m, w, h, r, true), w, h, r, false);
+    m.iter()
+        .zip(&blurred)
+        .map(|(&v, &b)| v * (2.0 * b - 1.0).clamp(0.0, 1.0))
+        .collect()
+}
+
+/// Mean over a (2r+1) window along rows (`horizontal`) or columns; samples
+/// outside the image count as unimaged (0).
+fn box_blur(src: &[f32], w: usize, h: usize, r: usize, horizontal: bool) -> Vec<f32> {
+    let (n_lines, len) = if horizontal { (h, w) } else { (w, h) };
+    let idx = |line: usize, k: usize| {
+        if horizontal {
+            line * w + k
+        } else {
+            k * w + line
+        }
+    };
+    let norm = 1.0 / (2 * r + 1) as f32;
+    let mut out = vec![0.0f32; src.len()];
+    for line in 0..n_lines {
+        let mut acc = 0.0f32;
+        for k in 0..=r.min(len - 1) {
+            acc += src[idx(line, k)];
+        }
+        for k in 0..len {
+            out[idx(line, k)] = acc * norm;
+            if k + r + 1 < len {
+                acc += src[idx(line, k + r + 1)];
+            }
+            if k >= r {
+                acc -= src[idx(line, k - r)];
+            }
+        }
+    }
+    out
+}
+
+fn canvas_offset(p: &Prepared, w: usize, h: usize) -> (usize, usize) {
+    ((w - p.width) / 2, (h - p.height) / 2)
+}
+
+/// The grey levels of `r`, Hann-windowed over `r` and feathered at the mask's
+/// edges, mean removed, placed on a `w × h` canvas at `(ox, oy)`.
+fn windowed(
+    p: &Prepared,
+    r: Rect,
+    (ox, oy): (usize, usize),
+    w: usize,
+    h: usize,
+) -> Result<Vec<Complex32>, LocalAlignError> {
+    let hx = hann(r.w);
+    let hy = hann(r.h);
+    let weight = |x: usize, y: usize| p.feather[(r.y0 + y) * p.width + r.x0 + x] * hx[x] * hy[y];
+    let (mut total, mut sum) = (0.0f64, 0.0f64);
+    for y in 0..r.h {
+        for x in 0..r.w {
+            let k = weight(x, y) as f64;
+            total += k;
+            sum += k * p.luma[(r.y0 + y) * p.width + r.x0 + x] as f64;
+        }
+    }
+    if total <= 0.0 {
+        return Err(LocalAlignError::TooLittleOverlap {
+            share: 0.0,
+            need: 0.0,
+        });
+    }
+    let mean = (sum / total) as f32;
+    let mut out = vec![Complex32::default(); w * h];
+    for y in 0..r.h {
+        for x in 0..r.w {
+            let l = p.luma[(r.y0 + y) * p.width + r.x0 + x];
+            out[(y + oy) * w + x + ox].re = (l - mean) * weight(x, y);
+        }
+    }
+    Ok(out)
+}
+
+/// `a ← conj(a)·b / |conj(a)·b| · G(f)`: the phase of the cross-power spectrum,
+/// weighted by the transform of a Gaussian of `sigma_px`.
+fn cross_power(a: &mut [Complex32], b: &[Complex32], w: usize, h: usize, sigma_px: f64) {
+    let mut max_mag = 0.0f32;
+    for (x, y) in a.iter_mut().zip(b) {
+        *x = x.conj() * y;
+        max_mag = max_mag.max(x.norm());
+    }
+    // Bins far below the strongest carry only rounding noise; do not amplify them.
+    let floor = max_mag * 1e-6;
+    let k = -2.0 * (std::f64::consts::PI * sigma_px).powi(2);
+    let freq = |i: usize, n: usize| {
+        let f = if i <= n / 2 {
+            i as f64
+        } else {
+            i as f64 - n as f64
+        };
+        f / n as f64
+    };
+    let gx: Vec<f64> = (0..w).map(|i| (k * freq(i, w).powi(2)).exp()).collect();
+    let gy: Vec<f64> = (0..h).map(|i| (k * freq(i, h).powi(2)).exp()).collect();
+    for (i, x) in a.iter_mut().enumerate() {
+        let m = x.norm();
+        *x = if m > floor {
+            *x * ((gx[i % w] * gy[i / w]) as f32 / m)
+        } else {
+            Complex32::default()
+        };
+    }
+}
+
+struct Peak {
+    dx: f64,
+    dy: f64,
+    psr: f64,
+}
+
+/// Integer maximum, sub-pixel refinement and PSR of a circular correlation surface.
+fn find_peak(s: &[f32], w: usize, h: usize, sigma_px: f64) -> Peak {
+    let (imax, &vmax) = s
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .unwrap_or((0, &0.0));
+    let (px, py) = (imax % w, imax / w);
+    let at =
+        |x: i64, y: i64| s[(y.rem_euclid(h as i64) as usize) * w + x.rem_euclid(w as i64) as usize];
+    let (xi, yi) = (px as i64, py as i64);
+    let fx = subpixel(at(xi - 1, yi), vmax, at(xi + 1, yi));
+    let fy = subpixel(at(xi, yi - 1), vmax, at(xi, yi + 1));
+    let wrap = |p: usize, n: usize| {
+        if p > n / 2 {
+            p as f64 - n as f64
+        } else {
+            p as f64
+        }
+    };
+    // Sidelobe statistics: everything farther than a few peak widths from the peak.
+    let excl = (4.0 * sigma_px).ceil().max(3.0) as i64;
+    let (mut sum, mut sum2, mut n) = (0.0f64, 0.0f64, 0usize);
+    for y in 0..h as i64 {
+        let dy = (y - yi).rem_euclid(h as i64);
+        let dy = dy.min(h as i64 - dy);
+        for x in 0..w as i64 {
+            let dx = (x - xi).rem_euclid(w as i64);
+            let dx = dx.min(w as i64 - dx);
+            if dx <= excl && dy <= excl {
+                continue;
+            }
+            let v = s[y as usize * w + x as usize] as f64;
+            sum += v;
+            sum2 += v * v;
+            n += 1;
+        }
+    }
+    let psr = if n > 1 {
+        let mean = sum / n as f64;
+        let std = (sum2 / n as f64 - mean * mean).max(0.0).sqrt();
+        if std > 0.0 {
+            (vmax as f64 - mean) / std
+        } else {
+            0.0
+        }
+    } else {
+        0.0
+    };
+    Peak {
+        dx: wrap(px, w) + fx,
+        dy: wrap(py, h) + fy,
+        psr,
+    }
+}
+
+/// Offset of the maximum of a peak sampled at −1, 0, +1: exact for a Gaussian
+/// (log-parabola) where all three samples are positive, a parabola otherwise.
+fn subpixel(m: f32, c: f32, p: f32) -> f64 {
+    let (m, c, p) = (m as f64, c as f64, p as f64);
+    let off = if m > 0.0 && c > 0.0 && p > 0.0 {
+        let (lm, lc, lp) = (m.ln(), c.ln(), p.ln());
+        let d = lm - 2.0 * lc + lp;
+        if d < 0.0 {
+            0.5 * (lm - lp) / d
+        } else {
+            0.0
+        }
+    } else {
+        let d = m - 2.0 * c + p;
+        if d < 0.0 {
+            0.5 * (m - p) / d
+        } else {
+            0.0
+        }
+    };
+    off.clamp(-0.5, 0.5)
+}
+
+/// Share of the smaller imaged area that is imaged in both frames when the second
+/// frame's content is shifted by (dx, dy) canvas pixels.
+fn overlap_share(
+    a: &Prepared,
+    oa: (usize, usize),
+    b: &Prepared,
+    ob: (usize, usize),
+    dx: i64,
+    dy: i64,
+) -> f64 {
+    let count_a = a.valid.iter().filter(|&&v| v).count();
+    let count_b = b.valid.iter().filter(|&&v| v).count();
+    let mut both = 0usize;
+    for y in 0..a.height {
+        for x in 0..a.width {
+            if !a.valid[y * a.width + x] {
+                continue;
+            }
+            // Canvas position of this ground in the second frame, then its pixel.
+            let bx = (x + oa.0) as i64 + dx - ob.0 as i64;
+            let by = (y + oa.1) as i64 + dy - ob.1 as i64;
+            if bx >= 0
+                && by >= 0
+                && (bx as usize) < b.width
+                && (by as usize) < b.height
+                && b.valid[by as usize * b.width + bx as usize]
+            {
+                both += 1;
+            }
+        }
+    }
+    both as f64 / count_a.min(count_b).max(1) as f64
+}

@@ -1,0 +1,433 @@
+//! The EmbedMatch SLAM loop (paper §2.1): LocalAlign from the previous image
+//! point, then Embed Match from that estimate inside a radius e_max that covers
+//! the error accumulated since the last accepted fix.
+//!
+//! The loop keeps two chains over the same frames: odometry alone (dead
+//! reckoning from the start) and the globally aligned estimate. A fix replaces the
+//! estimate only when its confidence accepts it; a rejected fix leaves the
+//! odometry estimate in place and the next search radius grows by the odometry's
+//! error, so the loop can recover after a stretch the map cannot resolve (uniform
+//! fields, snow) instead of being pulled onto a wrong peak.
+
+use super::calibration::OdometryCalibration;
+use super::local::{LocalAlign, LocalAlignError, Motion};
+use embedmatch_core::align::{AlignError, Fix, Prior};
+use embedmatch_core::geom::Point;
+use serde::{Deserialize, Serialize};
+
+/// Error radius (metres) assigned to an accepted fix: the paper's e_em. The
+/// synthetic benchmarks put 95 % of accepted `search` fixes within 2 m.
+pub const DEFAULT_FIX_ERROR_M: f64 = 2.0;
+/// σ (metres) of an accepted fix's error when fixes are fused with odometry: the
+/// dense embedder's cross-season fixes have a median error of about 1.3 m
+/// (`embedmatch fly` on the procedural scene), i.e. σ ≈ 1 m per axis.
+pub const DEFAULT_FIX_SIGMA_M: f64 = 1.0;
+/// Each odometry step widens the error radius by this many of its σ: VO errors
+/// are correlated from frame to frame (scale and heading bias), so they are added
+/// linearly rather than in quadrature.
+pub const DEFAULT_SIGMA_MULTIPLIER: f64 = 3.0;
+/// Smallest search radius, about twice the window side (16 m by default). The
+/// confidence's z-score compares the peak with the surface of the whole disk; on
+/// a disk not much wider than the MEA hill the hill dominates that surface and
+/// even a clear, correct fix scores low. Measured on the synthetic flight of
+/// tests/slam_loop.rs (16 m windows, fixes within 0.3 m, margins ≈ 0.3): z ≈ 2.7
+/// at e_max 20 m, 3.3 at 26 m, under the acceptance bar of 3 at the former.
+pub const DEFAULT_MIN_EMAX_M: f64 = 32.0;
+/// Largest search radius: past it the disk holds so many look-alike places that
+/// a fix is more likely wrong than right, and the scan's cost keeps growing.
+pub const DEFAULT_MAX_EMAX_M: f64 = 80.0;
+/// A fused fix farther from the prediction than this many combined σ is refused.
+pub const INNOVATION_GATE_SIGMAS: f64 = 4.0;
+/// A measured step may differ from the previous one by at most this many times
+/// the previous step's length plus [`MOTION_GATE_FLOOR_M`] (a reversal at
+/// constant speed differs by twice the step).
+pub const MOTION_GATE_STEPS: f64 = 2.0;
+pub const MOTION_GATE_FLOOR_M: f64 = 3.0;
+/// When LocalAlign fails, the loop assumes the previous motion again with this
+/// σ as a share of its length (we know the drone moved, not exactly how).
+pub const LOST_SIGMA_FRACTION: f64 = 0.5;
+/// σ (metres) of a step when LocalAlign fails and no earlier motion is known.
+pub const LOST_SIGMA_FLOOR_M: f64 = 1.0;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SlamConfig {
+    pub start: Point,
+    /// How far the start may be from the truth, metres.
+    pub start_error_m: f64,
+    pub fix_error_m: f64,
+    pub sigma_multiplier: f64,
+    pub min_emax_m: f64,
+    pub max_emax_m: f64,
+    /// Run Embed Match on every n-th image point (1: every one).
+    pub match_every: usize,
+    /// `None`: an accepted fix replaces the estimate (the paper). `Some(σ)`: it is
+    /// fused with the odometry prediction, each weighted by the inverse of its
+    /// variance, so a fix's own scatter is averaged down along the track instead
+    /// of being copied into it.
+    pub fix_sigma_m: Option<f64>,
+    /// Estimate the odometry's rotation and scale bias from pairs of accepted
+    /// fixes and remove it from later steps ([`super::calibration`]).
+    pub calibrate_odometry: bool,
+    /// Treat an odometry step no turn at that speed can explain as lost.
+    pub gate_odometry: bool,
+}
+
+impl SlamConfig {
+    pub fn new(start: Point, start_error_m: f64) -> Self {
+        Self {
+            start,
+            start_error_m,
+            fix_error_m: DEFAULT_FIX_ERROR_M,
+            sigma_multiplier: DEFAULT_SIGMA_MULTIPLIER,
+            min_emax_m: DEFAULT_MIN_EMAX_M,
+            max_emax_m: DEFAULT_MAX_EMAX_M,
+            match_every: 1,
+            fix_sigma_m: Some(DEFAULT_FIX_SIGMA_M),
+            calibrate_odometry: true,
+            gate_odometry: true,
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), SlamError> {
+        let bad = |s: &str| Err(SlamError::InvalidConfig(s.to_string()));
+        let nonneg = |v: f64| v.is_finite() && v >= 0.0;
+        if !self.start.is_finite() {
+            return bad("start position is not finite");
+        }
+        if !nonneg(self.start_error_m) {
+            return bad("start error must be a non-negative number of metres");
+        }
+        if !nonneg(self.fix_error_m) {
+            return bad("fix error must be a non-negative number of metres");
+        }
+        if !(self.sigma_multiplier.is_finite() && self.sigma_multiplier > 0.0) {
+            return bad("sigma multiplier must be positive");
+        }
+        if !(self.min_emax_m.is_finite() && self.min_emax_m > 0.0) {
+            return bad("minimum e_max must be a positive number of metres");
+        }
+        if !(self.max_emax_m.is_finite() && self.max_emax_m >= self.min_emax_m) {
+            return bad("maximum e_max must be at least the minimum e_max");
+        }
+        if self
+            .fix_sigma_m
+            .is_some_and(|s| !(s.is_finite() && s > 0.0))
+        {
+            return bad("fix σ must be a positive number of metres");
+        }
+        if self.match_every == 0 {
+            return bad("match_every must be at least 1");
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SlamError {
+    #[error("invalid SLAM setting: {0}")]
+    InvalidConfig(String),
+    #[error("local alignment of image point {index}: {source}")]
+    LocalAlign {
+        index: usize,
+        #[source]
+        source: LocalAlignError,
+    },
+    #[error("Embed Match at image point {index}: {source}")]
+    Align {
+        index: usize,
+        #[source]
+        source: AlignError,
+    },
+}
+
+/// What a fix said, kept with its image point.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FixSummary {
+    pub position: Point,
+    pub score: f64,
+    pub margin: f64,
+    pub z: f64,
+    pub on_rim: bool,
+    /// MEA evaluations, optimiser plus confidence.
+    pub evaluations: usize,
+}
+
+impl FixSummary {
+    fn of(fix: &Fix) -> Self {
+        Self {
+            position: fix.position,
+            score: fix.score,
+            margin: fix.confidence.margin,
+            z: fix.confidence.z,
+            on_rim: fix.confidence.on_rim,
+            evaluations: fix.evaluations + fix.confidence_evaluations,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "status", rename_all = "snake_case")]
+pub enum FixOutcome {
+    /// The fix replaced the odometry estimate.
+    Accepted(FixSummary),
+    /// The confidence refused the fix; the odometry estimate was kept.
+    Rejected(FixSummary),
+    /// Embed Match could not run here (no map coverage, no windows).
+    Failed { reason: String },
+    /// Not an image point Embed Match runs on (`match_every`).
+    Skipped,
+}
+
+impl FixOutcome {
+    pub fn summary(&self) -> Option<&FixSummary> {
+        match self {
+            FixOutcome::Accepted(s) | FixOutcome::Rejected(s) => Some(s),
+            _ => None,
+        }
+    }
+
+    pub fn is_accepted(&self) -> bool {
+        matches!(self, FixOutcome::Accepted(_))
+    }
+}
+
+/// One image point of the map.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ImagePoint {
+    pub index: usize,
+    /// Dead reckoning from the start, never corrected: odometry alone.
+    pub odometry_only: Point,
+    /// The previous estimate moved by this step's motion: the prior of Embed Match.
+    pub predicted: Point,
+    /// The globally aligned position.
+    pub estimate: Point,
+    /// Radius the truth is believed to lie within after this point, metres.
+    pub error_radius_m: f64,
+    /// Standard deviation of the estimate's error (per axis), metres: what a fix
+    /// is weighed against when fixes are fused.
+    pub sigma_m: f64,
+    /// Search radius Embed Match was given; `None` where it did not run.
+    pub emax_m: Option<f64>,
+    /// This step's motion; `None` at the first point.
+    pub motion: Option<Motion>,
+    /// Why LocalAlign failed here, if it did (the previous motion was reused).
+    pub odometry_lost: Option<String>,
+    pub fix: FixOutcome,
+}
+
+/// Embed Match from a prior: the real embedder + field, or a synthetic one.
+/// `Err(AlignError::NoCoverage | EmptyFrame)` is a point without a fix; any other
+/// error stops the loop (it would fail on every frame).
+pub trait EmbedMatcher<F: ?Sized> {
+    fn embed_match(&mut self, frame: &F, prior: Prior) -> Result<Fix, AlignError>;
+}
+
+impl<F: ?Sized, T> EmbedMatcher<F> for T
+where
+    T: FnMut(&F, Prior) -> Result<Fix, AlignError>,
+{
+    fn embed_match(&mut self, frame: &F, prior: Prior) -> Result<Fix, AlignError> {
+        self(frame, prior)
+    }
+}
+
+/// The loop. Feed it frames in flight order with [`EmbedMatchSlam::push`].
+pub struct EmbedMatchSlam<F, L, M> {
+    config: SlamConfig,
+    local: L,
+    matcher: M,
+    previous: Option<F>,
+    last_motion: Option<Motion>,
+    points: Vec<ImagePoint>,
+    calibration: OdometryCalibration,
+}
+
+impl<F, L, M> EmbedMatchSlam<F, L, M>
+where
+    L: LocalAlign<F>,
+    M: EmbedMatcher<F>,
+{
+    pub fn new(config: SlamConfig, local: L, matcher: M) -> Result<Self, SlamError> {
+        config.validate()?;
+        Ok(Self {
+            config,
+            local,
+            matcher,
+            previous: None,
+            last_motion: None,
+            points: Vec::new(),
+            calibration: OdometryCalibration::default(),
+        })
+    }
+
+    pub fn config(&self) -> &SlamConfig {
+        &self.config
+    }
+
+    /// The map of image points so far.
+    pub fn points(&self) -> &[ImagePoint] {
+        &self.points
+    }
+
+    /// The Embed Match implementation (e.g. to read what it recorded).
+    pub fn matcher(&self) -> &M {
+        &self.matcher
+    }
+
+    /// The odometry bias estimated so far.
+    pub fn calibration(&self) -> &OdometryCalibration {
+        &self.calibration
+    }
+
+    pub fn into_points(self) -> Vec<ImagePoint> {
+        self.points
+    }
+
+    /// Adds the next image point: LocalAlign from the previous one, then Embed
+    /// Match from that estimate.
+    pub fn push(&mut self, frame: F) -> Result<&ImagePoint, SlamError> {
+        let index = self.points.len();
+        let cfg = &self.config;
+        let (motion, lost, odometry_only, predicted, radius, sigma) =
+            match (&self.previous, self.points.last()) {
+                (Some(prev), Some(last)) => {
+                    let (motion, lost) = match self.local.relative_motion(prev, &frame) {
+                        Ok(m) => match self.implausible(&m) {
+                            Some(why) => (self.dead_reckoning(), Some(why)),
+                            None => (m, None),
+                        },
+                        Err(e) if e.is_transient() => (self.dead_reckoning(), Some(e.to_string())),
+                        Err(source) => return Err(SlamError::LocalAlign { index, source }),
+                    };
+                    (
+                        Some(motion),
+                        lost,
+                        last.odometry_only + motion.delta,
+                        last.estimate
+                            + if cfg.calibrate_odometry {
+                                self.calibration.correct(motion.delta)
+                            } else {
+                                motion.delta
+                            },
+                        last.error_radius_m + cfg.sigma_multiplier * motion.sigma_m,
+                        // Odometry errors are correlated step to step: added linearly.
+                        last.sigma_m + motion.sigma_m,
+                    )
+                }
+                _ => (
+                    None,
+                    None,
+                    cfg.start,
+                    cfg.start,
+                    cfg.start_error_m,
+                    cfg.start_error_m / cfg.sigma_multiplier,
+                ),
+            };
+        if lost.is_none() {
+            self.last_motion = motion;
+        }
+        let mut point = ImagePoint {
+            index,
+            odometry_only,
+            predicted,
+            estimate: predicted,
+            error_radius_m: radius,
+            sigma_m: sigma,
+            emax_m: None,
+            motion,
+            odometry_lost: lost,
+            fix: FixOutcome::Skipped,
+        };
+        if index.is_multiple_of(self.config.match_every) {
+            let emax = radius.clamp(self.config.min_emax_m, self.config.max_emax_m);
+            point.emax_m = Some(emax);
+            let prior = Prior {
+                position: predicted,
+                emax_m: emax,
+            };
+            point.fix = match self.matcher.embed_match(&frame, prior) {
+                Ok(fix)
+                    if fix.confidence.accepted
+                        && fix.position.is_finite()
+                        && self.consistent(fix.position, predicted, sigma) =>
+                {
+                    match self.config.fix_sigma_m {
+                        None => {
+                            point.estimate = fix.position;
+                            point.sigma_m = self.config.fix_error_m / self.config.sigma_multiplier;
+                        }
+                        Some(sf) => {
+                            let (vp, vf) = (sigma * sigma, sf * sf);
+                            let gain = vp / (vp + vf);
+                            point.estimate = predicted + (fix.position - predicted) * gain;
+                            point.sigma_m = (vp * vf / (vp + vf)).sqrt();
+                        }
+                    }
+                    point.error_radius_m =
+                        self.config.fix_error_m + point.estimate.distance(fix.position);
+                    self.calibration.add_fix(fix.position, odometry_only);
+                    FixOutcome::Accepted(FixSummary::of(&fix))
+                }
+                Ok(fix) => FixOutcome::Rejected(FixSummary::of(&fix)),
+                Err(e @ (AlignError::NoCoverage { .. } | AlignError::EmptyFrame)) => {
+                    FixOutcome::Failed {
+                        reason: e.to_string(),
+                    }
+                }
+                Err(source) => return Err(SlamError::Align { index, source }),
+            };
+        }
+        self.previous = Some(frame);
+        self.points.push(point);
+        Ok(&self.points[index])
+    }
+
+    /// Whether a confident fix agrees with the prediction of standard deviation
+    /// `sigma`: within [`INNOVATION_GATE_SIGMAS`] of their combined σ (always,
+    /// when fixes are not fused: the paper's loop trusts the confidence alone).
+    /// A look-alike place inside a wide e_max disk can score a confident peak;
+    /// the odometry says it is too far from where the drone can be.
+    fn consistent(&self, fix: Point, predicted: Point, sigma: f64) -> bool {
+        match self.config.fix_sigma_m {
+            None => true,
+            Some(sf) => {
+                fix.distance(predicted) <= INNOVATION_GATE_SIGMAS * (sigma * sigma + sf * sf).sqrt()
+            }
+        }
+    }
+
+    /// Why a measured step cannot be the drone's: it differs from the previous
+    /// step by more than any turn at that speed allows (twice the step, plus a
+    /// floor for speed changes). A wrong correlation peak gives such steps.
+    fn implausible(&self, m: &Motion) -> Option<String> {
+        if !self.config.gate_odometry {
+            return None;
+        }
+        let last = self.last_motion?;
+        let change = (m.delta - last.delta).norm();
+        let allowed = MOTION_GATE_STEPS * last.delta.norm() + MOTION_GATE_FLOOR_M;
+        (change > allowed).then(|| {
+            format!(
+                "step of {:.1} m differs from the previous one by {change:.1} m (at most {allowed:.1} m is plausible)",
+                m.delta.norm()
+            )
+        })
+    }
+
+    /// The motion assumed when LocalAlign fails: the last good one again, with a σ
+    /// that admits we do not know it.
+    fn dead_reckoning(&self) -> Motion {
+        match self.last_motion {
+            Some(m) => Motion {
+                delta: m.delta,
+                sigma_m: (LOST_SIGMA_FRACTION * m.delta.norm()).max(LOST_SIGMA_FLOOR_M) + m.sigma_m,
+                quality: 0.0,
+            },
+            None => Motion {
+                delta: Point::default(),
+                sigma_m: LOST_SIGMA_FLOOR_M,
+                quality: 0.0,
+            },
+        }
+    }
+}
