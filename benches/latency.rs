@@ -7,8 +7,10 @@
 //! cargo bench --bench latency
 //! ```
 
-#[path = "../tests/online_common/mod.rs"]
+#[path = "../tests/support/online_common.rs"]
 mod common;
+#[path = "../tests/support/inputs.rs"]
+mod inputs;
 
 use common::*;
 use embedmatch_core::align::Method;
@@ -59,9 +61,11 @@ fn print_row(name: &str, s: &Stages, evaluations: usize, last: &str) {
 }
 
 fn main() {
-    let Some(effnet) = effnet_or_skip("latency bench") else {
-        return;
-    };
+    if !inputs::effnet_weights().is_file() {
+        eprintln!("latency bench: no EfficientNet-Lite0 weights (run tools/fetch-weights.sh)");
+        std::process::exit(1);
+    }
+    let effnet = load_effnet();
     let fx = SceneFixture::new(5);
     let dir = tempfile::tempdir().unwrap();
     let region = fx.prep_summer_region(&effnet, &dir.path().join("r"), |_, _| true);

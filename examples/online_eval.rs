@@ -10,8 +10,10 @@
 //! cargo run --release --example online_eval -- --frames 60 --calibrate
 //! ```
 
-#[path = "../tests/online_common/mod.rs"]
+#[path = "../tests/support/online_common.rs"]
 mod common;
+#[path = "../tests/support/inputs.rs"]
+mod inputs;
 
 use common::*;
 use embedmatch_core::align::{AcceptRule, Method};
@@ -102,10 +104,14 @@ struct Record {
 
 fn main() {
     let args = parse();
-    let Some(weights) = weights_path() else {
-        println!("no weights: run tools/fetch-weights.sh");
-        return;
-    };
+    let weights = inputs::effnet_weights();
+    if !weights.is_file() {
+        eprintln!(
+            "error: {} not found: run tools/fetch-weights.sh",
+            weights.display()
+        );
+        std::process::exit(1);
+    }
     let env = |k: &str, d: f64| {
         std::env::var(k)
             .ok()
@@ -117,7 +123,7 @@ fn main() {
         working_gsd_m: gsd,
         ..Default::default()
     };
-    let embedder = effnet_with_or_skip("online_eval", config).expect("weights");
+    let embedder = load_effnet_with(config);
     let mut records = Vec::new();
     let mut times = Vec::new();
     for &seed in &args.seeds {

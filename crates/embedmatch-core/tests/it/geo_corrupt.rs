@@ -1,0 +1,72 @@
+//! Randomly corrupted fixtures must give an error or pixels, never a panic.
+
+use embedmatch_core::geo::{OpenOptions, Raster};
+use rand::{Rng, SeedableRng};
+use std::path::PathBuf;
+
+const CASES_PER_FILE: u64 = 150;
+const MAX_FLIPS: usize = 8;
+
+fn fixture(name: &str) -> PathBuf {
+    crate::inputs::fixture("geotiff").join(name)
+}
+
+#[test]
+fn corrupted_files_never_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut opened, mut decoded) = (0, 0);
+    let files = [
+        "tiled_deflate.tif",
+        "strip_lzw.tif",
+        "tiled_planar_zstd.tif",
+        "jpeg_ycbcr_tiled.tif",
+        "bigtiff_tiled_deflate.tif",
+        "rgb16_bigendian_planar_tiled.tif",
+        "palette_deflate.tif",
+        "jpeg_ycbcr_internal_mask.tif",
+    ];
+    for name in files {
+        let clean = std::fs::read(fixture(name)).unwrap();
+        for seed in 0..CASES_PER_FILE {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+            let mut bytes = clean.clone();
+            for _ in 0..rng.random_range(1..=MAX_FLIPS) {
+                // Half the flips hit the header and directories, where tags live.
+                let limit = if rng.random_bool(0.5) {
+                    512.min(bytes.len())
+                } else {
+                    bytes.len()
+                };
+                let i = rng.random_range(0..limit);
+                bytes[i] = rng.random();
+            }
+            if rng.random_bool(0.2) {
+                let keep = rng.random_range(0..bytes.len());
+                bytes.truncate(keep);
+            }
+            let path = dir.path().join(format!("c{seed}.tif"));
+            std::fs::write(&path, &bytes).unwrap();
+            let result = std::panic::catch_unwind(|| {
+                let r = Raster::open(&path, &OpenOptions::default())?;
+                r.read_all().map(|_| ())
+            });
+            match result {
+                Err(_) => panic!("{name} corrupted with seed {seed} panicked"),
+                Ok(Ok(())) => {
+                    opened += 1;
+                    decoded += 1;
+                }
+                Ok(Err(e)) => {
+                    let msg = e.to_string();
+                    assert!(msg.contains(&format!("c{seed}.tif")), "{msg}");
+                    assert!(!msg.contains('\n'), "{msg}");
+                }
+            }
+        }
+    }
+    println!(
+        "{} corrupted files: {decoded} still decoded, {} gave errors, none panicked",
+        files.len() as u64 * CASES_PER_FILE,
+        files.len() as u64 * CASES_PER_FILE - opened
+    );
+}

@@ -1,0 +1,17 @@
+//! Integration tests of embedmatch-core: one binary, one module per area.
+
+#[path = "../../../../tests/support/field_common.rs"]
+mod field_common;
+#[path = "../../../../tests/support/inputs.rs"]
+mod inputs;
+
+mod camera_props;
+mod camera_roundtrip;
+mod field_crash;
+mod field_properties;
+mod field_roundtrip;
+mod geo_corrupt;
+mod geo_crs;
+mod geo_mosaic;
+mod geo_raster;
+mod geo_wildnav;

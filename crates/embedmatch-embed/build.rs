@@ -1,0 +1,7 @@
+//! Records which optional test inputs are present (see tests/support/probe_inputs.rs).
+
+include!("../../tests/support/probe_inputs.rs");
+
+fn main() {
+    probe_inputs(&[Input::EffnetWeights, Input::EffnetWheel, Input::AmxBf16]);
+}

@@ -1,0 +1,102 @@
+//! The JSON-lines stream: one response per request, in order; a bad request gets
+//! an error line and the stream goes on.
+
+use crate::online_common::*;
+use embedmatch_core::align::AcceptRule;
+use embedmatch_online::stream::run_stream;
+use embedmatch_online::{Aligner, AlignerSettings, LoadedField, RequestParts};
+use serde_json::Value;
+
+#[test]
+fn stream_answers_every_line_and_survives_bad_requests() {
+    let fx = SceneFixture::new(31).with_summer_frames();
+    let dir = tempfile::tempdir().unwrap();
+    let thumb = ThumbEmbedder::new();
+    let region = fx.prep_summer_region(&thumb, &dir.path().join("r"), |_, _| true);
+    let settings = AlignerSettings {
+        accept: Some(AcceptRule {
+            min_margin: 0.03,
+            min_z: 1.0,
+            ..Default::default()
+        }),
+        ..Default::default()
+    };
+    let aligner = Aligner::with_embedder(
+        LoadedField::open(&region).unwrap(),
+        Box::new(thumb),
+        settings,
+    )
+    .unwrap();
+    let cs = cases(&fx, 2, 5, 10.0, 0.0, 15.0);
+    let png = dir.path().join("f0.png");
+    let f0 = fx.frame(cs[0].truth);
+    f0.rgb.save(&png).unwrap();
+    let raw = dir.path().join("f1.rgb");
+    let f1 = fx.frame(cs[1].truth);
+    std::fs::write(&raw, f1.rgb.as_raw()).unwrap();
+    let pose = |c: &Case| {
+        format!(
+            r#""heading_deg":{},"pitch_deg":{},"roll_deg":{},"prior":{{"x":{},"y":{}}}"#,
+            c.truth.heading_deg, c.truth.pitch_deg, c.truth.roll_deg, c.prior.x, c.prior.y
+        )
+    };
+    let input = [
+        format!(r#"{{"id":1,"frame":"{}",{}}}"#, png.display(), pose(&cs[0])),
+        "this is not json".to_string(),
+        format!(
+            r#"{{"id":"three","frame":"{}","altitude_m":-4,{}}}"#,
+            png.display(),
+            pose(&cs[0])
+        ),
+        String::new(),
+        format!(
+            r#"{{"id":4,"frame":"/nonexistent/x.jpg",{}}}"#,
+            pose(&cs[0])
+        ),
+        format!(
+            r#"{{"id":5,"frame_raw":{{"path":"{}","width":{},"height":{}}},{}}}"#,
+            raw.display(),
+            FRAME_PX,
+            FRAME_PX,
+            pose(&cs[1])
+        ),
+        format!(
+            r#"{{"id":6,"frame":"{}","unknown_key":1,{}}}"#,
+            png.display(),
+            pose(&cs[0])
+        ),
+    ]
+    .join("\n");
+    // The command line's defaults: lens and altitude for every request.
+    let defaults = RequestParts {
+        altitude_m: Some(ALTITUDE_M),
+        lens: Some(embedmatch_online::Lens::HfovDeg(FRAME_HFOV_DEG)),
+        ..Default::default()
+    };
+    let mut out = Vec::new();
+    let summary = run_stream(&aligner, input.as_bytes(), &mut out, &defaults).unwrap();
+    let lines: Vec<Value> = String::from_utf8(out)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 6, "{lines:?}");
+    assert_eq!((summary.requests, summary.fixes, summary.errors), (6, 2, 4));
+    let fix_error = |v: &Value, c: &Case| {
+        let x = v["x"].as_f64().unwrap();
+        let y = v["y"].as_f64().unwrap();
+        (x - c.truth.position.x).hypot(y - c.truth.position.y)
+    };
+    assert_eq!(lines[0]["id"], 1);
+    assert!(fix_error(&lines[0], &cs[0]) < 1.0, "{}", lines[0]);
+    assert!(lines[0]["lat"].as_f64().is_some() && lines[0]["crs"] == "EPSG:32634");
+    assert_eq!(lines[1]["kind"], "invalid_request");
+    assert_eq!(lines[2]["id"], "three");
+    assert!(lines[2]["error"].as_str().unwrap().contains("altitude"));
+    assert_eq!(lines[3]["id"], 4);
+    assert_eq!(lines[3]["kind"], "frame");
+    assert_eq!(lines[4]["id"], 5);
+    assert!(fix_error(&lines[4], &cs[1]) < 1.0, "{}", lines[4]);
+    assert_eq!(lines[5]["id"], 6);
+    assert!(lines[5]["error"].as_str().unwrap().contains("unknown_key"));
+}
