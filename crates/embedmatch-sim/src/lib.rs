@@ -3,11 +3,13 @@
 //! shift, and the robustness run built on both. Library code outside tests, tools
 //! and the demo does not depend on this module.
 
-pub mod evaluation;
+pub mod eval;
 pub mod flight;
+pub mod fly;
 mod frame;
 pub mod robustness;
 pub mod scene;
+pub mod world;
 
 pub use embedmatch_core::field::RandomField;
 pub use frame::{DomainShift, FrameNoise, FrameSynth};

@@ -9,6 +9,7 @@
 
 mod colour;
 mod frames;
+pub mod paper;
 mod pca;
 mod render;
 mod series;
