@@ -13,6 +13,7 @@ use embedmatch_core::field::{
 };
 use embedmatch_core::geom::Point;
 use embedmatch_core::mea::{square_layout, Mea};
+use embedmatch_core::stats::median;
 use embedmatch_embed::EmbedderIdentity;
 use embedmatch_sim::{FrameNoise, FrameSynth, RandomField};
 use rand::rngs::StdRng;
@@ -74,11 +75,6 @@ fn write(dir: &std::path::Path, world: &RandomField, dtype: StorageDtype) -> (Mm
     let path = w.finish().unwrap();
     let len = std::fs::metadata(&path).unwrap().len();
     (MmapField::open(&path).unwrap(), len)
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
 fn main() {
@@ -218,7 +214,7 @@ fn main() {
             println!(
                 "{label:<5} {bytes:>9} {file:>10} {mean_s:>12} {max_s:>12} | {:<6} {:>10.3} {:>7.1}% {:>14.4} {:>14.4}",
                 m.name(),
-                median(errors),
+                median(&errors),
                 100.0 * within_1m,
                 mean_dfix,
                 max_dfix

@@ -15,6 +15,7 @@ mod inputs;
 use common::*;
 use embedmatch_core::align::Method;
 use embedmatch_core::camera::{render_frame, Camera, Intrinsics, Pose, Supersample};
+use embedmatch_core::stats::median;
 use embedmatch_embed::{Embedder, NorthUpImage, WindowSpec};
 use embedmatch_online::{
     AlignRequest, Aligner, AlignerSettings, EmbedderOptions, FrameInput, Lens, OnlineFix,
@@ -29,11 +30,6 @@ const PAPER_EVAL_REPEATS: usize = 5;
 /// A CLIP frame takes seconds on the CPU.
 const CLIP_REPEATS: usize = 3;
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 /// Median per-stage times of repeated alignments of one frame, milliseconds.
 struct Stages {
     rectify: f64,
@@ -43,7 +39,7 @@ struct Stages {
 }
 
 fn stages(r: &[OnlineFix]) -> Stages {
-    let m = |g: fn(&OnlineFix) -> f64| median(r.iter().map(g).collect());
+    let m = |g: fn(&OnlineFix) -> f64| median(&r.iter().map(g).collect::<Vec<_>>());
     Stages {
         rectify: m(|x| x.timings.rectify_ms),
         embed: m(|x| x.timings.embed_ms),
@@ -174,7 +170,7 @@ fn main() {
         std::hint::black_box(v);
         per_eval.push((t.elapsed().as_secs_f64() * 1e3, render_ms));
     }
-    let paper_eval_ms = median(per_eval.iter().map(|p| p.0).collect());
+    let paper_eval_ms = median(&per_eval.iter().map(|p| p.0).collect::<Vec<_>>());
     println!(
         "paper's MEA (the 13×13 satellite windows under the frame embedded per evaluation, map crop excluded; frame has {n_windows} whole windows): {paper_eval_ms:.1} ms per evaluation; field lookup: {:.4} ms per evaluation; ratio {:.0}×",
         field_eval_ms,

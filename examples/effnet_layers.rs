@@ -16,6 +16,7 @@
 //! max MEA beyond 8 m, and the z-score of MEA(truth) over the search grid.
 
 use candle_core::Device;
+use embedmatch_core::stats::median;
 use embedmatch_embed::effnet::{EffnetConfig, EffnetEmbedder, Tap};
 use embedmatch_embed::{NorthUpImage, WindowSpec};
 use rand::{Rng, SeedableRng};
@@ -336,21 +337,13 @@ fn main() -> anyhow::Result<()> {
                     pert.name(),
                     s.success,
                     s.n,
-                    median(&mut s.margin),
-                    median(&mut s.z)
+                    median(&s.margin),
+                    median(&s.z)
                 );
             }
         }
     }
     Ok(())
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
 }
 
 /// 13×13 window centres on the frame, metres from its top-left corner.

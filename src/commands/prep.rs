@@ -124,6 +124,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(|c| Crs::parse(c).with_context(|| format!("--crs {c}")))
         .transpose()?;
     let mosaic = open_mosaic(&args.rasters, crs, None)?;
+    crate::commands::sim::warn_of_missing_datum_grids(mosaic.target_crs());
     let mut loaded = args
         .embedder
         .load_with(args.weights.as_deref(), args.gsd, args.bf16)?;

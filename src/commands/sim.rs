@@ -4,7 +4,7 @@
 
 use anyhow::Result;
 use embedmatch_core::camera::Intrinsics;
-use embedmatch_core::geo::OpenOptions;
+use embedmatch_core::geo::{Crs, OpenOptions};
 use embedmatch_online::Aligner;
 use embedmatch_sim::world::{
     rule_separator, CameraSpec, Progress, RunError, WorldSpec, DEFAULT_ALTITUDE_M,
@@ -85,7 +85,24 @@ impl WorldArgs {
 /// How to open input rasters: with the CRS a `--crs` option gives world-file
 /// inputs, if any.
 pub fn raster_options(crs: Option<&str>) -> Result<OpenOptions> {
-    embedmatch_sim::world::raster_options(crs).map_err(cli_error)
+    let options = embedmatch_sim::world::raster_options(crs).map_err(cli_error)?;
+    if let Some(c) = &options.crs {
+        warn_of_missing_datum_grids(c);
+    }
+    Ok(options)
+}
+
+/// Says on stderr when `crs` comes from the EPSG registry with a datum-shift grid
+/// this build cannot apply: its conversions to WGS84 (lat/lon output) may then be
+/// off by the datum's offset, up to metres.
+pub fn warn_of_missing_datum_grids(crs: &Crs) {
+    if let Some(grids) = crs.missing_datum_grids() {
+        eprintln!(
+            "warning: EPSG:{} names the datum grid(s) {grids}, which this build does not apply: \
+             latitude and longitude may be off by metres",
+            crs.epsg()
+        );
+    }
 }
 
 /// Reads `path`, checks it was measured for the aligner's field, and makes its

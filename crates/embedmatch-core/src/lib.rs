@@ -19,5 +19,6 @@ pub mod geo;
 pub mod geom;
 pub mod identity;
 pub mod mea;
+pub mod stats;
 
 pub use identity::EmbedderIdentity;

@@ -366,7 +366,6 @@ fn describe_format_error(e: &SafeTensorError, file_len: usize) -> String {
              not safetensors at all"
         ),
         SafeTensorError::HeaderTooLarge
-        | SafeTensorError::InvalidHeaderStart
         | SafeTensorError::InvalidHeader(_)
         | SafeTensorError::InvalidHeaderDeserialization(_) => {
             format!("{e}: this does not look like a safetensors file")

@@ -17,6 +17,7 @@ use crate::world::{
 use embedmatch_core::align::Method;
 use embedmatch_core::camera::Pose;
 use embedmatch_core::geom::Point;
+use embedmatch_core::stats::median;
 use embedmatch_online::slam::report::flight_csv;
 use embedmatch_online::slam::tracker::DEFAULT_FIX_SIGMA_M;
 use embedmatch_online::slam::{
@@ -175,7 +176,7 @@ pub fn fly(spec: &FlySpec, progress: &mut dyn FnMut(Progress)) -> Result<FlightO
         |p| p.reported,
     )?;
 
-    let med = |f: fn(&StageTimings) -> f64| median(timings.iter().map(f).collect());
+    let med = |f: fn(&StageTimings) -> f64| median(&timings.iter().map(f).collect::<Vec<_>>());
     let mut summary = serde_json::to_value(&report.summary)?;
     let obj = summary
         .as_object_mut()
@@ -309,12 +310,4 @@ fn write_tum(
         .collect();
     let path = dir.join(name);
     embedmatch_online::slam::write_tum(&path, &tum).step(|| format!("writing {}", path.display()))
-}
-
-pub fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }

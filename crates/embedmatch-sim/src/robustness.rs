@@ -6,6 +6,7 @@ use embedmatch_core::align::{self, AlignConfig, Method, Prior};
 use embedmatch_core::field::{EmbeddingField, Grid};
 use embedmatch_core::geom::Point;
 use embedmatch_core::mea::{square_layout, Mea};
+use embedmatch_core::stats::percentile_of_sorted;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
@@ -394,11 +395,8 @@ fn score_method(
     }
 }
 
-/// Nearest-rank quantile of sorted values (NaN when empty).
+/// Nearest-rank quantile of sorted values ([`embedmatch_core::stats`]); NaN when
+/// there are none.
 fn quantile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1;
-    sorted[i]
+    percentile_of_sorted(sorted, q).unwrap_or(f64::NAN)
 }

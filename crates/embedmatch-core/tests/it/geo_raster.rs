@@ -326,6 +326,15 @@ fn open_err(name: &str) -> RasterError {
     }
 }
 
+/// EPSG:27700 (British National Grid) is not built in; the registry knows it.
+#[test]
+fn a_crs_outside_the_built_in_list_opens_through_the_registry() {
+    let r = open("unsupported_epsg27700.tif");
+    let crs = r.crs();
+    assert_eq!(crs.epsg(), 27700);
+    assert!(crs.is_ground_metric());
+}
+
 #[test]
 fn malformed_and_unsupported_files_give_clear_errors() {
     for (name, expect) in [
@@ -339,7 +348,6 @@ fn malformed_and_unsupported_files_give_clear_errors() {
         ("unsupported_1bit.tif", "1-bit"),
         ("unsupported_cmyk.tif", "photometric interpretation 5"),
         ("unsupported_user_crs.tif", "user-defined CRS"),
-        ("unsupported_epsg27700.tif", "EPSG:27700"),
         ("unsupported_gcps.tif", "ground control points"),
         ("does_not_exist.tif", "cannot read"),
     ] {

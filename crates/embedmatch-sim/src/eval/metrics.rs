@@ -7,6 +7,7 @@
 //! infinite error in the median and p95; precision is over every accepted fix,
 //! wrong priors included; percentiles are nearest-rank.
 
+use embedmatch_core::stats::percentile_of_sorted;
 use serde::{Deserialize, Serialize};
 
 /// Distances the success rates are reported at, metres.
@@ -46,13 +47,11 @@ pub struct MethodMetrics {
     pub p95_latency_ms: f64,
 }
 
-/// Nearest-rank percentile (`p` in 0–1) of sorted values; `None` if infinite.
+/// Nearest-rank percentile (`p` in 0–1) of sorted values
+/// ([`embedmatch_core::stats`]); `None` if there are none or it is infinite (the
+/// failures reach it).
 pub fn percentile(sorted: &[f64], p: f64) -> Option<f64> {
-    if sorted.is_empty() {
-        return None;
-    }
-    let i = ((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1;
-    sorted[i].is_finite().then_some(sorted[i])
+    percentile_of_sorted(sorted, p).filter(|v| v.is_finite())
 }
 
 /// The row of `method` over `outcomes` (other methods' outcomes are ignored).
