@@ -8,7 +8,8 @@
 #   tools/demo.sh [OUT_DIR]        # default: cache/demo
 #
 # Environment: DEMO_SIZE_M (scene side, default 1000), DEMO_LENGTH_KM (3),
-# DEMO_FRAMES (evaluation frames, 60), DEMO_SEED (1), PIP (python3 -m pip).
+# DEMO_FRAMES (evaluation frames, 60), DEMO_SEED (1), PIP (python3 -m pip, for
+# the weights). The baselines' OpenCV goes into cache/venv (tools/setup-baselines.sh).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -43,11 +44,11 @@ stage "fly: ${LENGTH_KM} km over the autumn map"
     --length-km "$LENGTH_KM" --path smooth --seed "$SEED" --out "$OUT/fly"
 
 BASELINES=()
-if python3 -c "import cv2" >/dev/null 2>&1 \
-    || ${PIP:-python3 -m pip} install --quiet --disable-pip-version-check opencv-python-headless==4.14.0.94; then
+if EMBEDMATCH_PYTHON="$("$ROOT/tools/setup-baselines.sh")"; then
+    export EMBEDMATCH_PYTHON
     BASELINES=(--baselines --map-raster "$SCENE/summer.tif")
 else
-    echo "demo: OpenCV unavailable (pip install opencv-python-headless): evaluating without the baselines" >&2
+    echo "demo: OpenCV unavailable (tools/setup-baselines.sh failed): evaluating without the baselines" >&2
 fi
 stage "eval: $FRAMES frames, paper / adam / search${BASELINES:+ and the baselines}"
 "$BIN/embedmatch" eval --field "$OUT/field" --drone-raster "$SCENE/autumn.tif" \

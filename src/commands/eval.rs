@@ -5,7 +5,7 @@ use super::sim::{cli_error, Bar, CameraArgs, WorldArgs};
 use anyhow::Result;
 use embedmatch_core::align::Method;
 use embedmatch_online::DEFAULT_EMAX_M;
-use embedmatch_sim::eval::{evaluate, EvalSpec};
+use embedmatch_sim::eval::{evaluate, Baselines, EvalSpec};
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
@@ -62,12 +62,26 @@ pub struct Args {
     /// Write the frames and the map for tools/baselines.py under OUT/baseline_frames.
     #[arg(long)]
     pub export: bool,
-    /// Export and run tools/baselines.py (python3 with opencv-python-headless).
+    /// Export and run tools/baselines.py (OpenCV: `tools/setup-baselines.sh`).
     #[arg(long)]
     pub baselines: bool,
     /// Output directory: eval.json, table.md (and baseline_frames/).
     #[arg(long)]
     pub out: PathBuf,
+}
+
+/// The Python with OpenCV: `$EMBEDMATCH_PYTHON`, else the environment that
+/// `tools/setup-baselines.sh` makes, else `python3`.
+pub fn baselines_python() -> PathBuf {
+    if let Some(p) = std::env::var_os("EMBEDMATCH_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("cache/venv/bin/python");
+    if venv.is_file() {
+        venv
+    } else {
+        PathBuf::from("python3")
+    }
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -88,9 +102,10 @@ pub fn run(args: Args) -> Result<()> {
         map_raster: args.map_raster,
         export_gsd: args.export_gsd,
         export: args.export,
-        baselines: args
-            .baselines
-            .then(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/baselines.py")),
+        baselines: args.baselines.then(|| Baselines {
+            script: Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/baselines.py"),
+            python: baselines_python(),
+        }),
         out: args.out,
     };
     let mut bar = Bar::new("evaluating {bar:30} {pos}/{len} alignments ETA {eta}");

@@ -12,7 +12,7 @@ use std::process::Command;
 )]
 fn the_baselines_pass_their_self_test() {
     let root = env!("CARGO_MANIFEST_DIR");
-    let out = Command::new("python3")
+    let out = Command::new(embedmatch_cli::commands::eval::baselines_python())
         .args(["tools/baselines.py", "--self-test"])
         .current_dir(root)
         .output()

@@ -19,6 +19,7 @@ mod embed;
 mod field;
 mod field_corruption;
 mod field_region;
+mod layers;
 mod prep;
 mod projection;
 mod simulation;

@@ -40,12 +40,18 @@ fn probe_inputs(inputs: &[Input]) {
     }
     println!("cargo::rerun-if-changed=build.rs");
     println!("cargo::rerun-if-env-changed=EMBEDMATCH_WILDNAV_DIR");
-    let python = |code: &str| {
-        std::process::Command::new("python3")
+    let python = |interpreter: &Path, code: &str| {
+        std::process::Command::new(interpreter)
             .args(["-c", code])
             .output()
             .is_ok_and(|o| o.status.success())
     };
+    // The baselines' Python, as `embedmatch eval --baselines` picks it.
+    let venv = root.join("cache/venv/bin/python");
+    let baselines_python = std::env::var_os("EMBEDMATCH_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| if venv.is_file() { venv.clone() } else { PathBuf::from("python3") });
+    println!("cargo::rerun-if-env-changed=EMBEDMATCH_PYTHON");
     for &input in inputs {
         let present = match input {
             Input::EffnetWeights => {
@@ -67,8 +73,13 @@ fn probe_inputs(inputs: &[Input]) {
                 }
                 dir.join("sat_map_00.png").is_file()
             }
-            Input::Python3 => python("import sys"),
-            Input::OpenCv => python("import cv2"),
+            Input::Python3 => python(Path::new("python3"), "import sys"),
+            Input::OpenCv => {
+                let bin = root.join("cache/venv/bin");
+                let watched = if bin.is_dir() { bin } else { root.join("cache") };
+                println!("cargo::rerun-if-changed={}", watched.display());
+                python(&baselines_python, "import cv2, numpy")
+            }
             Input::AmxBf16 => std::fs::read_to_string("/proc/cpuinfo")
                 .is_ok_and(|s| s.split_whitespace().any(|w| w == "amx_bf16")),
         };

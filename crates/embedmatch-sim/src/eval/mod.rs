@@ -75,8 +75,8 @@ pub struct EvalSpec {
     pub export_gsd: f64,
     /// Write the frames and the map for the baselines under `out/baseline_frames`.
     pub export: bool,
-    /// Export and run this baselines script (python3 with opencv-python-headless).
-    pub baselines: Option<PathBuf>,
+    /// Export and run the baselines (`tools/baselines.py`, which needs OpenCV).
+    pub baselines: Option<Baselines>,
     /// Output directory: eval.json, table.md (and baseline_frames/).
     pub out: PathBuf,
 }
@@ -183,6 +183,14 @@ impl EvalSpec {
     }
 }
 
+/// The baselines script and the Python that runs it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Baselines {
+    pub script: PathBuf,
+    /// An interpreter with opencv-python-headless and numpy.
+    pub python: PathBuf,
+}
+
 /// A frame with its truth and prior.
 #[derive(Clone, Copy)]
 struct Case {
@@ -280,9 +288,9 @@ pub fn evaluate(spec: &EvalSpec, progress: &mut dyn FnMut(Progress)) -> Result<S
             serde_json::to_string_pretty(&doc)?.as_bytes(),
         )?;
     }
-    if let Some(script) = &spec.baselines {
+    if let Some(tool) = &spec.baselines {
         let out = spec.out.join("baselines.json");
-        run_baselines(script, &export_dir, &out)?;
+        run_baselines(tool, &export_dir, &out)?;
         let text = std::fs::read_to_string(&out).step(|| format!("reading {}", out.display()))?;
         let v: serde_json::Value =
             serde_json::from_str(&text).step(|| format!("{}: not JSON", out.display()))?;
@@ -534,22 +542,29 @@ fn export_frame(
 }
 
 /// Runs the baselines script (`tools/baselines.py`) on the exported frames.
-fn run_baselines(script: &Path, export_dir: &Path, out: &Path) -> Result<(), RunError> {
+fn run_baselines(baselines: &Baselines, export_dir: &Path, out: &Path) -> Result<(), RunError> {
+    let script = &baselines.script;
     if !script.is_file() {
         return Err(RunError::Inputs(format!("{} is missing", script.display())));
     }
-    let status = Command::new("python3")
+    let status = Command::new(&baselines.python)
         .arg(script)
         .arg(export_dir)
         .arg("--out")
         .arg(out)
         .arg("--quiet")
         .status()
-        .step(|| "running python3 (needed for --baselines)".to_string())?;
+        .step(|| {
+            format!(
+                "running {} (needed for --baselines)",
+                baselines.python.display()
+            )
+        })?;
     if !status.success() {
         return Err(RunError::Inputs(format!(
-            "{} failed ({status}); is opencv-python-headless installed (pip install opencv-python-headless)?",
-            script.display()
+            "{} failed ({status}); does {} have OpenCV (tools/setup-baselines.sh)?",
+            script.display(),
+            baselines.python.display()
         )));
     }
     Ok(())
