@@ -20,7 +20,11 @@ const DJI_NADIR_PITCH_DEG: f64 = -90.0;
 #[derive(Debug, thiserror::Error)]
 pub enum ExifError {
     #[error("{path}: cannot read: {error}")]
-    Io { path: String, error: std::io::Error },
+    Io {
+        path: String,
+        #[source]
+        error: std::io::Error,
+    },
     #[error("{path}: no EXIF or XMP pose metadata")]
     NoMetadata { path: String },
     #[error("{path}: {what}")]

@@ -418,7 +418,10 @@ impl EmfInfo {
             ));
         }
         let meta: FieldMetadata =
-            serde_json::from_slice(&json).map_err(|e| corrupt(format!("metadata JSON: {e}")))?;
+            serde_json::from_slice(&json).map_err(|source| FieldError::MetadataJson {
+                path: path.to_path_buf(),
+                source,
+            })?;
         meta.validate()
             .map_err(|e| corrupt(format!("metadata: {e}")))?;
         let layout = Layout::new(&meta, h.json_len)

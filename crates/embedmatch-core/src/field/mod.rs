@@ -66,12 +66,13 @@ pub enum FieldError {
         value: f32,
         dtype: StorageDtype,
     },
-    // The I/O error is part of the message rather than a `source`, so that the
-    // CLI's one-line chain does not repeat it.
+    // The message quotes its source; the CLI's one line drops a cause that an
+    // outer message already quotes, so it is printed once.
     #[error("{}: {op}: {error}", path.display())]
     Io {
         path: PathBuf,
         op: &'static str,
+        #[source]
         error: std::io::Error,
     },
     #[error("{}: not an embedding field file (wrong magic)", path.display())]
@@ -84,6 +85,12 @@ pub enum FieldError {
     },
     #[error("{}: damaged: {what}", path.display())]
     Corrupt { path: PathBuf, what: String },
+    #[error("{}: damaged: metadata JSON: {source}", path.display())]
+    MetadataJson {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
     #[error("{}: truncated: {actual} bytes, the header needs {expected}", path.display())]
     Truncated {
         path: PathBuf,
@@ -127,6 +134,25 @@ pub enum FieldError {
     RowAlreadyWritten { row: usize },
     #[error("{}: region: {what}", path.display())]
     Region { path: PathBuf, what: String },
+    #[error("{}: region: manifest JSON: {source}", path.display())]
+    ManifestJson {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
+    /// The manifest's union grid is invalid.
+    #[error("{}: region: {source}", path.display())]
+    RegionGrid {
+        path: PathBuf,
+        #[source]
+        source: Box<FieldError>,
+    },
+    #[error("{}: region: {source}", path.display())]
+    ManifestEncode {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
 }
 
 impl FieldError {

@@ -101,7 +101,10 @@ impl Region {
             Err(e) => return Err(FieldError::io(&manifest_path, "cannot read", e)),
         };
         let manifest: RegionManifest =
-            serde_json::from_str(&text).map_err(|e| bad(format!("manifest JSON: {e}")))?;
+            serde_json::from_str(&text).map_err(|source| FieldError::ManifestJson {
+                path: manifest_path.clone(),
+                source,
+            })?;
         if manifest.format != REGION_FORMAT_TAG {
             return Err(bad(format!(
                 "format is {:?}, expected {REGION_FORMAT_TAG:?}",
@@ -115,7 +118,12 @@ impl Region {
             )));
         }
         let union = &manifest.grid;
-        union.validate().map_err(|e| bad(e.to_string()))?;
+        union
+            .validate()
+            .map_err(|e| FieldError::RegionGrid {
+                path: manifest_path.clone(),
+                source: Box::new(e),
+            })?;
         if manifest.tiles.is_empty() {
             return Err(bad("the manifest lists no tiles".into()));
         }
@@ -465,9 +473,9 @@ impl RegionManifest {
 /// complete, so that a region whose manifest exists is whole.
 pub fn write_manifest(dir: &Path, manifest: &RegionManifest) -> Result<PathBuf, FieldError> {
     let manifest_path = dir.join(MANIFEST_NAME);
-    let json = serde_json::to_vec_pretty(manifest).map_err(|e| FieldError::Region {
+    let json = serde_json::to_vec_pretty(manifest).map_err(|source| FieldError::ManifestEncode {
         path: manifest_path.clone(),
-        what: e.to_string(),
+        source,
     })?;
     let tmp = dir.join(format!("{MANIFEST_NAME}.partial"));
     std::fs::write(&tmp, json).map_err(|e| FieldError::io(&tmp, "cannot write", e))?;

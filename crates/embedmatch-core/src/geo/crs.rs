@@ -42,8 +42,12 @@ pub enum CrsError {
     UnsupportedEpsg(u32),
     #[error("cannot parse CRS {0:?}: expected EPSG:<code>")]
     Parse(String),
-    #[error("EPSG:{epsg}: projection setup failed: {what}")]
-    Setup { epsg: u32, what: String },
+    #[error("EPSG:{epsg}: projection setup failed: {source}")]
+    Setup {
+        epsg: u32,
+        #[source]
+        source: proj4rs::errors::Error,
+    },
     #[error("coordinate ({a}, {b}) cannot be converted from EPSG:{from} to EPSG:{to}")]
     Conversion { a: f64, b: f64, from: u32, to: u32 },
 }
@@ -141,10 +145,7 @@ pub fn supported_epsg_codes() -> Vec<u32> {
 impl Crs {
     pub fn from_epsg(epsg: u32) -> Result<Crs, CrsError> {
         let s = proj_string(epsg)?;
-        let proj = Proj::from_proj_string(&s).map_err(|e| CrsError::Setup {
-            epsg,
-            what: e.to_string(),
-        })?;
+        let proj = Proj::from_proj_string(&s).map_err(|source| CrsError::Setup { epsg, source })?;
         Ok(Crs {
             epsg,
             proj: Arc::new(proj),

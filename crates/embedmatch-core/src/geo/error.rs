@@ -12,6 +12,13 @@ pub enum RasterError {
     },
     #[error("{}: malformed file: {what}", path.display())]
     Malformed { path: PathBuf, what: String },
+    /// A PNG or JPEG the image decoder refuses.
+    #[error("{}: malformed file: {source}", path.display())]
+    Decode {
+        path: PathBuf,
+        #[source]
+        source: image::ImageError,
+    },
     #[error("{}: unsupported: {what}", path.display())]
     Unsupported { path: PathBuf, what: String },
     #[error(

@@ -396,9 +396,9 @@ impl Raster {
 /// The size of a PNG or JPEG from its header, refused if decoding it whole would
 /// exceed `max_bytes`.
 fn whole_dimensions(path: &Path, max_bytes: u64) -> Result<(u32, u32), RasterError> {
-    let (w, h) = image::image_dimensions(path).map_err(|e| RasterError::Malformed {
+    let (w, h) = image::image_dimensions(path).map_err(|source| RasterError::Decode {
         path: path.to_path_buf(),
-        what: e.to_string(),
+        source,
     })?;
     let need = u64::from(w) * u64::from(h) * 4;
     if need > max_bytes {
@@ -417,9 +417,9 @@ fn whole_dimensions(path: &Path, max_bytes: u64) -> Result<(u32, u32), RasterErr
 
 /// Decodes a PNG or JPEG whole (its size was checked by [`whole_dimensions`]).
 fn decode_whole(path: &Path, max_bytes: u64) -> Result<RgbChunk, RasterError> {
-    let decode_err = |e: image::ImageError| RasterError::Malformed {
+    let decode_err = |source: image::ImageError| RasterError::Decode {
         path: path.to_path_buf(),
-        what: e.to_string(),
+        source,
     };
     let mut reader = image::ImageReader::open(path)
         .map_err(|source| RasterError::Io {
