@@ -211,16 +211,23 @@ pub enum ClipError {
     #[error("CLIP configuration: {0}")]
     Config(String),
     #[error("CLIP forward pass: {0}")]
-    Model(String),
+    Model(#[from] candle_core::Error),
+    /// Reading one weight tensor for the fused pass.
+    #[error("CLIP forward pass: {name}: {source}")]
+    Tensor {
+        name: String,
+        #[source]
+        source: candle_core::Error,
+    },
     #[error("CLIP worker threads: {0}")]
-    Threads(String),
+    Threads(#[from] rayon::ThreadPoolBuildError),
 }
 
 impl From<ClipError> for EmbedError {
     fn from(e: ClipError) -> Self {
         match e {
             ClipError::Config(m) => EmbedError::InvalidInput(m),
-            other => EmbedError::Model(other.to_string()),
+            other => EmbedError::Clip(Box::new(other)),
         }
     }
 }
@@ -294,7 +301,7 @@ impl ClipEmbedder {
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(n)
                     .build()
-                    .map_err(|e| ClipError::Threads(e.to_string()))?,
+                    .map_err(ClipError::Threads)?,
             ),
         };
         let on_cpu = matches!(options.device, Device::Cpu);
@@ -368,8 +375,7 @@ impl ClipEmbedder {
                 let b = chunk.len() / per;
                 match &self.forward {
                     Forward::Candle(m) => out.extend(
-                        m.forward(chunk, b, s)
-                            .map_err(|e| ClipError::Model(e.to_string()))?,
+                        m.forward(chunk, b, s).map_err(ClipError::Model)?,
                     ),
                     Forward::Fused(m) => out.extend(m.forward(chunk, b)),
                 }

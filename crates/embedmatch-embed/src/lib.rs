@@ -22,8 +22,22 @@ pub enum EmbedError {
     },
     #[error("invalid input: {0}")]
     InvalidInput(String),
+    /// A model finding with no error under it (a feature map of the wrong size).
     #[error("model: {0}")]
     Model(String),
+    #[error("model: {0}")]
+    Effnet(#[source] Box<effnet::EffnetError>),
+    #[error("model: {0}")]
+    Clip(#[source] Box<clip::ClipError>),
+    /// Loading CLIP from the weights file at `path`.
+    #[error("model: {}: {source}", path.display())]
+    ClipLoad {
+        path: std::path::PathBuf,
+        #[source]
+        source: Box<clip::ClipError>,
+    },
+    #[error("model: {0}")]
+    Weights(#[from] weights::WeightsError),
 }
 
 /// A model that turns image windows into unit vectors.

@@ -35,8 +35,22 @@ pub enum WeightsError {
         #[source]
         source: std::io::Error,
     },
+    /// A header safetensors refuses, said in this module's words (truncated, too
+    /// short); safetensors' own error for these carries nothing more.
     #[error("weights file {path} is not a usable safetensors file: {reason}")]
     Format { path: PathBuf, reason: String },
+    #[error("weights file {path} is not a usable safetensors file: {source}: this does not look like a safetensors file")]
+    NotSafetensors {
+        path: PathBuf,
+        #[source]
+        source: SafeTensorError,
+    },
+    #[error("weights file {path} is not a usable safetensors file: {source}")]
+    Safetensors {
+        path: PathBuf,
+        #[source]
+        source: SafeTensorError,
+    },
     #[error("weights file {path} does not fit {model}: {details}")]
     Mismatch {
         path: PathBuf,
@@ -48,6 +62,13 @@ pub enum WeightsError {
         path: PathBuf,
         name: String,
         reason: String,
+    },
+    #[error("weights file {path}, tensor {name}: {source}")]
+    Candle {
+        path: PathBuf,
+        name: String,
+        #[source]
+        source: candle_core::Error,
     },
 }
 
@@ -160,10 +181,8 @@ impl SafetensorsFile {
             path: path.to_path_buf(),
             source,
         })?;
-        let parsed = SafeTensors::deserialize(&mmap).map_err(|e| WeightsError::Format {
-            path: path.to_path_buf(),
-            reason: describe_format_error(&e, mmap.len()),
-        })?;
+        let parsed = SafeTensors::deserialize(&mmap)
+            .map_err(|e| format_error(path.to_path_buf(), e, mmap.len()))?;
         let base = mmap.as_ptr() as usize;
         let mut entries: Vec<TensorEntry> = parsed
             .iter()
@@ -227,7 +246,11 @@ impl SafetensorsFile {
             .ok_or_else(|| tensor_err(format!("unsupported dtype {:?}", entry.dtype)))?;
         Tensor::from_raw_buffer(self.bytes(entry), src_dtype, &entry.shape, device)
             .and_then(|t| t.to_dtype(dtype))
-            .map_err(|e| tensor_err(e.to_string()))
+            .map_err(|source| WeightsError::Candle {
+                path: self.path.clone(),
+                name: name.to_string(),
+                source,
+            })
     }
 
     /// Check the file against what a model expects. Every expected tensor must be
@@ -355,8 +378,8 @@ fn candle_dtype(d: Dtype) -> Option<DType> {
     })
 }
 
-fn describe_format_error(e: &SafeTensorError, file_len: usize) -> String {
-    match e {
+fn format_error(path: PathBuf, e: SafeTensorError, file_len: usize) -> WeightsError {
+    let reason = match e {
         SafeTensorError::MetadataIncompleteBuffer => format!(
             "the header's tensor data does not end where the file ends ({file_len} bytes): \
              the file is truncated or has trailing bytes"
@@ -369,10 +392,11 @@ fn describe_format_error(e: &SafeTensorError, file_len: usize) -> String {
         | SafeTensorError::InvalidHeaderStart
         | SafeTensorError::InvalidHeader(_)
         | SafeTensorError::InvalidHeaderDeserialization(_) => {
-            format!("{e}: this does not look like a safetensors file")
+            return WeightsError::NotSafetensors { path, source: e }
         }
-        other => other.to_string(),
-    }
+        other => return WeightsError::Safetensors { path, source: other },
+    };
+    WeightsError::Format { path, reason }
 }
 
 #[cfg(test)]

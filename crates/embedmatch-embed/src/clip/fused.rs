@@ -80,7 +80,10 @@ fn read(file: &SafetensorsFile, name: &str) -> Result<Vec<f32>, ClipError> {
     let t = file.to_candle(name, candle_core::DType::F32, &candle_core::Device::Cpu)?;
     t.flatten_all()
         .and_then(|t| t.to_vec1())
-        .map_err(|e| ClipError::Model(format!("{name}: {e}")))
+        .map_err(|source| ClipError::Tensor {
+            name: name.to_string(),
+            source,
+        })
 }
 
 impl FusedClip {

@@ -44,15 +44,14 @@ impl CandleClip {
             image_size: shape.image_size,
             patch_size: shape.patch_size,
         };
-        let model_err = |e: candle_core::Error| ClipError::Model(e.to_string());
         let vision =
-            ClipVisionTransformer::new(vb.pp("vision_model"), &config).map_err(model_err)?;
+            ClipVisionTransformer::new(vb.pp("vision_model"), &config)?;
         let projection = candle_nn::linear_no_bias(
             shape.hidden_size,
             shape.projection_dim,
             vb.pp("visual_projection"),
         )
-        .map_err(model_err)?;
+        ?;
         Ok(Self {
             vision,
             projection,

@@ -67,7 +67,7 @@ pub struct EffnetNet {
 }
 
 fn candle(e: candle_core::Error) -> EffnetError {
-    EffnetError::Model(e.to_string())
+    EffnetError::Candle(e)
 }
 
 /// Per-channel scale and shift of an inference BatchNorm.
