@@ -435,12 +435,9 @@ impl Aligner {
                 ),
             )));
         }
-        let bad = |e: embedmatch_core::mea::WindowSetError| {
-            OnlineError::Embed(embedmatch_embed::EmbedError::Model(e.to_string()))
-        };
         let mut set = WindowSet::new(dims);
         for (off, v) in windows.offsets_m.iter().zip(vectors.chunks_exact(dims)) {
-            set.push(*off, v).map_err(bad)?;
+            set.push(*off, v).map_err(OnlineError::Vectors)?;
         }
         // The paper's local optimisers keep its plain mean: the weighted surface
         // helped them on the 60 demo frames (adam 72 → 77 % within 5 m) but cost
@@ -449,7 +446,7 @@ impl Aligner {
         let scanning = matches!(req.method, Method::Search | Method::Global);
         if let Some(power) = self.settings.distinctiveness_power.filter(|_| scanning) {
             let side = self.field.field().grid().window_m;
-            set = weight_by_distinctiveness(set, side, power).map_err(bad)?;
+            set = weight_by_distinctiveness(set, side, power).map_err(OnlineError::Vectors)?;
         }
         timings.align_ms += ms(t);
         Ok((set, coverage))

@@ -134,17 +134,17 @@ fn load_model(
                 clip::WEIGHTS_CACHE_FILE,
                 clip::HOW_TO_GET_WEIGHTS,
             )
-            .map_err(|e| OnlineError::Embed(embedmatch_embed::EmbedError::Model(e.to_string())))?;
+            .map_err(|e| OnlineError::Embed(e.into()))?;
             let options = ClipOptions {
                 device: options.device.clone(),
                 dtype: options.clip_dtype,
                 ..ClipOptions::default()
             };
             let model = ClipEmbedder::load_vit_b32(&path, options).map_err(|e| {
-                OnlineError::Embed(embedmatch_embed::EmbedError::Model(format!(
-                    "{}: {e}",
-                    path.display()
-                )))
+                OnlineError::Embed(embedmatch_embed::EmbedError::ClipLoad {
+                    path: path.clone(),
+                    source: Box::new(e),
+                })
             })?;
             // Per window: no feature lattice, and the frame is rectified at the
             // GSD the field's windows were rendered at (`LoadedField::source_gsd_m`).

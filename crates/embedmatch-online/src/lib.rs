@@ -33,10 +33,12 @@ pub use report::{ConfidenceReport, FixReport, TimingsReport, TraceReport};
 pub use request::{AlignRequest, FrameInput, Lens, PriorInput, RequestParts};
 
 use embedmatch_core::align::AlignError;
+use embedmatch_core::camera::exif::ExifError;
 use embedmatch_core::camera::CameraError;
 use embedmatch_core::field::FieldError;
 use embedmatch_core::geo::CrsError;
 use embedmatch_core::geom::coordinate_text;
+use embedmatch_core::mea::WindowSetError;
 use embedmatch_embed::EmbedError;
 
 #[derive(Debug, thiserror::Error)]
@@ -57,6 +59,9 @@ pub enum OnlineError {
     UnknownEmbedder { name: String, known: String },
     #[error("embedder: {0}")]
     Embed(#[from] EmbedError),
+    /// The embedder's vectors refused by the frame's window set.
+    #[error("embedder: model: {0}")]
+    Vectors(#[source] WindowSetError),
     #[error(transparent)]
     Projection(#[from] embedmatch_embed::projection::ProjectionError),
     #[error("camera: {0}")]
@@ -64,13 +69,41 @@ pub enum OnlineError {
     #[error("no coverage at ({}, {}): {detail}; the frame is outside the field or over missing tiles", coordinate_text(*.x), coordinate_text(*.y))]
     NoCoverage { x: f64, y: f64, detail: String },
     #[error("alignment: {0}")]
-    Align(AlignError),
+    Align(#[source] AlignError),
     #[error("invalid request: {0}")]
     InvalidRequest(String),
+    #[error("invalid request: not a valid request: {0}")]
+    RequestJson(#[source] serde_json::Error),
     #[error("CRS: {0}")]
     Crs(#[from] CrsError),
     #[error("frame {source_name}: {what}")]
     Frame { source_name: String, what: String },
+    #[error("frame {source_name}: cannot read: {source}")]
+    FrameRead {
+        source_name: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("frame {source_name}: cannot read {len} bytes at offset {offset}: {source}")]
+    FrameSpan {
+        source_name: String,
+        len: u64,
+        offset: u64,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("frame {source_name}: not a readable image: {source}")]
+    FrameImage {
+        source_name: String,
+        #[source]
+        source: image::ImageError,
+    },
+    #[error("frame {source_name}: {source}")]
+    FrameExif {
+        source_name: String,
+        #[source]
+        source: ExifError,
+    },
 }
 
 impl OnlineError {
@@ -81,13 +114,19 @@ impl OnlineError {
             OnlineError::EmbedderMismatch { .. } | OnlineError::UnknownEmbedder { .. } => {
                 "embedder_mismatch"
             }
-            OnlineError::Embed(_) | OnlineError::Projection(_) => "embed",
+            OnlineError::Embed(_) | OnlineError::Vectors(_) | OnlineError::Projection(_) => {
+                "embed"
+            }
             OnlineError::Camera(_) => "camera",
             OnlineError::NoCoverage { .. } => "no_coverage",
             OnlineError::Align(_) => "align",
-            OnlineError::InvalidRequest(_) => "invalid_request",
+            OnlineError::InvalidRequest(_) | OnlineError::RequestJson(_) => "invalid_request",
             OnlineError::Crs(_) => "crs",
-            OnlineError::Frame { .. } => "frame",
+            OnlineError::Frame { .. }
+            | OnlineError::FrameRead { .. }
+            | OnlineError::FrameSpan { .. }
+            | OnlineError::FrameImage { .. }
+            | OnlineError::FrameExif { .. } => "frame",
         }
     }
 }

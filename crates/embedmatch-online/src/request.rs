@@ -25,18 +25,18 @@ impl FrameInput {
 
     /// Decodes an encoded image file (JPEG, PNG, TIFF).
     pub fn read(path: &Path) -> Result<FrameInput, OnlineError> {
-        let bytes = std::fs::read(path).map_err(|e| OnlineError::Frame {
+        let bytes = std::fs::read(path).map_err(|source| OnlineError::FrameRead {
             source_name: path.display().to_string(),
-            what: format!("cannot read: {e}"),
+            source,
         })?;
         Self::decode(&bytes, &path.display().to_string())
     }
 
     /// Decodes encoded image bytes; `name` says where they came from in errors.
     pub fn decode(bytes: &[u8], name: &str) -> Result<FrameInput, OnlineError> {
-        let img = image::load_from_memory(bytes).map_err(|e| OnlineError::Frame {
+        let img = image::load_from_memory(bytes).map_err(|source| OnlineError::FrameImage {
             source_name: name.to_string(),
-            what: format!("not a readable image: {e}"),
+            source,
         })?;
         let rgb = img.to_rgb8();
         if rgb.width() == 0 || rgb.height() == 0 {

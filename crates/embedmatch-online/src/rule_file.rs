@@ -24,10 +24,23 @@ pub enum RuleFileError {
     #[error("{}: cannot read: {error}", path.display())]
     Read {
         path: PathBuf,
+        #[source]
         error: std::io::Error,
     },
     #[error("{}: not an acceptance rule file: {what}", path.display())]
     Format { path: PathBuf, what: String },
+    #[error("{}: not an acceptance rule file: not JSON ({source})", path.display())]
+    NotJson {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
+    #[error("{}: not an acceptance rule file: {source}", path.display())]
+    Schema {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
     #[error("{}: {what}", path.display())]
     Invalid { path: PathBuf, what: String },
     #[error(
@@ -126,11 +139,18 @@ impl LoadedRuleFile {
             what,
         };
         let value: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| format(format!("not JSON ({e})")))?;
+            serde_json::from_str(&text).map_err(|source| RuleFileError::NotJson {
+                path: path.to_path_buf(),
+                source,
+            })?;
         if value.get("format").and_then(|f| f.as_str()) != Some(FORMAT_NAME) {
             return Err(format(format!("no \"format\": \"{FORMAT_NAME}\"")));
         }
-        let file: RuleFile = serde_json::from_value(value).map_err(|e| format(e.to_string()))?;
+        let file: RuleFile =
+            serde_json::from_value(value).map_err(|source| RuleFileError::Schema {
+                path: path.to_path_buf(),
+                source,
+            })?;
         let invalid = |what: String| RuleFileError::Invalid {
             path: path.to_path_buf(),
             what,

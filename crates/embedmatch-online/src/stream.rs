@@ -145,7 +145,7 @@ pub fn answer(aligner: &Aligner, line: &str, defaults: &RequestParts) -> Value {
                 .and_then(|v| v.get("id").cloned());
             return error_line(
                 id,
-                &OnlineError::InvalidRequest(format!("not a valid request: {e}")),
+                &OnlineError::RequestJson(e),
             );
         }
     };
@@ -205,9 +205,9 @@ fn handle(
         let bytes = bytes.ok_or_else(|| {
             OnlineError::InvalidRequest("from_exif needs an encoded frame, not frame_raw".into())
         })?;
-        let meta = PhotoMetadata::parse(&bytes, "frame").map_err(|e| OnlineError::Frame {
+        let meta = PhotoMetadata::parse(&bytes, "frame").map_err(|source| OnlineError::FrameExif {
             source_name: "frame".into(),
-            what: e.to_string(),
+            source,
         })?;
         parts.fill_from_photo(&meta, frame.rgb.width());
     }
@@ -233,9 +233,9 @@ fn read_frame(msg: &Message) -> Result<(FrameInput, Option<Vec<u8>>), OnlineErro
         ));
     }
     if let Some(path) = &msg.frame {
-        let bytes = std::fs::read(path).map_err(|e| OnlineError::Frame {
+        let bytes = std::fs::read(path).map_err(|source| OnlineError::FrameRead {
             source_name: path.clone(),
-            what: format!("cannot read: {e}"),
+            source,
         })?;
         return Ok((FrameInput::decode(&bytes, path)?, Some(bytes)));
     }
@@ -251,9 +251,13 @@ fn read_frame(msg: &Message) -> Result<(FrameInput, Option<Vec<u8>>), OnlineErro
     })?;
     let len = u64::from(raw.width) * u64::from(raw.height) * 3;
     let bytes =
-        read_span(Path::new(&raw.path), raw.offset, len).map_err(|e| OnlineError::Frame {
-            source_name: raw.path.clone(),
-            what: format!("cannot read {len} bytes at offset {}: {e}", raw.offset),
+        read_span(Path::new(&raw.path), raw.offset, len).map_err(|source| {
+            OnlineError::FrameSpan {
+                source_name: raw.path.clone(),
+                len,
+                offset: raw.offset,
+                source,
+            }
         })?;
     Ok((
         FrameInput::from_raw_rgb(raw.width, raw.height, bytes, &raw.path)?,

@@ -7,7 +7,7 @@ use candle_core::Device;
 use embedmatch_embed::clip::{
     ClipEmbedder, ClipOptions, ComputeDtype, HOW_TO_GET_WEIGHTS, WEIGHTS_CACHE_FILE,
 };
-use embedmatch_embed::effnet::{EffnetConfig, EffnetEmbedder, DEFAULT_WEIGHTS_PATH, FETCH_HINT};
+use embedmatch_embed::effnet::{EffnetConfig, EffnetEmbedder, DEFAULT_WEIGHTS_PATH};
 use embedmatch_embed::weights::resolve_weights_path;
 use embedmatch_embed::Embedder;
 use std::path::{Path, PathBuf};
@@ -118,10 +118,7 @@ impl EmbedderChoice {
 fn load_effnet(weights: Option<&Path>, gsd_m: Option<f64>) -> Result<LoadedEmbedder, PrepError> {
     let path = weights.map_or_else(|| PathBuf::from(DEFAULT_WEIGHTS_PATH), Path::to_path_buf);
     if !path.is_file() {
-        return Err(PrepError::Embedder(format!(
-            "EfficientNet-Lite0 weights {} not found; {FETCH_HINT}",
-            path.display()
-        )));
+        return Err(PrepError::EffnetWeightsMissing { path });
     }
     let defaults = EffnetConfig::default();
     let config = EffnetConfig {
@@ -134,7 +131,7 @@ fn load_effnet(weights: Option<&Path>, gsd_m: Option<f64>) -> Result<LoadedEmbed
         windows_per_call: None,
     };
     let embedder = EffnetEmbedder::load(&path, config, &Device::Cpu)
-        .map_err(|e| PrepError::Embedder(e.to_string()))?;
+        .map_err(|e| PrepError::Effnet(Box::new(e)))?;
     Ok(LoadedEmbedder {
         embedder: Box::new(embedder),
         profile,
@@ -151,7 +148,7 @@ fn load_clip(
     bf16: bool,
 ) -> Result<LoadedEmbedder, PrepError> {
     let path = resolve_weights_path(weights, WEIGHTS_CACHE_FILE, HOW_TO_GET_WEIGHTS)
-        .map_err(|e| PrepError::Embedder(e.to_string()))?;
+        .map_err(PrepError::Weights)?;
     let options = ClipOptions {
         dtype: if bf16 {
             ComputeDtype::Bf16
@@ -161,7 +158,7 @@ fn load_clip(
         ..ClipOptions::default()
     };
     let embedder = ClipEmbedder::load_vit_b32(&path, options)
-        .map_err(|e| PrepError::Embedder(e.to_string()))?;
+        .map_err(|e| PrepError::Clip(Box::new(e)))?;
     Ok(LoadedEmbedder {
         embedder: Box::new(embedder),
         profile: EmbedderProfile {

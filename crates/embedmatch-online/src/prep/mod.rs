@@ -67,15 +67,40 @@ pub enum PrepError {
         rows: std::ops::Range<usize>,
         source: embedmatch_embed::EmbedError,
     },
+    /// What is wrong with the embedder or its output, with no error under it.
     #[error("embedder: {0}")]
     Embedder(String),
+    #[error("embedder: EfficientNet-Lite0 weights {} not found; {hint}", path.display(), hint = embedmatch_embed::effnet::FETCH_HINT)]
+    EffnetWeightsMissing { path: PathBuf },
+    #[error("embedder: {0}")]
+    Effnet(#[source] Box<embedmatch_embed::effnet::EffnetError>),
+    #[error("embedder: {0}")]
+    Clip(#[source] Box<embedmatch_embed::clip::ClipError>),
+    #[error("embedder: {0}")]
+    Weights(#[source] embedmatch_embed::weights::WeightsError),
     #[error(transparent)]
     Field(#[from] embedmatch_core::field::FieldError),
+    /// The region's grid refused before anything is written.
+    #[error("{0}")]
+    Grid(#[source] embedmatch_core::field::FieldError),
     #[error("{}: {op}: {error}", path.display())]
     Io {
         path: PathBuf,
         op: &'static str,
+        #[source]
         error: std::io::Error,
+    },
+    #[error("{}: not a prep state file: {source}", path.display())]
+    StateJson {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
+    #[error("{}: {source}", path.display())]
+    StateEncode {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
     },
 }
 

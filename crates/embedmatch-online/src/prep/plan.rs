@@ -89,8 +89,7 @@ impl PrepPlan {
             dims,
             window_m: w,
         };
-        grid.validate()
-            .map_err(|e| PrepError::Settings(e.to_string()))?;
+        grid.validate().map_err(PrepError::Grid)?;
         let tile_cells = settings.tile_cells();
         let mut tiles = Vec::new();
         let mut skipped = 0;

@@ -121,9 +121,9 @@ pub fn begin(dir: &Path, new: PrepState, resume: bool) -> Result<Start, PrepErro
         }
         Err(e) => return Err(PrepError::io(&path, "cannot read", e)),
     };
-    let stored: PrepState = serde_json::from_str(&text).map_err(|e| PrepError::State {
+    let stored: PrepState = serde_json::from_str(&text).map_err(|source| PrepError::StateJson {
         path: path.clone(),
-        what: format!("not a prep state file: {e}"),
+        source,
     })?;
     if stored.format != STATE_FORMAT || stored.version > STATE_VERSION {
         return Err(PrepError::State {
@@ -157,9 +157,9 @@ pub fn begin(dir: &Path, new: PrepState, resume: bool) -> Result<Start, PrepErro
 fn write_state(dir: &Path, state: &PrepState) -> Result<(), PrepError> {
     let path = dir.join(STATE_NAME);
     let tmp = dir.join(format!("{STATE_NAME}.partial"));
-    let json = serde_json::to_vec_pretty(state).map_err(|e| PrepError::State {
+    let json = serde_json::to_vec_pretty(state).map_err(|source| PrepError::StateEncode {
         path: path.clone(),
-        what: e.to_string(),
+        source,
     })?;
     std::fs::write(&tmp, json).map_err(|e| PrepError::io(&tmp, "cannot write", e))?;
     std::fs::File::open(&tmp)

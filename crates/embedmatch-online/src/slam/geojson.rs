@@ -116,6 +116,6 @@ where
 {
     let value = geojson(points, to_lat_lon, options)?;
     let text = serde_json::to_string_pretty(&value)
-        .map_err(|e| TrajectoryError::Invalid(format!("GeoJSON encoding: {e}")))?;
+        .map_err(TrajectoryError::GeoJson)?;
     write_atomically(path, text.as_bytes())
 }

@@ -35,8 +35,9 @@ pub enum LocalAlignError {
     ShiftTooLarge { shift_px: f64, max_px: f64 },
     #[error("invalid local-align setting: {0}")]
     InvalidConfig(String),
-    #[error("{0}")]
-    Other(String),
+    /// An implementation's own failure, kept whole.
+    #[error(transparent)]
+    Other(Box<dyn std::error::Error + Send + Sync>),
 }
 
 impl LocalAlignError {

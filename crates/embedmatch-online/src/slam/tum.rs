@@ -31,6 +31,8 @@ pub enum TrajectoryError {
     Empty { path: String },
     #[error("{0}")]
     Invalid(String),
+    #[error("GeoJSON encoding: {0}")]
+    GeoJson(#[source] serde_json::Error),
 }
 
 /// One pose: time in seconds, position in metres, orientation as a unit
