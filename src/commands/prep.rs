@@ -231,6 +231,10 @@ fn with_resume_hint(e: PrepError) -> anyhow::Error {
         e,
         PrepError::Embed { .. }
             | PrepError::Embedder(_)
+            | PrepError::EffnetWeightsMissing { .. }
+            | PrepError::Effnet(_)
+            | PrepError::Clip(_)
+            | PrepError::Weights(_)
             | PrepError::Field(_)
             | PrepError::Io { .. }
             | PrepError::Mosaic(_)
