@@ -30,15 +30,19 @@ pub enum VizError {
     #[error("invalid figure input: {0}")]
     Invalid(String),
     #[error("drawing: {0}")]
-    Draw(String),
+    Draw(#[source] Box<dyn std::error::Error + Send + Sync>),
     #[error("{path}: {source}")]
     Io {
         path: String,
         #[source]
         source: std::io::Error,
     },
-    #[error("{path}: PNG encoding: {message}")]
-    Encode { path: String, message: String },
+    #[error("{path}: PNG encoding: {source}")]
+    Encode {
+        path: String,
+        #[source]
+        source: image::ImageError,
+    },
     #[error("the embedded font could not be loaded")]
     Font,
 }

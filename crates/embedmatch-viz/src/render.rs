@@ -37,9 +37,9 @@ pub(crate) trait OrDraw<T> {
     fn or_draw(self) -> Result<T, VizError>;
 }
 
-impl<T, E: std::fmt::Display> OrDraw<T> for Result<T, E> {
+impl<T, E: std::error::Error + Send + Sync + 'static> OrDraw<T> for Result<T, E> {
     fn or_draw(self) -> Result<T, VizError> {
-        self.map_err(|e| VizError::Draw(e.to_string()))
+        self.map_err(|e| VizError::Draw(Box::new(e)))
     }
 }
 
@@ -72,9 +72,9 @@ where
     let mut png = Vec::new();
     image::codecs::png::PngEncoder::new(&mut png)
         .write_image_rgb(&buf, width, height)
-        .map_err(|e| VizError::Encode {
+        .map_err(|source| VizError::Encode {
             path: name.clone(),
-            message: e.to_string(),
+            source,
         })?;
     write_atomically(path, &png)
 }
