@@ -374,9 +374,9 @@ impl ClipEmbedder {
             for chunk in pixels.chunks(self.batch_size * per) {
                 let b = chunk.len() / per;
                 match &self.forward {
-                    Forward::Candle(m) => out.extend(
-                        m.forward(chunk, b, s).map_err(ClipError::Model)?,
-                    ),
+                    Forward::Candle(m) => {
+                        out.extend(m.forward(chunk, b, s).map_err(ClipError::Model)?)
+                    }
                     Forward::Fused(m) => out.extend(m.forward(chunk, b)),
                 }
             }

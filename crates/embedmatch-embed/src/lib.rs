@@ -37,7 +37,13 @@ pub enum EmbedError {
         source: Box<clip::ClipError>,
     },
     #[error("model: {0}")]
-    Weights(#[from] weights::WeightsError),
+    Weights(#[source] Box<weights::WeightsError>),
+}
+
+impl From<weights::WeightsError> for EmbedError {
+    fn from(e: weights::WeightsError) -> Self {
+        EmbedError::Weights(Box::new(e))
+    }
 }
 
 /// A model that turns image windows into unit vectors.

@@ -68,7 +68,7 @@ pub enum WeightsError {
         path: PathBuf,
         name: String,
         #[source]
-        source: candle_core::Error,
+        source: Box<candle_core::Error>,
     },
 }
 
@@ -249,7 +249,7 @@ impl SafetensorsFile {
             .map_err(|source| WeightsError::Candle {
                 path: self.path.clone(),
                 name: name.to_string(),
-                source,
+                source: Box::new(source),
             })
     }
 
@@ -394,7 +394,12 @@ fn format_error(path: PathBuf, e: SafeTensorError, file_len: usize) -> WeightsEr
         | SafeTensorError::InvalidHeaderDeserialization(_) => {
             return WeightsError::NotSafetensors { path, source: e }
         }
-        other => return WeightsError::Safetensors { path, source: other },
+        other => {
+            return WeightsError::Safetensors {
+                path,
+                source: other,
+            }
+        }
     };
     WeightsError::Format { path, reason }
 }

@@ -114,9 +114,7 @@ impl OnlineError {
             OnlineError::EmbedderMismatch { .. } | OnlineError::UnknownEmbedder { .. } => {
                 "embedder_mismatch"
             }
-            OnlineError::Embed(_) | OnlineError::Vectors(_) | OnlineError::Projection(_) => {
-                "embed"
-            }
+            OnlineError::Embed(_) | OnlineError::Vectors(_) | OnlineError::Projection(_) => "embed",
             OnlineError::Camera(_) => "camera",
             OnlineError::NoCoverage { .. } => "no_coverage",
             OnlineError::Align(_) => "align",

@@ -143,10 +143,7 @@ pub fn answer(aligner: &Aligner, line: &str, defaults: &RequestParts) -> Value {
             let id = serde_json::from_str::<Value>(line)
                 .ok()
                 .and_then(|v| v.get("id").cloned());
-            return error_line(
-                id,
-                &OnlineError::RequestJson(e),
-            );
+            return error_line(id, &OnlineError::RequestJson(e));
         }
     };
     let id = msg.id.clone();
@@ -205,10 +202,11 @@ fn handle(
         let bytes = bytes.ok_or_else(|| {
             OnlineError::InvalidRequest("from_exif needs an encoded frame, not frame_raw".into())
         })?;
-        let meta = PhotoMetadata::parse(&bytes, "frame").map_err(|source| OnlineError::FrameExif {
-            source_name: "frame".into(),
-            source,
-        })?;
+        let meta =
+            PhotoMetadata::parse(&bytes, "frame").map_err(|source| OnlineError::FrameExif {
+                source_name: "frame".into(),
+                source,
+            })?;
         parts.fill_from_photo(&meta, frame.rgb.width());
     }
     let req = parts.or(defaults).build()?;
@@ -250,15 +248,14 @@ fn read_frame(msg: &Message) -> Result<(FrameInput, Option<Vec<u8>>), OnlineErro
         OnlineError::InvalidRequest("give exactly one of frame, frame_base64, frame_raw".into())
     })?;
     let len = u64::from(raw.width) * u64::from(raw.height) * 3;
-    let bytes =
-        read_span(Path::new(&raw.path), raw.offset, len).map_err(|source| {
-            OnlineError::FrameSpan {
-                source_name: raw.path.clone(),
-                len,
-                offset: raw.offset,
-                source,
-            }
-        })?;
+    let bytes = read_span(Path::new(&raw.path), raw.offset, len).map_err(|source| {
+        OnlineError::FrameSpan {
+            source_name: raw.path.clone(),
+            len,
+            offset: raw.offset,
+            source,
+        }
+    })?;
     Ok((
         FrameInput::from_raw_rgb(raw.width, raw.height, bytes, &raw.path)?,
         None,

@@ -118,12 +118,10 @@ impl Region {
             )));
         }
         let union = &manifest.grid;
-        union
-            .validate()
-            .map_err(|e| FieldError::RegionGrid {
-                path: manifest_path.clone(),
-                source: Box::new(e),
-            })?;
+        union.validate().map_err(|e| FieldError::RegionGrid {
+            path: manifest_path.clone(),
+            source: Box::new(e),
+        })?;
         if manifest.tiles.is_empty() {
             return Err(bad("the manifest lists no tiles".into()));
         }
@@ -473,10 +471,11 @@ impl RegionManifest {
 /// complete, so that a region whose manifest exists is whole.
 pub fn write_manifest(dir: &Path, manifest: &RegionManifest) -> Result<PathBuf, FieldError> {
     let manifest_path = dir.join(MANIFEST_NAME);
-    let json = serde_json::to_vec_pretty(manifest).map_err(|source| FieldError::ManifestEncode {
-        path: manifest_path.clone(),
-        source,
-    })?;
+    let json =
+        serde_json::to_vec_pretty(manifest).map_err(|source| FieldError::ManifestEncode {
+            path: manifest_path.clone(),
+            source,
+        })?;
     let tmp = dir.join(format!("{MANIFEST_NAME}.partial"));
     std::fs::write(&tmp, json).map_err(|e| FieldError::io(&tmp, "cannot write", e))?;
     std::fs::File::open(&tmp)

@@ -44,14 +44,12 @@ impl CandleClip {
             image_size: shape.image_size,
             patch_size: shape.patch_size,
         };
-        let vision =
-            ClipVisionTransformer::new(vb.pp("vision_model"), &config)?;
+        let vision = ClipVisionTransformer::new(vb.pp("vision_model"), &config)?;
         let projection = candle_nn::linear_no_bias(
             shape.hidden_size,
             shape.projection_dim,
             vb.pp("visual_projection"),
-        )
-        ?;
+        )?;
         Ok(Self {
             vision,
             projection,

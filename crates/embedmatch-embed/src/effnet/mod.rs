@@ -235,8 +235,7 @@ impl EffnetEmbedder {
                 planes[c * w * h + i] = (p.0[c] as f32 - INPUT_MEAN) / INPUT_STD;
             }
         }
-        Tensor::from_vec(planes, (3, h, w), self.net.device())
-            .map_err(EffnetError::Candle)
+        Tensor::from_vec(planes, (3, h, w), self.net.device()).map_err(EffnetError::Candle)
     }
 
     /// Whole-image classification: the L2-normalised globally pooled 1280-d head
@@ -409,8 +408,7 @@ impl EffnetEmbedder {
                 out.extend_from_slice(&p.planes[row + x0..row + x1]);
             }
         }
-        Tensor::from_vec(out, (3, h, w), self.net.device())
-            .map_err(EffnetError::Candle)
+        Tensor::from_vec(out, (3, h, w), self.net.device()).map_err(EffnetError::Candle)
     }
 
     /// Fraction of imaged pixels under each feature cell's nominal footprint.

@@ -157,8 +157,8 @@ fn load_clip(
         },
         ..ClipOptions::default()
     };
-    let embedder = ClipEmbedder::load_vit_b32(&path, options)
-        .map_err(|e| PrepError::Clip(Box::new(e)))?;
+    let embedder =
+        ClipEmbedder::load_vit_b32(&path, options).map_err(|e| PrepError::Clip(Box::new(e)))?;
     Ok(LoadedEmbedder {
         embedder: Box::new(embedder),
         profile: EmbedderProfile {

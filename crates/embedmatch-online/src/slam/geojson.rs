@@ -115,7 +115,6 @@ where
     C: Fn(Point) -> (f64, f64),
 {
     let value = geojson(points, to_lat_lon, options)?;
-    let text = serde_json::to_string_pretty(&value)
-        .map_err(TrajectoryError::GeoJson)?;
+    let text = serde_json::to_string_pretty(&value).map_err(TrajectoryError::GeoJson)?;
     write_atomically(path, text.as_bytes())
 }
