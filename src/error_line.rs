@@ -31,4 +31,43 @@ mod tests {
         let e = anyhow::Error::from(Outer(io)).context("--a x");
         assert_eq!(one_line(&e), "--a x: outer: gone");
     }
+
+    /// The libraries' errors keep their causes as sources and quote them, so the
+    /// one line is the outermost message, each cause once.
+    #[test]
+    fn library_errors_keep_their_sources_and_print_as_before() {
+        let missing = std::path::Path::new("/nonexistent/field.emf");
+        let e = embedmatch_core::field::MmapField::open(missing)
+            .err()
+            .expect("no such field");
+        let text = e.to_string();
+        let e = anyhow::Error::from(e).context("--field /nonexistent/field.emf");
+        assert!(e.chain().last().unwrap().is::<std::io::Error>());
+        assert_eq!(
+            one_line(&e),
+            format!("--field /nonexistent/field.emf: {text}")
+        );
+
+        let dir = tempfile::tempdir().unwrap();
+        let junk = dir.path().join("junk.safetensors");
+        std::fs::write(&junk, b"not a safetensors file at all").unwrap();
+        let e = embedmatch_online::prep::EmbedderChoice::EffnetLite0
+            .load(Some(&junk), None)
+            .err()
+            .expect("junk weights");
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "embedder: {}: not a readable safetensors file (header too large)",
+                junk.display()
+            )
+        );
+        let e = anyhow::Error::from(e);
+        assert_eq!(
+            e.chain().count(),
+            3,
+            "prep error, EfficientNet error, safetensors error"
+        );
+        assert_eq!(one_line(&e), e.to_string());
+    }
 }

@@ -503,6 +503,23 @@ mod tests {
     }
 
     #[test]
+    fn a_file_that_is_not_safetensors_keeps_the_safetensors_error_as_its_source() {
+        let f = tempfile::NamedTempFile::new().expect("temp file");
+        std::fs::write(f.path(), b"not a safetensors file at all").expect("write");
+        let err = SafetensorsFile::open(f.path()).expect_err("junk");
+        assert!(matches!(err, WeightsError::NotSafetensors { .. }), "{err}");
+        let source = std::error::Error::source(&err).expect("a source");
+        assert!(source.is::<SafeTensorError>(), "{source}");
+        assert_eq!(
+            err.to_string(),
+            format!(
+                "weights file {} is not a usable safetensors file: {source}: this does not look like a safetensors file",
+                f.path().display()
+            )
+        );
+    }
+
+    #[test]
     fn missing_weights_name_how_to_get_them() {
         let err = resolve_weights_path(
             Some(Path::new("/nonexistent/w.safetensors")),
