@@ -168,6 +168,12 @@ pub(crate) struct JpegPixels {
     pub data: Vec<u8>,
 }
 
+/// zune's error text (its Display is its Debug) without the newline that ends
+/// some of its I/O errors, which would break the one-line error.
+fn zune_text(e: &impl std::fmt::Debug) -> String {
+    format!("{e:?}").trim_end().to_string()
+}
+
 /// Decodes a JPEG chunk, merging the file's shared tables (TIFF tag 347) first.
 /// Colour conversion is left to the caller, which knows the TIFF photometric.
 pub(crate) fn decode_jpeg(
@@ -209,7 +215,7 @@ fn decode_jpeg_unguarded(
         .set_strict_mode(false);
     let mut dec = zune_jpeg::JpegDecoder::new_with_options(ZCursor::new(stream), options);
     dec.decode_headers()
-        .map_err(|e| Problem::malformed(format!("JPEG chunk header: {e:?}")))?;
+        .map_err(|e| Problem::malformed(format!("JPEG chunk header: {}", zune_text(&e))))?;
     let input = dec
         .input_colorspace()
         .ok_or_else(|| Problem::malformed("JPEG chunk has no colour space"))?;
@@ -226,7 +232,7 @@ fn decode_jpeg_unguarded(
     dec.set_options(options.jpeg_set_out_colorspace(input));
     let data = dec
         .decode()
-        .map_err(|e| Problem::malformed(format!("JPEG chunk: {e:?}")))?;
+        .map_err(|e| Problem::malformed(format!("JPEG chunk: {}", zune_text(&e))))?;
     let info = dec
         .info()
         .ok_or_else(|| Problem::malformed("JPEG chunk has no frame header"))?;
