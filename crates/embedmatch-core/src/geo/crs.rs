@@ -45,8 +45,12 @@ pub enum CrsError {
     UnsupportedEpsg(u32),
     #[error("cannot parse CRS {0:?}: expected EPSG:<code>")]
     Parse(String),
-    #[error("EPSG:{epsg}: projection setup failed: {what}")]
-    Setup { epsg: u32, what: String },
+    #[error("EPSG:{epsg}: projection setup failed: {source}")]
+    Setup {
+        epsg: u32,
+        #[source]
+        source: proj4rs::errors::Error,
+    },
     #[error("coordinate ({a}, {b}) cannot be converted from EPSG:{from} to EPSG:{to}")]
     Conversion { a: f64, b: f64, from: u32, to: u32 },
 }
@@ -195,10 +199,7 @@ impl Crs {
         let builtin = builtin_proj_string(epsg);
         let from_registry = builtin.is_none();
         let (s, missing_grids) = without_datum_grids(&proj_string(epsg)?);
-        let proj = Proj::from_proj_string(&s).map_err(|e| CrsError::Setup {
-            epsg,
-            what: e.to_string(),
-        })?;
+        let proj = Proj::from_proj_string(&s).map_err(|source| CrsError::Setup { epsg, source })?;
         // Built in: every projected system but Web Mercator is metric on the ground.
         // From the registry: a metre-unit projection other than Mercator.
         let ground_metric = !proj.is_latlong()
