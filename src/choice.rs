@@ -7,7 +7,7 @@
 
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use embedmatch_core::align::Method;
-use embedmatch_online::prep::EmbedderChoice;
+use embedmatch_embed::registry::EmbedderKind;
 use embedmatch_sim::flight::PathShape;
 
 /// An enum whose values the command line names.
@@ -71,28 +71,28 @@ impl Choice for PathShape {
     }
 }
 
-impl Choice for EmbedderChoice {
+impl Choice for EmbedderKind {
     fn all() -> &'static [Self] {
-        &EmbedderChoice::ALL
+        &EmbedderKind::ALL
     }
     fn name(self) -> &'static str {
-        EmbedderChoice::name(self)
+        EmbedderKind::name(self)
     }
     fn help(self) -> Option<&'static str> {
         Some(match self {
-            EmbedderChoice::EffnetLite0 => {
+            EmbedderKind::EffnetLite0 => {
                 "Dense EfficientNet-Lite0: one forward pass per band, pooled per window"
             }
-            EmbedderChoice::ClipVitB32 => {
+            EmbedderKind::ClipVitB32 => {
                 "CLIP ViT-B/32 (the paper's model): each window cropped and embedded"
             }
-            EmbedderChoice::TestColour => {
+            EmbedderKind::TestColour => {
                 "Colour and gradient statistics: for testing prep itself, not for alignment"
             }
         })
     }
     fn hidden(self) -> bool {
-        self == EmbedderChoice::TestColour
+        self == EmbedderKind::TestColour
     }
 }
 

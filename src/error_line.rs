@@ -51,10 +51,14 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let junk = dir.path().join("junk.safetensors");
         std::fs::write(&junk, b"not a safetensors file at all").unwrap();
-        let e = embedmatch_online::prep::EmbedderChoice::EffnetLite0
-            .load(Some(&junk), None)
-            .err()
-            .expect("junk weights");
+        let e = embedmatch_online::prep::load_embedder(
+            embedmatch_online::prep::EmbedderKind::EffnetLite0,
+            Some(&junk),
+            None,
+            false,
+        )
+        .err()
+        .expect("junk weights");
         assert_eq!(
             e.to_string(),
             format!(

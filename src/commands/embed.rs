@@ -9,25 +9,18 @@ use embedmatch_embed::clip::{
     ClipEmbedder, ClipOptions, ClipVisionShape, ComputeDtype, DEFAULT_BATCH_SIZE,
     HOW_TO_GET_WEIGHTS, WEIGHTS_CACHE_FILE,
 };
+use embedmatch_embed::registry::EmbedderKind;
 use embedmatch_embed::weights::resolve_weights_path;
 use embedmatch_embed::Embedder;
 
 /// How many leading components the plain-text output shows.
 const PREVIEW_COMPONENTS: usize = 6;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum EmbedderKind {
-    /// OpenAI CLIP ViT-B/32 image embeddings (512-d), the paper's model.
-    #[value(name = "clip-vit-b32")]
-    ClipVitB32,
-    /// EfficientNet-Lite0 globally pooled features (1280-d).
-    #[value(name = "effnet-lite0")]
-    EffnetLite0,
-}
-
 #[derive(clap::Args)]
 pub struct Args {
-    #[arg(long, value_enum)]
+    /// clip-vit-b32 (OpenAI CLIP image embeddings, 512-d, the paper's model) or
+    /// effnet-lite0 (globally pooled features, 1280-d).
+    #[arg(long, value_parser = crate::choice::parser::<EmbedderKind>())]
     pub embedder: EmbedderKind,
     /// Weights file (safetensors); default: the model's file under cache/models/.
     #[arg(long)]
@@ -83,9 +76,15 @@ pub fn run(args: Args) -> Result<()> {
                 .with_context(|| format!("cannot read image {}", p.display()))
         })
         .collect::<Result<Vec<_>>>()?;
+    // Whole images go through the models' own image paths (CLIP of any vision
+    // shape, EfficientNet with its logits), not the window embedders the
+    // registry loads.
     let results = match args.embedder {
         EmbedderKind::ClipVitB32 => embed_clip(&args, &images)?,
         EmbedderKind::EffnetLite0 => embed_effnet(&args, &images)?,
+        EmbedderKind::TestColour => {
+            bail!("--embedder test-colour embeds prep's windows only, not whole images")
+        }
     };
     for r in &results {
         if args.json {
@@ -176,7 +175,7 @@ fn embed_effnet(args: &Args, images: &[image::RgbImage]) -> Result<Vec<ImageEmbe
                 .with_context(|| format!("EfficientNet forward pass on {}", p.display()))?;
             Ok(ImageEmbedding {
                 image: p.display().to_string(),
-                embedder: "effnet-lite0".into(),
+                embedder: embedmatch_embed::effnet::EMBEDDER_NAME.into(),
                 dims: embedding.len(),
                 embedding,
                 logits: args.logits.then_some(logits),

@@ -10,8 +10,8 @@ use embedmatch_embed::projection::{ProjectedEmbedder, Projection};
 use embedmatch_online::prep::inputs::{absolute, default_region_name, fingerprint, open_mosaic};
 use embedmatch_online::prep::settings::{DEFAULT_STRIDE_M, DEFAULT_TILE_M};
 use embedmatch_online::prep::{
-    run_prep, window_and_stride_from_camera, EmbedderChoice, PrepError, PrepEvent, PrepJob,
-    PrepOutcome, PrepSettings, TOOL_NAME,
+    default_window_m, load_embedder, run_prep, window_and_stride_from_camera, EmbedderKind,
+    PrepError, PrepEvent, PrepJob, PrepOutcome, PrepSettings, TOOL_NAME,
 };
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
@@ -38,8 +38,8 @@ pub struct Args {
     /// Output region directory [default: cache/fields/<name>/].
     #[arg(long)]
     out: Option<PathBuf>,
-    #[arg(long, value_parser = crate::choice::parser::<EmbedderChoice>(), default_value = "effnet-lite0")]
-    embedder: EmbedderChoice,
+    #[arg(long, value_parser = crate::choice::parser::<EmbedderKind>(), default_value = "effnet-lite0")]
+    embedder: EmbedderKind,
     /// Weights file [default: the embedder's file under cache/models/].
     #[arg(long)]
     weights: Option<PathBuf>,
@@ -114,7 +114,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         (None, None) => (
             args.window_m
-                .unwrap_or_else(|| args.embedder.default_window_m()),
+                .unwrap_or_else(|| default_window_m(args.embedder)),
             args.stride_m.unwrap_or(DEFAULT_STRIDE_M),
         ),
     };
@@ -125,9 +125,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .transpose()?;
     let mosaic = open_mosaic(&args.rasters, crs, None)?;
     crate::commands::sim::warn_of_missing_datum_grids(mosaic.target_crs());
-    let mut loaded = args
-        .embedder
-        .load_with(args.weights.as_deref(), args.gsd, args.bf16)?;
+    let mut loaded = load_embedder(args.embedder, args.weights.as_deref(), args.gsd, args.bf16)?;
     if let Some(path) = &args.projection {
         let (projection, sha) = Projection::load(path)?;
         loaded.embedder = Box::new(ProjectedEmbedder::new(loaded.embedder, projection, &sha)?);
@@ -232,10 +230,7 @@ fn with_resume_hint(e: PrepError) -> anyhow::Error {
         e,
         PrepError::Embed { .. }
             | PrepError::Embedder(_)
-            | PrepError::EffnetWeightsMissing { .. }
-            | PrepError::Effnet(_)
-            | PrepError::Clip(_)
-            | PrepError::Weights(_)
+            | PrepError::Load(_)
             | PrepError::Field(_)
             | PrepError::Io { .. }
             | PrepError::Mosaic(_)

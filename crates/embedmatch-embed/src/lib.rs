@@ -38,6 +38,14 @@ pub enum EmbedError {
     },
     #[error("model: {0}")]
     Weights(#[source] Box<weights::WeightsError>),
+    #[error("model: {0}")]
+    Load(#[source] Box<registry::LoadError>),
+}
+
+impl From<registry::LoadError> for EmbedError {
+    fn from(e: registry::LoadError) -> Self {
+        EmbedError::Load(Box::new(e))
+    }
 }
 
 impl From<weights::WeightsError> for EmbedError {
@@ -60,10 +68,12 @@ pub trait Embedder: Send + Sync {
 
 pub mod amx;
 pub mod clip;
+pub mod colour_stats;
 pub mod effnet;
 pub mod pool;
 pub mod preprocess;
 pub mod projection;
+pub mod registry;
 pub mod torch_pickle;
 pub mod weights;
 

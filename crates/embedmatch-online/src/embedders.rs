@@ -3,9 +3,10 @@
 
 use super::OnlineError;
 use candle_core::Device;
-use embedmatch_embed::clip::{self, ClipEmbedder, ClipOptions, ComputeDtype};
-use embedmatch_embed::effnet::{self, EffnetConfig, EffnetEmbedder, Tap};
+use embedmatch_embed::clip::{self, ComputeDtype};
+use embedmatch_embed::effnet::{self, EffnetConfig, Tap};
 use embedmatch_embed::projection::{self, ProjectedEmbedder, Projection, ProjectionError};
+use embedmatch_embed::registry::{self, EmbedderKind, LoadOptions};
 use embedmatch_embed::{Embedder, EmbedderIdentity};
 use std::path::PathBuf;
 
@@ -100,68 +101,42 @@ pub fn load_embedder_for(
     Ok(loaded)
 }
 
-/// The model `name` configured as `preprocessing` spells it.
+/// The model `name` configured as `preprocessing` spells it, through the one
+/// registry that prep loads models with too.
 fn load_model(
     name: &str,
     preprocessing: &str,
     options: &EmbedderOptions,
 ) -> Result<LoadedEmbedder, OnlineError> {
-    let loaded = match name {
-        effnet::EMBEDDER_NAME => {
-            let config = effnet_config_from(preprocessing)?;
-            let gsd = config.working_gsd_m;
-            let stride = config
-                .taps
-                .iter()
-                .map(|t| t.lattice().stride_px)
-                .max()
-                .unwrap_or(1);
-            let path = options
-                .weights
-                .clone()
-                .unwrap_or_else(|| PathBuf::from(effnet::DEFAULT_WEIGHTS_PATH));
-            let model = EffnetEmbedder::load(&path, config, &options.device)
-                .map_err(|e| OnlineError::Embed(e.into()))?;
-            LoadedEmbedder {
-                embedder: Box::new(model),
-                working_gsd_m: Some(gsd),
-                feature_period_m: Some(stride as f64 * gsd),
-            }
-        }
-        clip::CLIP_VIT_B32_NAME => {
-            let path = embedmatch_embed::weights::resolve_weights_path(
-                options.weights.as_deref(),
-                clip::WEIGHTS_CACHE_FILE,
-                clip::HOW_TO_GET_WEIGHTS,
-            )
-            .map_err(|e| OnlineError::Embed(e.into()))?;
-            let options = ClipOptions {
-                device: options.device.clone(),
-                dtype: options.clip_dtype,
-                ..ClipOptions::default()
-            };
-            let model = ClipEmbedder::load_vit_b32(&path, options).map_err(|e| {
-                OnlineError::Embed(embedmatch_embed::EmbedError::ClipLoad {
-                    path: path.clone(),
-                    source: Box::new(e),
-                })
-            })?;
-            // Per window: no feature lattice, and the frame is rectified at the
-            // GSD the field's windows were rendered at (`LoadedField::source_gsd_m`).
-            LoadedEmbedder {
-                embedder: Box::new(model),
-                working_gsd_m: None,
-                feature_period_m: None,
-            }
-        }
-        other => {
-            return Err(OnlineError::UnknownEmbedder {
-                name: other.to_string(),
-                known: LOADABLE_EMBEDDERS.join(", "),
-            })
-        }
+    let kind = EmbedderKind::from_name(name)
+        .filter(|k| k.aligns())
+        .ok_or_else(|| OnlineError::UnknownEmbedder {
+            name: name.to_string(),
+            known: LOADABLE_EMBEDDERS.join(", "),
+        })?;
+    let effnet = match kind {
+        EmbedderKind::EffnetLite0 => effnet_config_from(preprocessing)?,
+        _ => EffnetConfig::default(),
     };
-    Ok(loaded)
+    let model = registry::load(
+        kind,
+        &LoadOptions {
+            weights: options.weights.clone(),
+            effnet,
+            per_window_gsd_m: None,
+            clip_dtype: options.clip_dtype,
+            device: options.device.clone(),
+        },
+    )
+    .map_err(|e| OnlineError::Embed(e.into()))?;
+    Ok(LoadedEmbedder {
+        embedder: model.embedder,
+        // A per-window model's frame is rectified at the GSD the field's windows
+        // were rendered at (`LoadedField::source_gsd_m`), a dense model's at its
+        // working GSD.
+        working_gsd_m: (!kind.per_window()).then_some(model.gsd_m),
+        feature_period_m: model.feature_period_m,
+    })
 }
 
 /// Refuses a model whose vectors are not comparable with the field's, naming the

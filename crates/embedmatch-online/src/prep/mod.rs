@@ -15,7 +15,6 @@
 //! so that its presence means the region is whole), plus `prep.json`, the plan and
 //! provenance that a resume must agree with.
 
-pub mod cheap;
 pub mod coverage;
 pub mod embedders;
 pub mod inputs;
@@ -25,9 +24,11 @@ pub mod run;
 pub mod settings;
 pub mod state;
 
-pub use cheap::ColourStatsEmbedder;
 pub use coverage::{region_coverage, Coverage, HoleComponent};
-pub use embedders::{EmbedderChoice, EmbedderProfile, LoadedEmbedder};
+pub use embedders::{
+    default_window_m, load_embedder, EmbedderKind, EmbedderProfile, LoadedEmbedder,
+};
+pub use embedmatch_embed::colour_stats::ColourStatsEmbedder;
 pub use plan::{BandRender, PrepPlan};
 pub use run::{run_prep, PrepEvent, PrepJob, PrepOutcome, RunMode};
 pub use settings::{window_and_stride_from_camera, PrepSettings};
@@ -70,14 +71,8 @@ pub enum PrepError {
     /// What is wrong with the embedder or its output, with no error under it.
     #[error("embedder: {0}")]
     Embedder(String),
-    #[error("embedder: EfficientNet-Lite0 weights {} not found; {hint}", path.display(), hint = embedmatch_embed::effnet::FETCH_HINT)]
-    EffnetWeightsMissing { path: PathBuf },
     #[error("embedder: {0}")]
-    Effnet(#[source] Box<embedmatch_embed::effnet::EffnetError>),
-    #[error("embedder: {0}")]
-    Clip(#[source] Box<embedmatch_embed::clip::ClipError>),
-    #[error("embedder: {0}")]
-    Weights(#[source] embedmatch_embed::weights::WeightsError),
+    Load(#[source] Box<embedmatch_embed::registry::LoadError>),
     #[error(transparent)]
     Field(#[from] embedmatch_core::field::FieldError),
     /// The region's grid refused before anything is written.
@@ -102,6 +97,12 @@ pub enum PrepError {
         #[source]
         source: serde_json::Error,
     },
+}
+
+impl From<embedmatch_embed::registry::LoadError> for PrepError {
+    fn from(e: embedmatch_embed::registry::LoadError) -> Self {
+        PrepError::Load(Box::new(e))
+    }
 }
 
 impl PrepError {

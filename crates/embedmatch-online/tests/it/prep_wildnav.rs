@@ -10,7 +10,7 @@ use embedmatch_core::geo::{Crs, LatLon};
 use embedmatch_embed::Embedder;
 use embedmatch_online::prep::inputs::{fingerprint, open_mosaic};
 use embedmatch_online::prep::{
-    run_prep, ColourStatsEmbedder, EmbedderChoice, PrepJob, PrepSettings,
+    load_embedder, run_prep, ColourStatsEmbedder, EmbedderKind, PrepJob, PrepSettings,
 };
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -77,9 +77,7 @@ fn wildnav_mosaic_preps_into_one_region_with_holes_at_the_missing_tiles() {
 #[ignore = "EfficientNet on CPU over 0.5 km²: minutes"]
 fn wildnav_mosaic_preps_with_effnet() {
     let weights = crate::inputs::effnet_weights();
-    let loaded = EmbedderChoice::EffnetLite0
-        .load(Some(&weights), None)
-        .unwrap();
+    let loaded = load_embedder(EmbedderKind::EffnetLite0, Some(&weights), None, false).unwrap();
     let settings = PrepSettings {
         context_m: loaded.profile.context_m,
         tile_m: 256.0,

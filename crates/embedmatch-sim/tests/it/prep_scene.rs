@@ -6,7 +6,7 @@
 
 use crate::scene_align::{align_frames, prep_scene, write_scene, EMAX_M, SUCCESS_M};
 use embedmatch_embed::Embedder;
-use embedmatch_online::prep::{ColourStatsEmbedder, EmbedderChoice, PrepSettings};
+use embedmatch_online::prep::{load_embedder, ColourStatsEmbedder, EmbedderKind, PrepSettings};
 use embedmatch_sim::scene::{Domain, Scene, SceneSpec};
 use std::path::Path;
 
@@ -75,9 +75,13 @@ fn frames_cut_from_a_scene_align_on_its_prepped_field() {
 #[ignore = "EfficientNet on CPU: about a minute"]
 fn effnet_frames_from_the_other_season_align_on_the_summer_field() {
     let weights = crate::inputs::effnet_weights();
-    let loaded = EmbedderChoice::EffnetLite0
-        .load(Some(&weights), Some(GSD_M))
-        .unwrap();
+    let loaded = load_embedder(
+        EmbedderKind::EffnetLite0,
+        Some(&weights),
+        Some(GSD_M),
+        false,
+    )
+    .unwrap();
     let dir = tempfile::tempdir().unwrap();
     let s = PrepSettings {
         context_m: loaded.profile.context_m,

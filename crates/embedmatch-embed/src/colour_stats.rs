@@ -4,7 +4,7 @@
 //! tests run end to end in milliseconds without weights. On the command line it is
 //! the hidden `--embedder test-colour`.
 
-use embedmatch_embed::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
+use crate::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
 use rayon::prelude::*;
 
 /// Name in identities and on the command line.
@@ -39,7 +39,7 @@ impl ColourStatsEmbedder {
             identity: EmbedderIdentity {
                 name: TEST_COLOUR_NAME.into(),
                 dims: TEST_COLOUR_DIMS,
-                weights_sha256: embedmatch_embed::weights::sha256_hex(RECIPE.as_bytes()),
+                weights_sha256: crate::weights::sha256_hex(RECIPE.as_bytes()),
                 preprocessing: RECIPE.into(),
             },
         }
