@@ -2,23 +2,10 @@
 //! non-zero exit; with the dense embedder's weights, a frame gives the documented
 //! JSON and a field made with other weights is refused.
 
+use crate::cli::embedmatch;
 use crate::online_common::*;
 use embedmatch_embed::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
 use std::path::Path;
-use std::process::Command;
-
-fn embedmatch(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_embedmatch"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
 
 fn s(p: &Path) -> String {
     p.display().to_string()

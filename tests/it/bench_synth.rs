@@ -1,18 +1,10 @@
 //! `embedmatch bench-synth` refuses nonsense with one clear line and a non-zero exit.
 
-use std::process::Command;
-
+/// `embedmatch bench-synth args…`.
 fn run(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_embedmatch"))
-        .arg("bench-synth")
-        .args(args)
-        .output()
-        .expect("the embedmatch binary runs");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    let mut all = vec!["bench-synth"];
+    all.extend_from_slice(args);
+    crate::cli::embedmatch(&all)
 }
 
 #[test]

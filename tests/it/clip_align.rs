@@ -7,20 +7,8 @@
 use embedmatch_embed::clip::random_weights::write_random_weights;
 use embedmatch_embed::clip::ClipVisionShape;
 use embedmatch_online::{Aligner, AlignerSettings, EmbedderOptions};
-use std::path::Path;
-use std::process::{Command, Output};
 
-fn run(exe: &str, args: &[&str], cwd: &Path) -> Output {
-    Command::new(exe)
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .unwrap()
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
+use crate::cli::{output_in as run, text};
 
 #[test]
 fn a_clip_field_is_aligned_against_with_the_model_it_records() {
@@ -29,7 +17,7 @@ fn a_clip_field_is_aligned_against_with_the_model_it_records() {
     let s = |p: &str| d.join(p).display().to_string();
     let weights = d.join("clip.safetensors");
     write_random_weights(&weights, &ClipVisionShape::VIT_B32, 1).unwrap();
-    let em = env!("CARGO_BIN_EXE_embedmatch");
+    let em = crate::cli::EMBEDMATCH;
     let o = run(
         em,
         &[
@@ -59,7 +47,7 @@ fn a_clip_field_is_aligned_against_with_the_model_it_records() {
             &out,
         ];
         a.extend(extra);
-        run(env!("CARGO_BIN_EXE_embedmatch-prep"), &a, d)
+        run(crate::cli::PREP, &a, d)
     };
     let o = prep("field", &[]);
     assert!(o.status.success(), "{}", text(&o.stderr));

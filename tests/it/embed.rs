@@ -2,7 +2,6 @@
 //! reference, and bad inputs failing with one line and no output.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use candle_core::{DType, Device};
 use embedmatch_embed::weights::SafetensorsFile;
@@ -14,11 +13,7 @@ fn fixtures() -> PathBuf {
 }
 
 fn embedmatch(args: &[&str], cwd: &Path) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_embedmatch"))
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .expect("run embedmatch")
+    crate::cli::output_in(crate::cli::EMBEDMATCH, args, cwd)
 }
 
 fn p(path: &Path) -> &str {

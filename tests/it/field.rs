@@ -7,19 +7,15 @@ use crate::field_common::data_section;
 use embedmatch_core::field::{partial_path, EmfInfo, MANIFEST_NAME};
 use rand::{Rng, SeedableRng};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Output};
 
-const EXE: &str = env!("CARGO_BIN_EXE_embedmatch");
+const EXE: &str = crate::cli::EMBEDMATCH;
 /// 256 m × 400 m at 4 m: 65 cols × 101 rows, 7 row blocks of 16.
 const FIELD_ARGS: [&str; 13] = [
     "--size-m", "256", "400", "--cell-m", "4", "--dims", "24", "--corr-m", "8", "--seed", "5",
     "--dtype", "int8",
 ];
 const TRIALS: usize = 3;
-/// Give up on a child that never reaches the kill point.
-const CHILD_TIMEOUT: Duration = Duration::from_secs(60);
-const POLL: Duration = Duration::from_millis(5);
 
 fn synth_field(out: &Path, extra: &[&str]) -> Output {
     Command::new(EXE)
@@ -34,31 +30,14 @@ fn synth_field(out: &Path, extra: &[&str]) -> Output {
 
 /// Starts `synth-field` slowed down, kills it with SIGKILL once `ready()` holds.
 fn kill_when(out: &Path, extra: &[&str], ready: impl Fn() -> bool) {
-    let mut child = Command::new(EXE)
-        .arg("synth-field")
+    let mut cmd = Command::new(EXE);
+    cmd.arg("synth-field")
         .arg("--out")
         .arg(out)
         .args(FIELD_ARGS)
         .args(extra)
-        .args(["--row-delay-ms", "15"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let start = Instant::now();
-    while !ready() {
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "synth-field finished before the kill"
-        );
-        assert!(
-            start.elapsed() < CHILD_TIMEOUT,
-            "synth-field never reached the kill point"
-        );
-        std::thread::sleep(POLL);
-    }
-    child.kill().unwrap();
-    assert!(!child.wait().unwrap().success());
+        .args(["--row-delay-ms", "15"]);
+    crate::cli::kill_when(cmd, "synth-field", ready);
 }
 
 fn blocks_done(path: &Path) -> usize {

@@ -7,7 +7,6 @@ use embedmatch_core::field::{
 };
 use proptest::prelude::*;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 fn fixture(dir: &Path) -> PathBuf {
     write_field(
@@ -34,16 +33,9 @@ fn fixture_path(dir: &Path) -> PathBuf {
 
 /// Runs `embedmatch inspect ARGS…`; returns (success, stdout, stderr).
 fn inspect(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_embedmatch"))
-        .arg("inspect")
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    let mut all = vec!["inspect"];
+    all.extend_from_slice(args);
+    crate::cli::embedmatch(&all)
 }
 
 fn assert_one_line_cli_error(path: &Path, expect: &str) {

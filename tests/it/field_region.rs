@@ -299,7 +299,7 @@ fn inspect_describes_a_region_and_verify_names_a_damaged_tile() {
     let m = region_meta();
     write_test_region(dir.path(), &m, Some((4, 3)));
     let run = |args: &[&str]| {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_embedmatch"))
+        let out = std::process::Command::new(crate::cli::EMBEDMATCH)
             .arg("inspect")
             .arg(dir.path())
             .args(args)

@@ -14,6 +14,7 @@ mod align;
 mod baselines_tool;
 mod bench_synth;
 mod calibrate_rule_tool;
+mod cli;
 mod clip_align;
 mod embed;
 mod field;

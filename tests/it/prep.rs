@@ -4,10 +4,9 @@
 use crate::prep_common::*;
 use embedmatch_core::field::{partial_path, EmfInfo, Region, MANIFEST_NAME};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Output};
 
-const EXE: &str = env!("CARGO_BIN_EXE_embedmatch-prep");
+const EXE: &str = crate::cli::PREP;
 /// 8 m windows every metre in 64 m tiles: on the 128 m × 96 m raster, 121 × 89
 /// cells in 2 × 2 tiles, bands of 32 rows (two per full tile).
 const PREP_ARGS: [&str; 14] = [
@@ -26,8 +25,6 @@ const PREP_ARGS: [&str; 14] = [
     "--dtype",
     "f16",
 ];
-const CHILD_TIMEOUT: Duration = Duration::from_secs(60);
-const POLL: Duration = Duration::from_millis(5);
 // Long enough that a poll every 5 ms sees each kill point even when the test
 // process is starved by parallel tests on two cores.
 const BAND_DELAY_MS: &str = "400";
@@ -49,31 +46,14 @@ fn prep(input: &Path, out: &Path, extra: &[&str]) -> Output {
 
 /// Starts a slowed-down prep and SIGKILLs it once `ready()` holds.
 fn kill_when(input: &Path, out: &Path, extra: &[&str], ready: impl Fn() -> bool) {
-    let mut child = Command::new(EXE)
-        .arg(input)
+    let mut cmd = Command::new(EXE);
+    cmd.arg(input)
         .arg("--out")
         .arg(out)
         .args(PREP_ARGS)
         .args(extra)
-        .args(["--band-delay-ms", BAND_DELAY_MS])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let start = Instant::now();
-    while !ready() {
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "prep finished before the kill point"
-        );
-        assert!(
-            start.elapsed() < CHILD_TIMEOUT,
-            "prep never reached the kill point"
-        );
-        std::thread::sleep(POLL);
-    }
-    child.kill().unwrap(); // SIGKILL
-    assert!(!child.wait().unwrap().success());
+        .args(["--band-delay-ms", BAND_DELAY_MS]);
+    crate::cli::kill_when(cmd, "prep", ready);
 }
 
 /// When to kill a run, from the state of its output directory.

@@ -5,13 +5,12 @@
 //! non-zero exit.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-const EMBEDMATCH: &str = env!("CARGO_BIN_EXE_embedmatch");
-const PREP: &str = env!("CARGO_BIN_EXE_embedmatch-prep");
+use crate::cli::{EMBEDMATCH, PREP};
 
 fn run(exe: &str, args: &[&str]) -> Output {
-    Command::new(exe).args(args).output().unwrap()
+    crate::cli::output(exe, args)
 }
 
 /// `embedmatch-prep RASTER --embedder test-colour --out OUT EXTRA…`.

@@ -2,26 +2,9 @@
 //! scene prepared with the dense embedder: the flight's files and numbers, the
 //! evaluation table per method, the figures, and bad input refused with one line.
 
+use crate::cli::embedmatch;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::OnceLock;
-
-fn run(bin: &str, args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(bin)
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn embedmatch(args: &[&str]) -> (bool, String, String) {
-    run(env!("CARGO_BIN_EXE_embedmatch"), args)
-}
 
 /// A 400 m two-season scene and its summer field, made once for all tests.
 struct World {
@@ -47,8 +30,8 @@ fn world() -> &'static World {
         ]);
         assert!(ok, "scene: {err}");
         let field = dir.path().join("field");
-        let (ok, _, err) = run(
-            env!("CARGO_BIN_EXE_embedmatch-prep"),
+        let (ok, _, err) = crate::cli::run(
+            crate::cli::PREP,
             &[&s(&scene.join("summer.tif")), "--out", &s(&field)],
         );
         assert!(ok, "prep: {err}");
@@ -378,9 +361,8 @@ fn the_stream_answers_each_line_and_survives_a_bad_one() {
         "{good}\n{{\"id\": 2, \"frame\": \"{}\"}}\nnot json\n{good}\n",
         s(&dir.path().join("missing.png"))
     );
-    let mut child = Command::new(env!("CARGO_BIN_EXE_embedmatch"))
+    let mut child = crate::cli::command(crate::cli::EMBEDMATCH)
         .args(["align", "--stream", "--field", &s(&w.field)])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
         .stdin(std::process::Stdio::piped())
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())

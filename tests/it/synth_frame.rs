@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn embedmatch() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_embedmatch"))
+    crate::cli::command(crate::cli::EMBEDMATCH)
 }
 
 /// A 200 m summer scene at 0.5 m/px.

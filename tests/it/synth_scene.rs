@@ -3,7 +3,7 @@
 use std::process::Command;
 
 fn embedmatch() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_embedmatch"))
+    crate::cli::command(crate::cli::EMBEDMATCH)
 }
 
 #[test]
