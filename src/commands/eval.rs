@@ -1,7 +1,7 @@
 //! `embedmatch eval`: alignment accuracy on frames with known truth
 //! ([`embedmatch_sim::eval`]).
 
-use super::sim::{cli_error, Bar, CameraArgs, WorldArgs};
+use super::sim::{cli_error, Bar, SimArgs};
 use anyhow::Result;
 use embedmatch_core::align::Method;
 use embedmatch_online::DEFAULT_EMAX_M;
@@ -12,9 +12,7 @@ use std::path::{Path, PathBuf};
 #[command(allow_negative_numbers = true)]
 pub struct Args {
     #[command(flatten)]
-    pub world: WorldArgs,
-    #[command(flatten)]
-    pub camera: CameraArgs,
+    pub sim: SimArgs,
     /// Frames with a correct prior (wrong-prior frames come on top).
     #[arg(long, default_value_t = 60)]
     pub frames: usize,
@@ -86,8 +84,8 @@ pub fn baselines_python() -> PathBuf {
 
 pub fn run(args: Args) -> Result<()> {
     let spec = EvalSpec {
-        world: args.world.spec(),
-        camera: args.camera.spec(),
+        world: args.sim.world.spec(),
+        camera: args.sim.camera.spec(),
         frames: args.frames,
         prior_frac: args.prior_frac,
         emax_m: args.emax_m,

@@ -1,7 +1,7 @@
 //! `embedmatch figures`: the paper's figures on a real field and drone raster
 //! ([`embedmatch_viz::paper`]).
 
-use super::sim::{cli_error, CameraArgs, WorldArgs};
+use super::sim::{cli_error, SimArgs};
 use anyhow::Result;
 use embedmatch_viz::paper::{draw, FigureSpec, FiguresError};
 use std::path::PathBuf;
@@ -10,9 +10,7 @@ use std::path::PathBuf;
 #[command(allow_negative_numbers = true)]
 pub struct Args {
     #[command(flatten)]
-    pub world: WorldArgs,
-    #[command(flatten)]
-    pub camera: CameraArgs,
+    pub sim: SimArgs,
     /// Satellite raster the field was made from (the Fig. 5 background; without it
     /// the field's PCA-RGB is drawn instead).
     #[arg(long, num_args = 1..)]
@@ -29,8 +27,8 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     let spec = FigureSpec {
-        world: args.world.spec(),
-        camera: args.camera.spec(),
+        world: args.sim.world.spec(),
+        camera: args.sim.camera.spec(),
         map_raster: args.map_raster,
         flight: args.flight,
         seed: args.seed,

@@ -1,7 +1,7 @@
 //! `embedmatch fly`: a simulated flight, odometry alone against odometry + Embed
 //! Match on the same frames ([`embedmatch_sim::fly`]).
 
-use super::sim::{cli_error, Bar, CameraArgs, WorldArgs};
+use super::sim::{cli_error, Bar, SimArgs};
 use anyhow::Result;
 use embedmatch_core::align::Method;
 use embedmatch_sim::flight::PathShape;
@@ -12,9 +12,7 @@ use std::path::PathBuf;
 #[command(allow_negative_numbers = true)]
 pub struct Args {
     #[command(flatten)]
-    pub world: WorldArgs,
-    #[command(flatten)]
-    pub camera: CameraArgs,
+    pub sim: SimArgs,
     /// Distance flown, kilometres.
     #[arg(long, default_value_t = 3.0)]
     pub length_km: f64,
@@ -58,8 +56,8 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     let spec = FlySpec {
-        world: args.world.spec(),
-        camera: args.camera.spec(),
+        world: args.sim.world.spec(),
+        camera: args.sim.camera.spec(),
         length_km: args.length_km,
         spacing_m: args.spacing_m,
         path: args.path,

@@ -69,6 +69,15 @@ pub struct WorldArgs {
     pub accept_rule: Option<PathBuf>,
 }
 
+/// The world and the camera of a simulation command.
+#[derive(clap::Args, Clone, Debug)]
+pub struct SimArgs {
+    #[command(flatten)]
+    pub world: WorldArgs,
+    #[command(flatten)]
+    pub camera: CameraArgs,
+}
+
 impl WorldArgs {
     pub fn spec(&self) -> WorldSpec {
         WorldSpec {
