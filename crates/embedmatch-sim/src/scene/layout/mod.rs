@@ -1,0 +1,178 @@
+//! The vector layout of a scene — roads, river, buildings, trees and cars — built
+//! once per seed; every appearance domain renders this same layout.
+//!
+//! [`Layout::generate`] runs the stages in a fixed order on one random stream, so a
+//! seed always gives the same layout. Each stage is an `impl Builder` block in its
+//! own module: `roads` (traced by `walk`) lays the linear features; `buildings`,
+//! `trees`, `cars` and `industrial` place objects, each checked against the
+//! neighbour grids of `spatial` and the districts `districts` adjusts.
+
+mod buildings;
+mod cars;
+mod districts;
+mod industrial;
+mod roads;
+mod spatial;
+mod trees;
+mod types;
+mod walk;
+
+pub use types::*;
+
+use super::index::BucketGrid;
+use super::landcover::LandModel;
+use super::noise::derive;
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use spatial::{ObbSet, SegmentSet};
+
+/// Roads and the river reach this far past the scene edges, so that they leave the
+/// scene instead of ending inside it.
+const EDGE_MARGIN_M: f64 = 80.0;
+/// Cell of the rendering index of linear features, metres.
+const LINE_INDEX_CELL_M: f64 = 16.0;
+
+struct Builder {
+    w: f64,
+    h: f64,
+    seed: u64,
+    rng: StdRng,
+    land: LandModel,
+    lines: Vec<Line>,
+    segs: SegmentSet,
+    buildings: Vec<Building>,
+    solid: ObbSet,
+    trees: Vec<Tree>,
+    cars: Vec<Car>,
+}
+
+fn dir(a: f64) -> [f64; 2] {
+    [a.cos(), a.sin()]
+}
+
+fn add(p: [f64; 2], d: [f64; 2], k: f64) -> [f64; 2] {
+    [p[0] + d[0] * k, p[1] + d[1] * k]
+}
+
+/// The right-hand normal of a direction on a north-up map drawn with y down.
+fn right_of(d: [f64; 2]) -> [f64; 2] {
+    [-d[1], d[0]]
+}
+
+impl Builder {
+    fn inside(&self, p: [f64; 2], margin: f64) -> bool {
+        p[0] >= -margin && p[1] >= -margin && p[0] <= self.w + margin && p[1] <= self.h + margin
+    }
+
+    fn in_water(&self, p: [f64; 2]) -> bool {
+        let d = self.land.district_at(p[0], p[1]);
+        self.land.lake_depth_m(&d, p[0], p[1]) > -4.0
+    }
+}
+
+impl Layout {
+    pub fn generate(width_m: f64, height_m: f64, seed: u64) -> Layout {
+        let mut b = Builder {
+            w: width_m,
+            h: height_m,
+            seed,
+            rng: StdRng::seed_from_u64(derive(seed, 100)),
+            land: LandModel::new(seed),
+            lines: Vec::new(),
+            segs: SegmentSet::new(),
+            buildings: Vec::new(),
+            solid: ObbSet::new(),
+            trees: Vec::new(),
+            cars: Vec::new(),
+        };
+        b.ensure_variety();
+        b.main_roads();
+        b.local_roads();
+        b.village_streets();
+        b.tracks();
+        b.river();
+        b.industrial();
+        b.houses();
+        b.roadside_trees();
+        b.hedgerows();
+        b.traffic(0b01);
+        b.traffic(0b10);
+
+        let segments: Vec<Segment> = b.segs.segs.iter().map(|(s, _)| *s).collect();
+        let boxes: Vec<([f64; 2], [f64; 2])> = b
+            .segs
+            .segs
+            .iter()
+            .map(|(s, half)| {
+                let r = half + VERGE_M + 2.0;
+                (
+                    [s.a[0].min(s.b[0]) - r, s.a[1].min(s.b[1]) - r],
+                    [s.a[0].max(s.b[0]) + r, s.a[1].max(s.b[1]) + r],
+                )
+            })
+            .collect();
+        let line_index =
+            BucketGrid::build(LINE_INDEX_CELL_M, [0.0, 0.0], [width_m, height_m], &boxes);
+        Layout {
+            width_m,
+            height_m,
+            land: b.land,
+            lines: b.lines,
+            segments,
+            line_index,
+            buildings: b.buildings,
+            trees: b.trees,
+            cars: b.cars,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::shapes::segment_distance;
+    use super::*;
+
+    #[test]
+    fn layout_has_every_feature_and_is_deterministic() {
+        let a = Layout::generate(1000.0, 1000.0, 11);
+        let b = Layout::generate(1000.0, 1000.0, 11);
+        assert_eq!(a.lines.len(), b.lines.len());
+        assert_eq!(a.buildings.len(), b.buildings.len());
+        assert_eq!(a.trees.len(), b.trees.len());
+        assert!(a.lines.iter().any(|l| l.kind == LineKind::Main));
+        assert!(a.lines.iter().any(|l| l.kind == LineKind::Local));
+        assert!(a.buildings.len() > 20, "{} buildings", a.buildings.len());
+        assert!(a.trees.len() > 100, "{} trees", a.trees.len());
+        assert!(
+            a.cars.iter().any(|c| c.domains == 0b01) && a.cars.iter().any(|c| c.domains == 0b10)
+        );
+        for (x, y) in a.buildings.iter().zip(&b.buildings) {
+            assert_eq!(x.shape, y.shape);
+        }
+    }
+
+    #[test]
+    fn buildings_do_not_overlap_each_other_or_roads() {
+        let l = Layout::generate(800.0, 800.0, 3);
+        let solid: Vec<&Building> = l
+            .buildings
+            .iter()
+            .filter(|b| b.kind != BuildingKind::Yard)
+            .collect();
+        for (i, a) in solid.iter().enumerate() {
+            for b in &solid[i + 1..] {
+                assert!(
+                    !a.shape.overlaps(&b.shape, 0.0),
+                    "{:?} overlaps {:?}",
+                    a.shape,
+                    b.shape
+                );
+            }
+            for s in &l.segments {
+                let half = l.lines[s.line as usize].width_m / 2.0;
+                let (d, _) = segment_distance(a.shape.c, s.a, s.b);
+                assert!(d > half, "building centre {:?} on a road", a.shape.c);
+            }
+        }
+    }
+}
