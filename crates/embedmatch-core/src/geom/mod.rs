@@ -6,9 +6,12 @@ mod north_up;
 pub use north_up::{NorthUpImage, WindowSpec};
 
 use serde::{Deserialize, Serialize};
-use std::ops::{Add, Mul, Sub};
+use std::ops::{Add, Div, Mul, Sub};
 
 /// A point in metres in the projected, north-up map CRS (x east, y north).
+///
+/// It doubles as a plain 2-D vector (a difference, a direction) wherever one is
+/// needed, such as the procedural scenes, whose metres run x east and y south.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Point {
     pub x: f64,
@@ -18,6 +21,25 @@ pub struct Point {
 impl Point {
     pub const fn new(x: f64, y: f64) -> Self {
         Self { x, y }
+    }
+
+    /// The unit vector at `angle` radians from the x axis towards the y axis,
+    /// `(cos, sin)`.
+    pub fn from_angle(angle: f64) -> Self {
+        Self::new(angle.cos(), angle.sin())
+    }
+
+    /// The angle from the x axis towards the y axis, radians in [−π, π]: the
+    /// inverse of [`Point::from_angle`] for a non-zero vector.
+    pub fn angle(self) -> f64 {
+        self.y.atan2(self.x)
+    }
+
+    /// The vector a quarter turn from the x axis towards the y axis, `(−y, x)`:
+    /// the left-hand normal on a map with y up, the right-hand one in a scene or
+    /// image with y down.
+    pub fn perp(self) -> Self {
+        Self::new(-self.y, self.x)
     }
 
     pub fn norm(self) -> f64 {
@@ -51,6 +73,27 @@ impl Mul<f64> for Point {
     type Output = Point;
     fn mul(self, k: f64) -> Point {
         Point::new(self.x * k, self.y * k)
+    }
+}
+
+/// Each coordinate divided by `k` (not multiplied by `1 / k`, which rounds
+/// differently).
+impl Div<f64> for Point {
+    type Output = Point;
+    fn div(self, k: f64) -> Point {
+        Point::new(self.x / k, self.y / k)
+    }
+}
+
+impl From<[f64; 2]> for Point {
+    fn from([x, y]: [f64; 2]) -> Point {
+        Point::new(x, y)
+    }
+}
+
+impl From<Point> for [f64; 2] {
+    fn from(p: Point) -> [f64; 2] {
+        [p.x, p.y]
     }
 }
 
@@ -132,5 +175,21 @@ mod tests {
         assert_eq!(e.distance_to(Point::new(13.0, 9.0)), 5.0);
         assert_eq!(coordinate_text(430500.04), "430500.0");
         assert_eq!(coordinate_text(1e308), "1.000e308");
+    }
+
+    #[test]
+    fn directions_angles_and_normals_agree() {
+        let a = 0.7;
+        let u = Point::from_angle(a);
+        assert_eq!((u.x, u.y), (a.cos(), a.sin()));
+        assert!((u.norm() - 1.0).abs() < 1e-15);
+        assert!((u.angle() - a).abs() < 1e-15);
+        let n = u.perp();
+        assert_eq!(n.x * u.x + n.y * u.y, 0.0);
+        assert!((n.angle() - (a + std::f64::consts::FRAC_PI_2)).abs() < 1e-14);
+        let p = Point::new(3.0, -6.0);
+        assert_eq!(p / 3.0, Point::new(1.0, -2.0));
+        assert_eq!(<[f64; 2]>::from(p), [3.0, -6.0]);
+        assert_eq!(Point::from([3.0, -6.0]), p);
     }
 }

@@ -3,9 +3,8 @@
 
 use super::super::landcover::DistrictKind;
 use super::super::shapes::Obb;
-use super::{
-    add, dir, right_of, Builder, Building, BuildingKind, Line, LineKind, RoofKind, TreeKind,
-};
+use super::{pieces, Builder, Building, BuildingKind, Line, LineKind, RoofKind, TreeKind};
+use embedmatch_core::geom::Point;
 use rand::Rng;
 use std::f64::consts::{FRAC_PI_2, TAU};
 
@@ -13,17 +12,15 @@ impl Builder {
     /// Whether a building footprint is clear of roads, the river, water and other
     /// buildings.
     pub(super) fn site_free(&self, o: &Obb, margin: f64) -> bool {
-        if !self.inside(o.c, 20.0) {
+        if !self.inside(o.c.into(), 20.0) {
             return false;
         }
-        let mut pts = o.corners().to_vec();
-        pts.push(o.c);
-        for p in &pts {
+        for p in o.corners().into_iter().chain([o.c]).map(Point::from) {
             if self
                 .segs
-                .nearest(*p, margin + 2.0, None)
+                .nearest(p, margin + 2.0, None)
                 .is_some_and(|(d, _, _)| d < margin + 1.5)
-                || self.in_water(*p)
+                || self.in_water(p)
             {
                 return false;
             }
@@ -32,7 +29,7 @@ impl Builder {
         let r = o.hl.max(o.hw);
         if self
             .segs
-            .nearest(o.c, r + 4.0, None)
+            .nearest(o.c.into(), r + 4.0, None)
             .is_some_and(|(d, _, _)| d < o.hw.min(o.hl) + margin)
         {
             return false;
@@ -40,6 +37,7 @@ impl Builder {
         !self.solid.overlaps(o, margin)
     }
 
+    /// A roof colour from the kind's palette, a little lighter or darker.
     fn roof_colour(&mut self, kind: BuildingKind) -> [f32; 3] {
         let palette: &[[f32; 3]] = match kind {
             BuildingKind::House => &[
@@ -69,6 +67,8 @@ impl Builder {
         base.map(|v| v * k)
     }
 
+    /// Places a building with a roof of its kind if its footprint is free; whether
+    /// it was placed. Yards are ground, not obstacles.
     pub(super) fn place_building(
         &mut self,
         kind: BuildingKind,
@@ -133,23 +133,17 @@ impl Builder {
         for line in roads {
             let mut s_next = self.rng.random_range(5.0..20.0);
             let mut s = 0.0;
-            for w in line.points.windows(2) {
-                let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
-                let t_dir = [
-                    (w[1][0] - w[0][0]) / len.max(1e-9),
-                    (w[1][1] - w[0][1]) / len.max(1e-9),
-                ];
+            for (a, b) in pieces(&line.points) {
+                let len = b.distance(a);
+                let t_dir = (b - a) / len.max(1e-9);
                 while s_next < s + len {
                     let t = (s_next - s) / len;
-                    let p = [
-                        w[0][0] + t * (w[1][0] - w[0][0]),
-                        w[0][1] + t * (w[1][1] - w[0][1]),
-                    ];
+                    let p = a + (b - a) * t;
                     s_next += self.rng.random_range(16.0..26.0);
                     if !self.inside(p, 30.0) {
                         continue;
                     }
-                    let kind = self.land.district_at(p[0], p[1]).kind;
+                    let kind = self.land.district_at(p.x, p.y).kind;
                     let prob = match (kind, line.kind) {
                         (DistrictKind::Village, _) => 0.85,
                         (DistrictKind::Forest | DistrictKind::Lake, _) => 0.0,
@@ -158,7 +152,7 @@ impl Builder {
                     };
                     for side in [1.0, -1.0] {
                         if self.rng.random_bool(prob) {
-                            let n = right_of(t_dir).map(|v| v * side);
+                            let n = t_dir.perp() * side;
                             self.house_plot(p, t_dir, n, line.width_m / 2.0);
                         }
                     }
@@ -168,8 +162,10 @@ impl Builder {
         }
     }
 
-    fn house_plot(&mut self, p: [f64; 2], t: [f64; 2], n: [f64; 2], road_half: f64) {
-        let along = t[1].atan2(t[0]);
+    /// A house at road point `p` (road direction `t`, `n` the normal towards the
+    /// plot), maybe with a barn behind it, garden trees and a car on the drive.
+    fn house_plot(&mut self, p: Point, t: Point, n: Point, road_half: f64) {
+        let along = t.angle();
         let (hl, hw) = (
             self.rng.random_range(4.5..7.5),
             self.rng.random_range(3.8..5.3),
@@ -177,9 +173,9 @@ impl Builder {
         let parallel = self.rng.random_bool(0.6);
         let depth_half = if parallel { hw } else { hl };
         let setback = self.rng.random_range(4.0..10.0);
-        let c = add(p, n, road_half + setback + depth_half);
+        let c = p + n * (road_half + setback + depth_half);
         let angle = if parallel { along } else { along + FRAC_PI_2 };
-        let house = Obb::new(c, angle + self.rng.random_range(-0.04..0.04), hl, hw);
+        let house = Obb::new(c.into(), angle + self.rng.random_range(-0.04..0.04), hl, hw);
         if !self.place_building(BuildingKind::House, house, true, 1.0) {
             return;
         }
@@ -191,24 +187,20 @@ impl Builder {
             let barn_parallel = self.rng.random_bool(0.5);
             let gap = self.rng.random_range(4.0..12.0);
             let bdepth = if barn_parallel { bw } else { bl };
-            let bc = add(
-                add(c, n, depth_half + gap + bdepth),
-                t,
-                self.rng.random_range(-6.0..6.0),
-            );
+            let bc = c + n * (depth_half + gap + bdepth) + t * self.rng.random_range(-6.0..6.0);
             let ba = if barn_parallel {
                 along
             } else {
                 along + FRAC_PI_2
             };
-            let barn = Obb::new(bc, ba, bl, bw);
+            let barn = Obb::new(bc.into(), ba, bl, bw);
             self.place_building(BuildingKind::Barn, barn, true, 1.0);
         }
         let n_trees = self.rng.random_range(0..5);
         for _ in 0..n_trees {
             let a = self.rng.random_range(0.0..TAU);
             let r = self.rng.random_range(7.0..20.0);
-            let tc = add(c, dir(a), r);
+            let tc = c + Point::from_angle(a) * r;
             let kind = if self.rng.random_bool(0.35) {
                 TreeKind::Fruit
             } else if self.rng.random_bool(0.2) {
@@ -235,14 +227,10 @@ impl Builder {
         if self.rng.random_bool(0.4) {
             // Parked on the drive beside the house, nose to the road.
             let side = if self.rng.random_bool(0.5) { 1.0 } else { -1.0 };
-            let cc = add(
-                add(p, n, road_half + setback * 0.6),
-                t,
-                side * (hl.max(hw) + 3.0),
-            );
+            let cc = p + n * (road_half + setback * 0.6) + t * (side * (hl.max(hw) + 3.0));
             let car = Obb::new(
-                cc,
-                n[1].atan2(n[0]),
+                cc.into(),
+                n.angle(),
                 self.rng.random_range(2.1..2.45),
                 self.rng.random_range(0.87..0.95),
             );

@@ -2,10 +2,11 @@
 //! set per domain).
 
 use super::super::shapes::Obb;
-use super::{add, right_of, Builder, Car, Line, LineKind};
+use super::{pieces, Builder, Car, Line, LineKind};
 use rand::Rng;
 
 impl Builder {
+    /// A car colour: mostly white, black and silver, a little lighter or darker.
     fn car_colour(&mut self) -> [f32; 3] {
         let r: f64 = self.rng.random();
         let base = match r {
@@ -21,6 +22,8 @@ impl Builder {
         base.map(|v: f32| (v * k).min(255.0))
     }
 
+    /// Adds a parked car, unless `check` is set and it would overlap an obstacle;
+    /// a parked car is an obstacle in every domain.
     pub(super) fn push_car(&mut self, shape: Obb, domains: u8, check: bool) {
         if check && self.solid.overlaps(&shape, 0.3) {
             return;
@@ -50,29 +53,23 @@ impl Builder {
             };
             let mut s_next = self.rng.random_range(0.0..mean_gap);
             let mut s = 0.0;
-            for w in line.points.windows(2) {
-                let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
-                let t_dir = [
-                    (w[1][0] - w[0][0]) / len.max(1e-9),
-                    (w[1][1] - w[0][1]) / len.max(1e-9),
-                ];
+            for (a, b) in pieces(&line.points) {
+                let len = b.distance(a);
+                let t_dir = (b - a) / len.max(1e-9);
                 while s_next < s + len {
                     let t = (s_next - s) / len;
-                    let p = [
-                        w[0][0] + t * (w[1][0] - w[0][0]),
-                        w[0][1] + t * (w[1][1] - w[0][1]),
-                    ];
+                    let p = a + (b - a) * t;
                     let u: f64 = self.rng.random_range(0.05..1.0);
                     s_next += -mean_gap * u.ln() + 8.0;
                     if !self.inside(p, 5.0) {
                         continue;
                     }
                     let lane = if self.rng.random_bool(0.5) { 1.0 } else { -1.0 };
-                    let d = t_dir.map(|v| v * lane);
-                    let c = add(p, right_of(d), line.width_m / 4.0);
+                    let d = t_dir * lane;
+                    let c = p + d.perp() * (line.width_m / 4.0);
                     let shape = Obb::new(
-                        c,
-                        d[1].atan2(d[0]),
+                        c.into(),
+                        d.angle(),
                         self.rng.random_range(2.1..2.45),
                         self.rng.random_range(0.87..0.95),
                     );

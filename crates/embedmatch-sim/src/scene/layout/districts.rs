@@ -2,6 +2,7 @@
 
 use super::super::landcover::DistrictKind;
 use super::Builder;
+use embedmatch_core::geom::Point;
 use rand::Rng;
 
 impl Builder {
@@ -10,7 +11,7 @@ impl Builder {
         self.land
             .sites_in([0.0, 0.0], [self.w, self.h])
             .into_iter()
-            .filter(|(_, s)| self.inside(*s, -30.0))
+            .filter(|(_, s)| self.inside(Point::from(*s), -30.0))
             .collect()
     }
 

@@ -3,11 +3,14 @@
 
 use super::super::landcover::DistrictKind;
 use super::super::shapes::Obb;
-use super::{add, dir, right_of, Builder, BuildingKind, Line, LineKind};
+use super::{Builder, BuildingKind, Line, LineKind};
+use embedmatch_core::geom::Point;
 use rand::Rng;
 use std::f64::consts::FRAC_PI_2;
 
 impl Builder {
+    /// With probability 0.7, one yard on a free site beside a main road (up to 20
+    /// tries).
     pub(super) fn industrial(&mut self) {
         if !self.rng.random_bool(0.7) {
             return;
@@ -23,18 +26,23 @@ impl Builder {
                 return;
             };
             let i = self.rng.random_range(0..line.points.len() - 1);
-            let (a, b) = (line.points[i], line.points[i + 1]);
-            let len = (b[0] - a[0]).hypot(b[1] - a[1]).max(1e-9);
-            let t = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
-            let n = right_of(t).map(|v| v * if self.rng.random_bool(0.5) { 1.0 } else { -1.0 });
-            let along = t[1].atan2(t[0]);
+            let (a, b) = (Point::from(line.points[i]), Point::from(line.points[i + 1]));
+            let len = b.distance(a).max(1e-9);
+            let t = (b - a) / len;
+            // One random sign per component, x first: this is what the layouts of
+            // every seed were generated with, so it stays (with unequal signs `n`
+            // is `t` mirrored in the diagonal rather than a normal of it).
+            let mut sign = || if self.rng.random_bool(0.5) { 1.0 } else { -1.0 };
+            let right = t.perp();
+            let n = Point::new(right.x * sign(), right.y * sign());
+            let along = t.angle();
             let (yl, yw) = (
                 self.rng.random_range(45.0..80.0),
                 self.rng.random_range(30.0..50.0),
             );
-            let yc = add(a, n, line.width_m / 2.0 + 6.0 + yw);
-            let yard = Obb::new(yc, along, yl, yw);
-            let kind = self.land.district_at(yc[0], yc[1]).kind;
+            let yc = a + n * (line.width_m / 2.0 + 6.0 + yw);
+            let yard = Obb::new(yc.into(), along, yl, yw);
+            let kind = self.land.district_at(yc.x, yc.y).kind;
             if matches!(
                 kind,
                 DistrictKind::Village | DistrictKind::Forest | DistrictKind::Lake
@@ -54,12 +62,9 @@ impl Builder {
                     .random_range(8.0f64..22.0)
                     .min((yl - 4.0 - x) / 2.0);
                 let hw = self.rng.random_range(8.0..(yw - 6.0));
-                let c = add(
-                    add(yc, dir(along), x + hl),
-                    n,
-                    self.rng.random_range(-3.0..3.0),
-                );
-                let hall = Obb::new(c, along, hl, hw);
+                let c =
+                    yc + Point::from_angle(along) * (x + hl) + n * self.rng.random_range(-3.0..3.0);
+                let hall = Obb::new(c.into(), along, hl, hw);
                 self.place_building(BuildingKind::Hall, hall, true, 0.5);
                 x += 2.0 * hl + self.rng.random_range(6.0..14.0);
             }
@@ -67,8 +72,8 @@ impl Builder {
             let mut x = -yl + 3.0;
             while x < yl - 3.0 {
                 if self.rng.random_bool(0.5) {
-                    let c = add(add(yc, dir(along), x), n, -yw + 3.5);
-                    let car = Obb::new(c, along + FRAC_PI_2, 2.2, 0.9);
+                    let c = yc + Point::from_angle(along) * x + n * (-yw + 3.5);
+                    let car = Obb::new(c.into(), along + FRAC_PI_2, 2.2, 0.9);
                     let domains = if self.rng.random_bool(0.7) {
                         0b11
                     } else {

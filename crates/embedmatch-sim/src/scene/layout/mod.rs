@@ -22,6 +22,7 @@ pub use types::*;
 use super::index::BucketGrid;
 use super::landcover::LandModel;
 use super::noise::derive;
+use embedmatch_core::geom::Point;
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 use spatial::{ObbSet, SegmentSet};
@@ -32,6 +33,8 @@ const EDGE_MARGIN_M: f64 = 80.0;
 /// Cell of the rendering index of linear features, metres.
 const LINE_INDEX_CELL_M: f64 = 16.0;
 
+/// The layout while it grows: the one random stream every stage draws from, what
+/// has been placed so far, and the neighbour grids that placement checks against.
 struct Builder {
     w: f64,
     h: f64,
@@ -46,27 +49,23 @@ struct Builder {
     cars: Vec<Car>,
 }
 
-fn dir(a: f64) -> [f64; 2] {
-    [a.cos(), a.sin()]
-}
-
-fn add(p: [f64; 2], d: [f64; 2], k: f64) -> [f64; 2] {
-    [p[0] + d[0] * k, p[1] + d[1] * k]
-}
-
-/// The right-hand normal of a direction on a north-up map drawn with y down.
-fn right_of(d: [f64; 2]) -> [f64; 2] {
-    [-d[1], d[0]]
+/// The straight pieces of a stored polyline, as point pairs.
+fn pieces(points: &[[f64; 2]]) -> impl Iterator<Item = (Point, Point)> + '_ {
+    points
+        .windows(2)
+        .map(|w| (Point::from(w[0]), Point::from(w[1])))
 }
 
 impl Builder {
-    fn inside(&self, p: [f64; 2], margin: f64) -> bool {
-        p[0] >= -margin && p[1] >= -margin && p[0] <= self.w + margin && p[1] <= self.h + margin
+    /// Whether `p` lies in the scene grown by `margin` (shrunk when negative).
+    fn inside(&self, p: Point, margin: f64) -> bool {
+        p.x >= -margin && p.y >= -margin && p.x <= self.w + margin && p.y <= self.h + margin
     }
 
-    fn in_water(&self, p: [f64; 2]) -> bool {
-        let d = self.land.district_at(p[0], p[1]);
-        self.land.lake_depth_m(&d, p[0], p[1]) > -4.0
+    /// Whether `p` is in a lake or on its shore.
+    fn in_water(&self, p: Point) -> bool {
+        let d = self.land.district_at(p.x, p.y);
+        self.land.lake_depth_m(&d, p.x, p.y) > -4.0
     }
 }
 

@@ -3,19 +3,22 @@
 
 use super::super::landcover::DistrictKind;
 use super::walk::Walk;
-use super::{add, dir, Builder, Line, LineKind, EDGE_MARGIN_M};
+use super::{pieces, Builder, Line, LineKind, EDGE_MARGIN_M};
+use embedmatch_core::geom::Point;
 use rand::Rng;
 use std::f64::consts::{FRAC_PI_2, PI};
 
 impl Builder {
-    fn push_line(&mut self, kind: LineKind, width_m: f64, points: Vec<[f64; 2]>) {
+    /// Adds a line (and its segments to the neighbour grid); fewer than two points
+    /// make no line.
+    fn push_line(&mut self, kind: LineKind, width_m: f64, points: Vec<Point>) {
         if points.len() < 2 {
             return;
         }
         let line = Line {
             kind,
             width_m,
-            points,
+            points: points.into_iter().map(<[f64; 2]>::from).collect(),
             seed: self.rng.random(),
         };
         let idx = self.lines.len() as u32;
@@ -23,14 +26,16 @@ impl Builder {
         self.lines.push(line);
     }
 
-    fn edge_point(&mut self, side: u32) -> [f64; 2] {
+    /// A random point just outside side `side` (0 west, 1 east, 2 north, 3 south),
+    /// away from the corners.
+    fn edge_point(&mut self, side: u32) -> Point {
         let t = self.rng.random_range(0.15..0.85);
         let m = EDGE_MARGIN_M - 10.0;
         match side % 4 {
-            0 => [-m, t * self.h],
-            1 => [self.w + m, t * self.h],
-            2 => [t * self.w, -m],
-            _ => [t * self.w, self.h + m],
+            0 => Point::new(-m, t * self.h),
+            1 => Point::new(self.w + m, t * self.h),
+            2 => Point::new(t * self.w, -m),
+            _ => Point::new(t * self.w, self.h + m),
         }
     }
 
@@ -48,7 +53,7 @@ impl Builder {
             let b = self.edge_point(other);
             let spec = Walk {
                 start: a,
-                heading: (b[1] - a[1]).atan2(b[0] - a[0]),
+                heading: (b - a).angle(),
                 aim: Some(b),
                 max_len: 4.0 * (self.w + self.h),
                 wiggle: (0.35, 700.0),
@@ -73,26 +78,23 @@ impl Builder {
                 let line = self.lines[li as usize].clone();
                 let mut s_next = self.rng.random_range(80.0..300.0);
                 let mut s = 0.0;
-                for w in line.points.windows(2) {
-                    let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
+                for (a, b) in pieces(&line.points) {
+                    let len = b.distance(a);
                     while s_next < s + len {
                         let t = (s_next - s) / len;
-                        let p = [
-                            w[0][0] + t * (w[1][0] - w[0][0]),
-                            w[0][1] + t * (w[1][1] - w[0][1]),
-                        ];
+                        let p = a + (b - a) * t;
                         s_next += self.rng.random_range(250.0..500.0);
                         if !self.inside(p, -20.0) || !self.rng.random_bool(prob) {
                             continue;
                         }
-                        let along = (w[1][1] - w[0][1]).atan2(w[1][0] - w[0][0]);
+                        let along = (b - a).angle();
                         let side = if self.rng.random_bool(0.5) {
                             FRAC_PI_2
                         } else {
                             -FRAC_PI_2
                         };
                         let heading = along + side + self.rng.random_range(-0.35..0.35);
-                        let start = add(p, dir(heading), line.width_m / 2.0);
+                        let start = p + Point::from_angle(heading) * (line.width_m / 2.0);
                         let spec = Walk {
                             start,
                             heading,
@@ -122,12 +124,13 @@ impl Builder {
             if self.land.kind_of_cell(cell) != DistrictKind::Village {
                 continue;
             }
+            let site = Point::from(site);
             let near = self.segs.nearest(site, 400.0, None);
             if let Some((d, _, q)) = near {
                 if d > 25.0 {
                     let spec = Walk {
                         start: q,
-                        heading: (site[1] - q[1]).atan2(site[0] - q[0]),
+                        heading: (site - q).angle(),
                         aim: Some(site),
                         max_len: d + 50.0,
                         wiggle: (0.2, 200.0),
@@ -155,10 +158,10 @@ impl Builder {
                 let mut s_next = self.rng.random_range(30.0..60.0);
                 let mut s = 0.0;
                 for w in pts.windows(2) {
-                    let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
+                    let len = w[1].distance(w[0]);
                     if s + len >= s_next {
                         s_next += self.rng.random_range(55.0..85.0);
-                        let along = (w[1][1] - w[0][1]).atan2(w[1][0] - w[0][0]);
+                        let along = (w[1] - w[0]).angle();
                         let side = if self.rng.random_bool(0.5) {
                             FRAC_PI_2
                         } else {
@@ -198,11 +201,12 @@ impl Builder {
             if !self.rng.random_bool(0.85) {
                 continue;
             }
-            let d = self.land.district_at(site[0], site[1]);
+            let site = Point::from(site);
+            let d = self.land.district_at(site.x, site.y);
             // Tracks cross the strips, giving every field an access at its end.
             let heading = d.angle + FRAC_PI_2;
             let offset = self.rng.random_range(-60.0..60.0);
-            let start = add(site, dir(d.angle), offset);
+            let start = site + Point::from_angle(d.angle) * offset;
             let id = d.id;
             for h in [heading, heading + PI] {
                 let spec = Walk {
@@ -214,7 +218,7 @@ impl Builder {
                     seed: self.rng.random(),
                     join_within: Some(2.0),
                 };
-                let pts = self.walk(&spec, &move |b, p| b.land.district_at(p[0], p[1]).id != id);
+                let pts = self.walk(&spec, &move |b, p| b.land.district_at(p.x, p.y).id != id);
                 let width = self.rng.random_range(2.6..3.4);
                 self.push_line(LineKind::Track, width, pts);
             }
@@ -230,7 +234,7 @@ impl Builder {
         let b = self.edge_point(side ^ 1);
         let spec = Walk {
             start: a,
-            heading: (b[1] - a[1]).atan2(b[0] - a[0]),
+            heading: (b - a).angle(),
             aim: Some(b),
             max_len: 4.0 * (self.w + self.h),
             wiggle: (0.9, 380.0),

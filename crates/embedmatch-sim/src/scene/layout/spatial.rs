@@ -2,7 +2,8 @@
 //! candidate, so that placing thousands of objects stays linear.
 
 use super::super::shapes::{segment_distance, Obb};
-use super::{Line, Segment};
+use super::{pieces, Line, Segment};
+use embedmatch_core::geom::Point;
 use std::collections::HashMap;
 
 /// Cell of the generation-time neighbour grids, metres.
@@ -24,11 +25,11 @@ impl SegmentSet {
 
     pub(super) fn add_line(&mut self, idx: u32, line: &Line) {
         let mut s = 0.0;
-        for w in line.points.windows(2) {
-            let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
+        for (a, b) in pieces(&line.points) {
+            let len = b.distance(a);
             let seg = Segment {
-                a: w[0],
-                b: w[1],
+                a: a.into(),
+                b: b.into(),
                 line: idx,
                 s0: s,
                 len,
@@ -36,8 +37,8 @@ impl SegmentSet {
             s += len;
             let id = self.segs.len() as u32;
             self.segs.push((seg, line.width_m / 2.0));
-            let lo = [w[0][0].min(w[1][0]), w[0][1].min(w[1][1])];
-            let hi = [w[0][0].max(w[1][0]), w[0][1].max(w[1][1])];
+            let lo = [a.x.min(b.x), a.y.min(b.y)];
+            let hi = [a.x.max(b.x), a.y.max(b.y)];
             for cy in (lo[1] / GEN_CELL_M).floor() as i64..=(hi[1] / GEN_CELL_M).floor() as i64 {
                 for cx in (lo[0] / GEN_CELL_M).floor() as i64..=(hi[0] / GEN_CELL_M).floor() as i64
                 {
@@ -51,18 +52,18 @@ impl SegmentSet {
     /// within `radius`, the segment, and the closest point, skipping line `skip`.
     pub(super) fn nearest(
         &self,
-        p: [f64; 2],
+        p: Point,
         radius: f64,
         skip: Option<u32>,
-    ) -> Option<(f64, usize, [f64; 2])> {
-        let mut best: Option<(f64, usize, [f64; 2])> = None;
+    ) -> Option<(f64, usize, Point)> {
+        let mut best: Option<(f64, usize, Point)> = None;
         let (c0, c1) = (
-            ((p[0] - radius) / GEN_CELL_M).floor() as i64,
-            ((p[0] + radius) / GEN_CELL_M).floor() as i64,
+            ((p.x - radius) / GEN_CELL_M).floor() as i64,
+            ((p.x + radius) / GEN_CELL_M).floor() as i64,
         );
         let (r0, r1) = (
-            ((p[1] - radius) / GEN_CELL_M).floor() as i64,
-            ((p[1] + radius) / GEN_CELL_M).floor() as i64,
+            ((p.y - radius) / GEN_CELL_M).floor() as i64,
+            ((p.y + radius) / GEN_CELL_M).floor() as i64,
         );
         for cy in r0..=r1 {
             for cx in c0..=c1 {
@@ -74,13 +75,11 @@ impl SegmentSet {
                     if Some(seg.line) == skip {
                         continue;
                     }
-                    let (d, t) = segment_distance(p, seg.a, seg.b);
+                    let (d, t) = segment_distance(p.into(), seg.a, seg.b);
                     let clear = d - half;
                     if clear <= radius && best.is_none_or(|b| clear < b.0) {
-                        let q = [
-                            seg.a[0] + t * (seg.b[0] - seg.a[0]),
-                            seg.a[1] + t * (seg.b[1] - seg.a[1]),
-                        ];
+                        let (a, b) = (Point::from(seg.a), Point::from(seg.b));
+                        let q = a + (b - a) * t;
                         best = Some((clear, id as usize, q));
                     }
                 }

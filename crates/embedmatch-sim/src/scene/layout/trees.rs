@@ -4,12 +4,15 @@
 use super::super::landcover::DistrictKind;
 use super::super::noise::{derive, unit2};
 use super::super::shapes::Obb;
-use super::{add, right_of, Builder, Line, LineKind, Tree, TreeKind};
+use super::{pieces, Builder, Line, LineKind, Tree, TreeKind};
+use embedmatch_core::geom::Point;
 use rand::Rng;
 
 impl Builder {
-    pub(super) fn add_tree(&mut self, kind: TreeKind, c: [f64; 2], radius_m: f64, height_m: f64) {
-        let probe = Obb::new(c, 0.0, radius_m * 0.5, radius_m * 0.5);
+    /// Adds a tree unless its trunk would stand in a building, a car, water or on
+    /// a road, or outside the scene.
+    pub(super) fn add_tree(&mut self, kind: TreeKind, c: Point, radius_m: f64, height_m: f64) {
+        let probe = Obb::new(c.into(), 0.0, radius_m * 0.5, radius_m * 0.5);
         if self.solid.overlaps(&probe, 0.5) || self.in_water(c) || !self.inside(c, 10.0) {
             return;
         }
@@ -23,13 +26,14 @@ impl Builder {
         let seed = self.rng.random();
         self.trees.push(Tree {
             kind,
-            c,
+            c: c.into(),
             radius_m,
             height_m,
             seed,
         });
     }
 
+    /// Rows of trees along some roads and the river, shrubs along some tracks.
     pub(super) fn roadside_trees(&mut self) {
         let lines: Vec<Line> = self.lines.clone();
         for line in lines {
@@ -55,23 +59,17 @@ impl Builder {
             };
             let mut s_next = self.rng.random_range(0.0..spacing);
             let mut s = 0.0;
-            for w in line.points.windows(2) {
-                let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
-                let t_dir = [
-                    (w[1][0] - w[0][0]) / len.max(1e-9),
-                    (w[1][1] - w[0][1]) / len.max(1e-9),
-                ];
+            for (a, b) in pieces(&line.points) {
+                let len = b.distance(a);
+                let t_dir = (b - a) / len.max(1e-9);
                 while s_next < s + len {
                     let t = (s_next - s) / len;
-                    let p = [
-                        w[0][0] + t * (w[1][0] - w[0][0]),
-                        w[0][1] + t * (w[1][1] - w[0][1]),
-                    ];
+                    let p = a + (b - a) * t;
                     s_next += spacing * self.rng.random_range(0.8..1.2);
                     if !self.inside(p, 10.0) {
                         continue;
                     }
-                    let dk = self.land.district_at(p[0], p[1]).kind;
+                    let dk = self.land.district_at(p.x, p.y).kind;
                     if matches!(dk, DistrictKind::Village | DistrictKind::Forest)
                         && line.kind != LineKind::River
                     {
@@ -93,7 +91,7 @@ impl Builder {
                         };
                         let off =
                             line.width_m / 2.0 + offset + r * 0.6 + self.rng.random_range(0.0..1.5);
-                        let c = add(p, right_of(t_dir), side * off);
+                        let c = p + t_dir.perp() * (side * off);
                         self.add_tree(kind, c, r, h);
                     }
                 }
@@ -140,7 +138,7 @@ impl Builder {
                     } else {
                         TreeKind::Shrub
                     };
-                    self.add_tree(kind, [jx, jy], r, h);
+                    self.add_tree(kind, Point::new(jx, jy), r, h);
                 }
                 x += step;
             }
@@ -148,11 +146,11 @@ impl Builder {
         }
         let n_solitary = (self.w * self.h / 1e6 * 6.0) as usize;
         for _ in 0..n_solitary {
-            let p = [
+            let p = Point::new(
                 self.rng.random_range(0.0..self.w),
                 self.rng.random_range(0.0..self.h),
-            ];
-            let d = self.land.district_at(p[0], p[1]);
+            );
+            let d = self.land.district_at(p.x, p.y);
             if matches!(
                 d.kind,
                 DistrictKind::StripFarm | DistrictKind::LargeFarm | DistrictKind::Meadow
