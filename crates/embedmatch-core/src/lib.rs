@@ -7,7 +7,8 @@
 //! mean embedding alignment ([`mea`]) is maximised over position ([`align`]). This
 //! crate holds the geometry ([`geom`]), georeferenced rasters and CRS ([`geo`]),
 //! the camera model and rectification ([`camera`]), the field format and its
-//! sampling ([`field`]), MEA, the optimisers and the confidence of a fix. The
+//! sampling ([`field`]), MEA, the optimisers and the confidence of a fix, and the
+//! small dense linear algebra they and the other crates share ([`linalg`]). The
 //! embedders live in `embedmatch-embed`; this crate depends on no neural-network,
 //! command-line or plotting library.
 
@@ -18,6 +19,7 @@ pub mod fsutil;
 pub mod geo;
 pub mod geom;
 pub mod identity;
+pub mod linalg;
 pub mod mea;
 
 pub use identity::EmbedderIdentity;

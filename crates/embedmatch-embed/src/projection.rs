@@ -17,6 +17,7 @@
 
 use super::weights::sha256_hex;
 use super::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
+use embedmatch_core::linalg::symmetric::generalised_eigen;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -338,133 +339,6 @@ impl Embedder for ProjectedEmbedder {
     }
 }
 
-/// Solves `A v = λ B v` for symmetric `A` and symmetric positive definite `B`
-/// (both `n×n`, row-major): Cholesky `B = L Lᵀ`, Jacobi on `L⁻¹ A L⁻ᵀ`, back-
-/// substitution. Returns eigenvalues and eigenvectors as columns, `Vᵀ B V = I`.
-fn generalised_eigen(a: &[f64], b: &[f64], n: usize) -> Option<(Vec<f64>, Vec<f64>)> {
-    let l = cholesky(b, n)?;
-    // C = L⁻¹ A L⁻ᵀ: solve L X = A, then L Cᵀ = Xᵀ (C is symmetric).
-    let x = solve_lower_columns(&l, a, n);
-    let xt = transpose(&x, n);
-    let c = solve_lower_columns(&l, &xt, n);
-    let (values, u) = jacobi_eigen(&c, n)?;
-    // V = L⁻ᵀ U: solve Lᵀ V = U.
-    let mut v = vec![0f64; n * n];
-    for col in 0..n {
-        for i in (0..n).rev() {
-            let mut s = u[i * n + col];
-            for k in i + 1..n {
-                s -= l[k * n + i] * v[k * n + col];
-            }
-            v[i * n + col] = s / l[i * n + i];
-        }
-    }
-    Some((values, v))
-}
-
-fn cholesky(b: &[f64], n: usize) -> Option<Vec<f64>> {
-    let mut l = vec![0f64; n * n];
-    for i in 0..n {
-        for j in 0..=i {
-            let mut s = b[i * n + j];
-            for k in 0..j {
-                s -= l[i * n + k] * l[j * n + k];
-            }
-            if i == j {
-                if s.is_nan() || s <= 0.0 {
-                    return None;
-                }
-                l[i * n + i] = s.sqrt();
-            } else {
-                l[i * n + j] = s / l[j * n + j];
-            }
-        }
-    }
-    Some(l)
-}
-
-/// Solves `L X = M` column by column for lower-triangular `L`.
-fn solve_lower_columns(l: &[f64], m: &[f64], n: usize) -> Vec<f64> {
-    let mut x = vec![0f64; n * n];
-    for col in 0..n {
-        for i in 0..n {
-            let mut s = m[i * n + col];
-            for k in 0..i {
-                s -= l[i * n + k] * x[k * n + col];
-            }
-            x[i * n + col] = s / l[i * n + i];
-        }
-    }
-    x
-}
-
-fn transpose(m: &[f64], n: usize) -> Vec<f64> {
-    let mut t = vec![0f64; n * n];
-    for i in 0..n {
-        for j in 0..n {
-            t[j * n + i] = m[i * n + j];
-        }
-    }
-    t
-}
-
-/// Cyclic Jacobi rotations until the off-diagonal mass is negligible. Returns
-/// eigenvalues and orthonormal eigenvectors as columns.
-fn jacobi_eigen(m: &[f64], n: usize) -> Option<(Vec<f64>, Vec<f64>)> {
-    let mut a = m.to_vec();
-    let mut v = vec![0f64; n * n];
-    for i in 0..n {
-        v[i * n + i] = 1.0;
-    }
-    let scale: f64 = a
-        .iter()
-        .map(|x| x * x)
-        .sum::<f64>()
-        .sqrt()
-        .max(f64::MIN_POSITIVE);
-    for _sweep in 0..100 {
-        let off: f64 = (0..n)
-            .flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j)))
-            .map(|(i, j)| a[i * n + j] * a[i * n + j])
-            .sum::<f64>()
-            .sqrt();
-        if off <= 1e-13 * scale {
-            return Some(((0..n).map(|i| a[i * n + i]).collect(), v));
-        }
-        for p in 0..n {
-            for q in p + 1..n {
-                let apq = a[p * n + q];
-                if apq.abs() <= 1e-300 {
-                    continue;
-                }
-                let theta = (a[q * n + q] - a[p * n + p]) / (2.0 * apq);
-                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-                let c = 1.0 / (t * t + 1.0).sqrt();
-                let s = t * c;
-                for k in 0..n {
-                    let akp = a[k * n + p];
-                    let akq = a[k * n + q];
-                    a[k * n + p] = c * akp - s * akq;
-                    a[k * n + q] = s * akp + c * akq;
-                }
-                for k in 0..n {
-                    let apk = a[p * n + k];
-                    let aqk = a[q * n + k];
-                    a[p * n + k] = c * apk - s * aqk;
-                    a[q * n + k] = s * apk + c * aqk;
-                }
-                for k in 0..n {
-                    let vkp = v[k * n + p];
-                    let vkq = v[k * n + q];
-                    v[k * n + p] = c * vkp - s * vkq;
-                    v[k * n + q] = s * vkp + c * vkq;
-                }
-            }
-        }
-    }
-    None
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -540,47 +414,6 @@ mod tests {
         assert!(same_proj / n > 0.9, "{}", same_proj / n);
         assert!(same_raw / n < 0.5, "{}", same_raw / n);
         assert!(other_proj / n < 0.2, "{}", other_proj / n);
-    }
-
-    #[test]
-    fn generalised_eigenvectors_are_b_orthonormal() {
-        let n = 6;
-        let mut rng = StdRng::seed_from_u64(3);
-        let r: Vec<f64> = (0..n * n).map(|_| rng.sample(StandardNormal)).collect();
-        let s: Vec<f64> = (0..n * n).map(|_| rng.sample(StandardNormal)).collect();
-        let gram = |m: &[f64], ridge: f64| -> Vec<f64> {
-            let mut g = vec![0f64; n * n];
-            for i in 0..n {
-                for j in 0..n {
-                    g[i * n + j] = (0..n).map(|k| m[k * n + i] * m[k * n + j]).sum::<f64>()
-                        + if i == j { ridge } else { 0.0 };
-                }
-            }
-            g
-        };
-        let (a, b) = (gram(&r, 0.0), gram(&s, 0.5));
-        let (values, v) = generalised_eigen(&a, &b, n).unwrap();
-        for c in 0..n {
-            // A v = λ B v
-            for i in 0..n {
-                let av: f64 = (0..n).map(|k| a[i * n + k] * v[k * n + c]).sum();
-                let bv: f64 = (0..n).map(|k| b[i * n + k] * v[k * n + c]).sum();
-                assert!(
-                    (av - values[c] * bv).abs() < 1e-8,
-                    "{av} vs {}",
-                    values[c] * bv
-                );
-            }
-            for d in 0..n {
-                let vbv: f64 = (0..n)
-                    .map(|i| {
-                        v[i * n + c] * (0..n).map(|k| b[i * n + k] * v[k * n + d]).sum::<f64>()
-                    })
-                    .sum();
-                let want = if c == d { 1.0 } else { 0.0 };
-                assert!((vbv - want).abs() < 1e-8);
-            }
-        }
     }
 
     #[test]

@@ -7,6 +7,7 @@ use super::render::{map_figure_size, render_png, OrDraw, Root};
 use super::{VizError, FONT};
 use embedmatch_core::field::EmbeddingField;
 use embedmatch_core::geom::Extent;
+use embedmatch_core::linalg::symmetric::power_iteration;
 use plotters::prelude::*;
 use rand::rngs::StdRng;
 use rand::seq::index::sample;
@@ -152,7 +153,7 @@ impl PcaBasis {
         let mut axes: [Vec<f64>; 3] = Default::default();
         let mut explained = [0.0; 3];
         for k in 0..3 {
-            let (axis, lambda) = power_iteration(&cov, dims, k as u64);
+            let (axis, lambda) = power_iteration(&cov, dims, k as u64, POWER_ITERATIONS);
             // Deflate so the next iteration finds the next axis.
             for a in 0..dims {
                 for b in 0..dims {
@@ -229,43 +230,6 @@ fn check_shape(f: &FieldVectors) -> Result<(), VizError> {
         )));
     }
     Ok(())
-}
-
-/// Leading eigenvector and eigenvalue of a symmetric matrix; the sign is fixed
-/// so that the largest entry is positive, which makes colours reproducible.
-fn power_iteration(m: &[f64], n: usize, seed: u64) -> (Vec<f64>, f64) {
-    let mut v: Vec<f64> = (0..n)
-        .map(|i| 1.0 + ((i as u64 * 7919 + seed * 104_729) % 97) as f64 / 97.0)
-        .collect();
-    let norm = |v: &mut Vec<f64>| {
-        let s = v.iter().map(|x| x * x).sum::<f64>().sqrt();
-        if s > 0.0 {
-            v.iter_mut().for_each(|x| *x /= s);
-        }
-        s
-    };
-    norm(&mut v);
-    let mut lambda = 0.0;
-    let mut w = vec![0.0; n];
-    for _ in 0..POWER_ITERATIONS {
-        for (a, wa) in w.iter_mut().enumerate() {
-            *wa = m[a * n..(a + 1) * n]
-                .iter()
-                .zip(&v)
-                .map(|(x, y)| x * y)
-                .sum();
-        }
-        std::mem::swap(&mut v, &mut w);
-        lambda = norm(&mut v);
-    }
-    let big = v
-        .iter()
-        .copied()
-        .fold(0.0f64, |a, x| if x.abs() > a.abs() { x } else { a });
-    if big < 0.0 {
-        v.iter_mut().for_each(|x| *x = -*x);
-    }
-    (v, lambda)
 }
 
 /// One panel of a PCA-RGB figure.

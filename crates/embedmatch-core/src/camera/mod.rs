@@ -12,7 +12,6 @@
 
 pub mod exif;
 mod intrinsics;
-mod linalg;
 mod model;
 mod pose;
 mod raster;

@@ -2,10 +2,10 @@
 //! ground-plane homography, footprint and ground sample distance.
 
 use super::intrinsics::Intrinsics;
-use super::linalg::{inverse, mat_mul, mat_vec, transpose, Mat3};
 use super::pose::Pose;
 use super::CameraError;
 use crate::geom::Point;
+use crate::linalg::mat3::{inverse, mat_mul, mat_vec, transpose, Mat3};
 
 /// Every ray through the image must point at least this far below the horizon, so
 /// that the footprint is a bounded polygon and no sky is imaged.

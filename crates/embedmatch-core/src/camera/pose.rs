@@ -9,9 +9,9 @@
 //! axes: pitch turns about the image's horizontal axis, then roll about the pitched
 //! image's vertical axis).
 
-use super::linalg::{mat_mul, rot_x, rot_y, rot_z, Mat3};
 use super::CameraError;
 use crate::geom::Point;
+use crate::linalg::mat3::{mat_mul, rot_x, rot_y, rot_z, Mat3};
 
 /// Largest |pitch| or |roll| accepted; beyond it the camera is not "down-facing".
 pub const MAX_TILT_DEG: f64 = 80.0;
@@ -87,8 +87,8 @@ impl Pose {
 
 #[cfg(test)]
 mod tests {
-    use super::super::linalg::mat_vec;
     use super::*;
+    use crate::linalg::mat3::mat_vec;
 
     fn axis(p: &Pose) -> [f64; 3] {
         mat_vec(&p.camera_to_world(), &[0.0, 0.0, 1.0])

@@ -1,4 +1,5 @@
-//! The few 3×3 matrix operations the camera geometry needs.
+//! 3×3 matrices and vectors: what the camera geometry (poses, the ground-plane
+//! homography) needs.
 
 pub type Vec3 = [f64; 3];
 pub type Mat3 = [[f64; 3]; 3];
