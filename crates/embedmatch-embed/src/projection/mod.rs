@@ -11,20 +11,23 @@
 //! class). The map is `W (v − μ)`, re-normalised; `W`'s rows are the leading
 //! eigenvectors, scaled so that `W S_w Wᵀ = I`.
 //!
-//! The projection is a file next to the weights; a field prepared through one
-//! records its SHA-256 in the embedder identity, so a frame is only ever compared
-//! after the same projection.
+//! The projection is a file next to the weights ([`Projection::save`]); a field
+//! prepared through one records its SHA-256 in the embedder identity, so a frame
+//! is only ever compared after the same projection ([`ProjectedEmbedder`]). The
+//! eigen-solver is [`embedmatch_core::linalg::symmetric::generalised_eigen`].
 
-use super::weights::sha256_hex;
-use super::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
+mod embedder;
+mod file;
+#[cfg(test)]
+mod fixtures;
+
+pub use embedder::{split_identity, ProjectedEmbedder};
+pub use file::{default_path, DEFAULT_DIR, FORMAT_NAME, FORMAT_VERSION};
+
+use super::EmbedderIdentity;
 use embedmatch_core::linalg::symmetric::generalised_eigen;
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
 
-pub const FORMAT_NAME: &str = "embedmatch-projection";
-pub const FORMAT_VERSION: u32 = 1;
-/// Where `embedmatch model learn-projection` writes and alignment looks, by hash.
-pub const DEFAULT_DIR: &str = "cache/models/projections";
 /// Ridge on `S_w`, as a share of its mean eigenvalue: without it directions the
 /// training pairs happen never to vary along get unbounded weight.
 pub const DEFAULT_REGULARISATION: f64 = 0.01;
@@ -32,9 +35,6 @@ pub const DEFAULT_REGULARISATION: f64 = 0.01;
 pub const DEFAULT_DIMS: usize = 16;
 /// Fewer pairs than this per input dimension leave the scatter matrices noisy.
 pub const MIN_PAIRS_PER_DIM: usize = 10;
-/// Marker between the inner embedder's preprocessing and the projection's hash in
-/// a projected embedder's identity.
-const IDENTITY_MARKER: &str = "; projection sha256:";
 
 #[derive(Debug, thiserror::Error)]
 pub enum ProjectionError {
@@ -184,199 +184,12 @@ impl Projection {
         out.iter_mut().for_each(|x| *x /= norm);
         true
     }
-
-    /// The file's bytes.
-    fn encode(&self) -> Vec<u8> {
-        // Plain numbers, strings and vectors: serialising cannot fail.
-        serde_json::to_vec(self).expect("a projection serialises")
-    }
-
-    /// The SHA-256 its file has (what a field prepared through it records).
-    pub fn sha256(&self) -> String {
-        sha256_hex(&self.encode())
-    }
-
-    /// Writes the file atomically; returns its SHA-256.
-    pub fn save(&self, path: &Path) -> Result<String, ProjectionError> {
-        let bytes = self.encode();
-        embedmatch_core::fsutil::write_atomically(path, &bytes).map_err(|e| {
-            ProjectionError::File {
-                path: path.display().to_string(),
-                detail: e.to_string(),
-            }
-        })?;
-        Ok(sha256_hex(&bytes))
-    }
-
-    /// Reads and validates a file; returns it with its SHA-256.
-    pub fn load(path: &Path) -> Result<(Self, String), ProjectionError> {
-        let err = |detail: String| ProjectionError::File {
-            path: path.display().to_string(),
-            detail,
-        };
-        let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
-        let p: Projection = serde_json::from_slice(&bytes)
-            .map_err(|e| err(format!("not a projection file: {e}")))?;
-        if p.format != FORMAT_NAME {
-            return Err(err(format!(
-                "format is {:?}, not {FORMAT_NAME:?}",
-                p.format
-            )));
-        }
-        if p.version > FORMAT_VERSION {
-            return Err(err(format!(
-                "version {} is newer than this build reads ({FORMAT_VERSION})",
-                p.version
-            )));
-        }
-        if p.dims_in != p.embedder.dims
-            || p.dims_out == 0
-            || p.dims_out > p.dims_in
-            || p.mean.len() != p.dims_in
-            || p.matrix.len() != p.dims_in * p.dims_out
-        {
-            return Err(err(format!(
-                "shapes do not agree: {} → {} with a {}-value mean and a {}-value matrix",
-                p.dims_in,
-                p.dims_out,
-                p.mean.len(),
-                p.matrix.len()
-            )));
-        }
-        if !p.mean.iter().chain(&p.matrix).all(|v| v.is_finite()) {
-            return Err(err("holds non-finite values".into()));
-        }
-        Ok((p, sha256_hex(&bytes)))
-    }
-}
-
-/// The default file of the projection with this hash.
-pub fn default_path(sha256: &str) -> PathBuf {
-    Path::new(DEFAULT_DIR).join(format!("{sha256}.json"))
-}
-
-/// For a projected embedder's identity: the inner embedder's preprocessing and the
-/// projection's SHA-256.
-pub fn split_identity(preprocessing: &str) -> Option<(&str, &str)> {
-    let (inner, rest) = preprocessing.rsplit_once(IDENTITY_MARKER)?;
-    let hash = rest.split_whitespace().next()?;
-    Some((inner, hash))
-}
-
-/// An embedder followed by a projection.
-pub struct ProjectedEmbedder {
-    inner: Box<dyn Embedder>,
-    projection: Projection,
-    identity: EmbedderIdentity,
-}
-
-impl ProjectedEmbedder {
-    /// Refuses a projection learned for another embedder.
-    pub fn new(
-        inner: Box<dyn Embedder>,
-        projection: Projection,
-        sha256: &str,
-    ) -> Result<Self, ProjectionError> {
-        let id = inner.identity();
-        if *id != projection.embedder {
-            return Err(ProjectionError::WrongEmbedder {
-                learned: describe(&projection.embedder),
-                embedder: describe(id),
-            });
-        }
-        let identity = EmbedderIdentity {
-            name: id.name.clone(),
-            dims: projection.dims_out,
-            weights_sha256: id.weights_sha256.clone(),
-            preprocessing: format!(
-                "{}{IDENTITY_MARKER}{sha256} {}→{}",
-                id.preprocessing, projection.dims_in, projection.dims_out
-            ),
-        };
-        Ok(Self {
-            inner,
-            projection,
-            identity,
-        })
-    }
-}
-
-fn describe(id: &EmbedderIdentity) -> String {
-    format!(
-        "{} ({}-d, weights {}…, {})",
-        id.name,
-        id.dims,
-        &id.weights_sha256[..id.weights_sha256.len().min(12)],
-        id.preprocessing
-    )
-}
-
-impl Embedder for ProjectedEmbedder {
-    fn identity(&self) -> &EmbedderIdentity {
-        &self.identity
-    }
-
-    fn embed_windows(
-        &self,
-        image: &NorthUpImage,
-        windows: &WindowSpec,
-    ) -> Result<Vec<f32>, EmbedError> {
-        let raw = self.inner.embed_windows(image, windows)?;
-        let (din, dout) = (self.projection.dims_in, self.projection.dims_out);
-        let mut out = vec![0f32; raw.len() / din * dout];
-        for (i, (v, o)) in raw
-            .chunks_exact(din)
-            .zip(out.chunks_exact_mut(dout))
-            .enumerate()
-        {
-            if !self.projection.apply(v, o) {
-                return Err(EmbedError::Model(format!(
-                    "window {i} projects to a zero vector"
-                )));
-            }
-        }
-        Ok(out)
-    }
 }
 
 #[cfg(test)]
 mod tests {
+    use super::fixtures::{identity, pairs};
     use super::*;
-    use rand::{rngs::StdRng, Rng, SeedableRng};
-    use rand_distr::StandardNormal;
-
-    fn identity(dims: usize) -> EmbedderIdentity {
-        EmbedderIdentity {
-            name: "synthetic".into(),
-            dims,
-            weights_sha256: "00".repeat(32),
-            preprocessing: "none".into(),
-        }
-    }
-
-    fn unit(mut v: Vec<f32>) -> Vec<f32> {
-        let n = v.iter().map(|x| x * x).sum::<f32>().sqrt();
-        v.iter_mut().for_each(|x| *x /= n);
-        v
-    }
-
-    /// Places differ in dims 0..4 (weakly); the condition adds strong noise to
-    /// dims 4..12 and a little everywhere.
-    fn pairs(n: usize, seed: u64) -> Vec<PlacePair> {
-        let mut rng = StdRng::seed_from_u64(seed);
-        let mut g = || rng.sample::<f64, _>(StandardNormal) as f32;
-        (0..n)
-            .map(|_| {
-                let place: Vec<f32> = (0..12).map(|k| if k < 4 { g() } else { 0.0 }).collect();
-                let mut cond = || -> Vec<f32> {
-                    (0..12)
-                        .map(|k| place[k] + if k >= 4 { 3.0 * g() } else { 0.1 * g() })
-                        .collect()
-                };
-                (unit(cond()), unit(cond()))
-            })
-            .collect()
-    }
 
     fn cos(a: &[f32], b: &[f32]) -> f32 {
         a.iter().zip(b).map(|(x, y)| x * y).sum()
@@ -417,37 +230,6 @@ mod tests {
     }
 
     #[test]
-    fn files_round_trip_and_bad_files_are_refused() {
-        let p = Projection::learn(identity(12), &pairs(500, 4), 3, 0.01, vec!["a".into()]).unwrap();
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("p.json");
-        let sha = p.save(&path).unwrap();
-        let (back, sha2) = Projection::load(&path).unwrap();
-        // f32 parameters round-trip exactly; the informative f64 eigenvalues to
-        // within serde_json's last digit.
-        assert_eq!(
-            (&back.mean, &back.matrix, &back.embedder),
-            (&p.mean, &p.matrix, &p.embedder)
-        );
-        for (a, b) in back.eigenvalues.iter().zip(&p.eigenvalues) {
-            assert!((a - b).abs() <= 1e-12 * b.abs());
-        }
-        assert_eq!(sha, sha2);
-        let mut wrong = p.clone();
-        wrong.matrix.pop();
-        std::fs::write(&path, serde_json::to_vec(&wrong).unwrap()).unwrap();
-        let e = Projection::load(&path).unwrap_err().to_string();
-        assert!(e.contains("shapes do not agree"), "{e}");
-        std::fs::write(&path, b"{\"format\": 3").unwrap();
-        let e = Projection::load(&path).unwrap_err().to_string();
-        assert!(e.contains("not a projection file"), "{e}");
-        let e = Projection::load(&dir.path().join("missing.json"))
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("missing.json"), "{e}");
-    }
-
-    #[test]
     fn learning_refuses_too_few_pairs_and_bad_dims() {
         let few = pairs(50, 5);
         let e = Projection::learn(identity(12), &few, 4, 0.01, vec![]).unwrap_err();
@@ -460,12 +242,5 @@ mod tests {
             .collect();
         let e = Projection::learn(identity(12), &same, 4, 0.01, vec![]).unwrap_err();
         assert!(e.to_string().contains("identical"), "{e}");
-    }
-
-    #[test]
-    fn identity_names_the_projection() {
-        let pre = "v1; taps block10; projection sha256:abcd 112→16";
-        assert_eq!(split_identity(pre), Some(("v1; taps block10", "abcd")));
-        assert_eq!(split_identity("v1; taps block10"), None);
     }
 }
