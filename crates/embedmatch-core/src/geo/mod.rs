@@ -1,4 +1,4 @@
-//! Georeferenced raster input and coordinate systems.
+//! Georeferenced rasters in and out, and coordinate systems.
 //!
 //! - [`raster`]: GeoTIFF (classic/BigTIFF, strips/tiles, chunky/planar, 8/16-bit,
 //!   DEFLATE/LZW/JPEG/ZSTD/PackBits, YCbCr JPEG) and PNG/JPEG/TIFF with a world file,
@@ -6,6 +6,8 @@
 //! - [`crs`]: EPSG systems and conversion to and from WGS84.
 //! - [`mosaic`]: one or more rasters rendered into any extent of a metric CRS at a
 //!   chosen ground sample distance, with a validity mask.
+//! - [`writer`]: tiled, DEFLATE-compressed RGB GeoTIFF written band by band, so
+//!   memory is bounded by the raster's width, not its area.
 
 mod cache;
 mod chunk;
@@ -19,9 +21,11 @@ mod tiff_file;
 mod tiff_pixels;
 pub mod transform;
 pub mod world_file;
+pub mod writer;
 
 pub use crs::{utm_zone_for, Crs, CrsError, LatLon};
 pub use error::RasterError;
 pub use mosaic::{Mosaic, MosaicError, MosaicImage, SourceFootprint};
 pub use raster::{OpenOptions, PixelWindow, Raster, RgbWindow};
 pub use transform::GeoTransform;
+pub use writer::{write_rgb_geotiff, GeoRef, GeoTiffWriteError};

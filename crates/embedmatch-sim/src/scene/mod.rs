@@ -6,10 +6,9 @@
 //! The layout is vector data generated once per seed ([`layout`]); a pixel is a
 //! pure function of its ground position and the domain ([`render`]), so windows,
 //! strips and whole rasters of the same scene agree exactly, whatever the thread
-//! count. Rasters are written band by band ([`geotiff_writer`]): memory is bounded
-//! by the raster width, not its area.
+//! count. Rasters are written band by band ([`embedmatch_core::geo::writer`]):
+//! memory is bounded by the raster width, not its area.
 
-pub mod geotiff_writer;
 mod index;
 pub mod landcover;
 pub mod layout;
@@ -18,11 +17,11 @@ mod noise;
 pub mod render;
 mod shapes;
 
-pub use geotiff_writer::{write_rgb_geotiff, BandFill, GeoRef, GeoTiffWriteError, TILE_PX};
 pub use layout::Layout;
 pub use look::{Domain, Sun};
 
 use embedmatch_core::camera::MapRaster;
+use embedmatch_core::geo::writer::{write_rgb_geotiff, GeoRef, GeoTiffWriteError};
 use embedmatch_core::geom::{Extent, Point};
 use image::RgbImage;
 use render::{DomainData, Renderer};

@@ -1,8 +1,9 @@
 //! Scenes written as GeoTIFF: georeferencing tags, tiling, pixels equal to
 //! in-memory windows, determinism per seed, and atomic output.
 
+use embedmatch_core::geo::writer::TILE_PX;
 use embedmatch_core::geom::Point;
-use embedmatch_sim::scene::{Domain, Scene, SceneError, SceneSpec, EPSG_UTM_34N, TILE_PX};
+use embedmatch_sim::scene::{Domain, Scene, SceneError, SceneSpec, EPSG_UTM_34N};
 use std::fs::File;
 use tiff::decoder::{Decoder, DecodingResult};
 use tiff::tags::Tag;

@@ -5,8 +5,11 @@
 //! compressed here (its public DEFLATE algorithm, horizontal predictor) and written
 //! through its low-level directory encoder. The file appears under its final name
 //! only when complete: it is written to `<name>.partial` and renamed.
+//!
+//! The reader ([`super::raster`]) reads what this writes; the procedural scenes of
+//! `embedmatch-sim` are its caller.
 
-use embedmatch_core::geom::Point;
+use crate::geom::Point;
 use rayon::prelude::*;
 use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
