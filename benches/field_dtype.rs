@@ -112,16 +112,7 @@ fn main() {
                 rng.random_range(inner.min_x..=inner.max_x),
                 rng.random_range(inner.min_y..=inner.max_y),
             );
-            let frame = synth
-                .frame(
-                    |p, out: &mut [f32]| {
-                        world.eval(p, out);
-                        true
-                    },
-                    truth,
-                    &mut rng,
-                )
-                .unwrap();
+            let frame = synth.frame_of(&world, truth, &mut rng).unwrap();
             (truth, prior, elsewhere, frame)
         })
         .collect();

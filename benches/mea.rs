@@ -35,16 +35,7 @@ fn setup() -> (InMemoryField, WindowSet, Point) {
     let synth = FrameSynth::new(D, square_layout(64.0, 16.0, 4.0).unwrap(), noise, 1).unwrap();
     let truth = Point::new(121.3, 133.7);
     let mut rng = StdRng::seed_from_u64(1);
-    let frame = synth
-        .frame(
-            |p, out: &mut [f32]| {
-                world.eval(p, out);
-                true
-            },
-            truth,
-            &mut rng,
-        )
-        .unwrap();
+    let frame = synth.frame_of(&world, truth, &mut rng).unwrap();
     (field, frame, truth)
 }
 

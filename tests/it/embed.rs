@@ -16,6 +16,23 @@ fn embedmatch(args: &[&str], cwd: &Path) -> std::process::Output {
     crate::cli::output_in(crate::cli::EMBEDMATCH, args, cwd)
 }
 
+/// `embedmatch embed` with the fixture's CLIP weights and config, then `rest`.
+fn embed_clip(f: &Path, rest: &[&str]) -> std::process::Output {
+    let weights = f.join("weights.safetensors");
+    let config = f.join("config.json");
+    let mut args = vec![
+        "embed",
+        "--embedder",
+        "clip-vit-b32",
+        "--weights",
+        p(&weights),
+        "--clip-config",
+        p(&config),
+    ];
+    args.extend_from_slice(rest);
+    embedmatch(&args, f)
+}
+
 fn p(path: &Path) -> &str {
     path.to_str().expect("utf-8 path")
 }
@@ -23,20 +40,9 @@ fn p(path: &Path) -> &str {
 #[test]
 fn json_embedding_matches_pytorch() {
     let f = fixtures();
-    let out = embedmatch(
-        &[
-            "embed",
-            "--embedder",
-            "clip-vit-b32",
-            "--weights",
-            p(&f.join("weights.safetensors")),
-            "--clip-config",
-            p(&f.join("config.json")),
-            "--json",
-            p(&f.join("whole.png")),
-            p(&f.join("scene.png")),
-        ],
+    let out = embed_clip(
         &f,
+        &["--json", p(&f.join("whole.png")), p(&f.join("scene.png"))],
     );
     assert!(
         out.status.success(),
@@ -96,20 +102,7 @@ fn missing_default_weights_name_where_to_put_them() {
 #[test]
 fn one_unreadable_image_fails_the_run_without_output() {
     let f = fixtures();
-    let out = embedmatch(
-        &[
-            "embed",
-            "--embedder",
-            "clip-vit-b32",
-            "--weights",
-            p(&f.join("weights.safetensors")),
-            "--clip-config",
-            p(&f.join("config.json")),
-            p(&f.join("whole.png")),
-            p(&f.join("config.json")),
-        ],
-        &f,
-    );
+    let out = embed_clip(&f, &[p(&f.join("whole.png")), p(&f.join("config.json"))]);
     assert!(!out.status.success());
     assert!(out.stdout.is_empty(), "no partial output");
     let err = String::from_utf8_lossy(&out.stderr);

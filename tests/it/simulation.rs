@@ -43,6 +43,21 @@ fn world() -> &'static World {
     })
 }
 
+impl World {
+    /// `embedmatch COMMAND --field FIELD --drone-raster autumn.tif REST…`.
+    fn over_autumn(&self, command: &str, rest: &[&str]) -> (bool, String, String) {
+        let mut args = vec![
+            command.to_string(),
+            "--field".into(),
+            s(&self.field),
+            "--drone-raster".into(),
+            s(&self.scene.join("autumn.tif")),
+        ];
+        args.extend(rest.iter().map(|a| a.to_string()));
+        embedmatch(&args)
+    }
+}
+
 fn s(p: &Path) -> String {
     p.display().to_string()
 }
@@ -59,19 +74,17 @@ fn json(path: &Path) -> serde_json::Value {
 fn a_flight_keeps_embed_match_error_below_odometry_drift() {
     let w = world();
     let out = tempfile::tempdir().unwrap();
-    let (ok, stdout, err) = embedmatch(&[
+    let (ok, stdout, err) = w.over_autumn(
         "fly",
-        "--field",
-        &s(&w.field),
-        "--drone-raster",
-        &s(&w.scene.join("autumn.tif")),
-        "--length-km",
-        "0.8",
-        "--path",
-        "smooth",
-        "--out",
-        &s(out.path()),
-    ]);
+        &[
+            "--length-km",
+            "0.8",
+            "--path",
+            "smooth",
+            "--out",
+            &s(out.path()),
+        ],
+    );
     assert!(ok, "{err}");
     println!("{stdout}");
     let summary = json(&out.path().join("summary.json"));
@@ -125,20 +138,18 @@ fn a_flight_keeps_embed_match_error_below_odometry_drift() {
 fn eval_reports_every_method_on_the_same_frames() {
     let w = world();
     let out = tempfile::tempdir().unwrap();
-    let (ok, stdout, err) = embedmatch(&[
+    let (ok, stdout, err) = w.over_autumn(
         "eval",
-        "--field",
-        &s(&w.field),
-        "--drone-raster",
-        &s(&w.scene.join("autumn.tif")),
-        "--frames",
-        "10",
-        "--export",
-        "--map-raster",
-        &s(&w.scene.join("summer.tif")),
-        "--out",
-        &s(out.path()),
-    ]);
+        &[
+            "--frames",
+            "10",
+            "--export",
+            "--map-raster",
+            &s(&w.scene.join("summer.tif")),
+            "--out",
+            &s(out.path()),
+        ],
+    );
     assert!(ok, "{err}");
     println!("{stdout}");
     let doc = json(&out.path().join("eval.json"));
@@ -177,32 +188,20 @@ fn figures_render_from_a_field_and_a_flight() {
     let w = world();
     let out = tempfile::tempdir().unwrap();
     let fly = out.path().join("fly");
-    let (ok, _, err) = embedmatch(&[
-        "fly",
-        "--field",
-        &s(&w.field),
-        "--drone-raster",
-        &s(&w.scene.join("autumn.tif")),
-        "--length-km",
-        "0.3",
-        "--out",
-        &s(&fly),
-    ]);
+    let (ok, _, err) = w.over_autumn("fly", &["--length-km", "0.3", "--out", &s(&fly)]);
     assert!(ok, "{err}");
     let figs = out.path().join("figs");
-    let (ok, _, err) = embedmatch(&[
+    let (ok, _, err) = w.over_autumn(
         "figures",
-        "--field",
-        &s(&w.field),
-        "--drone-raster",
-        &s(&w.scene.join("autumn.tif")),
-        "--map-raster",
-        &s(&w.scene.join("summer.tif")),
-        "--flight",
-        &s(&fly),
-        "--out",
-        &s(&figs),
-    ]);
+        &[
+            "--map-raster",
+            &s(&w.scene.join("summer.tif")),
+            "--flight",
+            &s(&fly),
+            "--out",
+            &s(&figs),
+        ],
+    );
     assert!(ok, "{err}");
     for name in [
         "fig3_pca_rgb.png",

@@ -39,3 +39,18 @@ pub fn wildnav_dir() -> PathBuf {
         .map(PathBuf::from)
         .unwrap_or_else(|| repo_root().join("../shared/data/wildnav-tiles"))
 }
+
+/// The wildnav tiles' map.csv: tile number → [top lat, left lon, bottom lat,
+/// right lon] (WGS84).
+pub fn wildnav_tile_boxes(dir: &Path) -> Vec<(u32, [f64; 4])> {
+    let text = std::fs::read_to_string(dir.join("map.csv")).unwrap();
+    text.lines()
+        .skip(1)
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').map(str::trim).collect();
+            let n: u32 = f[0].trim_matches('"')[8..10].parse().unwrap();
+            (n, [1, 2, 3, 4].map(|i| f[i].parse::<f64>().unwrap()))
+        })
+        .collect()
+}

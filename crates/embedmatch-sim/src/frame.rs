@@ -5,7 +5,7 @@
 //! time of day).
 
 use super::SynthError;
-use embedmatch_core::field::normalise;
+use embedmatch_core::field::{normalise, RandomField};
 use embedmatch_core::geom::Point;
 use embedmatch_core::mea::WindowSet;
 use rand::rngs::StdRng;
@@ -100,6 +100,24 @@ impl FrameSynth {
             noise,
             shift,
         })
+    }
+
+    /// The frame centred at `truth` over a random field, which has a vector
+    /// everywhere: every window not occluded is kept.
+    pub fn frame_of(
+        &self,
+        world: &RandomField,
+        truth: Point,
+        rng: &mut StdRng,
+    ) -> Result<WindowSet, SynthError> {
+        self.frame(
+            |p, out: &mut [f32]| {
+                world.eval(p, out);
+                true
+            },
+            truth,
+            rng,
+        )
     }
 
     /// The frame centred at `truth`. `source` writes the true vector at a map point

@@ -36,15 +36,7 @@ impl MapImage<'_> {
 
     /// The pixel covering `(x, y)`, if inside.
     fn pixel(&self, x: f64, y: f64) -> Option<RGBColor> {
-        let e = self.extent;
-        let (w, h) = self.image.dimensions();
-        let c = ((x - e.min_x) / e.width() * w as f64).floor();
-        let r = ((e.max_y - y) / e.height() * h as f64).floor();
-        if c < 0.0 || r < 0.0 || c >= w as f64 || r >= h as f64 {
-            return None;
-        }
-        let p = self.image.get_pixel(c as u32, r as u32);
-        Some(RGBColor(p[0], p[1], p[2]))
+        super::render::image_pixel_at(self.image, self.extent, x, y)
     }
 }
 
@@ -180,14 +172,7 @@ pub fn plot_frame_outlines(
                 )))
                 .or_draw()?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .label_font((FONT, 17))
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()
-            .or_draw()?;
+        super::render::legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         Ok(())
     })
 }

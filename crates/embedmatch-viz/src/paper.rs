@@ -405,20 +405,7 @@ fn slam_figures(dir: &Path, out: &Path) -> Result<Vec<PathBuf>, FiguresError> {
             RunError::Inputs(format!("{}: fewer than two image points", path.display())).into(),
         );
     }
-    let series = [
-        ErrorSeries {
-            label: "odometry alone".into(),
-            distance_m: d.clone(),
-            error_m: vo,
-            fixes_at_m: vec![],
-        },
-        ErrorSeries {
-            label: "odometry + Embed Match".into(),
-            distance_m: d,
-            error_m: em,
-            fixes_at_m: fixes,
-        },
-    ];
+    let series = ErrorSeries::flight_pair(d, vo, em, fixes);
     let mut written = Vec::new();
     for (name, log) in [
         ("slam_error_log.png", true),

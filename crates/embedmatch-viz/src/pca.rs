@@ -267,15 +267,8 @@ pub fn plot_pca_panels(path: &Path, title: &str, panels: &[PcaPanel]) -> Result<
                 .y_label_area_size(75)
                 .build_cartesian_2d(e.min_x..e.max_x, e.min_y..e.max_y)
                 .or_draw()?;
-            let (iw, ih) = p.image.dimensions();
             super::render::fill_plot_area(root, &chart, |x, y| {
-                let c = ((x - e.min_x) / e.width() * iw as f64).floor();
-                let r = ((e.max_y - y) / e.height() * ih as f64).floor();
-                if c < 0.0 || r < 0.0 || c >= iw as f64 || r >= ih as f64 {
-                    return None;
-                }
-                let px = p.image.get_pixel(c as u32, r as u32);
-                Some(RGBColor(px[0], px[1], px[2]))
+                super::render::image_pixel_at(p.image, e, x, y)
             })?;
             chart
                 .configure_mesh()

@@ -124,6 +124,39 @@ where
     Ok(())
 }
 
+/// Draws the chart's legend in the figures' one style at `position`.
+pub(crate) fn legend<'a, 'b: 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, BitMapBackend<'b>, CT>,
+    position: SeriesLabelPosition,
+) -> Result<(), VizError> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font((FONT, 17))
+        .position(position)
+        .draw()
+        .or_draw()
+}
+
+/// The pixel of `image`, spread over `extent`, under map point (x, y); `None`
+/// outside the image.
+pub(crate) fn image_pixel_at(
+    image: &image::RgbImage,
+    extent: embedmatch_core::geom::Extent,
+    x: f64,
+    y: f64,
+) -> Option<RGBColor> {
+    let (w, h) = image.dimensions();
+    let c = ((x - extent.min_x) / extent.width() * w as f64).floor();
+    let r = ((extent.max_y - y) / extent.height() * h as f64).floor();
+    if c < 0.0 || r < 0.0 || c >= w as f64 || r >= h as f64 {
+        return None;
+    }
+    let p = image.get_pixel(c as u32, r as u32);
+    Some(RGBColor(p[0], p[1], p[2]))
+}
+
 /// A vertical colour bar for values `lo..hi`, labelled `label`, in `area`.
 pub(crate) fn colour_bar(
     area: &Root,

@@ -36,6 +36,32 @@ pub struct ErrorSeries {
     pub fixes_at_m: Vec<f64>,
 }
 
+impl ErrorSeries {
+    /// The flight figure's two lines: odometry alone, and odometry with the
+    /// accepted fixes marked, over the same distances.
+    pub fn flight_pair(
+        distance_m: Vec<f64>,
+        odometry_m: Vec<f64>,
+        embed_match_m: Vec<f64>,
+        fixes_at_m: Vec<f64>,
+    ) -> [ErrorSeries; 2] {
+        [
+            ErrorSeries {
+                label: "odometry alone".into(),
+                distance_m: distance_m.clone(),
+                error_m: odometry_m,
+                fixes_at_m: vec![],
+            },
+            ErrorSeries {
+                label: "odometry + Embed Match".into(),
+                distance_m,
+                error_m: embed_match_m,
+                fixes_at_m,
+            },
+        ]
+    }
+}
+
 pub fn plot_mea_per_iteration(
     path: &Path,
     title: &str,
@@ -94,14 +120,7 @@ pub fn plot_mea_per_iteration(
                 .draw_series(pts.iter().map(|&p| Circle::new(p, 4, colour.filled())))
                 .or_draw()?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .label_font((FONT, 17))
-            .position(SeriesLabelPosition::LowerRight)
-            .draw()
-            .or_draw()?;
+        super::render::legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         Ok(())
     })
 }
@@ -265,14 +284,7 @@ where
                     + PathElement::new(vec![(14, 0), (22, 0)], BLACK.stroke_width(2))
             });
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.9))
-        .border_style(BLACK)
-        .label_font((FONT, 17))
-        .position(SeriesLabelPosition::UpperLeft)
-        .draw()
-        .or_draw()?;
+    super::render::legend(chart, SeriesLabelPosition::UpperLeft)?;
     Ok(())
 }
 

@@ -17,21 +17,6 @@ fn data_dir() -> PathBuf {
     d
 }
 
-/// Tile number → (top-left lat, lon, bottom-right lat, lon) from map.csv.
-fn tile_corners(dir: &std::path::Path) -> Vec<(u32, [f64; 4])> {
-    let text = std::fs::read_to_string(dir.join("map.csv")).unwrap();
-    text.lines()
-        .skip(1)
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').map(str::trim).collect();
-            let n: u32 = f[0].trim_matches('"')[8..10].parse().unwrap();
-            let v = [1, 2, 3, 4].map(|i| f[i].parse::<f64>().unwrap());
-            (n, v)
-        })
-        .collect()
-}
-
 /// Shoelace area of a closed outline.
 fn polygon_area(p: &[embedmatch_core::geom::Point]) -> f64 {
     let n = p.len();
@@ -96,7 +81,7 @@ fn wildnav_mosaic_in_utm_has_invalid_holes_where_tiles_are_missing() {
     let margin_lat = EDGE_MARGIN_M / 111_320.0;
     let margin_lon = margin_lat / 60.4f64.to_radians().cos();
     let (mut hole_probes, mut data_probes) = (0, 0);
-    for (n, [lat0, lon0, lat1, lon1]) in tile_corners(&dir) {
+    for (n, [lat0, lon0, lat1, lon1]) in crate::inputs::wildnav_tile_boxes(&dir) {
         let missing = MISSING.contains(&n);
         let mut valid = 0;
         let mut total = 0;

@@ -12,7 +12,7 @@ use embedmatch_online::prep::inputs::{fingerprint, open_mosaic};
 use embedmatch_online::prep::{
     load_embedder, run_prep, ColourStatsEmbedder, EmbedderKind, PrepJob, PrepSettings,
 };
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Duration;
 
 const PRESENT: [u32; 12] = [0, 1, 2, 3, 4, 5, 6, 8, 11, 12, 13, 14];
@@ -28,20 +28,6 @@ fn data_dir() -> PathBuf {
     let d = crate::inputs::wildnav_dir();
     assert!(d.join("map.csv").is_file(), "{}: no map.csv", d.display());
     d
-}
-
-/// Tile number → [top lat, left lon, bottom lat, right lon] from map.csv.
-fn tile_boxes(dir: &Path) -> Vec<(u32, [f64; 4])> {
-    let text = std::fs::read_to_string(dir.join("map.csv")).unwrap();
-    text.lines()
-        .skip(1)
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').map(str::trim).collect();
-            let n: u32 = f[0].trim_matches('"')[8..10].parse().unwrap();
-            (n, [1, 2, 3, 4].map(|i| f[i].parse::<f64>().unwrap()))
-        })
-        .collect()
 }
 
 /// Whether the whole window (side `w`) centred at UTM `(x, y)` lies inside the tile
@@ -165,7 +151,7 @@ fn prep_wildnav(name: &str, embedder: &dyn Embedder, settings: PrepSettings) {
     // Every window inside a present tile is embedded; every window inside a
     // missing tile is a hole.
     let utm = mosaic.target_crs().clone();
-    let boxes = tile_boxes(&dir);
+    let boxes = crate::inputs::wildnav_tile_boxes(&dir);
     let mut probe = vec![0.0f32; g.dims];
     let (mut inside_present, mut inside_missing) = (0usize, 0usize);
     for r in 0..g.rows {

@@ -53,16 +53,7 @@ fn mea_peaks_at_the_truth_on_a_5x5_grid_of_5m_cells() {
     let mut rng = StdRng::seed_from_u64(5);
     for k in 0..10 {
         let truth = Point::new(70.0 + 6.3 * k as f64, 130.0 - 5.1 * k as f64);
-        let frame = synth
-            .frame(
-                |p, out: &mut [f32]| {
-                    world.eval(p, out);
-                    true
-                },
-                truth,
-                &mut rng,
-            )
-            .unwrap();
+        let frame = synth.frame_of(&world, truth, &mut rng).unwrap();
         let mea = Mea::new(&field, &frame);
         let at_truth = mea.score(truth).unwrap().score;
         for i in -2..=2 {

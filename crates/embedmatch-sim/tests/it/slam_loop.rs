@@ -143,16 +143,7 @@ fn fly(w: &World, truth: &[Point], degraded: std::ops::Range<usize>, seed: u64) 
     let mut slam = EmbedMatchSlam::new(SlamConfig::new(truth[0], 1.0), odometry, matcher).unwrap();
     for (i, &t) in truth.iter().enumerate() {
         let synth = if degraded.contains(&i) { &bad } else { &good };
-        let windows = synth
-            .frame(
-                |p, out: &mut [f32]| {
-                    w.model.eval(p, out);
-                    true
-                },
-                t,
-                &mut rng,
-            )
-            .unwrap();
+        let windows = synth.frame_of(&w.model, t, &mut rng).unwrap();
         slam.push(SimFrame { truth: t, windows }).unwrap();
     }
     let points = slam.into_points();

@@ -281,20 +281,8 @@ fn every_figure_renders_with_content_and_text() {
         .iter()
         .map(|x| 0.2 + 0.15 * (x / 37.0).sin().abs())
         .collect();
-    let series = [
-        ErrorSeries {
-            label: "odometry alone".into(),
-            distance_m: d.clone(),
-            error_m: vo,
-            fixes_at_m: vec![],
-        },
-        ErrorSeries {
-            label: "odometry + Embed Match".into(),
-            distance_m: d.clone(),
-            error_m: em,
-            fixes_at_m: d.iter().step_by(3).copied().collect(),
-        },
-    ];
+    let fixes = d.iter().step_by(3).copied().collect();
+    let series = ErrorSeries::flight_pair(d.clone(), vo, em, fixes);
     for (name, log) in [
         ("slam_error_log.png", true),
         ("slam_error_linear.png", false),
