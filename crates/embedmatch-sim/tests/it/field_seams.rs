@@ -101,7 +101,7 @@ fn frame(world: &RandomField, truth: Point, seed: u64) -> WindowSet {
     let synth =
         FrameSynth::new(D, square_layout(FRAME_M, 16.0, 4.0).unwrap(), noise, seed).unwrap();
     let mut rng = StdRng::seed_from_u64(seed);
-    synth.frame_of(&world, truth, &mut rng).unwrap()
+    synth.frame_of(world, truth, &mut rng).unwrap()
 }
 
 /// Truths on tile corners and edges (tile boundaries lie half a cell past the last
