@@ -35,6 +35,9 @@ enum Command {
     Fly(cli::fly::Args),
     /// Accuracy on rendered frames with known truth, per method (and baselines).
     Eval(cli::eval::Args),
+    /// `eval` over a list of appearance domains, with the acceptance rule chosen
+    /// by leave-one-domain-out.
+    EvalSuite(cli::eval_suite::Args),
     /// The paper's figures (PCA-RGB, MEA surfaces, frames, optimiser paths, SLAM error).
     Figures(cli::figures::Args),
 }
@@ -50,6 +53,7 @@ fn main() -> ExitCode {
         Command::Embed(args) => cli::embed::run(args),
         Command::Fly(args) => cli::fly::run(args),
         Command::Eval(args) => cli::eval::run(args),
+        Command::EvalSuite(args) => cli::eval_suite::run(args),
         Command::Figures(args) => cli::figures::run(args),
     })
 }

@@ -5,6 +5,7 @@ use super::sim::{cli_error, Bar, SimArgs};
 use anyhow::Result;
 use embedmatch_core::align::Method;
 use embedmatch_online::DEFAULT_EMAX_M;
+use embedmatch_sim::appearance::Appearance;
 use embedmatch_sim::eval::{evaluate, Baselines, EvalSpec};
 use std::path::{Path, PathBuf};
 
@@ -33,6 +34,9 @@ pub struct Args {
     /// Largest pitch and roll, degrees.
     #[arg(long, default_value_t = 20.0)]
     pub tilt_deg: f64,
+    /// Least pitch, degrees: oblique frames, pitched by --min-tilt-deg to --tilt-deg.
+    #[arg(long, default_value_t = 0.0)]
+    pub min_tilt_deg: f64,
     /// Altitude told to the aligner is off by up to this share (uniform ±).
     #[arg(long, default_value_t = 0.05)]
     pub altitude_error: f64,
@@ -43,6 +47,14 @@ pub struct Args {
     /// noise, for a drone raster that is the satellite map itself.
     #[arg(long, default_value_t = 0.0)]
     pub photometric: f64,
+    /// Another camera on another day, of this strength (0–1): channel gains,
+    /// gamma, haze, contrast loss, blur, noise and JPEG, drawn per frame.
+    #[arg(long, conflicts_with = "season")]
+    pub radiometric: Option<f64>,
+    /// Another season, of this strength (0–1): vegetation and bare soil
+    /// recoloured patch by patch, independently.
+    #[arg(long)]
+    pub season: Option<f64>,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Also search heading over ± this many degrees (every method).
@@ -91,9 +103,15 @@ pub fn run(args: Args) -> Result<()> {
         emax_m: args.emax_m,
         methods: args.methods,
         tilt_deg: args.tilt_deg,
+        min_tilt_deg: args.min_tilt_deg,
         altitude_error: args.altitude_error,
         wrong_prior_share: args.wrong_prior_share,
         photometric: args.photometric,
+        appearance: match (args.radiometric, args.season) {
+            (Some(strength), _) => Appearance::Radiometric { strength },
+            (None, Some(strength)) => Appearance::Season { strength },
+            (None, None) => Appearance::None,
+        },
         seed: args.seed,
         refine_heading: args.refine_heading,
         refine_scale: args.refine_scale,

@@ -4,6 +4,7 @@ pub mod align;
 pub mod bench_synth;
 pub mod embed;
 pub mod eval;
+pub mod eval_suite;
 pub mod figures;
 pub mod fly;
 pub mod inspect;

@@ -97,12 +97,14 @@ pub const CALIBRATED_RULES: &[CalibratedRule] = &[
             min_z: 0.0,
             min_votes: Some(EFFNET_8M_MIN_VOTES),
             min_peak: Some(EFFNET_8M_MIN_PEAK),
+            min_prominence: None,
         },
         loop_rule: AcceptRule {
             min_margin: EFFNET_8M_LOOP_MIN_MARGIN,
             min_z: EFFNET_8M_LOOP_MIN_Z,
             min_votes: Some(EFFNET_8M_LOOP_MIN_VOTES),
             min_peak: None,
+            min_prominence: None,
         },
     },
     CalibratedRule {
@@ -113,12 +115,14 @@ pub const CALIBRATED_RULES: &[CalibratedRule] = &[
             min_z: 0.0,
             min_votes: Some(EFFNET_16M_MIN_VOTES),
             min_peak: Some(EFFNET_16M_MIN_PEAK),
+            min_prominence: None,
         },
         loop_rule: AcceptRule {
             min_margin: EFFNET_16M_LOOP_MIN_MARGIN,
             min_z: EFFNET_16M_LOOP_MIN_Z,
             min_votes: Some(EFFNET_16M_LOOP_MIN_VOTES),
             min_peak: None,
+            min_prominence: None,
         },
     },
 ];

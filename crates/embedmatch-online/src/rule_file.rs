@@ -70,6 +70,8 @@ pub struct RuleBars {
     pub min_votes: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min_peak: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_prominence: Option<f64>,
 }
 
 impl RuleBars {
@@ -80,6 +82,7 @@ impl RuleBars {
             min_z: self.min_z.unwrap_or(0.0),
             min_votes: self.min_votes,
             min_peak: self.min_peak,
+            min_prominence: self.min_prominence,
         }
     }
 
@@ -90,6 +93,7 @@ impl RuleBars {
             ("min_z", self.min_z, 0.0, 1e3),
             ("min_votes", self.min_votes, 0.0, 1.0),
             ("min_peak", self.min_peak, -1.0, 1.0),
+            ("min_prominence", self.min_prominence, 0.0, 1.0),
         ];
         for (name, value, lo, hi) in bars {
             if let Some(v) = value {

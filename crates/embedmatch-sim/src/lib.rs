@@ -3,12 +3,14 @@
 //! shift, and the robustness run built on both. Library code outside tests, tools
 //! and the demo does not depend on this module.
 
+pub mod appearance;
 pub mod eval;
 pub mod flight;
 pub mod fly;
 mod frame;
 pub mod robustness;
 pub mod scene;
+pub mod suite;
 pub mod world;
 
 pub use embedmatch_core::field::RandomField;

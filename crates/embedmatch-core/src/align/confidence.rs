@@ -30,6 +30,13 @@ pub struct AcceptRule {
     /// and the frames that resemble the map least carry those peaks.
     #[serde(default)]
     pub min_peak: Option<f64>,
+    /// Least prominence ([`Confidence::prominence`]): the share of the peak's
+    /// rise above the e_max surface's mean that clears the second mode. Unlike
+    /// the peak and the margin it does not change when the whole surface is
+    /// scaled or shifted — which is what another season, sensor or date does to
+    /// how alike the frame and the map look — so a bar on it transfers.
+    #[serde(default)]
+    pub min_prominence: Option<f64>,
 }
 
 /// Calibrated with `embedmatch bench-synth --outside-share 0.3 --json --records` at
@@ -57,6 +64,7 @@ impl Default for AcceptRule {
             min_z: DEFAULT_MIN_Z,
             min_votes: None,
             min_peak: None,
+            min_prominence: None,
         }
     }
 }
@@ -91,6 +99,10 @@ pub enum Refusal {
         value: f64,
         min: f64,
     },
+    Prominence {
+        value: f64,
+        min: f64,
+    },
 }
 
 impl std::fmt::Display for Refusal {
@@ -119,6 +131,9 @@ impl std::fmt::Display for Refusal {
                     "MEA at the fix {value:.3} < {min:.3} (frame too unlike the map)"
                 )
             }
+            Refusal::Prominence { value, min } => {
+                write!(f, "prominence {value:.3} < {min:.3}")
+            }
         }
     }
 }
@@ -133,6 +148,14 @@ pub struct Confidence {
     pub margin: f64,
     /// `(peak − mean) / std` over the surface samples.
     pub z: f64,
+    /// `peak − mean` over the surface samples: how far the peak rises.
+    #[serde(default)]
+    pub contrast: f64,
+    /// `margin / contrast`: the share of the peak's rise that clears the second
+    /// mode (1: the rest of the disk is flat at its mean; 0: a second peak as
+    /// high). 0 where the surface has no contrast.
+    #[serde(default)]
+    pub prominence: f64,
     /// The fix lies within half a cell of the e_max rim.
     pub on_rim: bool,
     /// Best surface sample minus the fix's score (> 0: the optimiser stopped short).
@@ -184,6 +207,12 @@ impl Confidence {
         };
         let z = if std > 0.0 { (peak - mean) / std } else { 0.0 };
         let margin = second.map_or(0.0, |s| peak - s);
+        let contrast = peak - mean;
+        let prominence = if contrast > 0.0 {
+            margin / contrast
+        } else {
+            0.0
+        };
         let best = samples.iter().map(|s| s.1).fold(peak, f64::max);
         let peak_gap = best - peak;
         let converged = peak_gap <= MAX_PEAK_GAP_FRACTION * (best - mean).max(0.0);
@@ -222,12 +251,22 @@ impl Confidence {
                 refused.push(Refusal::Peak { value: peak, min });
             }
         }
+        if let Some(min) = rule.min_prominence {
+            if !reaches(prominence, min) {
+                refused.push(Refusal::Prominence {
+                    value: prominence,
+                    min,
+                });
+            }
+        }
         let accepted = refused.is_empty();
         Confidence {
             peak,
             second,
             margin,
             z,
+            contrast,
+            prominence,
             on_rim,
             peak_gap,
             samples: samples.len(),

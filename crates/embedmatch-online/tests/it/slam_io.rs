@@ -90,6 +90,8 @@ fn fix_at(p: Point, accepted: bool) -> Fix {
             second: Some(0.4),
             margin: 0.3,
             z: if accepted { 4.0 } else { 1.0 },
+            contrast: 0.35,
+            prominence: 0.3 / 0.35,
             on_rim: false,
             peak_gap: 0.0,
             samples: 50,

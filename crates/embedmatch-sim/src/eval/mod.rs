@@ -10,6 +10,7 @@
 
 pub mod metrics;
 
+use crate::appearance::Appearance;
 use crate::flight::{flight_rng, random_tilt};
 use crate::world::{
     display_paths, output_dir, raster_options, write_output, CameraSpec, Progress, RuleUse,
@@ -57,6 +58,12 @@ pub struct EvalSpec {
     pub methods: Vec<Method>,
     /// Largest pitch and roll, degrees.
     pub tilt_deg: f64,
+    /// Least pitch, degrees (0: pitch and roll both uniform within ± `tilt_deg`);
+    /// above 0 the pitch's magnitude is uniform in [`min_tilt_deg`, `tilt_deg`]
+    /// with either sign: oblique frames.
+    ///
+    /// [`min_tilt_deg`]: EvalSpec::min_tilt_deg
+    pub min_tilt_deg: f64,
     /// Altitude told to the aligner is off by up to this share (uniform ±).
     pub altitude_error: f64,
     /// Extra frames with a prior whose truth is outside e_max, as a share of `frames`.
@@ -64,6 +71,9 @@ pub struct EvalSpec {
     /// Photometric change of the frames (0: none): random colour gains, gamma and
     /// noise, for a drone raster that is the satellite map itself.
     pub photometric: f64,
+    /// A further change of the frames' appearance (another camera and day,
+    /// another season), applied after `photometric`.
+    pub appearance: Appearance,
     pub seed: u64,
     /// Also search heading over ± this many degrees (every method).
     pub refine_heading: Option<f64>,
@@ -93,9 +103,11 @@ impl EvalSpec {
             emax_m: DEFAULT_EMAX_M,
             methods: vec![Method::Paper, Method::Adam, Method::Search],
             tilt_deg: 20.0,
+            min_tilt_deg: 0.0,
             altitude_error: 0.05,
             wrong_prior_share: 0.25,
             photometric: 0.0,
+            appearance: Appearance::None,
             seed: 1,
             refine_heading: None,
             refine_scale: None,
@@ -135,6 +147,18 @@ impl EvalSpec {
                 "tilt_deg",
                 format!("must be 0–{MAX_EVAL_TILT_DEG}, got {}", self.tilt_deg),
             );
+        }
+        if !(self.min_tilt_deg.is_finite() && (0.0..=self.tilt_deg).contains(&self.min_tilt_deg)) {
+            return bad(
+                "min_tilt_deg",
+                format!(
+                    "must be 0–{} (tilt_deg), got {}",
+                    self.tilt_deg, self.min_tilt_deg
+                ),
+            );
+        }
+        if let Err(e) = self.appearance.validate() {
+            return bad("appearance", e);
         }
         if !(self.altitude_error.is_finite() && (0.0..0.5).contains(&self.altitude_error)) {
             return bad(
@@ -203,6 +227,26 @@ struct Case {
 /// Runs the evaluation, writes `table.md` and `eval.json` under `spec.out`, and
 /// returns the table (markdown). `progress` hears of every alignment.
 pub fn evaluate(spec: &EvalSpec, progress: &mut dyn FnMut(Progress)) -> Result<String, RunError> {
+    evaluate_with_outcomes(spec, progress).map(|r| r.table)
+}
+
+/// What an evaluation wrote, for a caller that goes on with it (the domain suite).
+#[derive(Clone, Debug)]
+pub struct EvalRun {
+    /// The markdown table.
+    pub table: String,
+    /// Every (frame, method) outcome, as `eval.json`'s `per_frame`.
+    pub outcomes: Vec<Outcome>,
+    /// The rule behind `accepted`.
+    pub rule: embedmatch_core::align::AcceptRule,
+    pub embedder: String,
+}
+
+/// As [`evaluate`], returning the outcomes too.
+pub fn evaluate_with_outcomes(
+    spec: &EvalSpec,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<EvalRun, RunError> {
     spec.validate()?;
     let export = spec.exports();
     output_dir(&spec.out)?;
@@ -247,6 +291,7 @@ pub fn evaluate(spec: &EvalSpec, progress: &mut dyn FnMut(Progress)) -> Result<S
         if spec.photometric > 0.0 {
             perturb(&mut frame.rgb, spec.photometric, &mut rng);
         }
+        spec.appearance.apply(&mut frame.rgb, &mut rng);
         let input = FrameInput {
             rgb: frame.rgb,
             valid: Some(frame.valid),
@@ -322,11 +367,13 @@ pub fn evaluate(spec: &EvalSpec, progress: &mut dyn FnMut(Progress)) -> Result<S
         "tilt_deg": spec.tilt_deg,
         "altitude_error": spec.altitude_error,
         "photometric": spec.photometric,
+        "min_tilt_deg": spec.min_tilt_deg,
+        "appearance": spec.appearance,
         "refine_heading_deg": spec.refine_heading,
         "refine_scale": spec.refine_scale,
         "seed": spec.seed,
         "methods": rows,
-        "per_frame": outcomes,
+        "per_frame": &outcomes,
         "baselines_opencv": baselines.get("opencv").cloned().unwrap_or(serde_json::Value::Null),
     });
     write_output(&spec.out, "table.md", table.as_bytes())?;
@@ -335,7 +382,12 @@ pub fn evaluate(spec: &EvalSpec, progress: &mut dyn FnMut(Progress)) -> Result<S
         "eval.json",
         serde_json::to_string_pretty(&doc)?.as_bytes(),
     )?;
-    Ok(table)
+    Ok(EvalRun {
+        table,
+        outcomes,
+        rule: world.aligner.accept_rule(),
+        embedder,
+    })
 }
 
 fn method_name(m: Method) -> String {
@@ -370,7 +422,16 @@ fn draw_case(
         position,
         altitude_m: spec.camera.altitude_m,
         heading_deg: rng.random_range(0.0..360.0),
-        pitch_deg: random_tilt(spec.tilt_deg, rng),
+        pitch_deg: if spec.min_tilt_deg > 0.0 {
+            let magnitude = rng.random_range(spec.min_tilt_deg..=spec.tilt_deg);
+            if rng.random::<bool>() {
+                magnitude
+            } else {
+                -magnitude
+            }
+        } else {
+            random_tilt(spec.tilt_deg, rng)
+        },
         roll_deg: random_tilt(spec.tilt_deg, rng),
     };
     let e = spec.altitude_error;
@@ -459,6 +520,8 @@ fn align_case(
                     "score": fix.fix.score,
                     "margin": c.margin,
                     "z": c.z,
+                    "contrast": c.contrast,
+                    "prominence": c.prominence,
                     "eligible": c.eligible,
                     "votes": c.votes,
                     "evaluations": fix.evaluations,
