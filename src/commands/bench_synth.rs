@@ -58,6 +58,10 @@ pub struct Args {
     /// Include every trial's outcome in the JSON (calibration of the confidence).
     #[arg(long, requires = "json")]
     records: bool,
+    /// The paper optimiser's first step as a share of the frame width; 0: the
+    /// fixed learning rate of 400 m² per unit of gradient instead.
+    #[arg(long, default_value_t = embedmatch_core::align::paper::DEFAULT_FIRST_STEP_FRACTION)]
+    paper_first_step: f64,
     /// One JSON object instead of the table.
     #[arg(long)]
     json: bool,
@@ -99,6 +103,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             a.method
         },
         keep_records: a.records,
+        paper_first_step_fraction: (a.paper_first_step > 0.0).then_some(a.paper_first_step),
     };
     if let Some(f) = &field {
         let g = f.grid();

@@ -17,6 +17,7 @@ mod calibrate_rule_tool;
 mod cli;
 mod clip_align;
 mod embed;
+mod eval_suite;
 mod field;
 mod field_corruption;
 mod field_region;

@@ -37,6 +37,9 @@ pub struct RobustnessConfig {
     pub methods: Vec<Method>,
     /// Keep every trial's outcome in the report (for calibration and plots).
     pub keep_records: bool,
+    /// The paper optimiser's first step as a share of the frame width; `None`:
+    /// its fixed learning rate ([`embedmatch_core::align::PaperConfig`]).
+    pub paper_first_step_fraction: Option<f64>,
 }
 
 impl Default for RobustnessConfig {
@@ -61,6 +64,9 @@ impl Default for RobustnessConfig {
             outside_share: 0.0,
             methods: vec![Method::Paper, Method::Adam, Method::Search, Method::Global],
             keep_records: false,
+            paper_first_step_fraction: Some(
+                embedmatch_core::align::paper::DEFAULT_FIRST_STEP_FRACTION,
+            ),
         }
     }
 }
@@ -287,6 +293,7 @@ pub fn run(
     }
     let mut config = AlignConfig::default();
     config.paper.frame_width_m = cfg.frame_m;
+    config.paper.first_step_fraction = cfg.paper_first_step_fraction;
     let methods = cfg
         .methods
         .iter()

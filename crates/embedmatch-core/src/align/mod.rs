@@ -10,7 +10,7 @@ mod adam;
 mod confidence;
 mod consensus;
 mod global;
-mod paper;
+pub mod paper;
 pub mod scale;
 mod search;
 

@@ -2,6 +2,14 @@
 //! gradient ascent on MEA with the gradient from symmetric difference quotients,
 //! step h = 10 % of the frame width, learning rate halved whenever MEA stops
 //! rising, a fixed number of iterations, best position seen returned.
+//!
+//! The paper gives no learning rate we can reuse: a rate in m² per unit of
+//! gradient depends on the MEA surface's contrast, which changes with the field,
+//! the embedder and the season. So the first step's length is set instead, as a
+//! share of the frame width ([`PaperConfig::first_step_fraction`]): the rate is
+//! that length over the first gradient's magnitude, and is then halved as the
+//! paper does. `first_step_fraction: None` keeps a fixed rate
+//! ([`PaperConfig::learning_rate`]).
 
 use super::confidence::best_of;
 use super::{local_fix, AcceptRule, AlignError, Fix, Prior, TraceStep};
@@ -19,13 +27,20 @@ pub const DEFAULT_FRAME_WIDTH_M: f64 = 64.0;
 /// can reuse (it depends on the embedder's MEA contrast); this one measured best of
 /// {100, 200, 400, 800, 1600} on the default synthetic fields (README).
 pub const DEFAULT_LEARNING_RATE: f64 = 400.0;
+/// The first step's length as a share of the frame width (the normalised step).
+pub const DEFAULT_FIRST_STEP_FRACTION: f64 = 0.05;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct PaperConfig {
     pub iterations: usize,
     pub step_fraction: f64,
     pub frame_width_m: f64,
+    /// Fixed rate, m² per unit of MEA gradient: used when
+    /// `first_step_fraction` is `None`, or when the first gradient is zero.
     pub learning_rate: f64,
+    /// The first step is this share of the frame width long, whatever the
+    /// surface's contrast: the rate is set from the first gradient.
+    pub first_step_fraction: Option<f64>,
 }
 
 impl Default for PaperConfig {
@@ -35,6 +50,7 @@ impl Default for PaperConfig {
             step_fraction: PAPER_STEP_FRACTION,
             frame_width_m: DEFAULT_FRAME_WIDTH_M,
             learning_rate: DEFAULT_LEARNING_RATE,
+            first_step_fraction: Some(DEFAULT_FIRST_STEP_FRACTION),
         }
     }
 }
@@ -42,9 +58,14 @@ impl Default for PaperConfig {
 impl PaperConfig {
     fn validate(&self) -> Result<(), AlignError> {
         let ok = |v: f64| v.is_finite() && v > 0.0;
-        if !(ok(self.step_fraction) && ok(self.frame_width_m) && ok(self.learning_rate)) {
+        if !(ok(self.step_fraction)
+            && ok(self.frame_width_m)
+            && ok(self.learning_rate)
+            && self.first_step_fraction.is_none_or(ok))
+        {
             return Err(AlignError::InvalidConfig(
-                "paper: step fraction, frame width and learning rate must be positive".into(),
+                "paper: step fraction, frame width, learning rate and first step must be positive"
+                    .into(),
             ));
         }
         Ok(())
@@ -72,10 +93,18 @@ pub(super) fn align(
     let mut p = start;
     let mut last = s0.score;
     let mut lr = cfg.learning_rate;
-    for _ in 0..cfg.iterations {
+    for k in 0..cfg.iterations {
         let Some(g) = difference_gradient(mea, p, h) else {
             break;
         };
+        if k == 0 {
+            let norm = g.norm();
+            if let Some(f) = cfg.first_step_fraction {
+                if norm > 0.0 && norm.is_finite() {
+                    lr = f * cfg.frame_width_m / norm;
+                }
+            }
+        }
         let next = p + g * lr;
         let s = mea.score(next).map(|s| s.score);
         trace.push(TraceStep {

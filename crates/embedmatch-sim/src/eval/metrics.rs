@@ -16,7 +16,7 @@ pub const SUCCESS_RADII_M: [f64; 3] = [1.0, 2.0, 5.0];
 pub const PRECISION_RADIUS_M: f64 = 2.0;
 
 /// One method's result on one frame.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Outcome {
     pub id: usize,
     pub method: String,

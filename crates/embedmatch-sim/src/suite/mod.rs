@@ -71,8 +71,16 @@ pub fn run_suite(
     let mut domains = Vec::new();
     for d in &suite.domains {
         let spec: EvalSpec = d.eval_spec(out.join(&d.slug));
-        let run = evaluate_with_outcomes(&spec, &mut |p| progress(&d.name, p))
-            .map_err(|e| RunError::step(format!("domain {:?}", d.name), e))?;
+        let run = match finished_run(d, &spec) {
+            Some(run) => run,
+            None => {
+                let run = evaluate_with_outcomes(&spec, &mut |p| progress(&d.name, p))
+                    .map_err(|e| RunError::step(format!("domain {:?}", d.name), e))?;
+                // Written last: a domain folder with this file holds a finished run.
+                write_output(&spec.out, DOMAIN_FILE, format!("{d:?}").as_bytes())?;
+                run
+            }
+        };
         let records: Vec<FixRecord> = run.outcomes.iter().map(FixRecord::from_outcome).collect();
         let method = run
             .outcomes
@@ -103,6 +111,32 @@ pub fn run_suite(
         write_output(out, "rule.json", rule.as_bytes())?;
     }
     Ok(report)
+}
+
+/// Marks a domain's finished run, with the settings it ran under.
+const DOMAIN_FILE: &str = "domain.txt";
+
+/// The run of an earlier suite over the same domain with the same settings, so
+/// that a suite stopped by one domain's error, or extended by a domain, does not
+/// align the others again.
+fn finished_run(d: &DomainSpec, spec: &EvalSpec) -> Option<crate::eval::EvalRun> {
+    let marker = std::fs::read_to_string(spec.out.join(DOMAIN_FILE)).ok()?;
+    if marker != format!("{d:?}") {
+        return None;
+    }
+    let text = std::fs::read_to_string(spec.out.join("eval.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let outcomes: Vec<crate::eval::metrics::Outcome> =
+        serde_json::from_value(v.get("per_frame")?.clone()).ok()?;
+    let rule = serde_json::from_value(v.get("accept_rule")?.clone()).ok()?;
+    let embedder = v.get("embedder")?.as_str()?.to_string();
+    let table = std::fs::read_to_string(spec.out.join("table.md")).ok()?;
+    Some(crate::eval::EvalRun {
+        table,
+        outcomes,
+        rule,
+        embedder,
+    })
 }
 
 fn read_window_m(eval_json: &Path) -> f64 {

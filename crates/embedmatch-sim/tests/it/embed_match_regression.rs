@@ -142,3 +142,39 @@ fn global_finds_the_truth_on_a_500m_field_without_a_prior() {
     assert_eq!(g.success_rate_1m, 1.0, "{g:?}");
     assert_eq!(g.accepted, 6, "{g:?}");
 }
+
+/// The paper's optimiser with its normalised first step, on field seeds drawn
+/// here at random (printed, so a failure can be rerun), at the benchmark's
+/// default noise (60°) and at 20°, where a fixed learning rate overshoots the
+/// steeper surfaces (seeds 1–15 at 20°: 64–96 % within 1 m with the fixed rate).
+#[test]
+fn the_normalised_paper_step_succeeds_on_random_field_seeds() {
+    let seeds: Vec<u64> = (0..3)
+        .map(|_| rand::random::<u64>() % 1_000_000 + 100)
+        .collect();
+    for &seed in &seeds {
+        for noise_deg in [20.0, 60.0] {
+            let cfg = RobustnessConfig {
+                trials: 100,
+                seed,
+                noise: FrameNoise {
+                    noise_deg,
+                    ..RobustnessConfig::default().noise
+                },
+                methods: vec![Method::Paper],
+                ..Default::default()
+            };
+            let report = robustness::run(&cfg, None).unwrap();
+            let m = &report.methods[0];
+            println!(
+                "field seed {seed}, noise {noise_deg}°: {:.1} % within 1 m",
+                100.0 * m.success_rate_1m
+            );
+            assert!(
+                m.success_rate_1m >= 0.9,
+                "field seed {seed}, noise {noise_deg}°: {:.1} % within 1 m",
+                100.0 * m.success_rate_1m
+            );
+        }
+    }
+}
