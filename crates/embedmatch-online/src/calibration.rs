@@ -21,34 +21,24 @@ pub struct CalibratedRule {
 }
 
 /// EfficientNet-Lite0, 8 m windows on 4 m cells (the prep default): the share of
-/// windows that vote for the fix ([`embedmatch_core::align::AcceptRule::min_votes`]) and
-/// the MEA at the fix ([`embedmatch_core::align::AcceptRule::min_peak`]). Measured with
-/// `embedmatch eval --frames 300 --methods search --refine-scale 0.05` (300
-/// correct priors ≤ 19 m off and 75 wrong ones beyond e_max per run, window
-/// weights on) and `tools/calibrate_rule.py`.
-///
-/// Votes first (`--precision 0.97`): the lowest threshold at which the pooled
-/// calibration runs (scenes 3 and 1, seed 7) reach 97 % within 2 m with no wrong
-/// prior accepted, 0.46 (0.42 with the weights; 0.46 kept for margin). Votes alone
-/// reject every wrong prior (0 of 1,000 over the runs below) but not the 2–4 m
-/// biased peaks that most windows agree with (a vote counts within half a window,
-/// 4 m): validation runs put 90.9–100 % of their accepted fixes within 2 m
-/// (97.8 % pooled).
-///
-/// Then the peak (`--peak-at 0.46 --precision 0.99`): those biased peaks come
-/// from the frames that look least like the map — the season has changed their
-/// shadows and crops most — so a bar on the MEA at the fix removes them. 0.69 is
-/// the lowest that brings the calibration runs to 99 % (18 % accepted, 99.1 %).
-/// Validation, accepted / within 2 m: scene 2 seed 11 34 % / 100 %, scene 3 seed
-/// 11 24 % / 100 %, scene 1 seed 11 3 % / 100 %, seed 13 scenes 1/2/3 6 % /
-/// 94.7 %, 35 % / 98.1 %, 32 % / 100 %; pooled 22.6 % accepted at 99.3 % (3 of
-/// 407 beyond 2 m), where votes alone accepted 37 % at 97.8 %. Same-season
-/// scenes 3 and 2: 98 % / 100 % and 97 % / 99.7 %; wildnav tiles (seeds 7, 13):
-/// 100 % / 100 %. No wrong prior accepted. The margin/z rule that votes replaced
-/// (margin ≥ 0.03, z ≥ 3.25, calibrated on 150 frames) accepted 20 of 500 wrong
-/// priors on the first five of these runs.
-pub const EFFNET_8M_MIN_VOTES: f64 = 0.46;
-pub const EFFNET_8M_MIN_PEAK: f64 = 0.69;
+/// windows that vote for the fix ([`embedmatch_core::align::AcceptRule::min_votes`])
+/// alone, chosen by leave-one-domain-out on the appearance-domain suite
+/// (`tools/domain-suite.sh`: 14 domains — procedural scenes 21–24 with summer map
+/// and autumn frames and the reverse, an oblique 15–30° domain, and the wildnav
+/// tiles under another camera and day, another season, oblique frames, 40 m and
+/// 200 m frames; 60 correct and 15 wrong priors each, `search --refine-scale
+/// 0.05`). Among the rules on votes, prominence and z that keep every
+/// calibration domain at ≥ 99 % precision with no wrong prior, the one with the
+/// most accepted fixes within 2 m: chosen on all 14 it is votes ≥ 0.70 (34.6 %
+/// accepted, 291 of 291 within 2 m, 0 of 210 wrong priors). Held out one at a
+/// time, 13 of 14 domains keep 100 % precision (the oblique procedural domain
+/// 93.8 %, 15 of 16); recall 9–37 % across the procedural season change, 76–92 %
+/// on the tiles under a camera or season change, 13–26 % at 40 m and 200 m
+/// frames. The rule it replaces (votes ≥ 0.46 and MEA at the fix ≥ 0.69,
+/// calibrated on one procedural season) put 92.9 % and 88.9 % of its accepted
+/// fixes within 2 m on two of these domains: the MEA bar measures how alike two
+/// images look, which the domain sets, not whether the fix is right.
+pub const EFFNET_8M_MIN_VOTES: f64 = 0.70;
 /// The loop's rule for the same field, recall first: margin ≥ 0.035 and z ≥ 2.0
 /// (68 % / 49 % accepted on the calibration scenes, plain MEA; 72 % / 54 % with
 /// the window weights, 4 and 2 wrong priors) and a low vote bar that only
@@ -96,7 +86,7 @@ pub const CALIBRATED_RULES: &[CalibratedRule] = &[
             min_margin: 0.0,
             min_z: 0.0,
             min_votes: Some(EFFNET_8M_MIN_VOTES),
-            min_peak: Some(EFFNET_8M_MIN_PEAK),
+            min_peak: None,
             min_prominence: None,
         },
         loop_rule: AcceptRule {

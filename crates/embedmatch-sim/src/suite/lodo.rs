@@ -41,7 +41,7 @@ impl Family {
                 .chain((0..=n).map(|k| Some(round6(lo + step * k as f64))))
                 .collect()
         };
-        let votes = steps(0.10, 0.70, 0.02);
+        let votes = steps(0.10, 0.90, 0.02);
         let mut out = Vec::new();
         match self {
             Family::Relative => {
