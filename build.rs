@@ -3,5 +3,10 @@
 include!("tests/support/probe_inputs.rs");
 
 fn main() {
-    probe_inputs(&[Input::EffnetWeights, Input::Python3, Input::OpenCv]);
+    probe_inputs(&[
+        Input::EffnetWeights,
+        Input::Wildnav,
+        Input::Python3,
+        Input::OpenCv,
+    ]);
 }
