@@ -75,6 +75,19 @@ pub struct RuleBars {
 }
 
 impl RuleBars {
+    /// The bars of an acceptance rule; a margin or z bar at 0 or below is none
+    /// (a fix at the surface maximum never has a negative one).
+    pub fn of_rule(r: &AcceptRule) -> RuleBars {
+        let positive = |v: f64| (v > 0.0).then_some(v);
+        RuleBars {
+            min_margin: positive(r.min_margin),
+            min_z: positive(r.min_z),
+            min_votes: r.min_votes,
+            min_peak: r.min_peak,
+            min_prominence: r.min_prominence,
+        }
+    }
+
     pub fn to_rule(self) -> AcceptRule {
         AcceptRule {
             // Margin and z of a fix at the surface maximum are never negative.

@@ -240,6 +240,8 @@ pub struct EvalRun {
     /// The rule behind `accepted`.
     pub rule: embedmatch_core::align::AcceptRule,
     pub embedder: String,
+    /// Window side of the field, metres.
+    pub window_m: f64,
 }
 
 /// As [`evaluate`], returning the outcomes too.
@@ -387,6 +389,7 @@ pub fn evaluate_with_outcomes(
         outcomes,
         rule: world.aligner.accept_rule(),
         embedder,
+        window_m: world.aligner.field().field().grid().window_m,
     })
 }
 

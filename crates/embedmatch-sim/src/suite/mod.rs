@@ -88,11 +88,10 @@ pub fn run_suite(
             .map(|o| o.method.clone())
             .unwrap_or_default();
         let row = crate::eval::metrics::metrics(&method, &run.outcomes);
-        let window_m = read_window_m(&spec.out.join("eval.json"));
         domains.push(DomainResult {
             name: d.name.clone(),
             embedder: run.embedder.clone(),
-            window_m,
+            window_m: run.window_m,
             frame_width_m: spec.camera.frame_width_m(),
             row,
             rule: run.rule,
@@ -130,21 +129,15 @@ fn finished_run(d: &DomainSpec, spec: &EvalSpec) -> Option<crate::eval::EvalRun>
         serde_json::from_value(v.get("per_frame")?.clone()).ok()?;
     let rule = serde_json::from_value(v.get("accept_rule")?.clone()).ok()?;
     let embedder = v.get("embedder")?.as_str()?.to_string();
+    let window_m = v.get("window_m")?.as_f64()?;
     let table = std::fs::read_to_string(spec.out.join("table.md")).ok()?;
     Some(crate::eval::EvalRun {
         table,
         outcomes,
         rule,
         embedder,
+        window_m,
     })
-}
-
-fn read_window_m(eval_json: &Path) -> f64 {
-    std::fs::read_to_string(eval_json)
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|v| v.get("window_m").and_then(|w| w.as_f64()))
-        .unwrap_or(f64::NAN)
 }
 
 /// The calibration over finished domain runs.

@@ -6,7 +6,6 @@
 //! without aligning again.
 
 use super::super::eval::metrics::{Outcome, PRECISION_RADIUS_M};
-use embedmatch_core::align::AcceptRule;
 use serde::Serialize;
 
 /// The measures of one fix that a rule may use.
@@ -48,48 +47,21 @@ impl FixRecord {
     }
 }
 
-/// A candidate rule: the bars it sets (an absent bar is no bar).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
-pub struct Bars {
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub min_votes: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub min_prominence: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub min_z: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub min_margin: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub min_peak: Option<f64>,
+/// A candidate rule: the bars of a rule file (an absent bar is no bar).
+pub use embedmatch_online::rule_file::RuleBars as Bars;
+
+/// What the suite asks of a rule's bars.
+pub trait Verdict {
+    /// Whether the rule accepts the fix, as
+    /// [`embedmatch_core::align::Confidence::assess`] decides (eligible and every
+    /// bar reached; a NaN never reaches a bar).
+    fn accepts(&self, r: &FixRecord) -> bool;
+    /// The bars in words, as the tables print them.
+    fn describe(&self) -> String;
 }
 
-impl Bars {
-    /// The bars of an acceptance rule (a bar at 0 or below is none: margins and
-    /// z-scores of a fix at the surface maximum are never negative).
-    pub fn of_rule(r: &AcceptRule) -> Bars {
-        let positive = |v: f64| (v > 0.0).then_some(v);
-        Bars {
-            min_votes: r.min_votes,
-            min_prominence: r.min_prominence,
-            min_z: positive(r.min_z),
-            min_margin: positive(r.min_margin),
-            min_peak: r.min_peak,
-        }
-    }
-
-    pub fn to_rule(self) -> AcceptRule {
-        AcceptRule {
-            min_margin: self.min_margin.unwrap_or(0.0),
-            min_z: self.min_z.unwrap_or(0.0),
-            min_votes: self.min_votes,
-            min_peak: self.min_peak,
-            min_prominence: self.min_prominence,
-        }
-    }
-
-    /// Whether the rule accepts the fix: as [`embedmatch_core::align::Confidence::assess`]
-    /// decides (eligible and every bar reached; a NaN never reaches a bar).
-    pub fn accepts(&self, r: &FixRecord) -> bool {
+impl Verdict for Bars {
+    fn accepts(&self, r: &FixRecord) -> bool {
         let reaches = |v: f64, bar: Option<f64>| bar.is_none_or(|b| v >= b);
         r.eligible
             && reaches(r.margin, self.min_margin)
@@ -101,8 +73,7 @@ impl Bars {
                 .is_none_or(|b| r.votes.is_some_and(|v| v >= b))
     }
 
-    /// The bars in words, as the tables print them.
-    pub fn describe(&self) -> String {
+    fn describe(&self) -> String {
         let mut parts = Vec::new();
         if let Some(v) = self.min_votes {
             parts.push(format!("votes ≥ {v:.2}"));

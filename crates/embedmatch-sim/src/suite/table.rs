@@ -2,7 +2,7 @@
 //! acceptance; then each rule family's leave-one-domain-out result.
 
 use super::lodo::MIN_PRECISION;
-use super::records::{Bars, Counts};
+use super::records::{Bars, Counts, Verdict};
 use super::{SuiteReport, SuiteSpec};
 use std::fmt::Write;
 
