@@ -4,7 +4,7 @@
 
 use crate::cli::embedmatch;
 use crate::online_common::*;
-use embedmatch_embed::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
+use embedmatch_embed::{EmbedResult, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
 use std::path::Path;
 
 fn s(p: &Path) -> String {
@@ -99,7 +99,7 @@ impl Embedder for Relabelled<'_> {
     fn identity(&self) -> &EmbedderIdentity {
         &self.identity
     }
-    fn embed_windows(&self, i: &NorthUpImage, w: &WindowSpec) -> Result<Vec<f32>, EmbedError> {
+    fn embed_windows(&self, i: &NorthUpImage, w: &WindowSpec) -> EmbedResult<Vec<f32>> {
         self.inner.embed_windows(i, w)
     }
 }

@@ -44,8 +44,8 @@ fn world() -> &'static World {
 }
 
 impl World {
-    /// `embedmatch COMMAND --field FIELD --drone-raster autumn.tif REST…`.
-    fn over_autumn(&self, command: &str, rest: &[&str]) -> (bool, String, String) {
+    /// `embedmatch COMMAND --field FIELD --drone-raster autumn.tif REST… --out OUT`.
+    fn over_autumn(&self, command: &str, rest: &[&str], out: &Path) -> (bool, String, String) {
         let mut args = vec![
             command.to_string(),
             "--field".into(),
@@ -54,7 +54,13 @@ impl World {
             s(&self.scene.join("autumn.tif")),
         ];
         args.extend(rest.iter().map(|a| a.to_string()));
+        args.extend(["--out".to_string(), s(out)]);
         embedmatch(&args)
+    }
+
+    /// The summer map the field was prepared from.
+    fn summer(&self) -> String {
+        s(&self.scene.join("summer.tif"))
     }
 }
 
@@ -74,17 +80,8 @@ fn json(path: &Path) -> serde_json::Value {
 fn a_flight_keeps_embed_match_error_below_odometry_drift() {
     let w = world();
     let out = tempfile::tempdir().unwrap();
-    let (ok, stdout, err) = w.over_autumn(
-        "fly",
-        &[
-            "--length-km",
-            "0.8",
-            "--path",
-            "smooth",
-            "--out",
-            &s(out.path()),
-        ],
-    );
+    let flight = ["--length-km", "0.8", "--path", "smooth"];
+    let (ok, stdout, err) = w.over_autumn("fly", &flight, out.path());
     assert!(ok, "{err}");
     println!("{stdout}");
     let summary = json(&out.path().join("summary.json"));
@@ -138,18 +135,9 @@ fn a_flight_keeps_embed_match_error_below_odometry_drift() {
 fn eval_reports_every_method_on_the_same_frames() {
     let w = world();
     let out = tempfile::tempdir().unwrap();
-    let (ok, stdout, err) = w.over_autumn(
-        "eval",
-        &[
-            "--frames",
-            "10",
-            "--export",
-            "--map-raster",
-            &s(&w.scene.join("summer.tif")),
-            "--out",
-            &s(out.path()),
-        ],
-    );
+    let summer = w.summer();
+    let eval = ["--frames", "10", "--export", "--map-raster", &summer];
+    let (ok, stdout, err) = w.over_autumn("eval", &eval, out.path());
     assert!(ok, "{err}");
     println!("{stdout}");
     let doc = json(&out.path().join("eval.json"));
@@ -188,20 +176,12 @@ fn figures_render_from_a_field_and_a_flight() {
     let w = world();
     let out = tempfile::tempdir().unwrap();
     let fly = out.path().join("fly");
-    let (ok, _, err) = w.over_autumn("fly", &["--length-km", "0.3", "--out", &s(&fly)]);
+    let (ok, _, err) = w.over_autumn("fly", &["--length-km", "0.3"], &fly);
     assert!(ok, "{err}");
     let figs = out.path().join("figs");
-    let (ok, _, err) = w.over_autumn(
-        "figures",
-        &[
-            "--map-raster",
-            &s(&w.scene.join("summer.tif")),
-            "--flight",
-            &s(&fly),
-            "--out",
-            &s(&figs),
-        ],
-    );
+    let (summer, flight) = (w.summer(), s(&fly));
+    let figures = ["--map-raster", &summer, "--flight", &flight];
+    let (ok, _, err) = w.over_autumn("figures", &figures, &figs);
     assert!(ok, "{err}");
     for name in [
         "fig3_pca_rgb.png",
@@ -235,24 +215,28 @@ fn assert_refused(args: &[&str], needle: &str) {
     assert!(line.contains(needle), "{args:?}: {line:?} lacks {needle:?}");
 }
 
+/// `CMD --field F --drone-raster R --out O extra…` fails with one line naming `needle`.
+fn assert_run_refused([cmd, field, raster, out]: [&str; 4], extra: &[&str], needle: &str) {
+    let mut args = vec![
+        cmd,
+        "--field",
+        field,
+        "--drone-raster",
+        raster,
+        "--out",
+        out,
+    ];
+    args.extend(extra);
+    assert_refused(&args, needle);
+}
+
 #[test]
 fn nonsense_flights_and_evaluations_are_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let out = s(&tmp.path().join("o"));
     let missing = s(&tmp.path().join("nowhere"));
-    // `cmd --field F --drone-raster R --out O extra…` fails with one line naming `needle`.
     let refused = |cmd: &str, field: &str, raster: &str, extra: &[&str], needle: &str| {
-        let mut args = vec![
-            cmd,
-            "--field",
-            field,
-            "--drone-raster",
-            raster,
-            "--out",
-            &out,
-        ];
-        args.extend(extra);
-        assert_refused(&args, needle);
+        assert_run_refused([cmd, field, raster, &out], extra, needle)
     };
     refused("fly", "", "x.tif", &[], "--field");
     refused(
@@ -301,17 +285,7 @@ fn nonsense_flights_and_evaluations_over_a_real_field_are_refused() {
     let w = world();
     let (f, d) = (s(&w.field), s(&w.scene.join("autumn.tif")));
     let refused = |field: &str, raster: &str, cmd: &str, extra: &[&str], needle: &str| {
-        let mut args = vec![
-            cmd,
-            "--field",
-            field,
-            "--drone-raster",
-            raster,
-            "--out",
-            &out,
-        ];
-        args.extend(extra);
-        assert_refused(&args, needle);
+        assert_run_refused([cmd, field, raster, &out], extra, needle)
     };
     refused(&f, &d, "fly", &["--altitude", "2000"], "lower --altitude");
     refused(&f, &missing, "fly", &[], "nowhere");

@@ -305,7 +305,7 @@ impl Embedder for ThumbEmbedder {
         &self,
         image: &NorthUpImage,
         windows: &WindowSpec,
-    ) -> Result<Vec<f32>, embedmatch_embed::EmbedError> {
+    ) -> embedmatch_embed::EmbedResult<Vec<f32>> {
         let (w, h) = image.rgb.dimensions();
         let g = image.gsd_m;
         let n = THUMB_CELLS;

@@ -118,7 +118,7 @@ impl embedmatch_embed::Embedder for QuadrantMeans {
         &self,
         image: &embedmatch_embed::NorthUpImage,
         windows: &embedmatch_embed::WindowSpec,
-    ) -> Result<Vec<f32>, embedmatch_embed::EmbedError> {
+    ) -> embedmatch_embed::EmbedResult<Vec<f32>> {
         let g = image.gsd_m;
         let (w, h) = image.rgb.dimensions();
         let mut out = Vec::with_capacity(windows.centres_m.len() * 13);

@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 use super::amx;
 use super::preprocess::{self, BOX_TOLERANCE_PX};
 use super::weights::{self, Expectation, SafetensorsFile, WeightsError};
-use super::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
+use super::{EmbedError, EmbedResult, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
 
 pub use layout::expected_tensors;
 
@@ -486,11 +486,7 @@ impl Embedder for ClipEmbedder {
 
     /// The validity mask is not consulted: the window set is laid inside the imaged
     /// area by its builder, and CLIP embeds the pixels it is given.
-    fn embed_windows(
-        &self,
-        image: &NorthUpImage,
-        windows: &WindowSpec,
-    ) -> Result<Vec<f32>, EmbedError> {
+    fn embed_windows(&self, image: &NorthUpImage, windows: &WindowSpec) -> EmbedResult<Vec<f32>> {
         let boxes = window_boxes(image, windows)?;
         let s = self.shape.image_size as u32;
         let per = 3 * (s as usize).pow(2);

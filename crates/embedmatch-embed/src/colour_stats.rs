@@ -4,7 +4,7 @@
 //! tests run end to end in milliseconds without weights. On the command line it is
 //! the hidden `--embedder test-colour`.
 
-use crate::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
+use crate::{EmbedError, EmbedResult, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
 use rayon::prelude::*;
 
 /// Name in identities and on the command line.
@@ -123,11 +123,7 @@ impl Embedder for ColourStatsEmbedder {
         &self.identity
     }
 
-    fn embed_windows(
-        &self,
-        image: &NorthUpImage,
-        windows: &WindowSpec,
-    ) -> Result<Vec<f32>, EmbedError> {
+    fn embed_windows(&self, image: &NorthUpImage, windows: &WindowSpec) -> EmbedResult<Vec<f32>> {
         let (w, h) = image.rgb.dimensions();
         if !(image.gsd_m.is_finite() && image.gsd_m > 0.0) {
             return Err(EmbedError::InvalidInput(format!(

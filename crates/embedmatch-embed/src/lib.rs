@@ -54,16 +54,16 @@ impl From<weights::WeightsError> for EmbedError {
     }
 }
 
+/// What embedding work returns: its failures are [`EmbedError`]s (as
+/// `candle_core::Result` is to candle's errors).
+pub type EmbedResult<T> = Result<T, EmbedError>;
+
 /// A model that turns image windows into unit vectors.
 pub trait Embedder: Send + Sync {
     fn identity(&self) -> &EmbedderIdentity;
 
     /// One L2-normalised vector per window, concatenated: `windows.len() × dims`.
-    fn embed_windows(
-        &self,
-        image: &NorthUpImage,
-        windows: &WindowSpec,
-    ) -> Result<Vec<f32>, EmbedError>;
+    fn embed_windows(&self, image: &NorthUpImage, windows: &WindowSpec) -> EmbedResult<Vec<f32>>;
 }
 
 pub mod amx;

@@ -134,6 +134,38 @@ pub struct Aligner {
     load_ms: f64,
 }
 
+/// What one alignment holds fixed across its hypotheses: the frame, its lens,
+/// the prior in map coordinates and the request.
+struct FrameCase<'a> {
+    frame: &'a FrameInput,
+    intr: embedmatch_core::camera::Intrinsics,
+    prior: Point,
+    req: &'a AlignRequest,
+}
+
+/// One guess at the pose the request may have wrong: the heading, the altitude
+/// scale, whether too little field coverage refuses the frame (only the first
+/// guess checks), and the map point a phase-locked crop is anchored at.
+#[derive(Clone, Copy)]
+struct Guess {
+    heading_deg: f64,
+    scale: f64,
+    check_coverage: bool,
+    phase_anchor: Option<Point>,
+}
+
+impl Guess {
+    /// The pose as the request tells it.
+    fn as_told(req: &AlignRequest) -> Guess {
+        Guess {
+            heading_deg: req.heading_deg,
+            scale: 1.0,
+            check_coverage: true,
+            phase_anchor: None,
+        }
+    }
+}
+
 /// One (heading, scale) hypothesis, aligned.
 struct Hypothesis {
     fix: Fix,
@@ -263,6 +295,12 @@ impl Aligner {
         let prior = req.prior.to_map(self.field.crs())?;
         self.check_prior_near_field(prior, req)?;
         let intr = req.lens.intrinsics(frame.rgb.width(), frame.rgb.height())?;
+        let case = FrameCase {
+            frame,
+            intr,
+            prior,
+            req,
+        };
         let mut timings = StageTimings::default();
         let mut evaluations = 0usize;
         let mut hypotheses = 0usize;
@@ -272,9 +310,13 @@ impl Aligner {
                        check: bool,
                        anchor: Option<Point>| {
             hypotheses += 1;
-            let h = self.hypothesis(
-                frame, intr, prior, req, heading, scale, timings, check, anchor,
-            );
+            let guess = Guess {
+                heading_deg: heading,
+                scale,
+                check_coverage: check,
+                phase_anchor: anchor,
+            };
+            let h = self.hypothesis(&case, guess, timings);
             if let Ok(h) = &h {
                 evaluations += h.evaluations;
             }
@@ -352,19 +394,24 @@ impl Aligner {
 
     /// Rectifies and embeds the frame under one heading and altitude scale: its
     /// window set and the share of its windows on the field.
-    #[allow(clippy::too_many_arguments)]
     fn embed_hypothesis(
         &self,
-        frame: &FrameInput,
-        intr: embedmatch_core::camera::Intrinsics,
-        prior: Point,
-        req: &AlignRequest,
-        heading_deg: f64,
-        scale: f64,
+        case: &FrameCase<'_>,
+        guess: Guess,
         timings: &mut StageTimings,
-        check_coverage: bool,
-        phase_anchor: Option<Point>,
     ) -> Result<(WindowSet, f64), OnlineError> {
+        let &FrameCase {
+            frame,
+            intr,
+            prior,
+            req,
+        } = case;
+        let Guess {
+            heading_deg,
+            scale,
+            check_coverage,
+            phase_anchor,
+        } = guess;
         let t = Instant::now();
         let pose = Pose {
             position: prior,
@@ -453,30 +500,14 @@ impl Aligner {
     }
 
     /// Rectifies, embeds and aligns the frame under one heading and altitude scale.
-    #[allow(clippy::too_many_arguments)]
     fn hypothesis(
         &self,
-        frame: &FrameInput,
-        intr: embedmatch_core::camera::Intrinsics,
-        prior: Point,
-        req: &AlignRequest,
-        heading_deg: f64,
-        scale: f64,
+        case: &FrameCase<'_>,
+        guess: Guess,
         timings: &mut StageTimings,
-        check_coverage: bool,
-        phase_anchor: Option<Point>,
     ) -> Result<Hypothesis, OnlineError> {
-        let (set, coverage) = self.embed_hypothesis(
-            frame,
-            intr,
-            prior,
-            req,
-            heading_deg,
-            scale,
-            timings,
-            check_coverage,
-            phase_anchor,
-        )?;
+        let (set, coverage) = self.embed_hypothesis(case, guess, timings)?;
+        let (prior, req) = (case.prior, case.req);
         let t = Instant::now();
         let patch = self.patch_for(prior, req.emax_m, &set);
         let field: &dyn EmbeddingField = match &patch {
@@ -519,17 +550,13 @@ impl Aligner {
         self.check_prior_near_field(prior, req)?;
         let intr = req.lens.intrinsics(frame.rgb.width(), frame.rgb.height())?;
         let mut timings = StageTimings::default();
-        let (set, _) = self.embed_hypothesis(
+        let case = FrameCase {
             frame,
             intr,
             prior,
             req,
-            req.heading_deg,
-            1.0,
-            &mut timings,
-            true,
-            None,
-        )?;
+        };
+        let (set, _) = self.embed_hypothesis(&case, Guess::as_told(req), &mut timings)?;
         Ok(set)
     }
 

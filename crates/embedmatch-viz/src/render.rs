@@ -33,6 +33,27 @@ pub(crate) type Chart2d<'a, 'b> =
     ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 /// Maps any drawing error into ours.
+/// Finishes a line chart's mesh in the figures' house style (faint major grid
+/// lines, no minor ones, the figure fonts) and draws it.
+pub(crate) fn draw_faint_grid<X, Y, XT, YT, DB>(
+    mesh: &mut plotters::chart::MeshStyle<'_, '_, X, Y, DB>,
+) -> Result<(), VizError>
+where
+    X: plotters::coord::ranged1d::Ranged<ValueType = XT>
+        + plotters::coord::ranged1d::ValueFormatter<XT>,
+    Y: plotters::coord::ranged1d::Ranged<ValueType = YT>
+        + plotters::coord::ranged1d::ValueFormatter<YT>,
+    DB: DrawingBackend,
+    DB::ErrorType: 'static,
+{
+    mesh.light_line_style(WHITE.mix(0.0))
+        .bold_line_style(BLACK.mix(0.12))
+        .label_style((FONT, 16))
+        .axis_desc_style((FONT, 18))
+        .draw()
+        .or_draw()
+}
+
 pub(crate) trait OrDraw<T> {
     fn or_draw(self) -> Result<T, VizError>;
 }

@@ -1,7 +1,7 @@
 //! Line charts: MEA per optimiser iteration (paper Fig. 7) and global error
 //! against distance flown, odometry alone against Embed Match (the SLAM figure).
 
-use super::render::{render_png, OrDraw, Root};
+use super::render::{draw_faint_grid, render_png, OrDraw, Root};
 use super::{VizError, FONT};
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
@@ -88,19 +88,15 @@ pub fn plot_mea_per_iteration(
             .y_label_area_size(80)
             .build_cartesian_2d(0.0..iters as f64, (lo - pad)..(hi + pad))
             .or_draw()?;
-        chart
-            .configure_mesh()
-            .x_desc("iteration")
-            .y_desc("MEA")
-            .x_labels(iters.min(20) + 1)
-            .x_label_formatter(&|x| format!("{x:.0}"))
-            .y_label_formatter(&|y| format!("{y:.3}"))
-            .light_line_style(WHITE.mix(0.0))
-            .bold_line_style(BLACK.mix(0.12))
-            .label_style((FONT, 16))
-            .axis_desc_style((FONT, 18))
-            .draw()
-            .or_draw()?;
+        draw_faint_grid(
+            chart
+                .configure_mesh()
+                .x_desc("iteration")
+                .y_desc("MEA")
+                .x_labels(iters.min(20) + 1)
+                .x_label_formatter(&|x| format!("{x:.0}"))
+                .y_label_formatter(&|y| format!("{y:.3}")),
+        )?;
         for (k, s) in series.iter().enumerate() {
             let colour = PALETTE[k % PALETTE.len()];
             let pts: Vec<(f64, f64)> = s
@@ -190,18 +186,14 @@ pub fn plot_error_vs_distance(
                 .y_label_area_size(80)
                 .build_cartesian_2d(x_range, (lo..hi).log_scale())
                 .or_draw()?;
-            chart
-                .configure_mesh()
-                .x_desc(format!("distance flown ({unit})"))
-                .y_desc("global error (m, log scale)")
-                .y_labels(20)
-                .y_label_formatter(&|v| log_label(*v))
-                .bold_line_style(BLACK.mix(0.12))
-                .light_line_style(WHITE.mix(0.0))
-                .label_style((FONT, 16))
-                .axis_desc_style((FONT, 18))
-                .draw()
-                .or_draw()?;
+            draw_faint_grid(
+                chart
+                    .configure_mesh()
+                    .x_desc(format!("distance flown ({unit})"))
+                    .y_desc("global error (m, log scale)")
+                    .y_labels(20)
+                    .y_label_formatter(&|v| log_label(*v)),
+            )?;
             draw_error_series(&mut chart, series, bound_m, max_d * scale, scale, &|e| {
                 e.max(lo)
             })
@@ -213,16 +205,12 @@ pub fn plot_error_vs_distance(
                 .y_label_area_size(80)
                 .build_cartesian_2d(x_range, 0.0..max_e * 1.08)
                 .or_draw()?;
-            chart
-                .configure_mesh()
-                .x_desc(format!("distance flown ({unit})"))
-                .y_desc("global error (m)")
-                .bold_line_style(BLACK.mix(0.12))
-                .light_line_style(WHITE.mix(0.0))
-                .label_style((FONT, 16))
-                .axis_desc_style((FONT, 18))
-                .draw()
-                .or_draw()?;
+            draw_faint_grid(
+                chart
+                    .configure_mesh()
+                    .x_desc(format!("distance flown ({unit})"))
+                    .y_desc("global error (m)"),
+            )?;
             draw_error_series(&mut chart, series, bound_m, max_d * scale, scale, &|e| e)
         }
     })

@@ -1,10 +1,9 @@
 //! Alignment with no prior (the paper's open question): a coarse scan of the whole
 //! field, then a dense local search around the best few distinct candidates.
 
-use super::confidence::exclusion_radius;
 use super::consensus::{scan_with_windows, VOTE_COMPETITION_RADIUS_M};
 use super::search::refine;
-use super::{AcceptRule, AlignError, Confidence, Fix, Prior, TraceStep};
+use super::{AcceptRule, AlignError, Fix, TraceStep};
 use crate::geom::Point;
 use crate::mea::Mea;
 use rayon::prelude::*;
@@ -108,22 +107,11 @@ pub(super) fn align(mea: &Mea, cfg: &GlobalConfig, rule: &AcceptRule) -> Result<
         mea,
         &super::lattice_disk(mea, position, VOTE_COMPETITION_RADIUS_M),
     );
-    let confidence = Confidence::assess(
-        position,
-        score,
-        &coarse,
-        windows.votes(position, exclusion_radius(grid.window_m)),
-        None::<Prior>,
-        grid.window_m,
-        grid.cell_m,
-        rule,
-    );
-    Ok(Fix {
-        position,
-        score,
-        evaluations: mea.evaluations() - before,
-        confidence_evaluations: 0,
+    let confidence = super::judge_fix(mea, (position, score), &coarse, Some(&windows), None, rule);
+    Ok(Fix::reusing_scan(
+        (position, score),
+        mea.evaluations() - before,
         trace,
         confidence,
-    })
+    ))
 }

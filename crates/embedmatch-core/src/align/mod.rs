@@ -94,6 +94,26 @@ pub struct Fix {
     pub confidence: Confidence,
 }
 
+impl Fix {
+    /// The fix of a method whose confidence was judged on its own scan, so that
+    /// nothing was spent on confidence alone (`search`, `global`).
+    pub(crate) fn reusing_scan(
+        (position, score): (Point, f64),
+        evaluations: usize,
+        trace: Vec<TraceStep>,
+        confidence: Confidence,
+    ) -> Fix {
+        Fix {
+            position,
+            score,
+            evaluations,
+            confidence_evaluations: 0,
+            trace,
+            confidence,
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
@@ -216,15 +236,12 @@ pub(crate) fn local_fix(
     let before = mea.evaluations();
     let nodes = lattice_disk(mea, prior.position, prior.emax_m);
     let (samples, windows) = consensus::scan_with_windows(mea, &nodes);
-    let grid = mea.field().grid();
-    let confidence = Confidence::assess(
-        position,
-        score,
+    let confidence = judge_fix(
+        mea,
+        (position, score),
         &samples,
-        windows.votes(position, confidence::exclusion_radius(grid.window_m)),
+        Some(&windows),
         Some(prior),
-        grid.window_m,
-        grid.cell_m,
         rule,
     );
     Fix {
@@ -235,6 +252,32 @@ pub(crate) fn local_fix(
         trace,
         confidence,
     }
+}
+
+/// The confidence of the fix `(position, score)` against a scan of the surface
+/// around it (`samples`, and the windows' best positions where they were kept), in
+/// the units of `mea`'s field: every method judges its fix this one way.
+pub(crate) fn judge_fix(
+    mea: &Mea,
+    (position, score): (Point, f64),
+    samples: &[(Point, f64)],
+    windows: Option<&consensus::WindowScores>,
+    prior: Option<Prior>,
+    rule: &AcceptRule,
+) -> Confidence {
+    let grid = mea.field().grid();
+    let votes =
+        windows.and_then(|w| w.votes(position, confidence::exclusion_radius(grid.window_m)));
+    Confidence::assess(
+        position,
+        score,
+        samples,
+        votes,
+        prior,
+        grid.window_m,
+        grid.cell_m,
+        rule,
+    )
 }
 
 #[cfg(test)]

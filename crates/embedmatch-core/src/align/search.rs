@@ -3,9 +3,9 @@
 //! scanning the whole disk is cheaper than being clever — and it cannot be caught
 //! by a local maximum inside e_max.
 
-use super::confidence::{best_of, exclusion_radius};
+use super::confidence::best_of;
 use super::consensus::scan_with_windows;
-use super::{lattice_disk, scan, AcceptRule, AlignError, Confidence, Fix, Prior, TraceStep};
+use super::{lattice_disk, scan, AcceptRule, AlignError, Fix, Prior, TraceStep};
 use crate::geom::Point;
 use crate::mea::Mea;
 
@@ -67,25 +67,20 @@ pub(super) fn align(
         refine(mea, node, node_score, cfg.refine_levels, &mut trace);
     }
     let (position, score) = best_of(&trace).unwrap_or((node, node_score));
-    let grid = mea.field().grid();
-    let confidence = Confidence::assess(
-        position,
-        score,
+    let confidence = super::judge_fix(
+        mea,
+        (position, score),
         &samples,
-        windows.and_then(|w| w.votes(position, exclusion_radius(grid.window_m))),
+        windows.as_ref(),
         Some(prior),
-        grid.window_m,
-        grid.cell_m,
         rule,
     );
-    Ok(Fix {
-        position,
-        score,
-        evaluations: mea.evaluations() - before,
-        confidence_evaluations: 0,
+    Ok(Fix::reusing_scan(
+        (position, score),
+        mea.evaluations() - before,
         trace,
         confidence,
-    })
+    ))
 }
 
 /// Sub-cell refinement around a lattice maximum: a separable parabola through the

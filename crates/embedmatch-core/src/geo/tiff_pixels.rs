@@ -344,18 +344,24 @@ impl TiffPixels {
         )
     }
 
-    /// Decodes the unit at (col, row) of the chunk grid, cropped to the image.
-    pub fn decode_unit(&self, unit: u32) -> Result<RgbChunk, Problem> {
+    /// The size of a unit as stored (width, height) and as it lies in the image
+    /// (width, height cropped at the right and bottom edges). Strips carry only
+    /// the rows that exist; tiles are always whole.
+    fn unit_size(&self, unit: u32) -> (usize, usize, usize, usize) {
         let (ucol, urow) = (unit % self.across, unit / self.across);
-        let cw = self.chunk_w as usize;
-        // Strips carry only the rows that exist; tiles are always whole.
-        let ch = if self.tiled {
-            self.chunk_h as usize
-        } else {
-            (self.height - urow * self.chunk_h).min(self.chunk_h) as usize
-        };
         let out_w = (self.width - ucol * self.chunk_w).min(self.chunk_w) as usize;
         let out_h = (self.height - urow * self.chunk_h).min(self.chunk_h) as usize;
+        let stored_h = if self.tiled {
+            self.chunk_h as usize
+        } else {
+            out_h
+        };
+        (self.chunk_w as usize, stored_h, out_w, out_h)
+    }
+
+    /// Decodes the unit at (col, row) of the chunk grid, cropped to the image.
+    pub fn decode_unit(&self, unit: u32) -> Result<RgbChunk, Problem> {
+        let (cw, ch, out_w, out_h) = self.unit_size(unit);
         let planes = if self.planar { self.samples } else { 1 };
         let spp = if self.planar { 1 } else { self.samples };
         let mut data: Vec<Vec<u16>> = Vec::with_capacity(planes);
@@ -460,15 +466,7 @@ impl TiffPixels {
 
     /// Decodes one unit of a 1-bit mask to 0/1 per pixel, cropped to the image.
     fn decode_mask_unit(&self, unit: u32) -> Result<Vec<u8>, Problem> {
-        let (ucol, urow) = (unit % self.across, unit / self.across);
-        let cw = self.chunk_w as usize;
-        let ch = if self.tiled {
-            self.chunk_h as usize
-        } else {
-            (self.height - urow * self.chunk_h).min(self.chunk_h) as usize
-        };
-        let out_w = (self.width - ucol * self.chunk_w).min(self.chunk_w) as usize;
-        let out_h = (self.height - urow * self.chunk_h).min(self.chunk_h) as usize;
+        let (cw, ch, out_w, out_h) = self.unit_size(unit);
         let ci = unit as usize;
         let (off, cnt) = (self.offsets[ci], self.counts[ci]);
         if cnt == 0 {

@@ -95,21 +95,19 @@ pub fn write_rgb_geotiff(
     let file = File::create(&partial).map_err(io_err)?;
     let mut out = BufWriter::new(file);
     let raw = u64::from(width) * u64::from(height) * 3;
+    let tiff_err = |source| GeoTiffWriteError::Tiff {
+        path: partial.clone(),
+        source,
+    };
     let result = if raw > BIGTIFF_ABOVE_BYTES {
         TiffEncoder::new_big(&mut out)
-            .map_err(|source| GeoTiffWriteError::Tiff {
-                path: partial.clone(),
-                source,
-            })
+            .map_err(tiff_err)
             .and_then(|enc| {
                 write_tiles::<_, TiffKindBig>(enc, &partial, width, height, georef, fill)
             })
     } else {
         TiffEncoder::new(&mut out)
-            .map_err(|source| GeoTiffWriteError::Tiff {
-                path: partial.clone(),
-                source,
-            })
+            .map_err(tiff_err)
             .and_then(|enc| {
                 write_tiles::<_, TiffKindStandard>(enc, &partial, width, height, georef, fill)
             })

@@ -2,8 +2,8 @@
 //! and measure how closely the result matches the map.
 
 use embedmatch_core::camera::{
-    rectify, render_frame, Camera, CameraError, Intrinsics, MapRaster, Pose, RectifyOptions,
-    Supersample,
+    rectify, render_frame, Camera, CameraError, Intrinsics, MapRaster, Pose, Rectified,
+    RectifyOptions, RenderedFrame, Supersample,
 };
 use embedmatch_core::geom::Point;
 use image::{Rgb, RgbImage};
@@ -85,6 +85,12 @@ fn blob_source() -> (MapRaster, Vec<Point>) {
     (MapRaster::new(img, ORIGIN, SOURCE_GSD).unwrap(), blobs)
 }
 
+/// The frame rectified, with its mask, back onto the source raster's grid.
+fn rectify_at_source_gsd(frame: &RenderedFrame, cam: &Camera) -> Rectified {
+    let options = RectifyOptions::at_gsd(SOURCE_GSD);
+    rectify(&frame.rgb, Some(&frame.valid), cam, &options).unwrap()
+}
+
 fn camera(heading: f64, pitch: f64, roll: f64, distortion: (f64, f64)) -> Camera {
     let intr = Intrinsics::from_hfov(320, 240, 60.0)
         .unwrap()
@@ -118,13 +124,7 @@ fn round_trip_recovers_the_map_for_all_headings_and_tilts() {
             let cam = camera(heading + 7.0, pitch, roll, (0.0, 0.0));
             let frame = render_frame(&src, &cam, Supersample::Auto).unwrap();
             assert_eq!(frame.valid_fraction(), 1.0, "frame must lie inside the map");
-            let rect = rectify(
-                &frame.rgb,
-                Some(&frame.valid),
-                &cam,
-                &RectifyOptions::at_gsd(SOURCE_GSD),
-            )
-            .unwrap();
+            let rect = rectify_at_source_gsd(&frame, &cam);
             let mask = rect.image.valid.as_ref().unwrap();
             let (mut sum, mut n) = (0.0, 0usize);
             for (c, r, px) in rect.image.rgb.enumerate_pixels() {
@@ -208,13 +208,7 @@ fn worst_blob_error(distortion: (f64, f64)) -> (f64, usize) {
         for &(pitch, roll) in &ATTITUDES {
             let cam = camera(heading + 3.0, pitch, roll, distortion);
             let frame = render_frame(&src, &cam, Supersample::Auto).unwrap();
-            let rect = rectify(
-                &frame.rgb,
-                Some(&frame.valid),
-                &cam,
-                &RectifyOptions::at_gsd(SOURCE_GSD),
-            )
-            .unwrap();
+            let rect = rectify_at_source_gsd(&frame, &cam);
             for b in &blobs {
                 let want = rect.map_to_pixel(*b);
                 if let Some(got) = dark_centroid(&rect, want, 12.0) {

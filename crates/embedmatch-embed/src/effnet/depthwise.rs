@@ -100,41 +100,40 @@ impl DepthwiseOp {
     }
 
     /// One channel plane into `out` (every element written).
-    fn plane(
-        &self,
-        ch: usize,
-        x: &[f32],
-        h: usize,
-        w: usize,
-        out: &mut [MaybeUninit<f32>],
-        scratch: &mut Vec<f32>,
-    ) {
+    fn plane(&self, input: ChannelPlane<'_>, out: &mut [MaybeUninit<f32>], scratch: &mut Vec<f32>) {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx2")
                 && std::arch::is_x86_feature_detected!("fma")
             {
                 // SAFETY: the CPU supports the features the function is compiled for.
-                unsafe { plane_avx2(self, ch, x, h, w, out, scratch) };
+                unsafe { plane_avx2(self, input, out, scratch) };
                 return;
             }
         }
-        plane_impl::<false>(self, ch, x, h, w, out, scratch);
+        plane_impl::<false>(self, input, out, scratch);
     }
+}
+
+/// One input channel: its index (which taps and bias apply) and its `h × w`
+/// row-major plane.
+#[derive(Clone, Copy)]
+struct ChannelPlane<'a> {
+    channel: usize,
+    x: &'a [f32],
+    h: usize,
+    w: usize,
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn plane_avx2(
     op: &DepthwiseOp,
-    ch: usize,
-    x: &[f32],
-    h: usize,
-    w: usize,
+    input: ChannelPlane<'_>,
     out: &mut [MaybeUninit<f32>],
     scratch: &mut Vec<f32>,
 ) {
-    plane_impl::<true>(op, ch, x, h, w, out, scratch)
+    plane_impl::<true>(op, input, out, scratch)
 }
 
 /// Padding and accumulation together, so that both are compiled for the
@@ -142,13 +141,16 @@ unsafe fn plane_avx2(
 #[inline(always)]
 fn plane_impl<const FMA: bool>(
     op: &DepthwiseOp,
-    ch: usize,
-    x: &[f32],
-    h: usize,
-    w: usize,
+    input: ChannelPlane<'_>,
     out: &mut [MaybeUninit<f32>],
     scratch: &mut Vec<f32>,
 ) {
+    let ChannelPlane {
+        channel: ch,
+        x,
+        h,
+        w,
+    } = input;
     let geometry = op.pad_into(x, h, w, scratch);
     let k = op.kernel;
     let taps = &op.weights[ch * k * k..(ch + 1) * k * k];
@@ -247,7 +249,16 @@ impl CustomOp1 for DepthwiseOp {
                 .par_chunks_mut(ho * wo)
                 .enumerate()
                 .for_each_init(Vec::new, |scratch, (ch, o)| {
-                    self.plane(ch, &x[ch * h * w..(ch + 1) * h * w], h, w, o, scratch)
+                    self.plane(
+                        ChannelPlane {
+                            channel: ch,
+                            x: &x[ch * h * w..(ch + 1) * h * w],
+                            h,
+                            w,
+                        },
+                        o,
+                        scratch,
+                    )
                 });
             // SAFETY: the chunks partition the first n values and `plane` writes
             // every value of its chunk.
@@ -324,7 +335,13 @@ mod tests {
         let n = h.div_ceil(s) * w.div_ceil(s);
         // Written with zeros first, so reading them back is sound either way.
         let mut dispatched = vec![MaybeUninit::new(0f32); n];
-        op.plane(0, &x, h, w, &mut dispatched, &mut scratch);
+        let input = ChannelPlane {
+            channel: 0,
+            x: &x,
+            h,
+            w,
+        };
+        op.plane(input, &mut dispatched, &mut scratch);
         let g = op.pad_into(&x, h, w, &mut scratch);
         let mut portable = vec![MaybeUninit::new(0f32); n];
         accumulate::<false>(g, &op.weights, op.bias[0], false, &scratch, &mut portable);

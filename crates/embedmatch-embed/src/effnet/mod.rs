@@ -24,7 +24,7 @@ pub use checkpoint::{import_checkpoint, ImportReport, DEFAULT_WEIGHTS_PATH, FETC
 
 use crate::pool::{l2_normalise, IntegralMap};
 use crate::torch_pickle::TorchPickleError;
-use crate::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
+use crate::{EmbedError, EmbedResult, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
 use arch::{INPUT_MEAN, INPUT_STD, TOTAL_STRIDE};
 use candle_core::{Device, Tensor};
 use net::{to_feature_map, EffnetNet, FeatureMap};
@@ -553,11 +553,7 @@ impl Embedder for EffnetEmbedder {
         &self.identity
     }
 
-    fn embed_windows(
-        &self,
-        image: &NorthUpImage,
-        windows: &WindowSpec,
-    ) -> Result<Vec<f32>, EmbedError> {
+    fn embed_windows(&self, image: &NorthUpImage, windows: &WindowSpec) -> EmbedResult<Vec<f32>> {
         // Reject bad windows before the forward pass.
         let probe = DenseFeatures {
             taps: Vec::new(),

@@ -1,7 +1,7 @@
 //! [`ProjectedEmbedder`]: an embedder followed by a projection, with an identity
 //! that names the projection so fields and frames only meet after the same one.
 
-use super::super::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
+use super::super::{EmbedError, EmbedResult, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
 use super::{Projection, ProjectionError};
 
 /// Marker between the inner embedder's preprocessing and the projection's hash in
@@ -69,11 +69,7 @@ impl Embedder for ProjectedEmbedder {
         &self.identity
     }
 
-    fn embed_windows(
-        &self,
-        image: &NorthUpImage,
-        windows: &WindowSpec,
-    ) -> Result<Vec<f32>, EmbedError> {
+    fn embed_windows(&self, image: &NorthUpImage, windows: &WindowSpec) -> EmbedResult<Vec<f32>> {
         let raw = self.inner.embed_windows(image, windows)?;
         let (din, dout) = (self.projection.dims_in, self.projection.dims_out);
         let mut out = vec![0f32; raw.len() / din * dout];

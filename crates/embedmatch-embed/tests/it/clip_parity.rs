@@ -3,6 +3,7 @@
 //! the model alone, Pillow-exact window resampling, windows end to end, a whole
 //! non-square image, and an f16 weights file.
 
+use crate::parity::max_abs_diff;
 use std::path::{Path, PathBuf};
 
 use candle_core::{DType, Device};
@@ -43,14 +44,6 @@ fn expected_u8(dir: &Path, name: &str) -> Vec<u8> {
     let f = SafetensorsFile::open(&dir.join("expected.safetensors")).expect("expected file");
     let e = f.entry(name).expect(name).clone();
     f.bytes(&e).to_vec()
-}
-
-fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
 }
 
 fn load(dir: &Path, file: &str, options: ClipOptions) -> ClipEmbedder {

@@ -5,6 +5,7 @@
 //! `cache/models/efficientnet-lite0.safetensors` is absent (`tools/fetch-weights.sh`
 //! creates it); the rest build small checkpoints of their own.
 
+use crate::parity::max_abs_diff;
 use candle_core::Device;
 use embedmatch_embed::effnet::arch::{expected_tensors, Tap};
 use embedmatch_embed::effnet::checkpoint::{
@@ -55,14 +56,6 @@ fn fixture_image() -> image::RgbImage {
     image::open(fixture_dir().join("chelsea_224.png"))
         .unwrap()
         .to_rgb8()
-}
-
-fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
 }
 
 fn cosine(a: &[f32], b: &[f32]) -> f32 {

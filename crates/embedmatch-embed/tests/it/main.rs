@@ -5,3 +5,4 @@ mod clip_weights;
 mod effnet;
 #[path = "../../../../tests/support/inputs.rs"]
 mod inputs;
+mod parity;

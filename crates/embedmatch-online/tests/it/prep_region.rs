@@ -6,7 +6,9 @@ use crate::prep_common::*;
 use embedmatch_core::field::{EmbeddingField, Region, StorageDtype};
 use embedmatch_core::geo::{Crs, Mosaic};
 use embedmatch_core::geom::Point;
-use embedmatch_embed::{EmbedError, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
+use embedmatch_embed::{
+    EmbedError, EmbedResult, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec,
+};
 use embedmatch_online::prep::inputs::{fingerprint, open_mosaic};
 use embedmatch_online::prep::{run_prep, PrepError, PrepJob, PrepOutcome, PrepSettings, RunMode};
 use rand::{Rng, SeedableRng};
@@ -258,11 +260,7 @@ impl Embedder for FailingAfter<'_> {
         self.inner.identity()
     }
 
-    fn embed_windows(
-        &self,
-        image: &NorthUpImage,
-        windows: &WindowSpec,
-    ) -> Result<Vec<f32>, EmbedError> {
+    fn embed_windows(&self, image: &NorthUpImage, windows: &WindowSpec) -> EmbedResult<Vec<f32>> {
         if self.calls.fetch_add(1, Ordering::SeqCst) >= self.ok_calls {
             return Err(EmbedError::Model("simulated failure".into()));
         }

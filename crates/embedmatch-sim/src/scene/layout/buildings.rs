@@ -3,7 +3,7 @@
 
 use super::super::landcover::DistrictKind;
 use super::super::shapes::Obb;
-use super::{pieces, Builder, Building, BuildingKind, Line, LineKind, RoofKind, TreeKind};
+use super::{Builder, Building, BuildingKind, LineKind, RoofKind, TreeKind};
 use embedmatch_core::geom::Point;
 use rand::Rng;
 use std::f64::consts::{FRAC_PI_2, TAU};
@@ -124,41 +124,28 @@ impl Builder {
     /// Houses (with barns, garden trees and parked cars) along the roads through
     /// villages, and the odd farmstead along local roads elsewhere.
     pub(super) fn houses(&mut self) {
-        let roads: Vec<Line> = self
-            .lines
-            .iter()
-            .filter(|l| matches!(l.kind, LineKind::Main | LineKind::Local))
-            .cloned()
-            .collect();
-        for line in roads {
-            let mut s_next = self.rng.random_range(5.0..20.0);
-            let mut s = 0.0;
-            for (a, b) in pieces(&line.points) {
-                let len = b.distance(a);
-                let t_dir = (b - a) / len.max(1e-9);
-                while s_next < s + len {
-                    let t = (s_next - s) / len;
-                    let p = a + (b - a) * t;
-                    s_next += self.rng.random_range(16.0..26.0);
-                    if !self.inside(p, 30.0) {
-                        continue;
-                    }
-                    let kind = self.land.district_at(p.x, p.y).kind;
-                    let prob = match (kind, line.kind) {
-                        (DistrictKind::Village, _) => 0.85,
-                        (DistrictKind::Forest | DistrictKind::Lake, _) => 0.0,
-                        (_, LineKind::Local) => 0.02,
-                        _ => 0.006,
-                    };
-                    for side in [1.0, -1.0] {
-                        if self.rng.random_bool(prob) {
-                            let n = t_dir.perp() * side;
-                            self.house_plot(p, t_dir, n, line.width_m / 2.0);
-                        }
+        for line in self.roads() {
+            let first = self.rng.random_range(5.0..20.0);
+            self.walk_line(&line.points, first, |b, p, t_dir| {
+                let gap = b.rng.random_range(16.0..26.0);
+                if !b.inside(p, 30.0) {
+                    return gap;
+                }
+                let kind = b.land.district_at(p.x, p.y).kind;
+                let prob = match (kind, line.kind) {
+                    (DistrictKind::Village, _) => 0.85,
+                    (DistrictKind::Forest | DistrictKind::Lake, _) => 0.0,
+                    (_, LineKind::Local) => 0.02,
+                    _ => 0.006,
+                };
+                for side in [1.0, -1.0] {
+                    if b.rng.random_bool(prob) {
+                        let n = t_dir.perp() * side;
+                        b.house_plot(p, t_dir, n, line.width_m / 2.0);
                     }
                 }
-                s += len;
-            }
+                gap
+            });
         }
     }
 

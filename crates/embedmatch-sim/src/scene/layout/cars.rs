@@ -2,7 +2,7 @@
 //! set per domain).
 
 use super::super::shapes::Obb;
-use super::{pieces, Builder, Car, Line, LineKind};
+use super::{Builder, Car, LineKind};
 use rand::Rng;
 
 impl Builder {
@@ -39,50 +39,37 @@ impl Builder {
 
     /// Cars in traffic: a different set per domain (bit `d` of `domains`).
     pub(super) fn traffic(&mut self, domain_bit: u8) {
-        let roads: Vec<Line> = self
-            .lines
-            .iter()
-            .filter(|l| matches!(l.kind, LineKind::Main | LineKind::Local))
-            .cloned()
-            .collect();
-        for line in roads {
+        for line in self.roads() {
             let mean_gap = if line.kind == LineKind::Main {
                 70.0
             } else {
                 260.0
             };
-            let mut s_next = self.rng.random_range(0.0..mean_gap);
-            let mut s = 0.0;
-            for (a, b) in pieces(&line.points) {
-                let len = b.distance(a);
-                let t_dir = (b - a) / len.max(1e-9);
-                while s_next < s + len {
-                    let t = (s_next - s) / len;
-                    let p = a + (b - a) * t;
-                    let u: f64 = self.rng.random_range(0.05..1.0);
-                    s_next += -mean_gap * u.ln() + 8.0;
-                    if !self.inside(p, 5.0) {
-                        continue;
-                    }
-                    let lane = if self.rng.random_bool(0.5) { 1.0 } else { -1.0 };
-                    let d = t_dir * lane;
-                    let c = p + d.perp() * (line.width_m / 4.0);
-                    let shape = Obb::new(
-                        c.into(),
-                        d.angle(),
-                        self.rng.random_range(2.1..2.45),
-                        self.rng.random_range(0.87..0.95),
-                    );
-                    let colour = self.car_colour();
-                    // Moving cars are not obstacles for each other across domains.
-                    self.cars.push(Car {
-                        shape,
-                        colour,
-                        domains: domain_bit,
-                    });
+            let first = self.rng.random_range(0.0..mean_gap);
+            self.walk_line(&line.points, first, |b, p, t_dir| {
+                let u: f64 = b.rng.random_range(0.05..1.0);
+                let gap = -mean_gap * u.ln() + 8.0;
+                if !b.inside(p, 5.0) {
+                    return gap;
                 }
-                s += len;
-            }
+                let lane = if b.rng.random_bool(0.5) { 1.0 } else { -1.0 };
+                let d = t_dir * lane;
+                let c = p + d.perp() * (line.width_m / 4.0);
+                let shape = Obb::new(
+                    c.into(),
+                    d.angle(),
+                    b.rng.random_range(2.1..2.45),
+                    b.rng.random_range(0.87..0.95),
+                );
+                let colour = b.car_colour();
+                // Moving cars are not obstacles for each other across domains.
+                b.cars.push(Car {
+                    shape,
+                    colour,
+                    domains: domain_bit,
+                });
+                gap
+            });
         }
     }
 }

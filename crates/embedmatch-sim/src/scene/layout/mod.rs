@@ -57,6 +57,40 @@ fn pieces(points: &[[f64; 2]]) -> impl Iterator<Item = (Point, Point)> + '_ {
 }
 
 impl Builder {
+    /// Visits stations along a polyline, the first `first` metres from its start:
+    /// `visit(self, p, dir)` handles the station at `p` (`dir` the unit direction of
+    /// the line there) and returns the distance to the next station. Houses, cars
+    /// and roadside trees are all strung along roads this way; the visitor draws its
+    /// gap before anything else so that the random stream is the same as before
+    /// this walk was shared.
+    fn walk_line(
+        &mut self,
+        points: &[[f64; 2]],
+        first: f64,
+        mut visit: impl FnMut(&mut Self, Point, Point) -> f64,
+    ) {
+        let mut s_next = first;
+        let mut s = 0.0;
+        for (a, b) in pieces(points) {
+            let len = b.distance(a);
+            let dir = (b - a) / len.max(1e-9);
+            while s_next < s + len {
+                let t = (s_next - s) / len;
+                s_next += visit(self, a + (b - a) * t, dir);
+            }
+            s += len;
+        }
+    }
+
+    /// The main and local roads (what houses and traffic line up along).
+    fn roads(&self) -> Vec<Line> {
+        self.lines
+            .iter()
+            .filter(|l| matches!(l.kind, LineKind::Main | LineKind::Local))
+            .cloned()
+            .collect()
+    }
+
     /// Whether `p` lies in the scene grown by `margin` (shrunk when negative).
     fn inside(&self, p: Point, margin: f64) -> bool {
         p.x >= -margin && p.y >= -margin && p.x <= self.w + margin && p.y <= self.h + margin

@@ -4,7 +4,7 @@
 use super::super::landcover::DistrictKind;
 use super::super::noise::{derive, unit2};
 use super::super::shapes::Obb;
-use super::{pieces, Builder, Line, LineKind, Tree, TreeKind};
+use super::{Builder, Line, LineKind, Tree, TreeKind};
 use embedmatch_core::geom::Point;
 use rand::Rng;
 
@@ -57,46 +57,34 @@ impl Builder {
             } else {
                 0.9
             };
-            let mut s_next = self.rng.random_range(0.0..spacing);
-            let mut s = 0.0;
-            for (a, b) in pieces(&line.points) {
-                let len = b.distance(a);
-                let t_dir = (b - a) / len.max(1e-9);
-                while s_next < s + len {
-                    let t = (s_next - s) / len;
-                    let p = a + (b - a) * t;
-                    s_next += spacing * self.rng.random_range(0.8..1.2);
-                    if !self.inside(p, 10.0) {
-                        continue;
-                    }
-                    let dk = self.land.district_at(p.x, p.y).kind;
-                    if matches!(dk, DistrictKind::Village | DistrictKind::Forest)
-                        && line.kind != LineKind::River
-                    {
-                        continue;
-                    }
-                    for side in [1.0, -1.0] {
-                        if !self.rng.random_bool(keep) {
-                            continue;
-                        }
-                        let (r, h) = match kind {
-                            TreeKind::Shrub => (
-                                self.rng.random_range(1.2..2.5),
-                                self.rng.random_range(2.0..5.0),
-                            ),
-                            _ => (
-                                self.rng.random_range(2.4..4.2),
-                                self.rng.random_range(9.0..18.0),
-                            ),
-                        };
-                        let off =
-                            line.width_m / 2.0 + offset + r * 0.6 + self.rng.random_range(0.0..1.5);
-                        let c = p + t_dir.perp() * (side * off);
-                        self.add_tree(kind, c, r, h);
-                    }
+            let first = self.rng.random_range(0.0..spacing);
+            self.walk_line(&line.points, first, |b, p, t_dir| {
+                let gap = spacing * b.rng.random_range(0.8..1.2);
+                if !b.inside(p, 10.0) {
+                    return gap;
                 }
-                s += len;
-            }
+                let dk = b.land.district_at(p.x, p.y).kind;
+                if matches!(dk, DistrictKind::Village | DistrictKind::Forest)
+                    && line.kind != LineKind::River
+                {
+                    return gap;
+                }
+                for side in [1.0, -1.0] {
+                    if !b.rng.random_bool(keep) {
+                        continue;
+                    }
+                    let (r, h) = match kind {
+                        TreeKind::Shrub => {
+                            (b.rng.random_range(1.2..2.5), b.rng.random_range(2.0..5.0))
+                        }
+                        _ => (b.rng.random_range(2.4..4.2), b.rng.random_range(9.0..18.0)),
+                    };
+                    let off = line.width_m / 2.0 + offset + r * 0.6 + b.rng.random_range(0.0..1.5);
+                    let c = p + t_dir.perp() * (side * off);
+                    b.add_tree(kind, c, r, h);
+                }
+                gap
+            });
         }
     }
 
