@@ -37,16 +37,13 @@ const NOISE: FrameNoise = FrameNoise {
 };
 
 fn grid() -> Grid {
-    Grid {
-        crs: "LOCAL".into(),
-        origin_x: 0.0,
-        origin_y: (FIELD_CELLS - 1) as f64 * CELL_M,
-        cell_m: CELL_M,
-        rows: FIELD_CELLS,
-        cols: FIELD_CELLS,
-        dims: D,
-        window_m: 16.0,
-    }
+    Grid::local(
+        Point::new(0.0, (FIELD_CELLS - 1) as f64 * CELL_M),
+        CELL_M,
+        16.0,
+        [FIELD_CELLS, FIELD_CELLS],
+        D,
+    )
 }
 
 fn write(dir: &std::path::Path, world: &RandomField, dtype: StorageDtype) -> (MmapField, u64) {

@@ -17,16 +17,13 @@ const DIMS: usize = 512;
 
 fn meta(side: usize) -> FieldMetadata {
     FieldMetadata::new(
-        Grid {
-            crs: "LOCAL".into(),
-            origin_x: 0.0,
-            origin_y: 0.0,
-            cell_m: 4.0,
-            rows: side,
-            cols: side,
-            dims: DIMS,
-            window_m: 32.0,
-        },
+        Grid::local(
+            embedmatch_core::geom::Point::new(0.0, 0.0),
+            4.0,
+            32.0,
+            [side, side],
+            DIMS,
+        ),
         EmbedderIdentity {
             name: "bench-zero".into(),
             dims: DIMS,

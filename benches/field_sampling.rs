@@ -23,16 +23,13 @@ const POINTS: usize = 4096;
 const TILE_CELLS: usize = 64;
 
 fn grid() -> Grid {
-    Grid {
-        crs: "LOCAL".into(),
-        origin_x: 0.0,
-        origin_y: (ROWS - 1) as f64 * 4.0,
-        cell_m: 4.0,
-        rows: ROWS,
-        cols: COLS,
-        dims: DIMS,
-        window_m: 32.0,
-    }
+    Grid::local(
+        Point::new(0.0, (ROWS - 1) as f64 * 4.0),
+        4.0,
+        32.0,
+        [ROWS, COLS],
+        DIMS,
+    )
 }
 
 fn cell_vector(row: usize, col: usize, out: &mut [f32]) {

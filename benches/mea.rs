@@ -16,16 +16,7 @@ const D: usize = 512;
 
 fn setup() -> (InMemoryField, WindowSet, Point) {
     let world = RandomField::new(D, 8.0, 1).unwrap();
-    let grid = Grid {
-        crs: "LOCAL".into(),
-        origin_x: 0.0,
-        origin_y: 256.0,
-        cell_m: 4.0,
-        rows: 65,
-        cols: 65,
-        dims: D,
-        window_m: 16.0,
-    };
+    let grid = Grid::local(Point::new(0.0, 256.0), 4.0, 16.0, [65, 65], D);
     let field = world.rasterize(grid).unwrap();
     let noise = FrameNoise {
         noise_deg: 60.0,

@@ -9,16 +9,13 @@ use embedmatch_core::EmbedderIdentity;
 use std::path::{Path, PathBuf};
 
 pub fn grid(rows: usize, cols: usize, dims: usize) -> Grid {
-    Grid {
-        crs: "LOCAL".into(),
-        origin_x: 1000.0,
-        origin_y: 5000.0,
-        cell_m: 4.0,
-        rows,
-        cols,
+    Grid::local(
+        embedmatch_core::geom::Point::new(1000.0, 5000.0),
+        4.0,
+        16.0,
+        [rows, cols],
         dims,
-        window_m: 16.0,
-    }
+    )
 }
 
 pub fn meta(grid: Grid, dtype: StorageDtype, block_rows: u32) -> FieldMetadata {

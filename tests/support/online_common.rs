@@ -319,13 +319,11 @@ impl Embedder for ThumbEmbedder {
                 || x0 + side > w as f64 + 1e-6
                 || y0 + side > h as f64 + 1e-6
             {
-                return Err(embedmatch_embed::EmbedError::WindowOutside {
+                return Err(embedmatch_embed::EmbedError::window_outside(
                     index,
-                    x: cx,
-                    y: cy,
-                    width: w,
-                    height: h,
-                });
+                    [cx, cy],
+                    (w, h),
+                ));
             }
             let mut v = vec![0f32; n * n * 3];
             let mut counts = vec![0f32; n * n];

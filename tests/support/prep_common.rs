@@ -128,13 +128,11 @@ impl embedmatch_embed::Embedder for QuadrantMeans {
             let y0 = ((cy - half) / g).round() as i64;
             let n = (windows.side_m / g).round() as i64;
             if x0 < 0 || y0 < 0 || x0 + n > i64::from(w) || y0 + n > i64::from(h) {
-                return Err(embedmatch_embed::EmbedError::WindowOutside {
+                return Err(embedmatch_embed::EmbedError::window_outside(
                     index,
-                    x: cx,
-                    y: cy,
-                    width: w,
-                    height: h,
-                });
+                    [cx, cy],
+                    (w, h),
+                ));
             }
             let mut v = [0.0f64; 13];
             let mut count = [0.0f64; 4];

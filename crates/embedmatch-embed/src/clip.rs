@@ -458,13 +458,7 @@ pub fn window_boxes(
                     b[3].min(f64::from(h)),
                 ])
             } else {
-                Err(EmbedError::WindowOutside {
-                    index,
-                    x,
-                    y,
-                    width: w,
-                    height: h,
-                })
+                Err(EmbedError::window_outside(index, [x, y], (w, h)))
             }
         })
         .collect()

@@ -159,13 +159,7 @@ impl Embedder for ColourStatsEmbedder {
                     && x1 - x0 >= GRID as f64
                     && y1 - y0 >= GRID as f64);
                 if outside {
-                    return Err(EmbedError::WindowOutside {
-                        index,
-                        x,
-                        y,
-                        width: w,
-                        height: h,
-                    });
+                    return Err(EmbedError::window_outside(index, [x, y], (w, h)));
                 }
                 Ok([x0 as usize, y0 as usize, x1 as usize, y1 as usize])
             })

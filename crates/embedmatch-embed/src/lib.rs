@@ -42,6 +42,20 @@ pub enum EmbedError {
     Load(#[source] Box<registry::LoadError>),
 }
 
+impl EmbedError {
+    /// Window `index`, centred at `[x, y]` metres, does not fit the image of
+    /// `(width, height)` pixels.
+    pub fn window_outside(index: usize, [x, y]: [f64; 2], (width, height): (u32, u32)) -> Self {
+        EmbedError::WindowOutside {
+            index,
+            x,
+            y,
+            width,
+            height,
+        }
+    }
+}
+
 impl From<registry::LoadError> for EmbedError {
     fn from(e: registry::LoadError) -> Self {
         EmbedError::Load(Box::new(e))

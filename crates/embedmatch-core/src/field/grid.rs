@@ -54,6 +54,28 @@ pub const MAX_DIMS: usize = 65_536;
 pub const MAX_VALUES: usize = 1 << 40;
 
 impl Grid {
+    /// A lattice in local metres (CRS `LOCAL`, as synthetic fields use) whose
+    /// north-west cell is centred at `north_west`, `[rows, cols]` cells of
+    /// `cell_m`, each the embedding of a `window_m` window in `dims` dimensions.
+    pub fn local(
+        north_west: Point,
+        cell_m: f64,
+        window_m: f64,
+        [rows, cols]: [usize; 2],
+        dims: usize,
+    ) -> Grid {
+        Grid {
+            crs: "LOCAL".into(),
+            origin_x: north_west.x,
+            origin_y: north_west.y,
+            cell_m,
+            rows,
+            cols,
+            dims,
+            window_m,
+        }
+    }
+
     /// Checks that the grid describes a usable lattice.
     pub fn validate(&self) -> Result<(), FieldError> {
         let bad = |what: &str| Err(FieldError::InvalidGrid(what.to_string()));

@@ -12,16 +12,7 @@ const D: usize = 32;
 fn field() -> &'static InMemoryField {
     static F: OnceLock<InMemoryField> = OnceLock::new();
     F.get_or_init(|| {
-        let grid = Grid {
-            crs: "LOCAL".into(),
-            origin_x: 1000.0,
-            origin_y: 2000.0,
-            cell_m: 4.0,
-            rows: 40,
-            cols: 50,
-            dims: D,
-            window_m: 16.0,
-        };
+        let grid = Grid::local(Point::new(1000.0, 2000.0), 4.0, 16.0, [40, 50], D);
         RandomField::new(D, 8.0, 42)
             .unwrap()
             .rasterize(grid)

@@ -497,13 +497,11 @@ impl DenseFeatures {
                 && x + half <= ext_x + WINDOW_SLACK_M
                 && y + half <= ext_y + WINDOW_SLACK_M;
             if !inside {
-                return Err(EmbedError::WindowOutside {
+                return Err(EmbedError::window_outside(
                     index,
-                    x,
-                    y,
-                    width: self.size_px.0,
-                    height: self.size_px.1,
-                });
+                    [x, y],
+                    (self.size_px.0, self.size_px.1),
+                ));
             }
         }
         let dims = self.dims;

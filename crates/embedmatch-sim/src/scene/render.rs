@@ -371,26 +371,12 @@ impl<'a> Renderer<'a> {
     fn ground(&self, d: &District, x: f64, y: f64, g: f64) -> (Rgb, bool) {
         let land = &self.layout.land;
         match d.kind {
-            DistrictKind::StripFarm | DistrictKind::LargeFarm => {
-                let pc = land.parcel_at(d, x, y);
-                let crop = if d.kind == DistrictKind::StripFarm {
-                    Crop::for_strip_farm(pc.id)
-                } else {
-                    Crop::for_large_farm(pc.id)
-                };
-                let col = self.field(d, pc.id, pc.a, pc.b, pc.edge_m, crop, x, y, g);
-                (self.district_margin(d, col, x, y, g), false)
-            }
-            DistrictKind::Meadow => {
-                let pc = land.parcel_at(d, x, y);
-                let crop = if unit(pc.id.rotate_left(2)) < 0.8 {
-                    Crop::Grass
-                } else {
-                    Crop::Fallow
-                };
-                let col = self.field(d, pc.id, pc.a, pc.b, pc.edge_m, crop, x, y, g);
-                (self.district_margin(d, col, x, y, g), false)
-            }
+            DistrictKind::StripFarm => (self.parcel(d, x, y, g, Crop::for_strip_farm), false),
+            DistrictKind::LargeFarm => (self.parcel(d, x, y, g, Crop::for_large_farm), false),
+            DistrictKind::Meadow => (
+                self.parcel(d, x, y, g, |id| grass_or_fallow(id, 0.8)),
+                false,
+            ),
             DistrictKind::Village => (self.village(d, x, y, g), false),
             DistrictKind::Forest => {
                 if land.is_canopy(d, x, y) {
@@ -411,19 +397,23 @@ impl<'a> Renderer<'a> {
             }
             DistrictKind::Lake => {
                 if land.lake_depth_m(d, x, y) < -40.0 {
-                    let pc = land.parcel_at(d, x, y);
-                    let crop = if unit(pc.id.rotate_left(2)) < 0.7 {
-                        Crop::Grass
-                    } else {
-                        Crop::Fallow
-                    };
-                    let col = self.field(d, pc.id, pc.a, pc.b, pc.edge_m, crop, x, y, g);
-                    (self.district_margin(d, col, x, y, g), false)
+                    (
+                        self.parcel(d, x, y, g, |id| grass_or_fallow(id, 0.7)),
+                        false,
+                    )
                 } else {
                     (self.lake(d, x, y, g), false)
                 }
             }
         }
+    }
+
+    /// The parcel of farmland or grass under (x, y), its crop chosen from the
+    /// parcel's id by `crop_of`, with the district's grass margin.
+    fn parcel(&self, d: &District, x: f64, y: f64, g: f64, crop_of: impl Fn(u64) -> Crop) -> Rgb {
+        let pc = self.layout.land.parcel_at(d, x, y);
+        let col = self.field(d, pc.id, pc.a, pc.b, pc.edge_m, crop_of(pc.id), x, y, g);
+        self.district_margin(d, col, x, y, g)
     }
 
     fn district_margin(&self, d: &District, col: Rgb, x: f64, y: f64, g: f64) -> Rgb {
@@ -1034,4 +1024,13 @@ fn roof_height(b: &Building, q: [f64; 2]) -> f64 {
         RoofKind::Hip => ((hy - y.abs()) / hy).min((hx - x.abs()) / hy),
     };
     b.eaves_m + b.rise_m * f.clamp(0.0, 1.0)
+}
+
+/// Grass on a share `grass_share` of parcels (by their id), fallow on the rest.
+fn grass_or_fallow(id: u64, grass_share: f64) -> Crop {
+    if unit(id.rotate_left(2)) < grass_share {
+        Crop::Grass
+    } else {
+        Crop::Fallow
+    }
 }

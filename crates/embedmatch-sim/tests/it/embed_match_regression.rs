@@ -37,16 +37,7 @@ fn mea_peaks_at_the_truth_on_a_5x5_grid_of_5m_cells() {
     // Paper Fig. 4: MEA of the frame evaluated at the truth and 24 positions around
     // it on a 5 m lattice; the truth must score highest.
     let world = RandomField::new(256, 8.0, 5).unwrap();
-    let grid = Grid {
-        crs: "LOCAL".into(),
-        origin_x: 0.0,
-        origin_y: 200.0,
-        cell_m: 4.0,
-        rows: 51,
-        cols: 51,
-        dims: 256,
-        window_m: 16.0,
-    };
+    let grid = Grid::local(Point::new(0.0, 200.0), 4.0, 16.0, [51, 51], 256);
     let field = world.rasterize(grid).unwrap();
     let synth =
         FrameSynth::new(256, square_layout(64.0, 16.0, 4.0).unwrap(), moderate(), 5).unwrap();

@@ -27,16 +27,8 @@ const EMAX_M: f64 = INIT_ERROR_M + CELL_M;
 const METHODS: [Method; 3] = [Method::Paper, Method::Adam, Method::Search];
 
 fn grid() -> Grid {
-    Grid {
-        crs: "LOCAL".into(),
-        origin_x: 0.0,
-        origin_y: (CELLS - 1) as f64 * CELL_M,
-        cell_m: CELL_M,
-        rows: CELLS,
-        cols: CELLS,
-        dims: D,
-        window_m: 16.0,
-    }
+    let north_west = Point::new(0.0, (CELLS - 1) as f64 * CELL_M);
+    Grid::local(north_west, CELL_M, 16.0, [CELLS, CELLS], D)
 }
 
 fn meta() -> FieldMetadata {

@@ -87,16 +87,7 @@ fn world(length_m: f64, seed: u64) -> World {
     let (x0, x1, y0, y1) = (-120.0, length_m + 120.0, -200.0, 200.0);
     let cols = ((x1 - x0) / CELL_M) as usize + 1;
     let rows = ((y1 - y0) / CELL_M) as usize + 1;
-    let grid = Grid {
-        crs: "LOCAL".into(),
-        origin_x: x0,
-        origin_y: y1,
-        cell_m: CELL_M,
-        rows,
-        cols,
-        dims: DIMS,
-        window_m: WINDOW_M,
-    };
+    let grid = Grid::local(Point::new(x0, y1), CELL_M, WINDOW_M, [rows, cols], DIMS);
     let field = model.rasterize(grid).unwrap();
     World { model, field }
 }

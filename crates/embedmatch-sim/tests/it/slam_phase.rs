@@ -245,11 +245,8 @@ fn recovers_known_shifts_of_procedural_frames_to_a_small_fraction_of_a_pixel() {
 fn respects_validity_masks_of_rotated_rectified_frames() {
     let gsd = 0.25;
     let acc = measure(&mut PhaseCorrelation::default(), 12, 256, gsd, 0.2, true, 5);
-    report(
-        "procedural 256 px with rectification masks (±20° corners cut)",
-        &acc,
-        gsd,
-    );
+    let what = "procedural 256 px with rectification masks (±20° corners cut)";
+    report(what, &acc, gsd);
     assert_eq!(acc.failures, 0);
     assert!(acc.rms_m / gsd < 0.15, "RMS {} px", acc.rms_m / gsd);
     assert!(acc.within_3_sigma >= 0.9, "{}", acc.within_3_sigma);
@@ -495,16 +492,7 @@ fn phase_correlation_is_the_odometry_of_the_embed_match_loop() {
         .collect();
     let tex = Texture::new(31);
     let model = RandomField::new(32, 8.0, 31).unwrap();
-    let grid = Grid {
-        crs: "LOCAL".into(),
-        origin_x: 0.0,
-        origin_y: 200.0,
-        cell_m: 4.0,
-        rows: 51,
-        cols: 151,
-        dims: 32,
-        window_m: 16.0,
-    };
+    let grid = Grid::local(Point::new(0.0, 200.0), 4.0, 16.0, [51, 151], 32);
     let field = model.rasterize(grid).unwrap();
     let noise = FrameNoise {
         noise_deg: 45.0,

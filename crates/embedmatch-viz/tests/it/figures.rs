@@ -92,16 +92,7 @@ fn check_png(path: &Path, min_w: u32, min_h: u32, min_drawn: f64) -> (u32, u32) 
 
 fn world() -> (RandomField, embedmatch_core::field::InMemoryField) {
     let model = RandomField::new(32, 8.0, 3).unwrap();
-    let grid = Grid {
-        crs: "LOCAL".into(),
-        origin_x: 0.0,
-        origin_y: 240.0,
-        cell_m: 4.0,
-        rows: 61,
-        cols: 61,
-        dims: 32,
-        window_m: 16.0,
-    };
+    let grid = Grid::local(Point::new(0.0, 240.0), 4.0, 16.0, [61, 61], 32);
     let field = model.rasterize(grid).unwrap();
     (model, field)
 }
