@@ -49,6 +49,10 @@ pub struct Args {
     /// calibration, no plausibility gate on odometry steps (for comparison).
     #[arg(long)]
     pub paper_loop: bool,
+    /// Accept on this frame's confidence alone: no fix is accepted because the
+    /// recent fixes agree with it after odometry (for comparison).
+    #[arg(long)]
+    pub single_frame: bool,
     /// Output directory: flight.csv, summary.json, track.geojson, TUM trajectories.
     #[arg(long)]
     pub out: PathBuf,
@@ -70,6 +74,7 @@ pub fn run(args: Args) -> Result<()> {
         method: args.method,
         fix_sigma_m: args.fix_sigma_m,
         paper_loop: args.paper_loop,
+        sequence: !args.single_frame,
         out: args.out,
     };
     let mut bar = Bar::new("flying {bar:30} {pos}/{len} frames {per_sec} ETA {eta}");

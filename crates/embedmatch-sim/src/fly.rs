@@ -63,6 +63,9 @@ pub struct FlySpec {
     /// The paper's loop: fixes replace the estimate, no odometry bias calibration,
     /// no plausibility gate on odometry steps (for comparison).
     pub paper_loop: bool,
+    /// Also accept fixes on the agreement of recent ones after odometry
+    /// (`embedmatch_online::slam::sequence`); off in the paper's loop.
+    pub sequence: bool,
     /// Output directory: flight.csv, summary.json, track.geojson, TUM trajectories.
     pub out: PathBuf,
 }
@@ -86,6 +89,7 @@ impl FlySpec {
             method: Method::Search,
             fix_sigma_m: DEFAULT_FIX_SIGMA_M,
             paper_loop: false,
+            sequence: true,
             out,
         }
     }
@@ -187,6 +191,10 @@ pub fn fly(spec: &FlySpec, progress: &mut dyn FnMut(Progress)) -> Result<FlightO
     );
     obj.insert("method".into(), json!(spec.method));
     obj.insert("paper_loop".into(), json!(spec.paper_loop));
+    obj.insert(
+        "sequence_accept".into(),
+        json!(spec.sequence && !spec.paper_loop),
+    );
     obj.insert("crs".into(), json!(world.aligner.field().crs_name()));
     obj.insert(
         "field".into(),
@@ -236,10 +244,14 @@ fn run_loop(
         fix_sigma_m: (spec.fix_sigma_m > 0.0).then_some(spec.fix_sigma_m),
         ..SlamConfig::new(start, DEFAULT_START_ERROR_M)
     };
+    if !spec.sequence {
+        config.sequence = None;
+    }
     if spec.paper_loop {
         config.fix_sigma_m = None;
         config.calibrate_odometry = false;
         config.gate_odometry = false;
+        config.sequence = None;
     }
     let odometry = WithPoseError {
         inner: PhaseCorrelation::default(),

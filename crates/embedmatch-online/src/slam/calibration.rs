@@ -38,6 +38,12 @@ pub struct OdometryCalibration {
 }
 
 impl OdometryCalibration {
+    /// Forgets the last fix as a baseline's start (the odometry jumped since), and
+    /// keeps the bias estimated so far.
+    pub fn restart_baseline(&mut self) {
+        self.anchor = None;
+    }
+
     /// Records an accepted fix at `fix`, where uncorrected odometry stood at
     /// `odometry` (dead reckoning from the start).
     pub fn add_fix(&mut self, fix: Point, odometry: Point) {

@@ -10,6 +10,8 @@
 //!   north-up (the pose heading removes rotation before it runs).
 //! - [`tracker`]: [`EmbedMatchSlam`], the loop and its map of image points.
 //! - [`tum`], [`geojson`]: trajectory I/O for an external SLAM and for GIS.
+//! - [`sequence`]: temporal evidence, fixes that agree with each other after
+//!   odometry.
 //! - [`metrics`]: global error along a trajectory against the truth.
 //! - [`report`]: a flight's per-point CSV and its summary.
 
@@ -21,6 +23,7 @@ pub mod local;
 pub mod metrics;
 pub mod phase;
 pub mod report;
+pub mod sequence;
 pub mod tracker;
 pub mod tum;
 
@@ -30,6 +33,7 @@ pub use local::{LocalAlign, LocalAlignError, Motion, RectifiedFrame, WithPoseErr
 pub use metrics::{ErrorBin, TrajectoryErrors};
 pub use phase::{PhaseCorrelation, PhaseCorrelationConfig};
 pub use report::{write_flight_csv, FlightReport, FlightSummary};
+pub use sequence::SequenceRule;
 pub use tracker::{
     EmbedMatchSlam, EmbedMatcher, FixOutcome, FixSummary, ImagePoint, SlamConfig, SlamError,
 };

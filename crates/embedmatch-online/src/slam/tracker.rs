@@ -11,6 +11,7 @@
 
 use super::calibration::OdometryCalibration;
 use super::local::{LocalAlign, LocalAlignError, Motion};
+use super::sequence::{FixSequence, SequenceRule};
 use embedmatch_core::align::{AlignError, Fix, Prior};
 use embedmatch_core::geom::Point;
 use serde::{Deserialize, Serialize};
@@ -70,6 +71,11 @@ pub struct SlamConfig {
     pub calibrate_odometry: bool,
     /// Treat an odometry step no turn at that speed can explain as lost.
     pub gate_odometry: bool,
+    /// Also accept fixes the single-frame confidence refuses once enough recent
+    /// fixes agree with them after odometry ([`super::sequence`]); `None`: one
+    /// frame's confidence alone decides (the paper).
+    #[serde(default)]
+    pub sequence: Option<SequenceRule>,
 }
 
 impl SlamConfig {
@@ -85,6 +91,7 @@ impl SlamConfig {
             fix_sigma_m: Some(DEFAULT_FIX_SIGMA_M),
             calibrate_odometry: true,
             gate_odometry: true,
+            sequence: Some(SequenceRule::default()),
         }
     }
 
@@ -118,6 +125,9 @@ impl SlamConfig {
         if self.match_every == 0 {
             return bad("match_every must be at least 1");
         }
+        if let Some(rule) = &self.sequence {
+            rule.validate().map_err(SlamError::InvalidConfig)?;
+        }
         Ok(())
     }
 }
@@ -150,10 +160,17 @@ pub struct FixSummary {
     pub on_rim: bool,
     /// MEA evaluations, optimiser plus confidence.
     pub evaluations: usize,
+    /// How many recent fixes, this one included, agreed with it after odometry
+    /// ([`super::sequence`]); `None` where the sequence rule did not look at it.
+    #[serde(default)]
+    pub agreeing: Option<usize>,
+    /// Accepted on the agreement of recent fixes, not on this frame's confidence.
+    #[serde(default)]
+    pub by_sequence: bool,
 }
 
 impl FixSummary {
-    fn of(fix: &Fix) -> Self {
+    fn of(fix: &Fix, agreeing: Option<usize>) -> Self {
         Self {
             position: fix.position,
             score: fix.score,
@@ -161,6 +178,8 @@ impl FixSummary {
             z: fix.confidence.z,
             on_rim: fix.confidence.on_rim,
             evaluations: fix.evaluations + fix.confidence_evaluations,
+            agreeing,
+            by_sequence: false,
         }
     }
 }
@@ -240,6 +259,9 @@ pub struct EmbedMatchSlam<F, L, M> {
     last_motion: Option<Motion>,
     points: Vec<ImagePoint>,
     calibration: OdometryCalibration,
+    sequence: FixSequence,
+    /// Σ of the odometry steps' σ so far (how far dead reckoning may have drifted).
+    odometry_sigma_m: f64,
 }
 
 impl<F, L, M> EmbedMatchSlam<F, L, M>
@@ -257,6 +279,8 @@ where
             last_motion: None,
             points: Vec::new(),
             calibration: OdometryCalibration::default(),
+            sequence: FixSequence::default(),
+            odometry_sigma_m: 0.0,
         })
     }
 
@@ -326,6 +350,9 @@ where
         if lost.is_none() {
             self.last_motion = motion;
         }
+        if let Some(m) = motion {
+            self.odometry_sigma_m += m.sigma_m;
+        }
         let mut point = ImagePoint {
             index,
             odometry_only,
@@ -346,29 +373,7 @@ where
                 emax_m: emax,
             };
             point.fix = match self.matcher.embed_match(&frame, prior) {
-                Ok(fix)
-                    if fix.confidence.accepted
-                        && fix.position.is_finite()
-                        && self.consistent(fix.position, predicted, sigma) =>
-                {
-                    match self.config.fix_sigma_m {
-                        None => {
-                            point.estimate = fix.position;
-                            point.sigma_m = self.config.fix_error_m / self.config.sigma_multiplier;
-                        }
-                        Some(sf) => {
-                            let (vp, vf) = (sigma * sigma, sf * sf);
-                            let gain = vp / (vp + vf);
-                            point.estimate = predicted + (fix.position - predicted) * gain;
-                            point.sigma_m = (vp * vf / (vp + vf)).sqrt();
-                        }
-                    }
-                    point.error_radius_m =
-                        self.config.fix_error_m + point.estimate.distance(fix.position);
-                    self.calibration.add_fix(fix.position, odometry_only);
-                    FixOutcome::Accepted(FixSummary::of(&fix))
-                }
-                Ok(fix) => FixOutcome::Rejected(FixSummary::of(&fix)),
+                Ok(fix) => self.judge(&mut point, &fix),
                 Err(e @ (AlignError::NoCoverage { .. } | AlignError::EmptyFrame)) => {
                     FixOutcome::Failed {
                         reason: e.to_string(),
@@ -382,18 +387,89 @@ where
         Ok(&self.points[index])
     }
 
+    /// Accepts or refuses the fix made at `point`, and moves the estimate when
+    /// it is accepted: by this frame's confidence when the fix also agrees with
+    /// the prediction, or by the agreement of recent fixes ([`super::sequence`]).
+    /// A sequence that contradicts the prediction means the odometry is wrong
+    /// (a jump): its fix replaces the estimate instead of being fused with it.
+    fn judge(&mut self, point: &mut ImagePoint, fix: &Fix) -> FixOutcome {
+        let (predicted, sigma) = (point.predicted, point.sigma_m);
+        let finite = fix.position.is_finite();
+        // The sequence rule always weighs a fix against the prediction, also in
+        // the paper's loop, where one frame's confidence is trusted alone.
+        let fits_prediction = finite && self.within_gate(fix.position, predicted, sigma);
+        let confident = fix.confidence.accepted;
+        let agreement = match self.config.sequence {
+            Some(rule) if rule.is_candidate(fix) => Some((
+                rule,
+                self.sequence.add(
+                    &rule,
+                    rule.window * self.config.match_every,
+                    point.index,
+                    confident,
+                    fix.position - point.odometry_only,
+                    self.odometry_sigma_m,
+                    self.fix_sigma(),
+                ),
+            )),
+            _ => None,
+        };
+        let mut summary = FixSummary::of(fix, agreement.map(|(_, a)| a.all));
+        let by_frame = confident && finite && self.consistent(fix.position, predicted, sigma);
+        let by_sequence = agreement.is_some_and(|(rule, a)| {
+            if fits_prediction {
+                a.all >= rule.agree
+            } else {
+                confident && a.confident >= rule.agree
+            }
+        });
+        if !(by_frame || by_sequence) {
+            return FixOutcome::Rejected(summary);
+        }
+        summary.by_sequence = !by_frame;
+        match self.config.fix_sigma_m {
+            Some(sf) if by_frame || fits_prediction => {
+                let (vp, vf) = (sigma * sigma, sf * sf);
+                let gain = vp / (vp + vf);
+                point.estimate = predicted + (fix.position - predicted) * gain;
+                point.sigma_m = (vp * vf / (vp + vf)).sqrt();
+            }
+            _ => {
+                if !(by_frame || fits_prediction) {
+                    // The odometry jumped: baselines across the jump measure it,
+                    // not the odometry's bias.
+                    self.calibration.restart_baseline();
+                }
+                point.estimate = fix.position;
+                point.sigma_m = self.fix_sigma();
+            }
+        }
+        point.error_radius_m = self.config.fix_error_m + point.estimate.distance(fix.position);
+        self.calibration.add_fix(fix.position, point.odometry_only);
+        FixOutcome::Accepted(summary)
+    }
+
+    /// σ of one accepted fix's error, per axis, metres.
+    fn fix_sigma(&self) -> f64 {
+        self.config
+            .fix_sigma_m
+            .unwrap_or(self.config.fix_error_m / self.config.sigma_multiplier)
+    }
+
     /// Whether a confident fix agrees with the prediction of standard deviation
     /// `sigma`: within [`INNOVATION_GATE_SIGMAS`] of their combined σ (always,
     /// when fixes are not fused: the paper's loop trusts the confidence alone).
     /// A look-alike place inside a wide e_max disk can score a confident peak;
     /// the odometry says it is too far from where the drone can be.
     fn consistent(&self, fix: Point, predicted: Point, sigma: f64) -> bool {
-        match self.config.fix_sigma_m {
-            None => true,
-            Some(sf) => {
-                fix.distance(predicted) <= INNOVATION_GATE_SIGMAS * (sigma * sigma + sf * sf).sqrt()
-            }
-        }
+        self.config.fix_sigma_m.is_none() || self.within_gate(fix, predicted, sigma)
+    }
+
+    /// Whether `fix` lies within [`INNOVATION_GATE_SIGMAS`] of the combined σ of
+    /// the prediction (`sigma`) and of a fix.
+    fn within_gate(&self, fix: Point, predicted: Point, sigma: f64) -> bool {
+        let sf = self.fix_sigma();
+        fix.distance(predicted) <= INNOVATION_GATE_SIGMAS * (sigma * sigma + sf * sf).sqrt()
     }
 
     /// Why a measured step cannot be the drone's: it differs from the previous

@@ -223,8 +223,11 @@ fn an_external_trajectory_is_aligned_and_written_back_as_tum_and_geojson() {
     let matcher = |p: &TumPose, _: Prior| -> Result<Fix, AlignError> {
         Ok(fix_at(Point::new(p.t[0] / 1.1, 0.0), p.timestamp != 2.0))
     };
+    // The paper's loop, one frame's confidence alone: the refused fix at t=2
+    // is not taken on the agreement of its neighbours.
     let cfg = SlamConfig {
         fix_sigma_m: None,
+        sequence: None,
         ..SlamConfig::new(Point::new(0.0, 0.0), 1.0)
     };
     let mut slam = EmbedMatchSlam::new(cfg, TumOdometry::default(), matcher).unwrap();
@@ -335,5 +338,149 @@ fn fused_fixes_average_the_fix_scatter_along_the_track() {
         pts[0].estimate.distance(expected) < 1e-9,
         "{:?} vs {expected:?}",
         pts[0].estimate
+    );
+}
+
+/// A fix at `p` whose peak has `margin` over the second mode; `accepted`: the
+/// frame's own confidence accepts it.
+fn fix_with_margin(p: Point, accepted: bool, margin: f64) -> Fix {
+    let mut fix = fix_at(p, accepted);
+    fix.confidence.margin = margin;
+    fix.confidence.second = Some(fix.confidence.peak - margin);
+    fix
+}
+
+/// Flies 20 image points east, 20 m apart, through scripted odometry `steps`
+/// and fixes from `fix_for(i, truth)`; returns each point's error against the
+/// truth.
+fn fly_scripted(
+    steps: Vec<Result<Motion, LocalAlignError>>,
+    sequence: bool,
+    fix_for: impl Fn(usize, Point) -> Fix,
+) -> (Vec<f64>, Vec<FixOutcome>) {
+    let truth = |i: usize| Point::new(20.0 * i as f64, 0.0);
+    let matcher = |&i: &usize, _: Prior| -> Result<Fix, AlignError> { Ok(fix_for(i, truth(i))) };
+    let mut cfg = SlamConfig::new(Point::new(0.0, 0.0), 5.0);
+    if !sequence {
+        cfg.sequence = None;
+    }
+    let n = steps.len() + 1;
+    let mut slam = EmbedMatchSlam::new(cfg, Scripted(steps), matcher).unwrap();
+    for i in 0..n {
+        slam.push(i).unwrap();
+    }
+    let pts = slam.into_points();
+    let errors = pts
+        .iter()
+        .map(|p| p.estimate.distance(truth(p.index)))
+        .collect();
+    (errors, pts.into_iter().map(|p| p.fix).collect())
+}
+
+/// Odometry for `points` image points east at 20 m a step, σ 0.3 m, that jumps
+/// 30 m north at step `jump_at`.
+fn odometry(points: usize, jump_at: Option<usize>) -> Vec<Result<Motion, LocalAlignError>> {
+    (1..points)
+        .map(|i| {
+            Ok(Motion {
+                delta: Point::new(20.0, if Some(i) == jump_at { 30.0 } else { 0.0 }),
+                sigma_m: 0.3,
+                quality: 1.0,
+            })
+        })
+        .collect()
+}
+
+/// A few decimetres of scatter, different at every point.
+fn scatter(i: usize) -> Point {
+    Point::new(
+        0.3 * ((i * 7) % 5) as f64 / 4.0 - 0.15,
+        0.2 * (i % 3) as f64 - 0.2,
+    )
+}
+
+#[test]
+fn confident_fixes_that_agree_recover_a_30_m_odometry_jump() {
+    let right = |i: usize, truth: Point| fix_with_margin(truth + scatter(i), true, 0.08);
+    let (with, outcomes) = fly_scripted(odometry(20, Some(8)), true, right);
+    let (without, _) = fly_scripted(odometry(20, Some(8)), false, right);
+    // Before the jump both loops hold the truth; the jump puts both 30 m off.
+    assert!(
+        with[7] < 1.0 && without[7] < 1.0,
+        "{} {}",
+        with[7],
+        without[7]
+    );
+    assert!(with[8] > 25.0, "{}", with[8]);
+    // Three agreeing confident fixes (points 8, 9, 10) overrule the prediction.
+    assert!(
+        with[10] < 1.0,
+        "with the sequence rule: {:.1} m at point 10",
+        with[10]
+    );
+    assert!(matches!(&outcomes[10], FixOutcome::Accepted(s) if s.by_sequence));
+    assert!(with[10..].iter().all(|&e| e < 1.0), "{with:?}");
+    // One frame's confidence alone: the innovation gate refuses the right fixes
+    // until the prediction's σ has grown past the jump.
+    assert!(
+        without[12] > 25.0,
+        "single-frame loop: {:.1} m at point 12",
+        without[12]
+    );
+}
+
+#[test]
+fn unconfident_fixes_that_agree_with_each_other_never_overrule_the_odometry() {
+    // Wrong fixes 30 m off in a consistent way (a copy of the place, a shifted
+    // map), each with a clear peak but refused by its frame's confidence: they
+    // agree with each other, not with the prediction, and are never followed.
+    let (errors, outcomes) = fly_scripted(odometry(8, None), true, |i, truth| {
+        fix_with_margin(truth + Point::new(0.0, 30.0) + scatter(i), false, 0.08)
+    });
+    assert!(outcomes.iter().all(|o| !o.is_accepted()), "{outcomes:?}");
+    assert!(errors.iter().all(|&e| e < 1e-9), "{errors:?}");
+}
+
+#[test]
+fn repeated_texture_gives_no_candidates_however_consistent_the_wrong_copy() {
+    // One period of repeated texture east (25 m), the frame rule refusing: every
+    // copy scores alike, so the margin over the second mode is tiny.
+    let (errors, outcomes) = fly_scripted(odometry(8, None), true, |i, truth| {
+        fix_with_margin(truth + Point::new(25.0, 0.0) + scatter(i), false, 0.005)
+    });
+    assert!(outcomes.iter().all(|o| !o.is_accepted()), "{outcomes:?}");
+    assert!(
+        outcomes
+            .iter()
+            .all(|o| o.summary().is_some_and(|s| s.agreeing.is_none())),
+        "{outcomes:?}"
+    );
+    assert!(errors.iter().all(|&e| e < 1e-9), "{errors:?}");
+}
+
+#[test]
+fn unconfident_fixes_that_agree_with_the_prediction_and_each_other_are_accepted() {
+    // Odometry with a 2 % scale error; the fixes are right but every frame's
+    // confidence refuses them (another season): the loop follows odometry alone
+    // without the sequence rule, and the map with it.
+    let steps = || (1..20).map(|_| step(20.4, 0.3)).collect();
+    let right = |i: usize, truth: Point| fix_with_margin(truth + scatter(i), false, 0.06);
+    let (with, outcomes) = fly_scripted(steps(), true, right);
+    let (without, _) = fly_scripted(steps(), false, right);
+    assert!(outcomes[..2].iter().all(|o| !o.is_accepted()));
+    assert!(
+        outcomes[2..].iter().all(|o| o.is_accepted()),
+        "{outcomes:?}"
+    );
+    let max = |v: &[f64]| v.iter().cloned().fold(0.0, f64::max);
+    assert!(
+        max(&with) < 1.5,
+        "with the sequence rule: max {:.2} m",
+        max(&with)
+    );
+    assert!(
+        max(&without) > 7.0,
+        "odometry alone: max {:.2} m",
+        max(&without)
     );
 }
