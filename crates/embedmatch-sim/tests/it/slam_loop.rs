@@ -79,17 +79,40 @@ fn path(length_m: f64) -> Vec<Point> {
 
 struct World {
     model: RandomField,
+    /// Repeated texture: the world repeats itself every this many metres east and
+    /// north (a grid of identical fields).
+    period_m: Option<f64>,
     field: InMemoryField,
 }
 
+impl World {
+    /// The true embedding at map point `p`.
+    fn eval(&self, p: Point, out: &mut [f32]) {
+        let p = match self.period_m {
+            Some(period) => Point::new(p.x.rem_euclid(period), p.y.rem_euclid(period)),
+            None => p,
+        };
+        self.model.eval(p, out);
+    }
+}
+
 fn world(length_m: f64, seed: u64) -> World {
+    repeating_world(length_m, seed, None)
+}
+
+fn repeating_world(length_m: f64, seed: u64, period_m: Option<f64>) -> World {
     let model = RandomField::new(DIMS, 8.0, seed).unwrap();
     let (x0, x1, y0, y1) = (-120.0, length_m + 120.0, -200.0, 200.0);
     let cols = ((x1 - x0) / CELL_M) as usize + 1;
     let rows = ((y1 - y0) / CELL_M) as usize + 1;
     let grid = Grid::local(Point::new(x0, y1), CELL_M, WINDOW_M, [rows, cols], DIMS);
-    let field = model.rasterize(grid).unwrap();
-    World { model, field }
+    let mut w = World {
+        model,
+        period_m,
+        field: InMemoryField::new(grid.clone(), vec![0.0; grid.cells() * DIMS]).unwrap(),
+    };
+    w.field = InMemoryField::from_fn(grid, |p, out| w.eval(p, out)).unwrap();
+    w
 }
 
 struct Flight {
@@ -134,7 +157,11 @@ fn fly(w: &World, truth: &[Point], degraded: std::ops::Range<usize>, seed: u64) 
     let mut slam = EmbedMatchSlam::new(SlamConfig::new(truth[0], 1.0), odometry, matcher).unwrap();
     for (i, &t) in truth.iter().enumerate() {
         let synth = if degraded.contains(&i) { &bad } else { &good };
-        let windows = synth.frame_of(&w.model, t, &mut rng).unwrap();
+        let source = |p: Point, out: &mut [f32]| {
+            w.eval(p, out);
+            true
+        };
+        let windows = synth.frame(source, t, &mut rng).unwrap();
         slam.push(SimFrame { truth: t, windows }).unwrap();
     }
     let points = slam.into_points();
@@ -264,4 +291,60 @@ fn a_stretch_the_map_cannot_resolve_widens_e_max_and_the_loop_recovers() {
         "the snow stretch should cost accuracy: {snow_err} vs typically {typical}"
     );
     assert!(after <= 3.0, "no recovery: {after}");
+}
+
+#[test]
+fn over_repeated_texture_no_wrong_copy_is_followed() {
+    // Identical 24 m fields in both directions: every frame fits a copy of its
+    // place inside the e_max disk (radius ≥ 32 m) as well as the place itself.
+    let truth = path(600.0);
+    let w = repeating_world(
+        truth.iter().map(|p| p.x).fold(0.0, f64::max),
+        29,
+        Some(24.0),
+    );
+    let flight = fly(&w, &truth, 0..0, 29);
+    let wrong = flight
+        .outcomes
+        .iter()
+        .zip(&flight.truth)
+        .filter(|(o, t)| matches!(o, FixOutcome::Accepted(s) if s.position.distance(**t) > 5.0))
+        .count();
+    let candidates_of = |f: &Flight| {
+        f.outcomes
+            .iter()
+            .filter(|o| o.summary().is_some_and(|s| s.agreeing.is_some()))
+            .count()
+    };
+    let candidates = candidates_of(&flight);
+    // The same flight over the same texture, not repeated: most fixes are unique.
+    let plain = world(truth.iter().map(|p| p.x).fold(0.0, f64::max), 29);
+    let unique = candidates_of(&fly(&plain, &truth, 0..0, 29));
+    let by_sequence = flight
+        .outcomes
+        .iter()
+        .filter(|o| matches!(o, FixOutcome::Accepted(s) if s.by_sequence))
+        .count();
+    let margins: Vec<f64> = flight
+        .outcomes
+        .iter()
+        .filter_map(|o| o.summary().map(|s| s.margin))
+        .collect();
+    let median_margin = embedmatch_core::stats::median(&margins);
+    println!(
+        "{} points over 24 m repeated texture: wrong accepted {wrong}, sequence candidates \
+         {candidates} (without the repetition {unique}), accepted by sequence {by_sequence}, \
+         median margin {median_margin:.4}",
+        truth.len()
+    );
+    assert!(
+        unique * 10 >= truth.len() * 8,
+        "only {unique} unique fixes without repetition"
+    );
+    assert_eq!(wrong, 0, "a wrong copy was accepted");
+    assert!(
+        candidates * 10 <= truth.len(),
+        "{candidates} of {} fixes looked unique over repeated texture",
+        truth.len()
+    );
 }
