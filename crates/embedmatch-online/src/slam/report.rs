@@ -24,6 +24,9 @@ pub struct FlightSummary {
     pub em_rmse_m: f64,
     pub em_growth_m_per_km: f64,
     pub accepted_fixes: usize,
+    /// Of the accepted fixes, those taken on the agreement of recent fixes
+    /// rather than on their frame's own confidence.
+    pub accepted_by_sequence: usize,
     pub rejected_fixes: usize,
     pub failed_fixes: usize,
     /// Image points where LocalAlign failed and the previous motion was reused.
@@ -73,6 +76,7 @@ impl FlightReport {
             em_rmse_m: em.rmse_m,
             em_growth_m_per_km: em.growth_m_per_km(),
             accepted_fixes: count(|f| matches!(f, FixOutcome::Accepted(_))),
+            accepted_by_sequence: count(|f| matches!(f, FixOutcome::Accepted(s) if s.by_sequence)),
             rejected_fixes: count(|f| matches!(f, FixOutcome::Rejected(_))),
             failed_fixes: count(|f| matches!(f, FixOutcome::Failed { .. })),
             odometry_lost: points.iter().filter(|p| p.odometry_lost.is_some()).count(),
