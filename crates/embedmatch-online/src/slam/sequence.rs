@@ -34,13 +34,19 @@ pub const DEFAULT_WINDOW: usize = 6;
 /// included, agree.
 pub const DEFAULT_AGREE: usize = 3;
 /// Smallest margin of the peak over the second mode (MEA) for a fix to be a
-/// candidate. On the 14-domain appearance suite (effnet-lite0, 8 m field) the
-/// search fixes more than 5 m off had margins of at most 0.038 and the tenth
-/// percentile of the fixes within 2 m was 0.030–0.065 per domain.
-pub const DEFAULT_MIN_MARGIN: f64 = 0.03;
+/// candidate: above every wrong fix of the 14-domain appearance suite
+/// (effnet-lite0, 8 m field; search fixes more than 5 m off had margins of at
+/// most 0.038; the fixes within 2 m had a median of 0.063–0.099 per domain).
+/// At 0.03, two fixes about 20 m off with margins of 0.032 and 0.035 were
+/// accepted on held-out flights.
+pub const DEFAULT_MIN_MARGIN: f64 = 0.04;
 /// Two fixes agree when their offsets from dead reckoning differ by at most
 /// this many combined σ (both fixes' and the odometry's between them).
 pub const DEFAULT_GATE_SIGMAS: f64 = 3.0;
+/// Two fixes with more odometry σ than this between them (metres) are not
+/// compared: across a step the odometry lost, its σ makes the gate so wide that
+/// agreement says nothing.
+pub const DEFAULT_MAX_BETWEEN_SIGMA_M: f64 = 3.0;
 
 /// When a run of fixes that agree is accepted although one frame's confidence
 /// refuses each of them.
@@ -50,6 +56,7 @@ pub struct SequenceRule {
     pub agree: usize,
     pub min_margin: f64,
     pub gate_sigmas: f64,
+    pub max_between_sigma_m: f64,
 }
 
 impl Default for SequenceRule {
@@ -59,6 +66,7 @@ impl Default for SequenceRule {
             agree: DEFAULT_AGREE,
             min_margin: DEFAULT_MIN_MARGIN,
             gate_sigmas: DEFAULT_GATE_SIGMAS,
+            max_between_sigma_m: DEFAULT_MAX_BETWEEN_SIGMA_M,
         }
     }
 }
@@ -76,6 +84,9 @@ impl SequenceRule {
         }
         if !(self.gate_sigmas.is_finite() && self.gate_sigmas > 0.0) {
             return Err("sequence rule: the gate must be a positive number of σ".into());
+        }
+        if !(self.max_between_sigma_m.is_finite() && self.max_between_sigma_m > 0.0) {
+            return Err("sequence rule: the odometry σ between fixes must be positive".into());
         }
         Ok(())
     }
@@ -144,7 +155,9 @@ impl FixSequence {
         for c in &self.candidates {
             let between = (odometry_sigma_m - c.odometry_sigma_m).abs();
             let sigma = (2.0 * fix_sigma_m * fix_sigma_m + between * between).sqrt();
-            if c.offset.distance(offset) <= rule.gate_sigmas * sigma {
+            if between <= rule.max_between_sigma_m
+                && c.offset.distance(offset) <= rule.gate_sigmas * sigma
+            {
                 agreement.all += 1;
                 agreement.confident += usize::from(c.confident);
             }
@@ -173,8 +186,10 @@ mod tests {
         // 3σ of √2 m: 4.2 m apart agree, 4.3 m do not.
         assert_eq!(seq.add(&rule, 6, 1, false, at(4.2), 0.0, 1.0), n(2, 1));
         assert_eq!(seq.add(&rule, 6, 2, false, at(8.5), 0.0, 1.0), n(1, 0));
-        // Odometry σ between two fixes widens the gate.
-        assert_eq!(seq.add(&rule, 6, 3, true, at(20.0), 4.0, 1.0), n(2, 1));
+        // Odometry σ between two fixes widens the gate (3σ of √(2 + 2.5²) m)…
+        assert_eq!(seq.add(&rule, 6, 3, true, at(16.5), 2.5, 1.0), n(2, 1));
+        // …until it says nothing: past 3 m of σ between them, no comparison.
+        assert_eq!(seq.add(&rule, 6, 4, true, at(8.5), 3.1, 1.0), n(1, 1));
         // Index 0 and 1 have left the window of 6 points at index 7.
         assert_eq!(seq.add(&rule, 6, 7, false, at(1.0), 0.0, 1.0), n(1, 0));
     }
@@ -190,6 +205,7 @@ mod tests {
         assert!(bad(|r| r.window = 2));
         assert!(bad(|r| r.min_margin = f64::NAN));
         assert!(bad(|r| r.gate_sigmas = 0.0));
+        assert!(bad(|r| r.max_between_sigma_m = -1.0));
         assert!(SequenceRule::default().validate().is_ok());
     }
 }
