@@ -44,6 +44,13 @@ pub const INNOVATION_GATE_SIGMAS: f64 = 4.0;
 /// constant speed differs by twice the step).
 pub const MOTION_GATE_STEPS: f64 = 2.0;
 pub const MOTION_GATE_FLOOR_M: f64 = 3.0;
+/// A measured step's length may differ from the previous step's by at most this
+/// share of it plus [`MOTION_GATE_FLOOR_M`]: frames come at a steady spacing, and
+/// a turn changes the direction of a step, not its length. On a held-out
+/// lawnmower flight a wrong correlation peak at a turn gave a 7 m step after
+/// 20 m ones, which the direction gate let through (its change, 26 m, is what a
+/// right-angle turn gives) and dead reckoning then repeated for 25 frames.
+pub const MOTION_GATE_LENGTH_CHANGE: f64 = 0.3;
 /// When LocalAlign fails, the loop assumes the previous motion again with this
 /// σ as a share of its length (we know the drone moved, not exactly how).
 pub const LOST_SIGMA_FRACTION: f64 = 0.5;
@@ -474,7 +481,9 @@ where
 
     /// Why a measured step cannot be the drone's: it differs from the previous
     /// step by more than any turn at that speed allows (twice the step, plus a
-    /// floor for speed changes). A wrong correlation peak gives such steps.
+    /// floor for speed changes), or its length differs from the previous one's
+    /// by more than the spacing of frames varies. A wrong correlation peak gives
+    /// such steps.
     fn implausible(&self, m: &Motion) -> Option<String> {
         if !self.config.gate_odometry {
             return None;
@@ -482,10 +491,17 @@ where
         let last = self.last_motion?;
         let change = (m.delta - last.delta).norm();
         let allowed = MOTION_GATE_STEPS * last.delta.norm() + MOTION_GATE_FLOOR_M;
-        (change > allowed).then(|| {
-            format!(
+        if change > allowed {
+            return Some(format!(
                 "step of {:.1} m differs from the previous one by {change:.1} m (at most {allowed:.1} m is plausible)",
                 m.delta.norm()
+            ));
+        }
+        let (length, previous) = (m.delta.norm(), last.delta.norm());
+        let allowed = MOTION_GATE_LENGTH_CHANGE * previous + MOTION_GATE_FLOOR_M;
+        ((length - previous).abs() > allowed).then(|| {
+            format!(
+                "step of {length:.1} m after one of {previous:.1} m (its length may change by at most {allowed:.1} m)"
             )
         })
     }

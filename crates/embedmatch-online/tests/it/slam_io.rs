@@ -377,18 +377,36 @@ fn fly_scripted(
     (errors, pts.into_iter().map(|p| p.fix).collect())
 }
 
-/// Odometry for `points` image points east at 20 m a step, σ 0.3 m, that jumps
-/// 30 m north at step `jump_at`.
-fn odometry(points: usize, jump_at: Option<usize>) -> Vec<Result<Motion, LocalAlignError>> {
+/// Odometry for `points` image points east at 20 m a step, σ 0.3 m, with one
+/// wrong step at `jump_at` that puts dead reckoning 30 m off: `Turned`, a step of
+/// 22 m turned by 91° (its length and its change, 30 m, are what a right-angle
+/// turn gives, so no gate on the motion can see it), or `Sideways`, 30 m north
+/// added to the step (its length jumps from 20 to 36 m).
+fn odometry(points: usize, jump_at: Option<(usize, Jump)>) -> Vec<Result<Motion, LocalAlignError>> {
+    let turned = Point::new(
+        22.0 * 91f64.to_radians().cos(),
+        22.0 * 91f64.to_radians().sin(),
+    );
     (1..points)
         .map(|i| {
+            let delta = match jump_at {
+                Some((at, Jump::Turned)) if at == i => turned,
+                Some((at, Jump::Sideways)) if at == i => Point::new(20.0, 30.0),
+                _ => Point::new(20.0, 0.0),
+            };
             Ok(Motion {
-                delta: Point::new(20.0, if Some(i) == jump_at { 30.0 } else { 0.0 }),
+                delta,
                 sigma_m: 0.3,
                 quality: 1.0,
             })
         })
         .collect()
+}
+
+#[derive(Clone, Copy)]
+enum Jump {
+    Turned,
+    Sideways,
 }
 
 /// A few decimetres of scatter, different at every point.
@@ -400,10 +418,36 @@ fn scatter(i: usize) -> Point {
 }
 
 #[test]
+fn a_30_m_odometry_jump_that_changes_the_step_length_is_refused_as_lost() {
+    let right = |i: usize, truth: Point| fix_with_margin(truth + scatter(i), true, 0.08);
+    let steps = odometry(20, Some((8, Jump::Sideways)));
+    let truth = |i: usize| Point::new(20.0 * i as f64, 0.0);
+    let matcher = |&i: &usize, _: Prior| -> Result<Fix, AlignError> { Ok(right(i, truth(i))) };
+    let mut slam = EmbedMatchSlam::new(
+        SlamConfig::new(Point::default(), 5.0),
+        Scripted(steps),
+        matcher,
+    )
+    .unwrap();
+    for i in 0..20 {
+        slam.push(i).unwrap();
+    }
+    let pts = slam.into_points();
+    let lost = pts[8].odometry_lost.as_deref().unwrap_or("");
+    assert!(lost.contains("after one of 20.0 m"), "{lost:?}");
+    // The previous step is assumed instead: the estimate never leaves the truth.
+    let worst = pts
+        .iter()
+        .map(|p| p.estimate.distance(truth(p.index)))
+        .fold(0.0, f64::max);
+    assert!(worst < 1.0, "max error {worst:.2} m");
+}
+
+#[test]
 fn confident_fixes_that_agree_recover_a_30_m_odometry_jump() {
     let right = |i: usize, truth: Point| fix_with_margin(truth + scatter(i), true, 0.08);
-    let (with, outcomes) = fly_scripted(odometry(20, Some(8)), true, right);
-    let (without, _) = fly_scripted(odometry(20, Some(8)), false, right);
+    let (with, outcomes) = fly_scripted(odometry(20, Some((8, Jump::Turned))), true, right);
+    let (without, _) = fly_scripted(odometry(20, Some((8, Jump::Turned))), false, right);
     // Before the jump both loops hold the truth; the jump puts both 30 m off.
     assert!(
         with[7] < 1.0 && without[7] < 1.0,
