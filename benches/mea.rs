@@ -1,12 +1,14 @@
-//! One MEA evaluation (169 windows, D = 512) and one full alignment per method.
+//! One MEA evaluation (169 windows, D = 512), one full alignment per method, and
+//! what the acceptance rules add to a fix.
 //!
 //! `cargo bench --bench mea`
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use embedmatch_core::align::{align, AlignConfig, Method, Prior};
+use embedmatch_core::align::{align, AcceptRule, AlignConfig, Confidence, Method, Prior};
 use embedmatch_core::field::{Grid, InMemoryField};
 use embedmatch_core::geom::Point;
 use embedmatch_core::mea::{square_layout, Mea, WindowSet};
+use embedmatch_online::slam::sequence::{FixSequence, SequenceRule};
 use embedmatch_sim::{FrameNoise, FrameSynth, RandomField};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
@@ -59,9 +61,77 @@ fn bench(c: &mut Criterion) {
     }
 }
 
+/// What judging a fix costs beside finding it: the search with and without the
+/// window votes the acceptance rule reads, the single-frame rule itself
+/// ([`Confidence::assess`] on the search's surface samples), and the loop's
+/// sequence rule ([`FixSequence::add`] over a full window).
+fn bench_rules(c: &mut Criterion) {
+    let (field, frame, truth) = setup();
+    // The loop's smallest e_max.
+    let prior = Prior {
+        position: truth + Point::new(13.4, -13.4),
+        emax_m: 32.0,
+    };
+    let mut config = AlignConfig::default();
+    for votes in [false, true] {
+        config.search.count_votes = votes;
+        let name = if votes { "with" } else { "without" };
+        c.bench_function(&format!("rule/search_{name}_votes"), |b| {
+            b.iter(|| {
+                let mea = Mea::new(&field, &frame);
+                align(&mea, Method::Search, Some(black_box(prior)), &config).unwrap()
+            })
+        });
+    }
+    // The surface the rule judges: the search's scan of the e_max disk.
+    let mea = Mea::new(&field, &frame);
+    let fix = align(&mea, Method::Search, Some(prior), &config).unwrap();
+    let samples: Vec<(Point, f64)> = (-8..=8)
+        .flat_map(|i| (-8..=8).map(move |j| Point::new(4.0 * i as f64, 4.0 * j as f64)))
+        .filter(|o| o.norm() <= prior.emax_m)
+        .filter_map(|o| {
+            mea.score(prior.position + o)
+                .map(|s| (prior.position + o, s.score))
+        })
+        .collect();
+    let rule = AcceptRule::default();
+    c.bench_function("rule/assess", |b| {
+        b.iter(|| {
+            Confidence::assess(
+                black_box(fix.position),
+                fix.score,
+                black_box(&samples),
+                Some(0.8),
+                Some(prior),
+                16.0,
+                4.0,
+                &rule,
+            )
+        })
+    });
+    let seq_rule = SequenceRule::default();
+    c.bench_function("rule/sequence_add", |b| {
+        let mut seq = FixSequence::default();
+        let mut index = 0usize;
+        b.iter(|| {
+            index += 1;
+            let offset = Point::new((index % 7) as f64 * 0.3, 0.0);
+            seq.add(
+                &seq_rule,
+                seq_rule.window,
+                index,
+                true,
+                offset,
+                0.3 * index as f64,
+                1.0,
+            )
+        })
+    });
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(20).warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(2));
-    targets = bench
+    targets = bench, bench_rules
 }
 criterion_main!(benches);

@@ -124,6 +124,17 @@ struct Flight {
     points: Vec<ImagePoint>,
 }
 
+impl Flight {
+    /// Fixes accepted more than 5 m from the truth, anywhere on the flight.
+    fn wrong_accepted(&self) -> usize {
+        self.outcomes
+            .iter()
+            .zip(&self.truth)
+            .filter(|(o, t)| matches!(o, FixOutcome::Accepted(s) if s.position.distance(**t) > 5.0))
+            .count()
+    }
+}
+
 /// Flies the path; frames inside `degraded` (a range of image-point indices) are
 /// so noisy that the map cannot place them, as over snow or uniform fields.
 fn fly(w: &World, truth: &[Point], degraded: std::ops::Range<usize>, seed: u64) -> Flight {
@@ -238,13 +249,7 @@ fn a_stretch_the_map_cannot_resolve_widens_e_max_and_the_loop_recovers() {
     let vo = TrajectoryErrors::new(&flight.truth, &flight.vo).unwrap();
     let in_snow = &flight.outcomes[snow.clone()];
     let rejected = in_snow.iter().filter(|o| !o.is_accepted()).count();
-    // Wrong fixes (accepted more than 5 m from the truth) anywhere on the flight.
-    let wrong = flight
-        .outcomes
-        .iter()
-        .zip(&flight.truth)
-        .filter(|(o, t)| matches!(o, FixOutcome::Accepted(s) if s.position.distance(**t) > 5.0))
-        .count();
+    let wrong = flight.wrong_accepted();
     let snow_err = snow.clone().map(|i| em.errors_m[i]).fold(0.0, f64::max);
     let after = (snow.end + 2..truth.len())
         .map(|i| em.errors_m[i])
@@ -304,12 +309,7 @@ fn over_repeated_texture_no_wrong_copy_is_followed() {
         Some(24.0),
     );
     let flight = fly(&w, &truth, 0..0, 29);
-    let wrong = flight
-        .outcomes
-        .iter()
-        .zip(&flight.truth)
-        .filter(|(o, t)| matches!(o, FixOutcome::Accepted(s) if s.position.distance(**t) > 5.0))
-        .count();
+    let wrong = flight.wrong_accepted();
     let candidates_of = |f: &Flight| {
         f.outcomes
             .iter()
