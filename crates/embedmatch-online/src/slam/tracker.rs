@@ -44,13 +44,17 @@ pub const INNOVATION_GATE_SIGMAS: f64 = 4.0;
 /// constant speed differs by twice the step).
 pub const MOTION_GATE_STEPS: f64 = 2.0;
 pub const MOTION_GATE_FLOOR_M: f64 = 3.0;
-/// A measured step's length may differ from the previous step's by at most this
-/// share of it plus [`MOTION_GATE_FLOOR_M`]: frames come at a steady spacing, and
-/// a turn changes the direction of a step, not its length. On a held-out
-/// lawnmower flight a wrong correlation peak at a turn gave a 7 m step after
-/// 20 m ones, which the direction gate let through (its change, 26 m, is what a
-/// right-angle turn gives) and dead reckoning then repeated for 25 frames.
+/// A measured step's length may differ from the median of the last
+/// [`MOTION_GATE_LENGTH_STEPS`] good steps by at most this share of it plus
+/// [`MOTION_GATE_FLOOR_M`]: frames come at a steady spacing, and a turn changes
+/// the direction of a step, not its length. On a held-out lawnmower flight a
+/// wrong correlation peak at a turn gave a 7 m step after 20 m ones, which the
+/// direction gate let through (its change, 26 m, is what a right-angle turn
+/// gives) and dead reckoning then repeated for 25 frames. The median, not the
+/// previous step: one wrong step that slips through must not make the right
+/// ones after it look wrong.
 pub const MOTION_GATE_LENGTH_CHANGE: f64 = 0.3;
+pub const MOTION_GATE_LENGTH_STEPS: usize = 5;
 /// When LocalAlign fails, the loop assumes the previous motion again with this
 /// σ as a share of its length (we know the drone moved, not exactly how).
 pub const LOST_SIGMA_FRACTION: f64 = 0.5;
@@ -264,6 +268,8 @@ pub struct EmbedMatchSlam<F, L, M> {
     matcher: M,
     previous: Option<F>,
     last_motion: Option<Motion>,
+    /// Lengths of the last good steps, newest last (the length gate's reference).
+    recent_step_m: std::collections::VecDeque<f64>,
     points: Vec<ImagePoint>,
     calibration: OdometryCalibration,
     sequence: FixSequence,
@@ -284,6 +290,7 @@ where
             matcher,
             previous: None,
             last_motion: None,
+            recent_step_m: std::collections::VecDeque::new(),
             points: Vec::new(),
             calibration: OdometryCalibration::default(),
             sequence: FixSequence::default(),
@@ -356,6 +363,12 @@ where
             };
         if lost.is_none() {
             self.last_motion = motion;
+            if let Some(m) = motion {
+                if self.recent_step_m.len() == MOTION_GATE_LENGTH_STEPS {
+                    self.recent_step_m.pop_front();
+                }
+                self.recent_step_m.push_back(m.delta.norm());
+            }
         }
         if let Some(m) = motion {
             self.odometry_sigma_m += m.sigma_m;
@@ -497,11 +510,12 @@ where
                 m.delta.norm()
             ));
         }
-        let (length, previous) = (m.delta.norm(), last.delta.norm());
-        let allowed = MOTION_GATE_LENGTH_CHANGE * previous + MOTION_GATE_FLOOR_M;
-        ((length - previous).abs() > allowed).then(|| {
+        let recent: Vec<f64> = self.recent_step_m.iter().copied().collect();
+        let (length, typical) = (m.delta.norm(), embedmatch_core::stats::median(&recent));
+        let allowed = MOTION_GATE_LENGTH_CHANGE * typical + MOTION_GATE_FLOOR_M;
+        ((length - typical).abs() > allowed).then(|| {
             format!(
-                "step of {length:.1} m after one of {previous:.1} m (its length may change by at most {allowed:.1} m)"
+                "step of {length:.1} m where the recent ones were {typical:.1} m (its length may differ by at most {allowed:.1} m)"
             )
         })
     }

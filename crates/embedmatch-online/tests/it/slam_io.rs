@@ -434,7 +434,10 @@ fn a_30_m_odometry_jump_that_changes_the_step_length_is_refused_as_lost() {
     }
     let pts = slam.into_points();
     let lost = pts[8].odometry_lost.as_deref().unwrap_or("");
-    assert!(lost.contains("after one of 20.0 m"), "{lost:?}");
+    assert!(
+        lost.contains("where the recent ones were 20.0 m"),
+        "{lost:?}"
+    );
     // The previous step is assumed instead: the estimate never leaves the truth.
     let worst = pts
         .iter()
