@@ -467,7 +467,8 @@ impl RegionManifest {
 }
 
 /// Writes `manifest` as the manifest of the region in `dir`, atomically (temporary
-/// file, sync, rename): the last step of writing a region, after every tile listed is
+/// file created new, never through a link planted under its name; sync; rename):
+/// the last step of writing a region, after every tile listed is
 /// complete, so that a region whose manifest exists is whole.
 pub fn write_manifest(dir: &Path, manifest: &RegionManifest) -> Result<PathBuf, FieldError> {
     let manifest_path = dir.join(MANIFEST_NAME);
@@ -477,12 +478,8 @@ pub fn write_manifest(dir: &Path, manifest: &RegionManifest) -> Result<PathBuf, 
             source,
         })?;
     let tmp = dir.join(format!("{MANIFEST_NAME}.partial"));
-    std::fs::write(&tmp, json).map_err(|e| FieldError::io(&tmp, "cannot write", e))?;
-    std::fs::File::open(&tmp)
-        .and_then(|f| f.sync_all())
-        .map_err(|e| FieldError::io(&tmp, "cannot sync", e))?;
-    std::fs::rename(&tmp, &manifest_path)
-        .map_err(|e| FieldError::io(&manifest_path, "cannot rename", e))?;
+    crate::fsutil::write_via_temporary(&tmp, &manifest_path, &json)
+        .map_err(|e| FieldError::io(&tmp, "cannot write", e))?;
     Ok(manifest_path)
 }
 

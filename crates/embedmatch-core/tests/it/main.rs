@@ -8,6 +8,7 @@ mod inputs;
 mod camera_props;
 mod camera_roundtrip;
 mod field_crash;
+mod field_hostile;
 mod field_properties;
 mod field_roundtrip;
 mod geo_corrupt;

@@ -161,11 +161,8 @@ fn write_state(dir: &Path, state: &PrepState) -> Result<(), PrepError> {
         path: path.clone(),
         source,
     })?;
-    std::fs::write(&tmp, json).map_err(|e| PrepError::io(&tmp, "cannot write", e))?;
-    std::fs::File::open(&tmp)
-        .and_then(|f| f.sync_all())
-        .map_err(|e| PrepError::io(&tmp, "cannot sync", e))?;
-    std::fs::rename(&tmp, &path).map_err(|e| PrepError::io(&path, "cannot rename", e))
+    embedmatch_core::fsutil::write_via_temporary(&tmp, &path, &json)
+        .map_err(|e| PrepError::io(&tmp, "cannot write", e))
 }
 
 /// The first dotted path where two JSON values differ, with both values there.
