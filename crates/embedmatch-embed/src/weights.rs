@@ -22,6 +22,10 @@ pub const MODELS_CACHE_DIR: &str = "cache/models";
 /// How many names an error message lists per category before it summarises the rest.
 const MAX_NAMES_LISTED: usize = 8;
 
+/// Largest weights file opened: CLIP ViT-B/32 in f32, the largest model here, is
+/// about 605 MB; a file several times that is not weights for these models.
+pub const MAX_WEIGHTS_BYTES: u64 = 4 << 30;
+
 /// Read buffer for hashing weight files.
 const HASH_CHUNK_BYTES: usize = 1 << 20;
 
@@ -84,13 +88,24 @@ pub fn resolve_weights_path(
         Some(p) => p.to_path_buf(),
         None => Path::new(MODELS_CACHE_DIR).join(cache_file_name),
     };
-    if path.is_file() {
-        Ok(path)
-    } else {
-        Err(WeightsError::NotFound {
-            path,
+    open_weights_file(&path, how_to_get)?;
+    Ok(path)
+}
+
+/// Opens a weights file the user named: missing is [`WeightsError::NotFound`] with
+/// how to get it; a FIFO, a device (a link to `/dev/zero`), a directory or a file
+/// over [`MAX_WEIGHTS_BYTES`] is refused as what it is.
+fn open_weights_file(path: &Path, how_to_get: &str) -> Result<std::fs::File, WeightsError> {
+    match embedmatch_core::fsutil::open_regular_capped(path, MAX_WEIGHTS_BYTES) {
+        Ok((file, _)) => Ok(file),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(WeightsError::NotFound {
+            path: path.to_path_buf(),
             how_to_get: how_to_get.to_string(),
-        })
+        }),
+        Err(source) => Err(WeightsError::Io {
+            path: path.to_path_buf(),
+            source,
+        }),
     }
 }
 
@@ -100,7 +115,7 @@ pub fn sha256_file(path: &Path) -> Result<String, WeightsError> {
         path: path.to_path_buf(),
         source,
     };
-    let file = std::fs::File::open(path).map_err(io_err)?;
+    let file = open_weights_file(path, "give the path of an existing file")?;
     sha256_reader(file).map_err(io_err)
 }
 
@@ -165,16 +180,7 @@ impl std::fmt::Debug for SafetensorsFile {
 
 impl SafetensorsFile {
     pub fn open(path: &Path) -> Result<Self, WeightsError> {
-        if !path.is_file() {
-            return Err(WeightsError::NotFound {
-                path: path.to_path_buf(),
-                how_to_get: "give the path of an existing .safetensors file".into(),
-            });
-        }
-        let file = std::fs::File::open(path).map_err(|source| WeightsError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let file = open_weights_file(path, "give the path of an existing .safetensors file")?;
         // SAFETY: the map is read-only; a file changed under us by another process
         // can at worst give wrong numbers, which the caller's checks and hash cover.
         let mmap = unsafe { memmap2::Mmap::map(&file) }.map_err(|source| WeightsError::Io {

@@ -536,3 +536,108 @@ fn import_names_a_truncated_real_checkpoint() {
     assert!(e.contains("truncated"), "{e}");
     assert!(!out.exists());
 }
+
+/// A ~300-byte wheel whose checkpoint entry claims `claimed` bytes in its zip64
+/// extra fields while storing five: the importer must not believe the claim.
+fn zip64_wheel_claiming(claimed: u64) -> Vec<u8> {
+    let name = embedmatch_embed::effnet::checkpoint::WHEEL_MEMBER.as_bytes();
+    let data = b"hello";
+    let crc = crc32(data);
+    let u16le = |v: u16| v.to_le_bytes();
+    let u32le = |v: u32| v.to_le_bytes();
+    let u64le = |v: u64| v.to_le_bytes();
+    let mut out = Vec::new();
+    // Local header, sizes in the zip64 extra field.
+    out.extend(u32le(0x0403_4b50));
+    out.extend(u16le(45));
+    out.extend([0u8; 8]); // flags, method (stored), time, date
+    out.extend(u32le(crc));
+    out.extend(u32le(u32::MAX));
+    out.extend(u32le(u32::MAX));
+    out.extend(u16le(name.len() as u16));
+    out.extend(u16le(20));
+    out.extend(name);
+    out.extend(u16le(1));
+    out.extend(u16le(16));
+    out.extend(u64le(claimed));
+    out.extend(u64le(data.len() as u64));
+    out.extend(data);
+    let cd_offset = out.len() as u32;
+    // Central directory entry: sizes and the local header's offset in zip64.
+    let mut cd = Vec::new();
+    cd.extend(u32le(0x0201_4b50));
+    cd.extend(u16le(45));
+    cd.extend(u16le(45));
+    cd.extend([0u8; 8]); // flags, method, time, date
+    cd.extend(u32le(crc));
+    cd.extend(u32le(u32::MAX));
+    cd.extend(u32le(u32::MAX));
+    cd.extend(u16le(name.len() as u16));
+    cd.extend(u16le(28));
+    cd.extend([0u8; 10]); // comment length, disk, internal and external attributes
+    cd.extend(u32le(u32::MAX));
+    cd.extend(name);
+    cd.extend(u16le(1));
+    cd.extend(u16le(24));
+    cd.extend(u64le(claimed));
+    cd.extend(u64le(data.len() as u64));
+    cd.extend(u64le(0));
+    let cd_len = cd.len() as u32;
+    out.extend(cd);
+    // End of central directory.
+    out.extend(u32le(0x0605_4b50));
+    out.extend([0u8; 4]);
+    out.extend(u16le(1));
+    out.extend(u16le(1));
+    out.extend(u32le(cd_len));
+    out.extend(u32le(cd_offset));
+    out.extend(u16le(0));
+    out
+}
+
+fn crc32(bytes: &[u8]) -> u32 {
+    let mut crc = !0u32;
+    for &b in bytes {
+        crc ^= u32::from(b);
+        for _ in 0..8 {
+            crc = (crc >> 1) ^ (0xEDB8_8320 & (crc & 1).wrapping_neg());
+        }
+    }
+    !crc
+}
+
+/// A wheel entry claiming 1 TiB is refused with one error naming the claim; it
+/// used to be reserved up front and abort the process.
+#[test]
+fn a_wheel_entry_claiming_a_terabyte_is_refused_not_allocated() {
+    let dir = tempfile::tempdir().unwrap();
+    let whl = dir.path().join("huge.whl");
+    let bytes = zip64_wheel_claiming(1 << 40);
+    assert!(bytes.len() < 400, "{} bytes", bytes.len());
+    std::fs::write(&whl, &bytes).unwrap();
+    let out = dir.path().join("out.safetensors");
+    let e = import_checkpoint(&whl, &out, true).unwrap_err().to_string();
+    assert!(e.contains("claims 1099511627776 bytes"), "{e}");
+    assert!(e.contains(&whl.display().to_string()), "{e}");
+    assert!(!out.exists());
+}
+
+/// Weights named through a link to a device are refused as what they are, not
+/// reported missing, and never read (`/dev/zero` would be read without end).
+#[cfg(unix)]
+#[test]
+fn weights_linked_to_a_device_are_refused_as_not_a_regular_file() {
+    use embedmatch_embed::weights::{resolve_weights_path, SafetensorsFile};
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("w.safetensors");
+    std::os::unix::fs::symlink("/dev/zero", &link).unwrap();
+    let e = resolve_weights_path(Some(&link), "x.safetensors", "fetch it")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("not a regular file (a character device)"), "{e}");
+    assert!(!e.contains("not found"), "{e}");
+    let e = SafetensorsFile::open(&link).unwrap_err().to_string();
+    assert!(e.contains("not a regular file (a character device)"), "{e}");
+    let e = load_checkpoint(&link).err().expect("a device").to_string();
+    assert!(e.contains("not a regular file (a character device)"), "{e}");
+}
