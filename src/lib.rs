@@ -2,9 +2,17 @@
 //! parse their arguments here, call the libraries, and print. Errors become one
 //! line at this edge ([`error_line`]); nothing a library user needs lives here.
 
+/// `println!` that returns the write's error instead of panicking (see [`stdout`]).
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        $crate::stdout::write_line(format_args!($($arg)*))
+    };
+}
+
 pub mod choice;
 pub mod commands;
 pub mod error_line;
+pub mod stdout;
 
 use clap::Parser;
 use std::process::ExitCode;
@@ -12,7 +20,8 @@ use std::process::ExitCode;
 /// The `main` of both binaries: parses `P`, runs it, and turns the outcome into an
 /// exit code. Help and version go to stdout as clap prints them; a usage error is
 /// clap's first line (exit 2); a failure is `error: ` and the error's one line
-/// (exit 1).
+/// (exit 1); a reader of stdout that went away ends it quietly (exit 141, see
+/// [`stdout::EXIT_BROKEN_PIPE`]); stdout closed from the start is refused.
 pub fn main_with<P: Parser>(run: impl FnOnce(P) -> anyhow::Result<()>) -> ExitCode {
     let parsed = match P::try_parse() {
         Ok(parsed) => parsed,
@@ -26,8 +35,13 @@ pub fn main_with<P: Parser>(run: impl FnOnce(P) -> anyhow::Result<()>) -> ExitCo
             return ExitCode::from(2);
         }
     };
+    if stdout::started_with_stdout_closed() {
+        eprintln!("error: stdout is closed: nothing this command prints would reach anyone");
+        return ExitCode::FAILURE;
+    }
     match run(parsed) {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if stdout::is_broken_pipe(&e) => ExitCode::from(stdout::EXIT_BROKEN_PIPE),
         Err(e) => {
             eprintln!("error: {}", error_line::one_line(&e));
             ExitCode::FAILURE

@@ -147,8 +147,7 @@ pub fn run(args: Args) -> Result<()> {
         );
         let stdin = std::io::stdin();
         let stdout = std::io::stdout();
-        let summary =
-            run_stream(&aligner, stdin.lock(), stdout.lock(), &parts).context("stream I/O")?;
+        let summary = run_stream(&aligner, stdin.lock(), stdout.lock(), &parts)?;
         eprintln!(
             "stream ended: {} requests, {} fixes, {} errors",
             summary.requests, summary.fixes, summary.errors
@@ -179,27 +178,29 @@ pub fn run(args: Args) -> Result<()> {
         .with_load_ms(decoded_ms + aligner.load_ms());
     let report = FixReport::new(&fix, aligner.field().crs_name());
     if args.json {
-        println!("{}", serde_json::to_string(&report)?);
+        outln!("{}", serde_json::to_string(&report)?)?;
     } else {
-        print_text(&report, &fix);
+        print_text(&report, &fix)?;
     }
     Ok(())
 }
 
-fn print_text(r: &FixReport, fix: &embedmatch_online::OnlineFix) {
+fn print_text(r: &FixReport, fix: &embedmatch_online::OnlineFix) -> anyhow::Result<()> {
     match (r.lat, r.lon) {
-        (Some(lat), Some(lon)) => println!(
+        (Some(lat), Some(lon)) => outln!(
             "fix: {lat:.7}, {lon:.7}  ({:.2}, {:.2} {})",
-            r.x, r.y, r.crs
-        ),
-        _ => println!("fix: ({:.2}, {:.2} {})", r.x, r.y, r.crs),
+            r.x,
+            r.y,
+            r.crs
+        )?,
+        _ => outln!("fix: ({:.2}, {:.2} {})", r.x, r.y, r.crs)?,
     }
     let verdict = if r.confidence.accepted {
         "accepted".to_string()
     } else {
         format!("NOT accepted: {}", r.confidence.refused.join("; "))
     };
-    println!(
+    outln!(
         "moved {:.2} m from the prior; MEA {:.4}; margin {:.4}, z {:.2}{}; {verdict}",
         fix.fix.position.distance(fix.prior_xy),
         r.score,
@@ -209,16 +210,17 @@ fn print_text(r: &FixReport, fix: &embedmatch_online::OnlineFix) {
             ", window votes {:.0} %",
             100.0 * v
         ))
-    );
+    )?;
     if let Some(h) = r.heading_deg {
-        println!("heading {h:.2}°");
+        outln!("heading {h:.2}°")?;
     }
     if let Some(s) = r.scale {
-        println!("altitude scale {s:.4}");
+        outln!("altitude scale {s:.4}")?;
     }
     let t = &r.timings_ms;
-    println!(
+    outln!(
         "{} windows, {} MEA evaluations; ms: load {:.1}, rectify {:.1}, embed {:.1}, align {:.2}, total {:.1}",
         fix.windows, r.evaluations, t.load, t.rectify, t.embed, t.align, t.total
-    );
+    )?;
+    Ok(())
 }

@@ -114,20 +114,20 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     let report = robustness::run(&cfg, field.as_deref()).context("bench-synth")?;
     if a.json {
-        println!("{}", serde_json::to_string(&report)?);
+        outln!("{}", serde_json::to_string(&report)?)?;
     } else {
-        print_table(&report);
+        print_table(&report)?;
     }
     Ok(())
 }
 
-fn print_table(r: &RobustnessReport) {
-    println!(
+fn print_table(r: &RobustnessReport) -> anyhow::Result<()> {
+    outln!(
         "synthetic field: D={} corr={} m cell={} m | frame {} m, {} windows of {} m | noise {}°, dropout {}, shift {} | init error {:.1} m, e_max {:.1} m | {} trials",
         r.dims, r.corr_m, r.cell_m, r.frame_m, r.windows_per_frame, r.window_m, r.noise_deg,
         r.dropout, r.shift, r.init_error_m, r.emax_m, r.trials
-    );
-    println!(
+    )?;
+    outln!(
         "{:<7} {:>7} {:>7} {:>7} {:>9} {:>9} {:>8} {:>9} {:>8} {:>9} {:>7}",
         "method",
         "≤0.5m",
@@ -140,9 +140,9 @@ fn print_table(r: &RobustnessReport) {
         "accept",
         "precision",
         "recall"
-    );
+    )?;
     for m in &r.methods {
-        println!(
+        outln!(
             "{:<7} {:>6.1}% {:>6.1}% {:>6.1}% {:>9.3} {:>9.3} {:>8.1} {:>9.3} {:>7.1}% {:>8.1}% {:>6.1}%",
             m.method,
             100.0 * m.success_rate_0_5m,
@@ -155,6 +155,7 @@ fn print_table(r: &RobustnessReport) {
             100.0 * m.accepted as f64 / m.trials.max(1) as f64,
             100.0 * m.accepted_precision,
             100.0 * m.accepted_recall,
-        );
+        )?;
     }
+    Ok(())
 }

@@ -88,7 +88,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     for r in &results {
         if args.json {
-            println!("{}", serde_json::to_string(r)?);
+            outln!("{}", serde_json::to_string(r)?)?;
         } else {
             let preview: Vec<String> = r
                 .embedding
@@ -96,13 +96,13 @@ pub fn run(args: Args) -> Result<()> {
                 .take(PREVIEW_COMPONENTS)
                 .map(|v| format!("{v:+.4}"))
                 .collect();
-            println!(
+            outln!(
                 "{}\t{} ({}-d)\t[{}, …]",
                 r.image,
                 r.embedder,
                 r.dims,
                 preview.join(", ")
-            );
+            )?;
         }
     }
     Ok(())

@@ -127,7 +127,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut bar = Bar::new("evaluating {bar:30} {pos}/{len} alignments ETA {eta}");
     let table = evaluate(&spec, &mut |p| bar.update(p)).map_err(cli_error)?;
     drop(bar);
-    println!("{table}");
-    println!("wrote {}", spec.out.join("eval.json").display());
+    outln!("{table}")?;
+    outln!("wrote {}", spec.out.join("eval.json").display())?;
     Ok(())
 }

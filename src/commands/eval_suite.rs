@@ -39,11 +39,11 @@ pub fn run(args: Args) -> Result<()> {
     .map_err(cli_error)?;
     bar.finish_and_clear();
     let md = std::fs::read_to_string(args.out.join("suite.md"))?;
-    println!("{md}");
-    println!(
+    outln!("{md}")?;
+    outln!(
         "wrote {} ({} domains)",
         args.out.join("suite.json").display(),
         report.domains.len()
-    );
+    )?;
     Ok(())
 }

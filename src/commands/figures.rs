@@ -39,7 +39,7 @@ pub fn run(args: Args) -> Result<()> {
         other => anyhow::Error::new(other),
     })?;
     for p in &written {
-        println!("wrote {}", p.display());
+        outln!("wrote {}", p.display())?;
     }
     Ok(())
 }

@@ -76,14 +76,14 @@ pub fn run(args: Args) -> Result<()> {
     let outcome = fly(&spec, &mut |p| bar.update(p)).map_err(cli_error)?;
     drop(bar);
     let s = &outcome.summary;
-    println!(
+    outln!(
         "{} frames over {:.2} km: odometry alone max {:.1} m, final {:.1} m; with Embed Match max {:.2} m, final {:.2} m; \
          {} fixes accepted ({} wrong), {} rejected, {} failed",
         s["frames"], s["distance_m"].as_f64().unwrap_or(0.0) / 1000.0,
         s["vo_max_error_m"].as_f64().unwrap_or(f64::NAN), s["vo_final_error_m"].as_f64().unwrap_or(f64::NAN),
         s["em_max_error_m"].as_f64().unwrap_or(f64::NAN), s["em_final_error_m"].as_f64().unwrap_or(f64::NAN),
         s["accepted_fixes"], s["wrong_accepted_fixes"], s["rejected_fixes"], s["failed_fixes"]
-    );
-    println!("wrote {}", outcome.out.display());
+    )?;
+    outln!("wrote {}", outcome.out.display())?;
     Ok(())
 }

@@ -194,19 +194,19 @@ fn inspect_region(args: &Args) -> anyhow::Result<()> {
         grid,
     };
     if args.json {
-        println!("{}", serde_json::to_string(&report)?);
+        outln!("{}", serde_json::to_string(&report)?)?;
     } else {
-        println!("region:      {}", report.path.display());
-        print_grid(&report.grid, &report.extent, &report.lat_lon);
-        print_embedder(&report.embedder);
+        outln!("region:      {}", report.path.display())?;
+        print_grid(&report.grid, &report.extent, &report.lat_lon)?;
+        print_embedder(&report.embedder)?;
         let total = report.grid.cells();
-        println!(
+        outln!(
             "tiles:       {} covering {} of {} cells ({:.1} %)",
             report.tiles.len(),
             report.cells_covered,
             total,
             100.0 * report.cells_covered as f64 / total as f64
-        );
+        )?;
         for t in &report.tiles {
             let name = t
                 .path
@@ -218,10 +218,15 @@ fn inspect_region(args: &Args) -> anyhow::Result<()> {
                 .as_deref()
                 .map(|c| format!(", checksums {c}"))
                 .unwrap_or_default();
-            println!(
+            outln!(
                 "  {name}: {}×{} cells at ({:.3}, {:.3}), {}, {} bytes{check}",
-                t.grid.rows, t.grid.cols, t.grid.origin_x, t.grid.origin_y, t.dtype, t.file_bytes
-            );
+                t.grid.rows,
+                t.grid.cols,
+                t.grid.origin_x,
+                t.grid.origin_y,
+                t.dtype,
+                t.file_bytes
+            )?;
         }
     }
     match first_error {
@@ -230,12 +235,17 @@ fn inspect_region(args: &Args) -> anyhow::Result<()> {
     }
 }
 
-fn print_grid(g: &Grid, e: &Extent, lat_lon: &str) {
-    println!(
+fn print_grid(g: &Grid, e: &Extent, lat_lon: &str) -> anyhow::Result<()> {
+    outln!(
         "grid:        {} rows × {} cols × {} dims, cell {} m, window {} m, CRS {}",
-        g.rows, g.cols, g.dims, g.cell_m, g.window_m, g.crs
-    );
-    println!(
+        g.rows,
+        g.cols,
+        g.dims,
+        g.cell_m,
+        g.window_m,
+        g.crs
+    )?;
+    outln!(
         "extent:      x {:.3} .. {:.3}, y {:.3} .. {:.3} m (cell centres; {:.1} × {:.1} m)",
         e.min_x,
         e.max_x,
@@ -243,51 +253,57 @@ fn print_grid(g: &Grid, e: &Extent, lat_lon: &str) {
         e.max_y,
         e.width(),
         e.height()
-    );
-    println!("lat/lon:     {lat_lon}");
+    )?;
+    outln!("lat/lon:     {lat_lon}")?;
+    Ok(())
 }
 
-fn print_embedder(id: &EmbedderIdentity) {
+fn print_embedder(id: &EmbedderIdentity) -> anyhow::Result<()> {
     let weights = if id.weights_sha256.is_empty() {
         "none"
     } else {
         &id.weights_sha256
     };
-    println!(
+    outln!(
         "embedder:    {} ({} dims), weights sha256 {weights}, preprocessing: {}",
-        id.name, id.dims, id.preprocessing
-    );
+        id.name,
+        id.dims,
+        id.preprocessing
+    )?;
+    Ok(())
 }
 
 fn print_file(r: &FileReport, json: bool) -> anyhow::Result<()> {
     if json {
-        println!("{}", serde_json::to_string(r)?);
+        outln!("{}", serde_json::to_string(r)?)?;
         return Ok(());
     }
-    println!("file:        {}", r.path.display());
-    println!("format:      .emf version {}", r.format_version);
-    print_grid(&r.grid, &r.extent, &r.lat_lon);
-    print_embedder(&r.embedder);
+    outln!("file:        {}", r.path.display())?;
+    outln!("format:      .emf version {}", r.format_version)?;
+    print_grid(&r.grid, &r.extent, &r.lat_lon)?;
+    print_embedder(&r.embedder)?;
     if r.sources.is_empty() {
-        println!("sources:     (none recorded)");
+        outln!("sources:     (none recorded)")?;
     }
     for s in &r.sources {
-        println!("source:      {} sha256 {}", s.path, s.sha256);
+        outln!("source:      {} sha256 {}", s.path, s.sha256)?;
     }
-    println!(
+    outln!(
         "dtype:       {} ({} bytes per cell, {} rows per checksummed block)",
-        r.dtype, r.bytes_per_cell, r.block_rows
-    );
-    println!("created:     {}", r.created_utc);
-    println!("size:        {} bytes", r.file_bytes);
-    println!(
+        r.dtype,
+        r.bytes_per_cell,
+        r.block_rows
+    )?;
+    outln!("created:     {}", r.created_utc)?;
+    outln!("size:        {} bytes", r.file_bytes)?;
+    outln!(
         "complete:    {} ({} of {} row blocks)",
         if r.complete { "yes" } else { "no, partial" },
         r.blocks_done,
         r.blocks_total
-    );
+    )?;
     if let Some(c) = &r.checksums {
-        println!("checksums:   {c}");
+        outln!("checksums:   {c}")?;
     }
     Ok(())
 }

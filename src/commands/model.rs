@@ -61,7 +61,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ModelCommand::Import(a) => {
             let report = import_checkpoint(&a.path, &a.out, a.allow_unknown_hash)
                 .context("model import failed")?;
-            println!(
+            outln!(
                 "wrote {} ({} tensors, sha256 {}) from source sha256 {}{}",
                 report.out.display(),
                 report.tensors,
@@ -72,7 +72,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 } else {
                     " (UNKNOWN checkpoint)"
                 }
-            );
+            )?;
             Ok(())
         }
         ModelCommand::LearnProjection(a) => learn_projection(a),
@@ -121,7 +121,7 @@ fn learn_projection(a: LearnArgs) -> anyhow::Result<()> {
         }
     };
     let out = (path.clone(), p.save(&path)?);
-    println!(
+    outln!(
         "wrote {} ({} → {} dims from {} place pairs; sha256 {}; between/within ratio of the kept directions {:.1}–{:.1})",
         out.0.display(),
         p.dims_in,
@@ -130,6 +130,6 @@ fn learn_projection(a: LearnArgs) -> anyhow::Result<()> {
         out.1,
         p.eigenvalues.last().copied().unwrap_or(0.0),
         p.eigenvalues.first().copied().unwrap_or(0.0)
-    );
+    )?;
     Ok(())
 }

@@ -183,9 +183,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?;
     bar.finish_and_clear();
     if args.json {
-        println!("{}", serde_json::to_string(&summary_json(&outcome))?);
+        outln!("{}", serde_json::to_string(&summary_json(&outcome))?)?;
     } else {
-        print_summary(&outcome, mosaic.target_crs());
+        print_summary(&outcome, mosaic.target_crs())?;
     }
     Ok(())
 }
@@ -252,7 +252,7 @@ fn summary_json(o: &PrepOutcome) -> serde_json::Value {
     })
 }
 
-fn print_summary(o: &PrepOutcome, crs: &Crs) {
+fn print_summary(o: &PrepOutcome, crs: &Crs) -> anyhow::Result<()> {
     let g = &o.grid;
     let e = g.extent();
     let mode = match o.mode {
@@ -260,12 +260,16 @@ fn print_summary(o: &PrepOutcome, crs: &Crs) {
         embedmatch_online::prep::run::RunMode::Resumed => "resumed and finished",
         embedmatch_online::prep::run::RunMode::AlreadyComplete => "already complete",
     };
-    println!("region {} {mode}", o.dir.display());
-    println!(
+    outln!("region {} {mode}", o.dir.display())?;
+    outln!(
         "  lattice   {} × {} cells of {} m (window {} m) in {crs}, {} dims",
-        g.rows, g.cols, g.cell_m, g.window_m, g.dims
-    );
-    println!(
+        g.rows,
+        g.cols,
+        g.cell_m,
+        g.window_m,
+        g.dims
+    )?;
+    outln!(
         "  extent    x {:.1}..{:.1}, y {:.1}..{:.1} (cell centres; {:.1} m × {:.1} m)",
         e.min_x,
         e.max_x,
@@ -273,21 +277,22 @@ fn print_summary(o: &PrepOutcome, crs: &Crs) {
         e.max_y,
         e.width(),
         e.height()
-    );
-    println!(
+    )?;
+    outln!(
         "  tiles     {} written, {} skipped (no imagery)",
-        o.tiles, o.skipped_tiles
-    );
+        o.tiles,
+        o.skipped_tiles
+    )?;
     let c = &o.coverage;
-    println!(
+    outln!(
         "  coverage  {} of {} cells ({:.1} %), {} holes of ≥ 4 cells",
         c.present,
         c.cells,
         100.0 * c.present_fraction(),
         c.holes.len()
-    );
+    )?;
     for h in c.holes.iter().take(5) {
-        println!(
+        outln!(
             "    hole    {} cells ({:.0} m²) x {:.0}..{:.0} y {:.0}..{:.0}{}",
             h.cells,
             h.area_m2,
@@ -296,10 +301,10 @@ fn print_summary(o: &PrepOutcome, crs: &Crs) {
             h.extent.min_y,
             h.extent.max_y,
             if h.touches_edge { " (at the edge)" } else { "" }
-        );
+        )?;
     }
     if o.cells_written > 0 {
-        println!(
+        outln!(
             "  this run  {} cells, {} windows in {:.1} s: {:.0} windows/s, {:.3} km²/min (render {:.1} s, embed {:.1} s)",
             o.cells_written,
             o.windows_embedded,
@@ -308,9 +313,10 @@ fn print_summary(o: &PrepOutcome, crs: &Crs) {
             o.km2_per_minute(),
             o.render_seconds,
             o.embed_seconds
-        );
+        )?;
     }
     if let Some(b) = o.peak_rss_bytes {
-        println!("  memory    peak resident {:.0} MB", b as f64 / 1e6);
+        outln!("  memory    peak resident {:.0} MB", b as f64 / 1e6)?;
     }
+    Ok(())
 }

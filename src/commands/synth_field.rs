@@ -131,14 +131,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             write_region(&a.out, &meta, tile_cells, |_, _| true, cell, &progress)
                 .with_context(|| format!("writing region {}", a.out.display()))?;
             bar.finish_and_clear();
-            println!(
+            outln!(
                 "wrote region {}: {}×{} cells × {} dims in tiles of {tile_cells} cells, {}",
                 a.out.display(),
                 grid.rows,
                 grid.cols,
                 grid.dims,
                 a.dtype
-            );
+            )?;
         }
         None => {
             if a.out.exists() {
@@ -159,14 +159,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             let path = writer.finish()?;
             bar.finish_and_clear();
             let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
-            println!(
+            outln!(
                 "wrote {}: {}×{} cells × {} dims, {}, {bytes} bytes",
                 path.display(),
                 grid.rows,
                 grid.cols,
                 grid.dims,
                 a.dtype
-            );
+            )?;
         }
     }
     Ok(())
@@ -177,7 +177,7 @@ fn already_written(path: &Path, meta: &FieldMetadata) -> anyhow::Result<()> {
     let existing = MmapField::open(path)?;
     match existing.metadata().first_difference(meta) {
         None => {
-            println!("{} is already complete", path.display());
+            outln!("{} is already complete", path.display())?;
             Ok(())
         }
         Some(field) => bail!(

@@ -117,7 +117,7 @@ pub fn run(a: FrameArgs) -> Result<()> {
         .xy_to_wgs84(position.x, position.y)
         .map(|l| format!(" = {:.7}, {:.7}", l.lat, l.lon))
         .unwrap_or_default();
-    println!(
+    outln!(
         "{}: {}×{} px from ({:.2}, {:.2}) {}{lat_lon}; altitude {} m, hfov {}°, heading {}°, pitch {}°, roll {}°",
         a.out.display(),
         frame.rgb.width(),
@@ -130,6 +130,6 @@ pub fn run(a: FrameArgs) -> Result<()> {
         a.heading,
         a.pitch,
         a.roll
-    );
+    )?;
     Ok(())
 }

@@ -83,15 +83,40 @@ pub struct StreamSummary {
     pub errors: usize,
 }
 
+/// A stream stopped by an I/O error on its input or output, with what it had
+/// written by then (a response counts once it was written).
+#[derive(Debug, thiserror::Error)]
+#[error("stream stopped after writing {} fixes and {} error lines: {source}", .written.fixes, .written.errors)]
+pub struct StreamIoError {
+    pub written: StreamSummary,
+    #[source]
+    pub source: std::io::Error,
+}
+
 /// Answers every request line of `input` on `output` (flushed per line) until the
 /// input ends. Only an I/O error on `output` (or reading `input`) stops it.
 pub fn run_stream<R: BufRead, W: Write>(
     aligner: &Aligner,
+    input: R,
+    output: W,
+    defaults: &RequestParts,
+) -> Result<StreamSummary, StreamIoError> {
+    let mut summary = StreamSummary::default();
+    answer_lines(aligner, input, output, defaults, &mut summary)
+        .map(|()| summary)
+        .map_err(|source| StreamIoError {
+            written: summary,
+            source,
+        })
+}
+
+fn answer_lines<R: BufRead, W: Write>(
+    aligner: &Aligner,
     mut input: R,
     mut output: W,
     defaults: &RequestParts,
-) -> std::io::Result<StreamSummary> {
-    let mut summary = StreamSummary::default();
+    summary: &mut StreamSummary,
+) -> std::io::Result<()> {
     let mut line = Vec::new();
     loop {
         line.clear();
@@ -122,16 +147,22 @@ pub fn run_stream<R: BufRead, W: Write>(
         } else {
             answer(aligner, text.trim(), defaults)
         };
+        write_response(&mut output, &response)?;
+        // Counted once written: a summary never reports an answer nobody got.
         if response.get("error").is_some() {
             summary.errors += 1;
         } else {
             summary.fixes += 1;
         }
-        serde_json::to_writer(&mut output, &response)?;
-        output.write_all(b"\n")?;
-        output.flush()?;
     }
-    Ok(summary)
+    Ok(())
+}
+
+/// One response line, flushed, so that a failed write is this response's.
+fn write_response<W: Write>(output: &mut W, response: &Value) -> std::io::Result<()> {
+    serde_json::to_writer(&mut *output, response)?;
+    output.write_all(b"\n")?;
+    output.flush()
 }
 
 /// The response to one request line: a fix, or an error line.

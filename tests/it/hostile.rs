@@ -1,0 +1,94 @@
+//! Hostile or failing surroundings, from the outside: stdout that fails (a closed
+//! pipe, a full disk, closed from the start), regions whose manifests or tiles lie.
+//! Each gets one line (or, for a reader that went away, silence), a non-zero exit
+//! and no panic.
+
+use crate::cli::{command, text, EMBEDMATCH};
+use std::path::{Path, PathBuf};
+use std::process::{Output, Stdio};
+
+/// A synthetic region of many small tiles, so that `inspect` prints a lot.
+fn synth_region(dir: &Path) -> PathBuf {
+    let out = dir.join("reg");
+    let o = command(EMBEDMATCH)
+        .args(["synth-field", "--out"])
+        .arg(&out)
+        .args(["--size-m", "2000", "2000", "--cell-m", "10", "--dims", "4"])
+        .args(["--corr-m", "50", "--seed", "1", "--tile-m", "100"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    out
+}
+
+fn inspect_with_stdout(region: &Path, stdout: Stdio) -> Output {
+    command(EMBEDMATCH)
+        .arg("inspect")
+        .arg(region)
+        .stdout(stdout)
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap()
+}
+
+/// A reader that went away: no panic (it was exit 101 with a backtrace), no
+/// error line, exit 141 as for a tool SIGPIPE killed.
+#[test]
+fn a_closed_pipe_on_stdout_ends_quietly_with_141() {
+    let dir = tempfile::tempdir().unwrap();
+    let region = synth_region(dir.path());
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let o = inspect_with_stdout(&region, writer.into());
+    assert_eq!(o.status.code(), Some(141), "{}", text(&o.stderr));
+    assert_eq!(text(&o.stderr), "");
+}
+
+/// A full disk under stdout is one error line and exit 1, not a panic.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_full_disk_under_stdout_is_one_error_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let region = synth_region(dir.path());
+    let full = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/full")
+        .unwrap();
+    let o = inspect_with_stdout(&region, full.into());
+    let stderr = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert_eq!(
+        stderr,
+        "error: stdout: cannot write: No space left on device (os error 28)\n"
+    );
+}
+
+/// Stdout closed from the start (`>&-`): the runtime hands the process
+/// `/dev/null`, so without the check everything printed vanished and the exit
+/// was 0.
+#[cfg(target_os = "linux")]
+#[test]
+fn stdout_closed_from_the_start_is_refused() {
+    use std::os::unix::process::CommandExt;
+    let dir = tempfile::tempdir().unwrap();
+    let region = synth_region(dir.path());
+    let mut cmd = command(EMBEDMATCH);
+    cmd.arg("inspect").arg(&region).stderr(Stdio::piped());
+    // SAFETY: close(2) is async-signal-safe, as pre_exec requires.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::close(libc::STDOUT_FILENO);
+            Ok(())
+        });
+    }
+    let o = cmd.output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o.stderr).starts_with("error: stdout is closed"),
+        "{}",
+        text(&o.stderr)
+    );
+    // A shell's `>/dev/null` is a choice, not a closed stdout.
+    let o = inspect_with_stdout(&region, Stdio::null());
+    assert!(o.status.success(), "{}", text(&o.stderr));
+}
