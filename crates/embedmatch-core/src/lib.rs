@@ -21,6 +21,7 @@ pub mod geom;
 pub mod identity;
 pub mod linalg;
 pub mod mea;
+pub mod numfmt;
 pub mod stats;
 
 pub use identity::EmbedderIdentity;

@@ -7,8 +7,22 @@ use embedmatch_core::camera::exif::PhotoMetadata;
 use embedmatch_core::camera::{Intrinsics, Pose};
 use embedmatch_core::geo::{Crs, LatLon};
 use embedmatch_core::geom::Point;
+use embedmatch_core::numfmt::Shown;
 use image::{GrayImage, RgbImage};
 use std::path::Path;
+
+/// Most pixels a frame may have: 2²⁷ (134 Mpx), above the largest aerial camera
+/// sensors (about 100 Mpx). A raw frame's size is checked against it before a
+/// byte is read.
+pub const MAX_FRAME_PIXELS: u64 = 1 << 27;
+/// Largest encoded frame file read: an uncompressed RGB frame of
+/// [`MAX_FRAME_PIXELS`] plus room for its headers and metadata.
+pub const MAX_FRAME_FILE_BYTES: u64 = 3 * MAX_FRAME_PIXELS + (16 << 20);
+/// Largest heading accepted, degrees either way: a heading is an angle on the
+/// compass, so anything beyond one turn is a unit or parsing error upstream.
+pub const MAX_HEADING_DEG: f64 = 360.0;
+/// Largest pitch or roll accepted, degrees: past 90° the camera looks up.
+pub const MAX_TILT_INPUT_DEG: f64 = 90.0;
 
 /// A decoded camera frame; `valid` marks pixels holding image data (all when
 /// `None`).
@@ -25,10 +39,7 @@ impl FrameInput {
 
     /// Decodes an encoded image file (JPEG, PNG, TIFF).
     pub fn read(path: &Path) -> Result<FrameInput, OnlineError> {
-        let bytes = std::fs::read(path).map_err(|source| OnlineError::FrameRead {
-            source_name: path.display().to_string(),
-            source,
-        })?;
+        let bytes = read_frame_file(path)?;
         Self::decode(&bytes, &path.display().to_string())
     }
 
@@ -55,8 +66,9 @@ impl FrameInput {
         bytes: Vec<u8>,
         name: &str,
     ) -> Result<FrameInput, OnlineError> {
+        check_raw_frame_size(width, height, name)?;
         let need = u64::from(width) * u64::from(height) * 3;
-        if width == 0 || height == 0 || bytes.len() as u64 != need {
+        if bytes.len() as u64 != need {
             return Err(OnlineError::Frame {
                 source_name: name.to_string(),
                 what: format!(
@@ -71,6 +83,32 @@ impl FrameInput {
         })?;
         Ok(FrameInput::new(rgb))
     }
+}
+
+/// Reads an encoded frame file a user or a request named: a regular file of at
+/// most [`MAX_FRAME_FILE_BYTES`] (a FIFO would block, a device never end).
+pub fn read_frame_file(path: &Path) -> Result<Vec<u8>, OnlineError> {
+    embedmatch_core::fsutil::read_regular_capped(path, MAX_FRAME_FILE_BYTES).map_err(|source| {
+        OnlineError::FrameRead {
+            source_name: path.display().to_string(),
+            source,
+        }
+    })
+}
+
+/// Refuses a raw frame size with no pixels or more than [`MAX_FRAME_PIXELS`],
+/// before its bytes are read or allocated.
+pub fn check_raw_frame_size(width: u32, height: u32, name: &str) -> Result<(), OnlineError> {
+    let pixels = u64::from(width) * u64::from(height);
+    if pixels == 0 || pixels > MAX_FRAME_PIXELS {
+        return Err(OnlineError::Frame {
+            source_name: name.to_string(),
+            what: format!(
+                "a raw frame of {width}×{height} pixels: it must have 1 to {MAX_FRAME_PIXELS} pixels"
+            ),
+        });
+    }
+    Ok(())
 }
 
 /// The lens, for the frame's own pixel size.
@@ -89,7 +127,8 @@ impl Lens {
             Lens::FocalPx(f) => {
                 if !(f.is_finite() && f > 0.0) {
                     return Err(OnlineError::InvalidRequest(format!(
-                        "focal length must be a positive number of pixels, got {f}"
+                        "focal length must be a positive number of pixels, got {}",
+                        Shown(f)
                     )));
                 }
                 Intrinsics::from_focal_px(width, height, f)?
@@ -181,40 +220,49 @@ impl AlignRequest {
         if !self.altitude_m.is_finite() || self.altitude_m <= 0.0 {
             return bad(format!(
                 "altitude must be a positive number of metres above ground, got {}",
-                self.altitude_m
+                Shown(self.altitude_m)
             ));
         }
         match self.lens {
             Lens::HfovDeg(d) if !(d.is_finite() && d > 0.0 && d < 180.0) => {
                 return bad(format!(
-                    "horizontal field of view must be in (0°, 180°), got {d}°"
+                    "horizontal field of view must be in (0°, 180°), got {}°",
+                    Shown(d)
                 ))
             }
             Lens::FocalPx(f) if !(f.is_finite() && f > 0.0) => {
                 return bad(format!(
-                    "focal length must be a positive number of pixels, got {f}"
+                    "focal length must be a positive number of pixels, got {}",
+                    Shown(f)
                 ))
             }
             _ => {}
         }
-        for (name, v) in [
-            ("heading", self.heading_deg),
-            ("pitch", self.pitch_deg),
-            ("roll", self.roll_deg),
+        for (name, v, max) in [
+            ("heading", self.heading_deg, MAX_HEADING_DEG),
+            ("pitch", self.pitch_deg, MAX_TILT_INPUT_DEG),
+            ("roll", self.roll_deg, MAX_TILT_INPUT_DEG),
         ] {
-            if !v.is_finite() {
-                return bad(format!("{name} {v} is not a finite angle"));
+            if !(v.is_finite() && v.abs() <= max) {
+                return bad(format!(
+                    "{name} {}° is not an angle from -{max}° to {max}°",
+                    Shown(v)
+                ));
             }
         }
         if !(self.emax_m.is_finite() && self.emax_m > 0.0 && self.emax_m <= MAX_EMAX_M) {
             return bad(format!(
                 "e_max must be a positive number of metres up to {MAX_EMAX_M} (method global needs none), got {}",
-                self.emax_m
+                Shown(self.emax_m)
             ));
         }
         if let PriorInput::MapXy(p) = self.prior {
             if !p.is_finite() {
-                return bad(format!("prior ({}, {}) is not finite", p.x, p.y));
+                return bad(format!(
+                    "prior ({}, {}) is not finite",
+                    Shown(p.x),
+                    Shown(p.y)
+                ));
             }
         }
         if let PriorInput::LatLon(ll) = self.prior {
@@ -318,7 +366,8 @@ impl RequestParts {
             {
                 return Err(OnlineError::InvalidRequest(format!(
                     "prior lat/lon ({}, {}) is not a position on Earth",
-                    ll.lat, ll.lon
+                    Shown(ll.lat),
+                    Shown(ll.lon)
                 )));
             }
         }

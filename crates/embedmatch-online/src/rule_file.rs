@@ -138,6 +138,10 @@ pub struct RuleFile {
     pub measured: Option<String>,
 }
 
+/// Largest rule file read: a rule is a few hundred bytes of JSON with its
+/// provenance; a megabyte is a mistake (or `/dev/zero`), not a rule.
+pub const MAX_RULE_FILE_BYTES: u64 = 1 << 20;
+
 /// A rule file read and checked, with the path it came from.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LoadedRuleFile {
@@ -147,10 +151,12 @@ pub struct LoadedRuleFile {
 
 impl LoadedRuleFile {
     pub fn read(path: &Path) -> Result<LoadedRuleFile, RuleFileError> {
-        let text = std::fs::read_to_string(path).map_err(|error| RuleFileError::Read {
-            path: path.to_path_buf(),
-            error,
-        })?;
+        let text = embedmatch_core::fsutil::read_text_capped(path, MAX_RULE_FILE_BYTES).map_err(
+            |error| RuleFileError::Read {
+                path: path.to_path_buf(),
+                error,
+            },
+        )?;
         let format = |what: String| RuleFileError::Format {
             path: path.to_path_buf(),
             what,
@@ -254,6 +260,18 @@ impl LoadedRuleFile {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `--accept-rule /dev/zero` was read until memory ran out.
+    #[cfg(unix)]
+    #[test]
+    fn a_device_as_a_rule_file_is_refused_unread() {
+        let e = LoadedRuleFile::read(Path::new("/dev/zero")).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("not a regular file (a character device)"),
+            "{e}"
+        );
+    }
 
     fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
         let p = dir.join(name);

@@ -20,7 +20,9 @@
 use super::aligner::Aligner;
 use super::refine::RefineSpec;
 use super::report::FixReport;
-use super::request::{FrameInput, Lens, PriorInput, RequestParts};
+use super::request::{
+    check_raw_frame_size, read_frame_file, FrameInput, Lens, PriorInput, RequestParts,
+};
 use super::OnlineError;
 use embedmatch_core::align::Method;
 use embedmatch_core::camera::exif::PhotoMetadata;
@@ -68,11 +70,33 @@ struct RawFrame {
     offset: u64,
 }
 
+/// A prior as a request gives it: `{"lat", "lon"}` or `{"x", "y"}`, never a mix
+/// (which of two positions would be meant is not for the stream to guess).
 #[derive(Debug, Deserialize)]
-#[serde(untagged)]
-enum PriorMsg {
-    LatLon { lat: f64, lon: f64 },
-    Xy { x: f64, y: f64 },
+#[serde(deny_unknown_fields)]
+struct PriorMsg {
+    lat: Option<f64>,
+    lon: Option<f64>,
+    x: Option<f64>,
+    y: Option<f64>,
+}
+
+impl PriorMsg {
+    fn to_input(&self) -> Result<PriorInput, OnlineError> {
+        match (self.lat, self.lon, self.x, self.y) {
+            (Some(lat), Some(lon), None, None) => Ok(PriorInput::LatLon(LatLon::new(lat, lon))),
+            (None, None, Some(x), Some(y)) => Ok(PriorInput::MapXy(Point::new(x, y))),
+            (Some(_), _, Some(_), _)
+            | (Some(_), _, _, Some(_))
+            | (_, Some(_), Some(_), _)
+            | (_, Some(_), _, Some(_)) => Err(OnlineError::InvalidRequest(
+                "prior is ambiguous: give lat/lon or x/y, not both".into(),
+            )),
+            _ => Err(OnlineError::InvalidRequest(
+                "prior needs both lat and lon, or both x and y".into(),
+            )),
+        }
+    }
 }
 
 /// Counts of a finished stream.
@@ -213,10 +237,7 @@ fn handle(
         (None, None) => None,
     };
     let mut parts = RequestParts {
-        prior: msg.prior.map(|p| match p {
-            PriorMsg::LatLon { lat, lon } => PriorInput::LatLon(LatLon::new(lat, lon)),
-            PriorMsg::Xy { x, y } => PriorInput::MapXy(Point::new(x, y)),
-        }),
+        prior: msg.prior.as_ref().map(PriorMsg::to_input).transpose()?,
         altitude_m: msg.altitude_m,
         lens,
         heading_deg: msg.heading_deg,
@@ -262,10 +283,7 @@ fn read_frame(msg: &Message) -> Result<(FrameInput, Option<Vec<u8>>), OnlineErro
         ));
     }
     if let Some(path) = &msg.frame {
-        let bytes = std::fs::read(path).map_err(|source| OnlineError::FrameRead {
-            source_name: path.clone(),
-            source,
-        })?;
+        let bytes = read_frame_file(Path::new(path))?;
         return Ok((FrameInput::decode(&bytes, path)?, Some(bytes)));
     }
     if let Some(b64) = &msg.frame_base64 {
@@ -278,6 +296,7 @@ fn read_frame(msg: &Message) -> Result<(FrameInput, Option<Vec<u8>>), OnlineErro
     let raw = msg.frame_raw.as_ref().ok_or_else(|| {
         OnlineError::InvalidRequest("give exactly one of frame, frame_base64, frame_raw".into())
     })?;
+    check_raw_frame_size(raw.width, raw.height, &raw.path)?;
     let len = u64::from(raw.width) * u64::from(raw.height) * 3;
     let bytes = read_span(Path::new(&raw.path), raw.offset, len).map_err(|source| {
         OnlineError::FrameSpan {
@@ -294,7 +313,8 @@ fn read_frame(msg: &Message) -> Result<(FrameInput, Option<Vec<u8>>), OnlineErro
 }
 
 fn read_span(path: &Path, offset: u64, len: u64) -> std::io::Result<Vec<u8>> {
-    let mut f = std::fs::File::open(path)?;
+    // Shared memory (`/dev/shm`) is a regular file; the read is capped by `len`.
+    let (mut f, _) = embedmatch_core::fsutil::open_regular_capped(path, u64::MAX)?;
     f.seek(SeekFrom::Start(offset))?;
     let mut buf = Vec::new();
     f.take(len).read_to_end(&mut buf)?;
@@ -362,11 +382,18 @@ mod tests {
 
     #[test]
     fn priors_parse_as_lat_lon_or_xy() {
-        let m: Message = serde_json::from_str(r#"{"frame":"a","prior":{"x":1,"y":2}}"#).unwrap();
-        assert!(matches!(m.prior, Some(PriorMsg::Xy { .. })));
-        let m: Message =
-            serde_json::from_str(r#"{"frame":"a","prior":{"lat":1,"lon":2}}"#).unwrap();
-        assert!(matches!(m.prior, Some(PriorMsg::LatLon { .. })));
+        let prior = |json: &str| {
+            let m: Message = serde_json::from_str(json).unwrap();
+            m.prior.unwrap().to_input()
+        };
+        let xy = prior(r#"{"frame":"a","prior":{"x":1,"y":2}}"#);
+        assert!(matches!(xy, Ok(PriorInput::MapXy(_))));
+        let ll = prior(r#"{"frame":"a","prior":{"lat":1,"lon":2}}"#);
+        assert!(matches!(ll, Ok(PriorInput::LatLon(_))));
+        let both = prior(r#"{"frame":"a","prior":{"lat":1,"lon":2,"x":1,"y":2}}"#);
+        assert!(both.unwrap_err().to_string().contains("ambiguous"));
+        let half = prior(r#"{"frame":"a","prior":{"lat":1,"y":2}}"#);
+        assert!(half.is_err());
         assert!(serde_json::from_str::<Message>(r#"{"frame":"a","altitude":3}"#).is_err());
     }
 }

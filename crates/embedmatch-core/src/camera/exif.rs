@@ -13,6 +13,9 @@ use std::path::Path;
 /// to it.
 const FILM_35MM_WIDTH_MM: f64 = 36.0;
 /// Longest XMP packet searched for (bytes); DJI packets are a few kilobytes.
+/// Largest photo whose metadata is read: far above any camera's file (tens of
+/// MB), so only a device, a FIFO or a mistake is refused.
+pub const MAX_PHOTO_BYTES: u64 = 1 << 30;
 const MAX_XMP_SCAN_BYTES: usize = 1 << 20;
 /// DJI's tilt value for a nadir-looking gimbal.
 const DJI_NADIR_PITCH_DEG: f64 = -90.0;
@@ -60,9 +63,11 @@ impl PhotoMetadata {
     /// Reads a JPEG (or any file with an EXIF block and/or an XMP packet).
     pub fn read(path: &Path) -> Result<PhotoMetadata, ExifError> {
         let name = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|error| ExifError::Io {
-            path: name.clone(),
-            error,
+        let bytes = crate::fsutil::read_regular_capped(path, MAX_PHOTO_BYTES).map_err(|error| {
+            ExifError::Io {
+                path: name.clone(),
+                error,
+            }
         })?;
         Self::parse(&bytes, &name)
     }

@@ -328,7 +328,7 @@ pub struct EmfInfo {
 impl EmfInfo {
     /// Parses and cross-checks the header, metadata and index of `path`.
     pub fn read(path: &Path) -> Result<EmfInfo, FieldError> {
-        let file = File::open(path).map_err(|e| FieldError::io(path, "cannot open", e))?;
+        let file = open_field_file(path)?;
         Self::read_from(&file, path)
     }
 
@@ -573,6 +573,14 @@ pub(crate) fn write_all_at(file: &File, mut buf: &[u8], mut offset: u64) -> std:
         offset += n as u64;
     }
     Ok(())
+}
+
+/// Opens a field file a user named: a regular file (a FIFO or a device is refused
+/// before anything blocks on it; the header check bounds what is read).
+pub(crate) fn open_field_file(path: &Path) -> Result<File, FieldError> {
+    crate::fsutil::open_regular_capped(path, u64::MAX)
+        .map(|(file, _)| file)
+        .map_err(|e| FieldError::io(path, "cannot open", e))
 }
 
 /// The `.partial` name a file is written under until it is complete.

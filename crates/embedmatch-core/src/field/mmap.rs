@@ -5,11 +5,10 @@
 //! milliseconds; the page cache brings in only the cells sampling touches.
 //! [`MmapField::verify`] checks every row block's checksum on demand.
 
-use super::format::{EmfInfo, FieldMetadata, Layout};
+use super::format::{open_field_file, EmfInfo, FieldMetadata, Layout};
 use super::{EmbeddingField, FieldError, Grid};
 use memmap2::{Advice, Mmap};
 use rayon::prelude::*;
-use std::fs::File;
 use std::path::{Path, PathBuf};
 
 pub struct MmapField {
@@ -33,7 +32,7 @@ impl MmapField {
     /// Opens a complete field. A partial file (still being written, or renamed
     /// before it was finished) is refused with [`FieldError::Incomplete`].
     pub fn open(path: &Path) -> Result<MmapField, FieldError> {
-        let file = File::open(path).map_err(|e| FieldError::io(path, "cannot open", e))?;
+        let file = open_field_file(path)?;
         let info = EmfInfo::read_from(&file, path)?;
         if !info.complete {
             return Err(FieldError::Incomplete {
@@ -124,7 +123,7 @@ pub(crate) fn first_bad_block(
 
 /// Verifies the recorded-done blocks of any `.emf` file, complete or partial.
 pub fn verify_file(path: &Path) -> Result<(EmfInfo, Option<BadBlock>), FieldError> {
-    let file = File::open(path).map_err(|e| FieldError::io(path, "cannot open", e))?;
+    let file = open_field_file(path)?;
     let info = EmfInfo::read_from(&file, path)?;
     // SAFETY: read-only map, see `MmapField::open`.
     let mmap = unsafe { Mmap::map(&file) }.map_err(|e| FieldError::io(path, "cannot map", e))?;

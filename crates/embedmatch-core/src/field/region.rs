@@ -21,6 +21,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 /// File name of a region's manifest inside its directory.
 pub const MANIFEST_NAME: &str = "region.json";
+/// Largest manifest read: about 100 bytes per tile, so room for half a million
+/// tiles; more is a damaged or hostile file.
+const MAX_MANIFEST_BYTES: u64 = 64 << 20;
 /// Newest manifest version this build reads and the one it writes.
 pub const REGION_FORMAT_VERSION: u32 = 1;
 /// Value of the manifest's `format` field.
@@ -91,7 +94,7 @@ impl Region {
             path: manifest_path.clone(),
             what,
         };
-        let text = match std::fs::read_to_string(&manifest_path) {
+        let text = match crate::fsutil::read_text_capped(&manifest_path, MAX_MANIFEST_BYTES) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
                 return Err(bad(

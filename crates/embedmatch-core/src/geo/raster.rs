@@ -22,6 +22,8 @@ use std::sync::Arc;
 pub const DEFAULT_CACHE_BYTES: usize = 256 << 20;
 /// Default bound on a PNG/JPEG decoded whole (they cannot be read by parts).
 pub const DEFAULT_MAX_WHOLE_IMAGE_BYTES: u64 = 2 << 30;
+/// Largest world file read: six numbers on six lines.
+const MAX_WORLD_FILE_BYTES: u64 = 64 << 10;
 /// The largest window one `read_window` call returns (pixels).
 pub const MAX_WINDOW_PIXELS: u64 = 1 << 28;
 /// Mask value of a valid pixel in [`RgbWindow::valid`].
@@ -140,7 +142,9 @@ fn sniff(path: &Path) -> Result<FileKind, RasterError> {
         path: path.to_path_buf(),
         source,
     };
-    let mut f = std::fs::File::open(path).map_err(io)?;
+    // A raster is read in bounded chunks, so its size needs no cap here; a FIFO
+    // or a device is refused before anything blocks on it.
+    let (mut f, _) = crate::fsutil::open_regular_capped(path, u64::MAX).map_err(io)?;
     let mut head = [0u8; 8];
     let n = f.read(&mut head).map_err(io)?;
     let h = &head[..n];
@@ -200,10 +204,12 @@ impl Raster {
                         path: path.to_path_buf(),
                     });
                 };
-                let text = std::fs::read_to_string(&wf).map_err(|source| RasterError::Io {
-                    path: wf.clone(),
-                    source,
-                })?;
+                let text = crate::fsutil::read_text_capped(&wf, MAX_WORLD_FILE_BYTES).map_err(
+                    |source| RasterError::Io {
+                        path: wf.clone(),
+                        source,
+                    },
+                )?;
                 parse_world_file(&text).map_err(|what| RasterError::WorldFile { path: wf, what })?
             }
         };

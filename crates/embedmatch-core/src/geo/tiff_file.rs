@@ -82,7 +82,7 @@ fn type_size(field_type: u16) -> Option<u64> {
 impl TiffFile {
     /// Opens the file and reads its header; returns the file and its first directory.
     pub(crate) fn open(path: &Path) -> Result<(TiffFile, Ifd), Problem> {
-        let file = File::open(path).map_err(Problem::Io)?;
+        let (file, _) = crate::fsutil::open_regular_capped(path, u64::MAX).map_err(Problem::Io)?;
         let len = file.metadata().map_err(Problem::Io)?.len();
         if len < 8 {
             return Err(Problem::malformed("too short to be a TIFF file"));

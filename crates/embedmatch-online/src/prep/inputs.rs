@@ -58,7 +58,8 @@ pub fn fingerprint(paths: &[PathBuf]) -> Result<Vec<SourceRaster>, PrepError> {
 
 /// Lowercase hex SHA-256 of a file's bytes.
 pub fn sha256_file(path: &Path) -> Result<String, PrepError> {
-    let f = std::fs::File::open(path).map_err(|e| PrepError::io(path, "cannot open", e))?;
+    let (f, _) = embedmatch_core::fsutil::open_regular_capped(path, u64::MAX)
+        .map_err(|e| PrepError::io(path, "cannot open", e))?;
     embedmatch_embed::weights::sha256_reader(f).map_err(|e| PrepError::io(path, "cannot read", e))
 }
 

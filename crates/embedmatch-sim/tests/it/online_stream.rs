@@ -100,3 +100,124 @@ fn stream_answers_every_line_and_survives_bad_requests() {
     assert_eq!(lines[5]["id"], 6);
     assert!(lines[5]["error"].as_str().unwrap().contains("unknown_key"));
 }
+
+/// Requests that name what cannot legitimately be a frame, or say contradictory
+/// or absurd things: each gets an error line naming the problem, and the stream
+/// goes on (a FIFO used to block it forever, `/dev/zero` to be read until memory
+/// ran out, a 2³²-pixel-wide raw frame to be allocated).
+#[cfg(unix)]
+#[test]
+fn hostile_requests_get_error_lines_and_the_stream_goes_on() {
+    let fx = SceneFixture::new(31).with_summer_frames();
+    let dir = tempfile::tempdir().unwrap();
+    let thumb = ThumbEmbedder::new();
+    let region = fx.prep_summer_region(&thumb, &dir.path().join("r"), |_, _| true);
+    let aligner = Aligner::with_embedder(
+        LoadedField::open(&region).unwrap(),
+        Box::new(thumb),
+        AlignerSettings::default(),
+    )
+    .unwrap();
+    let cs = cases(&fx, 2, 5, 10.0, 0.0, 15.0);
+    let png = dir.path().join("f0.png");
+    fx.frame(cs[0].truth).rgb.save(&png).unwrap();
+    let fifo = dir.path().join("fifo");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
+    assert!(made.success());
+    let c = &cs[0];
+    let prior = format!(r#""prior":{{"x":{},"y":{}}}"#, c.prior.x, c.prior.y);
+    let input = [
+        format!(r#"{{"id":1,"frame":"{}",{prior}}}"#, fifo.display()),
+        format!(r#"{{"id":2,"frame":"/dev/zero",{prior}}}"#),
+        format!(
+            r#"{{"id":3,"frame_raw":{{"path":"{}","width":4294967295,"height":4294967295}},{prior}}}"#,
+            png.display()
+        ),
+        format!(
+            r#"{{"id":4,"frame":"{}","prior":{{"lat":60.0,"lon":22.0,"x":{},"y":{}}}}}"#,
+            png.display(),
+            c.prior.x,
+            c.prior.y
+        ),
+        format!(r#"{{"id":5,"frame":"{}","heading_deg":1e308,{prior}}}"#, png.display()),
+        format!(r#"{{"id":6,"frame":"{}",{prior}}}"#, png.display()),
+    ]
+    .join("\n");
+    let defaults = RequestParts {
+        altitude_m: Some(ALTITUDE_M),
+        lens: Some(embedmatch_online::Lens::HfovDeg(FRAME_HFOV_DEG)),
+        ..Default::default()
+    };
+    let mut out = Vec::new();
+    let summary = run_stream(&aligner, input.as_bytes(), &mut out, &defaults).unwrap();
+    let lines: Vec<Value> = String::from_utf8(out)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!((summary.requests, summary.errors), (6, 5), "{lines:?}");
+    let error = |i: usize| lines[i]["error"].as_str().unwrap_or("").to_string();
+    assert!(
+        error(0).contains("not a regular file (a FIFO)"),
+        "{}",
+        error(0)
+    );
+    assert!(
+        error(1).contains("not a regular file (a character device)"),
+        "{}",
+        error(1)
+    );
+    assert!(error(2).contains("pixels"), "{}", error(2));
+    assert!(error(3).contains("ambiguous"), "{}", error(3));
+    assert!(error(4).contains("heading"), "{}", error(4));
+    // Numbers are echoed with bounded precision, not as 309 digits.
+    assert!(error(4).contains("1e308"), "{}", error(4));
+    assert!(error(4).len() < 120, "{}", error(4));
+    assert!(lines[5].get("error").is_none(), "{}", lines[5]);
+}
+
+/// A writer that fails after its first line: the stream's error says what it had
+/// written, and counts only that.
+#[test]
+fn a_failed_write_stops_the_stream_counting_only_what_was_written() {
+    struct FailsAfterOneLine(usize);
+    impl std::io::Write for FailsAfterOneLine {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            if self.0 >= 1 {
+                return Err(std::io::ErrorKind::StorageFull.into());
+            }
+            self.0 += buf.iter().filter(|b| **b == b'\n').count();
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    let fx = SceneFixture::new(31);
+    let dir = tempfile::tempdir().unwrap();
+    let thumb = ThumbEmbedder::new();
+    let region = fx.prep_summer_region(&thumb, &dir.path().join("r"), |_, _| true);
+    let aligner = Aligner::with_embedder(
+        LoadedField::open(&region).unwrap(),
+        Box::new(thumb),
+        AlignerSettings::default(),
+    )
+    .unwrap();
+    let input = "not json\nnot json either\nnor this\n";
+    let e = run_stream(
+        &aligner,
+        input.as_bytes(),
+        FailsAfterOneLine(0),
+        &RequestParts::default(),
+    )
+    .unwrap_err();
+    assert_eq!((e.written.requests, e.written.errors), (2, 1));
+    assert!(
+        e.to_string()
+            .starts_with("stream stopped after writing 0 fixes and 1 error lines"),
+        "{e}"
+    );
+}
