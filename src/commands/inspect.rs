@@ -141,13 +141,7 @@ fn inspect_file(args: &Args) -> anyhow::Result<()> {
     });
     print_file(&report, args.json)?;
     if let Some(Some(b)) = bad {
-        return Err(FieldError::ChecksumMismatch {
-            path: path.clone(),
-            block: b.block,
-            first_row: b.first_row,
-            end_row: b.end_row,
-        }
-        .into());
+        return Err(b.to_error(path).into());
     }
     if args.verify && !info.complete {
         return Err(incomplete(&info).into());

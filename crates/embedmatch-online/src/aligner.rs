@@ -253,7 +253,23 @@ impl Aligner {
     /// Aligns one frame. The result's `load_ms` is zero: what counts as loading for
     /// this frame (decoding it; in a one-shot run the aligner's own load too) is the
     /// caller's to add with [`OnlineFix::with_load_ms`].
+    ///
+    /// A row block of the field found damaged while aligning fails the alignment
+    /// with the field's error (naming the tile and the block), whatever the
+    /// alignment found without it.
     pub fn align_frame(
+        &self,
+        frame: &FrameInput,
+        req: &AlignRequest,
+    ) -> Result<OnlineFix, OnlineError> {
+        let result = self.align_frame_on_intact_cells(frame, req);
+        self.field.field().damage()?;
+        result
+    }
+
+    /// [`Aligner::align_frame`] before the damage check: damaged cells read as
+    /// holes.
+    fn align_frame_on_intact_cells(
         &self,
         frame: &FrameInput,
         req: &AlignRequest,

@@ -24,7 +24,7 @@ pub use format::{
 pub use grid::{CellCoord, Grid, Stencil, MAX_DIMS, MAX_VALUES};
 pub use kernels::{axpy, dot, dot_and_norm2};
 pub use memory::{copy_patch, InMemoryField};
-pub use mmap::{verify_file, BadBlock, MmapField};
+pub use mmap::{verify_file, BadBlock, BlockFault, MmapField};
 pub use pairs::{place_pairs, PlacePair, MAX_PAIRS};
 pub use random::{normalise, RandomField};
 pub use region::{
@@ -105,6 +105,13 @@ pub enum FieldError {
     },
     #[error("{}: row block {block} (rows {first_row}..{end_row}) fails its checksum", path.display())]
     ChecksumMismatch {
+        path: PathBuf,
+        block: usize,
+        first_row: usize,
+        end_row: usize,
+    },
+    #[error("{}: row block {block} (rows {first_row}..{end_row}) holds a non-finite or malformed vector although its checksum matches: the file is damaged", path.display())]
+    NonFiniteBlock {
         path: PathBuf,
         block: usize,
         first_row: usize,
@@ -196,6 +203,15 @@ pub trait EmbeddingField: Send + Sync {
 
     fn dims(&self) -> usize {
         self.grid().dims
+    }
+
+    /// The first stored data found damaged so far, if any. Backends that check
+    /// their data lazily (a memory-mapped file verifies each row block the first
+    /// time it is read) answer a damaged cell as holding no embedding, so that no
+    /// damaged vector is ever used, and report the damage here: a caller checks it
+    /// after the work that read the field, to refuse a result built around a hole.
+    fn damage(&self) -> Result<(), FieldError> {
+        Ok(())
     }
 
     /// `(v·c, c·c)` for the vector `c` of cell (row, col), or `None` when the cell

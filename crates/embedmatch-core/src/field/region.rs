@@ -269,6 +269,10 @@ impl EmbeddingField for Region {
         &self.manifest.grid
     }
 
+    fn damage(&self) -> Result<(), FieldError> {
+        self.tiles.iter().try_for_each(|t| t.field.damage())
+    }
+
     fn sample(&self, p: Point, out: &mut [f32]) -> Result<(), NoCoverage> {
         match self.stencil_tile(p) {
             Some(view) => view.sample(p, out),

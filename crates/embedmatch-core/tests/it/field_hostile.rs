@@ -3,7 +3,10 @@
 //! CRS or position, tile names that carry terminal escapes.
 
 use crate::field_common::*;
-use embedmatch_core::field::{write_region, FieldMetadata, Region, StorageDtype, MANIFEST_NAME};
+use embedmatch_core::field::{
+    write_region, EmbeddingField, EmfInfo, FieldError, FieldMetadata, MmapField, Region,
+    StorageDtype, MANIFEST_NAME,
+};
 use std::path::Path;
 
 fn small_region_meta() -> FieldMetadata {
@@ -58,4 +61,106 @@ fn a_planted_manifest_link_is_refused_not_followed() {
     let m = std::fs::symlink_metadata(region.join(MANIFEST_NAME)).unwrap();
     assert!(m.file_type().is_file());
     Region::open(&region).unwrap();
+}
+
+/// Sets component `k` of cell (row, col) of an f16 `.emf` file to `bits` and,
+/// when `fix_crc`, recomputes its row block's checksum as an editor would.
+fn edit_f16_cell(path: &Path, row: usize, col: usize, k: usize, bits: u16, fix_crc: bool) -> usize {
+    let info = EmfInfo::read(path).unwrap();
+    let l = info.layout;
+    let mut bytes = std::fs::read(path).unwrap();
+    let at =
+        (l.data_offset + row as u64 * l.row_bytes + col as u64 * l.cell_bytes) as usize + 2 * k;
+    bytes[at..at + 2].copy_from_slice(&bits.to_le_bytes());
+    let block = row / l.block_rows as usize;
+    if fix_crc {
+        let range = l.block_byte_range(block as u64);
+        let data = &bytes[l.data_offset as usize..];
+        let crc = crc32fast::hash(&data[range]);
+        let c = l.crc_offset(block as u64) as usize;
+        bytes[c..c + 4].copy_from_slice(&crc.to_le_bytes());
+    }
+    std::fs::write(path, bytes).unwrap();
+    block
+}
+
+fn write_small_field(dir: &Path) -> std::path::PathBuf {
+    write_field(
+        &dir.join("f.emf"),
+        &meta(grid(12, 10, 8), StorageDtype::F16, 4),
+    )
+}
+
+/// Samples every lattice node; counts the nodes with coverage.
+fn covered_nodes(f: &MmapField) -> usize {
+    let g = f.grid().clone();
+    let mut out = vec![0.0f32; g.dims];
+    (0..g.rows)
+        .flat_map(|r| (0..g.cols).map(move |c| (r, c)))
+        .filter(|&(r, c)| f.sample(g.cell_center(r, c), &mut out).is_ok())
+        .count()
+}
+
+/// One NaN component in one cell, its block's checksum fixed: the file opens (the
+/// check is lazy), the whole block reads as holes, and the damage is reported
+/// naming the file and the block. It used to be sampled as data.
+#[test]
+fn a_non_finite_component_with_a_fixed_checksum_is_damage() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_small_field(dir.path());
+    let block = edit_f16_cell(&path, 5, 3, 2, 0x7e00, true);
+    assert_eq!(block, 1);
+    let f = MmapField::open(&path).unwrap();
+    assert!(f.damage().is_ok(), "nothing read yet");
+    assert_eq!(
+        covered_nodes(&f),
+        12 * 10 - 4 * 10,
+        "block 1 (rows 4..8) is out"
+    );
+    let e = f.damage().unwrap_err();
+    assert!(
+        matches!(
+            e,
+            FieldError::NonFiniteBlock {
+                block: 1,
+                first_row: 4,
+                end_row: 8,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains(&path.display().to_string()), "{e}");
+    // `inspect --verify` checks the same.
+    assert!(matches!(
+        f.verify(),
+        Err(FieldError::NonFiniteBlock { block: 1, .. })
+    ));
+}
+
+/// A flipped data byte (checksum not fixed) is found on first read, not only by
+/// an explicit verify.
+#[test]
+fn a_flipped_data_byte_is_found_on_first_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_small_field(dir.path());
+    edit_f16_cell(&path, 10, 9, 7, 0x3c01, false);
+    let f = MmapField::open(&path).unwrap();
+    let g = f.grid().clone();
+    let mut out = vec![0.0f32; g.dims];
+    assert!(f.sample(g.cell_center(10, 9), &mut out).is_err());
+    assert!(f.sample(g.cell_center(1, 1), &mut out).is_ok());
+    let e = f.damage().unwrap_err();
+    assert!(
+        matches!(
+            e,
+            FieldError::ChecksumMismatch {
+                block: 2,
+                first_row: 8,
+                end_row: 12,
+                ..
+            }
+        ),
+        "{e}"
+    );
 }

@@ -221,3 +221,70 @@ fn a_failed_write_stops_the_stream_counting_only_what_was_written() {
         "{e}"
     );
 }
+
+/// Puts a NaN into component 1 of one cell of every row block of `tile` and
+/// recomputes each block's checksum, as a hostile editor would.
+fn poison_every_block(tile: &std::path::Path) {
+    use embedmatch_core::field::{EmfInfo, StorageDtype};
+    let info = EmfInfo::read(tile).unwrap();
+    let l = info.layout;
+    let mut bytes = std::fs::read(tile).unwrap();
+    let nan: Vec<u8> = match info.meta.dtype {
+        StorageDtype::F16 => 0x7e00u16.to_le_bytes().to_vec(),
+        StorageDtype::F32 => f32::NAN.to_le_bytes().to_vec(),
+        StorageDtype::Int8 => panic!("int8 has no per-component NaN"),
+    };
+    for b in 0..l.blocks {
+        let (row, _) = l.block_row_range(b);
+        let col = info.meta.grid.cols as u64 / 2;
+        let at = (l.data_offset + row * l.row_bytes + col * l.cell_bytes) as usize + nan.len();
+        bytes[at..at + nan.len()].copy_from_slice(&nan);
+        let data = &bytes[l.data_offset as usize..];
+        let crc = crc32fast::hash(&data[l.block_byte_range(b)]);
+        let c = l.crc_offset(b) as usize;
+        bytes[c..c + 4].copy_from_slice(&crc.to_le_bytes());
+    }
+    std::fs::write(tile, bytes).unwrap();
+}
+
+/// A region whose tiles carry a NaN in a cell of every row block, checksums
+/// fixed: the alignment is refused with the tile and the block named (it used to
+/// be moved by the NaN, with no error).
+#[test]
+fn an_alignment_that_reads_a_poisoned_block_is_refused() {
+    let fx = SceneFixture::new(31).with_summer_frames();
+    let dir = tempfile::tempdir().unwrap();
+    let thumb = ThumbEmbedder::new();
+    let region = fx.prep_summer_region(&thumb, &dir.path().join("r"), |_, _| true);
+    for entry in std::fs::read_dir(&region).unwrap() {
+        let p = entry.unwrap().path();
+        if p.extension().is_some_and(|e| e == "emf") {
+            poison_every_block(&p);
+        }
+    }
+    let aligner = Aligner::with_embedder(
+        LoadedField::open(&region).unwrap(),
+        Box::new(thumb),
+        AlignerSettings::default(),
+    )
+    .unwrap();
+    let c = &cases(&fx, 1, 5, 10.0, 0.0, 15.0)[0];
+    let png = dir.path().join("f0.png");
+    fx.frame(c.truth).rgb.save(&png).unwrap();
+    let line = format!(
+        r#"{{"id":1,"frame":"{}","heading_deg":{},"prior":{{"x":{},"y":{}}}}}"#,
+        png.display(),
+        c.truth.heading_deg,
+        c.prior.x,
+        c.prior.y
+    );
+    let defaults = RequestParts {
+        altitude_m: Some(ALTITUDE_M),
+        lens: Some(embedmatch_online::Lens::HfovDeg(FRAME_HFOV_DEG)),
+        ..Default::default()
+    };
+    let v = embedmatch_online::stream::answer(&aligner, &line, &defaults);
+    let e = v["error"].as_str().unwrap_or_else(|| panic!("a fix: {v}"));
+    assert!(e.contains(".emf: row block "), "{e}");
+    assert!(e.contains("non-finite"), "{e}");
+}
