@@ -8,7 +8,7 @@ use embedmatch_embed::EmbedderIdentity;
 use std::path::Path;
 
 /// CRS name of fields in local metres (synthetic fields): no lat/lon conversion.
-pub const LOCAL_CRS: &str = "LOCAL";
+pub const LOCAL_CRS: &str = embedmatch_core::field::LOCAL_CRS_NAME;
 
 pub struct LoadedField {
     field: Box<dyn EmbeddingField>,

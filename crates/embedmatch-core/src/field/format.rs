@@ -101,6 +101,7 @@ impl FieldMetadata {
 
     pub fn validate(&self) -> Result<(), String> {
         self.grid.validate().map_err(|e| e.to_string())?;
+        self.grid.check_map_placement()?;
         if self.embedder.dims != self.grid.dims {
             return Err(format!(
                 "embedder {} has {} dims but the grid has {}",
@@ -421,6 +422,13 @@ impl EmfInfo {
             serde_json::from_slice(&json).map_err(|source| FieldError::MetadataJson {
                 path: path.to_path_buf(),
                 source,
+            })?;
+        // A CRS or position a map cannot have is a wrong file, not a damaged one.
+        meta.grid
+            .check_map_placement()
+            .map_err(|what| FieldError::InvalidMetadata {
+                path: path.to_path_buf(),
+                what,
             })?;
         meta.validate()
             .map_err(|e| corrupt(format!("metadata: {e}")))?;

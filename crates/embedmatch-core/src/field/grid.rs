@@ -2,6 +2,7 @@
 
 use super::FieldError;
 use crate::geom::{Extent, Point};
+use crate::numfmt::Shown;
 use serde::{Deserialize, Serialize};
 
 /// A north-up lattice of window embeddings.
@@ -49,6 +50,11 @@ const EDGE_TOLERANCE_CELLS: f64 = 1e-9;
 
 /// Largest embedding dimension a field holds (the models here give 40–1280).
 pub const MAX_DIMS: usize = 65_536;
+/// Farthest a field may lie from its CRS origin, metres: projected coordinates on
+/// Earth, false eastings and northings included, stay within a few 10⁷ m.
+pub const MAX_MAP_COORD_M: f64 = 1e8;
+/// The CRS name of fields in local metres with no georeference (synthetic fields).
+pub const LOCAL_CRS_NAME: &str = "LOCAL";
 /// Most values (rows × cols × dims) in one field file: 4 TiB as f32. A region
 /// larger than that is several tiles.
 pub const MAX_VALUES: usize = 1 << 40;
@@ -88,6 +94,35 @@ impl Grid {
                 )))
             }
             Some(_) => {}
+        }
+        Ok(())
+    }
+
+    /// Checks that the grid is placed where a map can be: its CRS is `LOCAL` or a
+    /// known projected one (coordinates in metres; a geographic CRS would make
+    /// every metre offset a degree), and its whole extent lies within
+    /// [`MAX_MAP_COORD_M`] of the CRS origin.
+    pub fn check_map_placement(&self) -> Result<(), String> {
+        let name = self.crs.trim();
+        if !name.eq_ignore_ascii_case(LOCAL_CRS_NAME) {
+            let crs = crate::geo::Crs::parse(name)
+                .map_err(|e| format!("grid CRS {:?} is not usable: {e}", self.crs))?;
+            if crs.is_geographic() {
+                return Err(format!(
+                    "grid CRS {:?} is geographic (degrees); a field's coordinates are metres in a projected CRS",
+                    self.crs
+                ));
+            }
+        }
+        let far = self.cell_center(self.rows.saturating_sub(1), self.cols.saturating_sub(1));
+        let coords = [self.origin_x, self.origin_y, far.x, far.y];
+        if coords.iter().any(|v| v.is_nan() || v.abs() > MAX_MAP_COORD_M) {
+            return Err(format!(
+                "grid origin ({}, {}) puts the field more than {} m from its CRS origin",
+                Shown(self.origin_x),
+                Shown(self.origin_y),
+                Shown(MAX_MAP_COORD_M)
+            ));
         }
         Ok(())
     }

@@ -21,7 +21,7 @@ pub use format::{
     Provenance, SourceRaster, DATA_ALIGN, DEFAULT_BLOCK_ROWS, FIXED_HEADER_LEN, FORMAT_VERSION,
     MAGIC, PARTIAL_SUFFIX,
 };
-pub use grid::{CellCoord, Grid, Stencil, MAX_DIMS, MAX_VALUES};
+pub use grid::{CellCoord, Grid, Stencil, LOCAL_CRS_NAME, MAX_DIMS, MAX_MAP_COORD_M, MAX_VALUES};
 pub use kernels::{axpy, dot, dot_and_norm2};
 pub use memory::{copy_patch, InMemoryField};
 pub use mmap::{verify_file, BadBlock, BlockFault, MmapField};

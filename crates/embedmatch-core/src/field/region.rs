@@ -125,6 +125,7 @@ impl Region {
             path: manifest_path.clone(),
             source: Box::new(e),
         })?;
+        union.check_map_placement().map_err(&bad)?;
         if manifest.tiles.is_empty() {
             return Err(bad("the manifest lists no tiles".into()));
         }

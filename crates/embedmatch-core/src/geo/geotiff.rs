@@ -115,6 +115,16 @@ fn read_model_transform(tf: &TiffFile, ifd: &Ifd) -> Result<Option<GeoTransform>
 }
 
 fn checked(t: GeoTransform, what: &str) -> Result<GeoTransform, Problem> {
+    let [x0, _, _, y0, _, _] = t.coeffs;
+    let limit = crate::field::MAX_MAP_COORD_M;
+    if [x0, y0].iter().any(|v| v.is_nan() || v.abs() > limit) {
+        return Err(Problem::malformed(format!(
+            "{what} puts the raster's corner at ({}, {}), more than {} map units from the CRS origin",
+            crate::numfmt::Shown(x0),
+            crate::numfmt::Shown(y0),
+            crate::numfmt::Shown(limit)
+        )));
+    }
     if t.is_valid() {
         Ok(t)
     } else {

@@ -164,3 +164,53 @@ fn a_flipped_data_byte_is_found_on_first_read() {
         "{e}"
     );
 }
+
+/// Replaces `from` by `to` (same length) in the metadata JSON of an `.emf` file
+/// and recomputes the header checksum, as an editor would.
+fn rewrite_metadata(path: &Path, from: &str, to: &str) {
+    assert_eq!(from.len(), to.len());
+    let mut bytes = std::fs::read(path).unwrap();
+    let json_len = u64::from_le_bytes(bytes[16..24].try_into().unwrap()) as usize;
+    let json = std::str::from_utf8(&bytes[64..64 + json_len])
+        .unwrap()
+        .to_string();
+    assert!(json.contains(from), "{json}");
+    let json = json.replacen(from, to, 1);
+    bytes[64..64 + json_len].copy_from_slice(json.as_bytes());
+    let mut h = crc32fast::Hasher::new();
+    h.update(&bytes[..56]);
+    h.update(json.as_bytes());
+    let crc = h.finalize();
+    bytes[56..60].copy_from_slice(&crc.to_le_bytes());
+    std::fs::write(path, bytes).unwrap();
+}
+
+/// A field that claims a geographic CRS for its metre coordinates, or an origin
+/// no map has, is refused at open with one error naming the file (it used to
+/// align and print a latitude of 5 550 899°).
+#[test]
+fn a_geographic_crs_or_an_absurd_origin_is_refused_at_open() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut g = grid(12, 10, 8);
+    g.crs = "EPSG:32634".into();
+    let m = meta(g, StorageDtype::F16, 4);
+    let geographic = write_field(&dir.path().join("geo.emf"), &m);
+    MmapField::open(&geographic).unwrap();
+    rewrite_metadata(&geographic, "\"EPSG:32634\"", "\"EPSG:4326 \"");
+    let e = MmapField::open(&geographic)
+        .err()
+        .expect("EPSG:4326 refused");
+    assert!(matches!(e, FieldError::InvalidMetadata { .. }), "{e}");
+    let text = e.to_string();
+    assert!(
+        text.starts_with(&geographic.display().to_string()),
+        "{text}"
+    );
+    assert!(text.contains("geographic"), "{text}");
+
+    let far = write_field(&dir.path().join("far.emf"), &m);
+    rewrite_metadata(&far, "\"origin_x\": 1000.0", "\"origin_x\": 1.0e12");
+    let e = MmapField::open(&far).err().expect("origin 1e12 refused");
+    let text = e.to_string();
+    assert!(text.contains("grid origin (1e12, 5000)"), "{text}");
+}
