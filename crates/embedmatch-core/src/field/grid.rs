@@ -116,7 +116,10 @@ impl Grid {
         }
         let far = self.cell_center(self.rows.saturating_sub(1), self.cols.saturating_sub(1));
         let coords = [self.origin_x, self.origin_y, far.x, far.y];
-        if coords.iter().any(|v| v.is_nan() || v.abs() > MAX_MAP_COORD_M) {
+        if coords
+            .iter()
+            .any(|v| v.is_nan() || v.abs() > MAX_MAP_COORD_M)
+        {
             return Err(format!(
                 "grid origin ({}, {}) puts the field more than {} m from its CRS origin",
                 Shown(self.origin_x),

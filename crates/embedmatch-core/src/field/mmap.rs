@@ -17,7 +17,7 @@ use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU8, AtomicUsize, Ordering};
 
-/// Per-block verdicts of the lazy check.
+/// Verdicts of the lazy check of a row block.
 const BLOCK_UNCHECKED: u8 = 0;
 const BLOCK_GOOD: u8 = 1;
 const BLOCK_BAD_CHECKSUM: u8 = 2;
@@ -31,8 +31,9 @@ pub struct MmapField {
     layout: Layout,
     block_crc: Vec<u32>,
     mmap: Mmap,
-    /// One of the `BLOCK_*` verdicts per row block.
-    block_state: Vec<AtomicU8>,
+    /// The `BLOCK_*` verdict of each row's block, stored per row so that the hot
+    /// path indexes by row without a division.
+    row_state: Vec<AtomicU8>,
     /// The lowest-numbered damaged block found so far, or [`NO_DAMAGE`].
     first_damaged: AtomicUsize,
 }
@@ -117,7 +118,7 @@ impl MmapField {
         }
         // Sampling jumps around the map: read-ahead would only evict useful pages.
         let _ = mmap.advise(Advice::Random);
-        let block_state = (0..info.layout.blocks)
+        let row_state = (0..info.layout.rows)
             .map(|_| AtomicU8::new(BLOCK_UNCHECKED))
             .collect();
         Ok(MmapField {
@@ -126,7 +127,7 @@ impl MmapField {
             layout: info.layout,
             block_crc: info.block_crc,
             mmap,
-            block_state,
+            row_state,
             first_damaged: AtomicUsize::new(NO_DAMAGE),
         })
     }
@@ -156,10 +157,9 @@ impl MmapField {
     /// Whether the row block holding `row` may be read, verifying it on first use.
     #[inline]
     fn row_usable(&self, row: usize) -> bool {
-        let b = row / self.layout.block_rows as usize;
-        match self.block_state[b].load(Ordering::Relaxed) {
+        match self.row_state[row].load(Ordering::Relaxed) {
             BLOCK_GOOD => true,
-            BLOCK_UNCHECKED => self.check_block(b),
+            BLOCK_UNCHECKED => self.check_block(row / self.layout.block_rows as usize),
             _ => false,
         }
     }
@@ -174,7 +174,10 @@ impl MmapField {
             Some(BlockFault::Checksum) => BLOCK_BAD_CHECKSUM,
             Some(BlockFault::Values) => BLOCK_BAD_VALUES,
         };
-        self.block_state[b].store(verdict, Ordering::Relaxed);
+        let (first, end) = self.layout.block_row_range(b as u64);
+        for state in &self.row_state[first as usize..end as usize] {
+            state.store(verdict, Ordering::Relaxed);
+        }
         if verdict != BLOCK_GOOD {
             self.first_damaged.fetch_min(b, Ordering::Relaxed);
         }
@@ -285,7 +288,8 @@ impl EmbeddingField for MmapField {
         match self.first_damaged.load(Ordering::Relaxed) {
             NO_DAMAGE => Ok(()),
             b => {
-                let fault = match self.block_state[b].load(Ordering::Relaxed) {
+                let first_row = b * self.layout.block_rows as usize;
+                let fault = match self.row_state[first_row].load(Ordering::Relaxed) {
                     BLOCK_BAD_CHECKSUM => BlockFault::Checksum,
                     _ => BlockFault::Values,
                 };
