@@ -3,6 +3,11 @@
 //! embed their source's text would otherwise print it twice).
 
 pub fn one_line(e: &anyhow::Error) -> String {
+    escape_controls(&joined_causes(e))
+}
+
+/// The causes joined with `: `, each once.
+fn joined_causes(e: &anyhow::Error) -> String {
     let mut line = String::new();
     for cause in e.chain() {
         let text = cause.to_string();
@@ -17,6 +22,22 @@ pub fn one_line(e: &anyhow::Error) -> String {
     line
 }
 
+/// The line with every control character escaped (`\u{1b}`, `\n`, `\0`): an
+/// error quotes file names, tile names and request text that came from outside,
+/// and a terminal would obey an escape sequence in them (retitle the window,
+/// rewrite what is on screen) or a newline would split the one line.
+pub fn escape_controls(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        if c.is_control() {
+            out.extend(c.escape_debug());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -24,6 +45,15 @@ mod tests {
     #[derive(Debug, thiserror::Error)]
     #[error("outer: {0}")]
     struct Outer(#[from] std::io::Error);
+
+    #[test]
+    fn control_characters_in_an_error_are_escaped() {
+        let e = anyhow::anyhow!("tile \u{1b}]0;pwned\u{7}x.emf\0: bad\nline");
+        assert_eq!(
+            one_line(&e),
+            "tile \\u{1b}]0;pwned\\u{7}x.emf\\0: bad\\nline"
+        );
+    }
 
     #[test]
     fn a_quoted_cause_is_printed_once() {

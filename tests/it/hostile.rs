@@ -92,3 +92,29 @@ fn stdout_closed_from_the_start_is_refused() {
     let o = inspect_with_stdout(&region, Stdio::null());
     assert!(o.status.success(), "{}", text(&o.stderr));
 }
+
+/// A manifest whose tile name carries terminal escapes (OSC title, CSI clear)
+/// and a NUL: refused at manifest read, and the error line holds no raw control
+/// byte (the name used to reach the terminal as it was).
+#[test]
+fn a_tile_name_with_terminal_escapes_is_refused_and_printed_escaped() {
+    let dir = tempfile::tempdir().unwrap();
+    let region = synth_region(dir.path());
+    let manifest = region.join("region.json");
+    let json = std::fs::read_to_string(&manifest).unwrap();
+    let hostile = "\u{1b}]0;pwned\u{7}\u{1b}[2J\u{0}tile.emf";
+    let json_name = serde_json::to_string(hostile).unwrap();
+    let json = json.replacen("\"tile_r000_c000.emf\"", &json_name, 1);
+    std::fs::write(&manifest, json).unwrap();
+    let o = inspect_with_stdout(&region, Stdio::piped());
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        !o.stderr.iter().any(|b| b.is_ascii_control() && *b != b'\n'),
+        "raw control bytes in {:?}",
+        text(&o.stderr)
+    );
+    let stderr = text(&o.stderr);
+    assert!(stderr.contains("control character"), "{stderr}");
+    assert!(stderr.contains("\\u{1b}]0;pwned"), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+}

@@ -320,10 +320,21 @@ fn blocks_overlap(a: &TileEntry, b: &TileEntry) -> bool {
         && b.col0 < a.col0 + a.cols
 }
 
+/// A tile name from the manifest must be a plain relative file name: one normal
+/// path component (no separator, no `..`, not absolute), no backslash, and no
+/// control character, which a terminal showing an error would obey (OSC/CSI
+/// escapes) or which would cut the name short (NUL). It is quoted with `{:?}`,
+/// which escapes what it refuses.
 fn check_tile_name(name: &str) -> Result<(), String> {
     let p = Path::new(name);
     let plain = p.components().count() == 1
-        && matches!(p.components().next(), Some(std::path::Component::Normal(_)));
+        && matches!(p.components().next(), Some(std::path::Component::Normal(_)))
+        && !name.contains(['/', '\\']);
+    if name.chars().any(char::is_control) {
+        return Err(format!(
+            "tile file {name:?} has a control character; a tile name is a plain file name"
+        ));
+    }
     if plain {
         Ok(())
     } else {
@@ -537,5 +548,10 @@ mod tests {
         assert!(check_tile_name("../a.emf").is_err());
         assert!(check_tile_name("/etc/passwd").is_err());
         assert!(check_tile_name("sub/a.emf").is_err());
+        assert!(check_tile_name("a/").is_err());
+        assert!(check_tile_name("..").is_err());
+        assert!(check_tile_name("a\\b.emf").is_err());
+        assert!(check_tile_name("\u{1b}]0;x\u{7}a.emf").is_err());
+        assert!(check_tile_name("a\0.emf").is_err());
     }
 }
