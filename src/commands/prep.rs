@@ -30,7 +30,7 @@ const DEFAULT_FIELDS_DIR: &str = "cache/fields";
                   (a directory of .emf tiles and region.json) for online alignment.\n\n\
                   Several rasters make one region; gaps between them become holes. Geographic \
                   (degree) rasters are prepped in the UTM zone of their centre. An interrupted \
-                  run (Ctrl-C, kill, crash) is continued with --resume and gives the same bytes."
+                  run (Ctrl-C, kill, crash) is continued with --resume and gives the same vectors and metadata (the tiles' creation time aside)."
 )]
 pub struct Args {
     /// Input rasters: GeoTIFFs, or PNG/JPEG/TIFF with a world file (then give --crs).
@@ -224,17 +224,19 @@ fn reproducing_command(args: &Args, s: &PrepSettings, weights: Option<&PathBuf>)
     c
 }
 
-/// Errors met while tiles were being written leave a resumable region: say so.
+/// Errors met while tiles were being written leave a resumable region: say so,
+/// unless the error is one a rerun would meet again (a file name too long).
 fn with_resume_hint(e: PrepError) -> anyhow::Error {
-    let mid_run = matches!(
-        e,
-        PrepError::Embed { .. }
-            | PrepError::Embedder(_)
-            | PrepError::Load(_)
-            | PrepError::Field(_)
-            | PrepError::Io { .. }
-            | PrepError::Mosaic(_)
-    );
+    let mid_run = resume_can_help(&e)
+        && matches!(
+            e,
+            PrepError::Embed { .. }
+                | PrepError::Embedder(_)
+                | PrepError::Load(_)
+                | PrepError::Field(_)
+                | PrepError::Io { .. }
+                | PrepError::Mosaic(_)
+        );
     if mid_run {
         anyhow::Error::new(e).context(
             "prep stopped (what is written is kept: fix the cause and rerun with --resume)",
@@ -242,6 +244,30 @@ fn with_resume_hint(e: PrepError) -> anyhow::Error {
     } else {
         e.into()
     }
+}
+
+/// Whether rerunning the same command with `--resume` can get past `e`: not when
+/// an I/O error under it is about the path itself (a name too long for the file
+/// system, a file where a directory must be), which the same `--out` meets again.
+fn resume_can_help(e: &PrepError) -> bool {
+    let mut cause: Option<&(dyn std::error::Error + 'static)> = Some(e);
+    while let Some(c) = cause {
+        if c.downcast_ref::<std::io::Error>()
+            .is_some_and(is_permanent_for_this_path)
+        {
+            return false;
+        }
+        cause = c.source();
+    }
+    true
+}
+
+fn is_permanent_for_this_path(e: &std::io::Error) -> bool {
+    use std::io::ErrorKind as K;
+    matches!(
+        e.kind(),
+        K::InvalidFilename | K::NotADirectory | K::IsADirectory
+    )
 }
 
 fn summary_json(o: &PrepOutcome) -> serde_json::Value {
@@ -319,4 +345,30 @@ fn print_summary(o: &PrepOutcome, crs: &Crs) -> anyhow::Result<()> {
         outln!("  memory    peak resident {:.0} MB", b as f64 / 1e6)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// ENAMETOOLONG under a prep error: no "rerun with --resume" (the same --out
+    /// fails the same way); a full disk keeps the hint.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_name_too_long_gets_no_resume_hint() {
+        let too_long = std::io::Error::from_raw_os_error(libc::ENAMETOOLONG);
+        let e = with_resume_hint(PrepError::Io {
+            path: "x".into(),
+            op: "cannot create",
+            error: too_long,
+        });
+        assert!(!crate::error_line::one_line(&e).contains("--resume"));
+        let full = std::io::Error::from_raw_os_error(libc::ENOSPC);
+        let e = with_resume_hint(PrepError::Io {
+            path: "x".into(),
+            op: "cannot write",
+            error: full,
+        });
+        assert!(crate::error_line::one_line(&e).contains("rerun with --resume"));
+    }
 }

@@ -18,6 +18,7 @@ mod raster;
 mod rectify;
 mod render;
 
+use crate::numfmt::Shown;
 pub use intrinsics::Intrinsics;
 pub use model::{Camera, Homography, MIN_RAY_DEPRESSION_DEG};
 pub use pose::{Pose, MAX_TILT_DEG};
@@ -66,12 +67,16 @@ pub enum CameraError {
         width: u32,
         height: u32,
     },
-    #[error("output image would be {width}×{height} px, more than the {max_pixels} px allowed")]
+    #[error("output image would be {}×{} px, more than the {max_pixels} px allowed", Shown(*.width), Shown(*.height))]
     OutputTooLarge {
         width: f64,
         height: f64,
         max_pixels: u64,
     },
+    /// The rectified ground footprint rounds to no pixel at the working GSD (or
+    /// is not finite): the frame covers less ground than one output pixel.
+    #[error("output image would be {}×{} px: the frame covers less than one pixel of ground at this GSD", Shown(*.width), Shown(*.height))]
+    OutputEmpty { width: f64, height: f64 },
     #[error("invalid windows: {0}")]
     InvalidWindows(String),
 }

@@ -273,11 +273,13 @@ pub fn rectify(
             )
         }
     };
-    if !(wf.is_finite() && hf.is_finite())
-        || wf * hf > options.max_pixels as f64
-        || wf < 1.0
-        || hf < 1.0
-    {
+    if !(wf.is_finite() && hf.is_finite()) || wf < 1.0 || hf < 1.0 {
+        return Err(CameraError::OutputEmpty {
+            width: wf,
+            height: hf,
+        });
+    }
+    if wf * hf > options.max_pixels as f64 {
         return Err(CameraError::OutputTooLarge {
             width: wf,
             height: hf,

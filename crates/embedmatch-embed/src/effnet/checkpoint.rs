@@ -107,6 +107,14 @@ pub fn load_checkpoint(path: &Path) -> Result<Checkpoint, EffnetError> {
                 view.dtype()
             ))
         })?;
+        // A NaN or infinity would pass through every layer and surface only as
+        // windows that "cover no imaged pixels"; name it where it is.
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!(
+                "tensor {name} holds a non-finite value ({} at index {i}): the weights are damaged",
+                values[i]
+            )));
+        }
         tensors.insert(name, values);
     }
     let unexpected: Vec<String> = {

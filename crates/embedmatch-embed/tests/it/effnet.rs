@@ -641,3 +641,31 @@ fn weights_linked_to_a_device_are_refused_as_not_a_regular_file() {
     let e = load_checkpoint(&link).err().expect("a device").to_string();
     assert!(e.contains("not a regular file (a character device)"), "{e}");
 }
+
+/// A NaN in one weight is named with its tensor at load; it used to surface as
+/// "window 0 … covers no imaged pixels".
+#[test]
+fn a_non_finite_weight_is_named_with_its_tensor() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("nan.safetensors");
+    synthetic_checkpoint(&path, |_| {});
+    let mut bytes = std::fs::read(&path).unwrap();
+    let (name, at) = {
+        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+        let name = expected_tensors()[3].0.clone();
+        let view = st.tensor(&name).unwrap();
+        (
+            name,
+            view.data().as_ptr() as usize - bytes.as_ptr() as usize + 4,
+        )
+    };
+    bytes[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    std::fs::write(&path, &bytes).unwrap();
+    let e = load_err(&path);
+    assert!(
+        e.contains(&format!(
+            "tensor {name} holds a non-finite value (NaN at index 1)"
+        )),
+        "{e}"
+    );
+}
