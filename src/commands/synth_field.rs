@@ -58,7 +58,10 @@ pub struct Args {
 
 fn positive(name: &str, v: f64) -> anyhow::Result<()> {
     if !(v.is_finite() && v > 0.0) {
-        bail!("--{name} must be a positive number of metres, got {v}");
+        bail!(
+            "--{name} must be a positive number of metres, got {}",
+            embedmatch_core::numfmt::Shown(v)
+        );
     }
     Ok(())
 }

@@ -61,7 +61,10 @@ pub fn run(a: FrameArgs) -> Result<()> {
         ("--roll", a.roll),
     ] {
         if !v.is_finite() {
-            bail!("{name} must be a number of degrees, got {v}");
+            bail!(
+                "{name} must be a number of degrees, got {}",
+                embedmatch_core::numfmt::Shown(v)
+            );
         }
     }
     let opts = raster_options(a.crs.as_deref())?;

@@ -36,14 +36,16 @@ impl RefineSpec {
         if let Some(d) = self.heading_deg {
             if !(d.is_finite() && d > 0.0 && d <= MAX_REFINE_HEADING_DEG) {
                 return Err(OnlineError::InvalidRequest(format!(
-                    "heading refinement range must be in (0°, {MAX_REFINE_HEADING_DEG}°], got {d}°"
+                    "heading refinement range must be in (0°, {MAX_REFINE_HEADING_DEG}°], got {}°",
+                    embedmatch_core::numfmt::Shown(d)
                 )));
             }
         }
         if let Some(s) = self.scale {
             if !(s.is_finite() && s > 0.0 && s <= MAX_REFINE_SCALE) {
                 return Err(OnlineError::InvalidRequest(format!(
-                    "scale refinement range must be in (0, {MAX_REFINE_SCALE}], got {s}"
+                    "scale refinement range must be in (0, {MAX_REFINE_SCALE}], got {}",
+                    embedmatch_core::numfmt::Shown(s)
                 )));
             }
         }

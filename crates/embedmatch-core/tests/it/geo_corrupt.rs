@@ -70,3 +70,18 @@ fn corrupted_files_never_panic() {
         files.len() as u64 * CASES_PER_FILE - opened
     );
 }
+
+/// A raster named as a FIFO (or a device) is refused before anything blocks on
+/// it: the open used to wait forever for a writer, and prep with it.
+#[cfg(unix)]
+#[test]
+fn a_fifo_or_device_as_a_raster_is_refused_without_blocking() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("map.tif");
+    let made = std::process::Command::new("mkfifo").arg(&fifo).status().unwrap();
+    assert!(made.success());
+    let e = Raster::open(&fifo, &OpenOptions::default()).err().expect("a FIFO");
+    assert!(e.to_string().contains("not a regular file (a FIFO)"), "{e}");
+    let e = Raster::open("/dev/zero", &OpenOptions::default()).err().expect("a device");
+    assert!(e.to_string().contains("not a regular file (a character device)"), "{e}");
+}

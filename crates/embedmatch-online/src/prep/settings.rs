@@ -85,7 +85,8 @@ impl PrepSettings {
                 Ok(())
             } else {
                 Err(PrepError::Settings(format!(
-                    "{name} must be a positive number of metres, got {v}"
+                    "{name} must be a positive number of metres, got {}",
+                    embedmatch_core::numfmt::Shown(v)
                 )))
             }
         };
