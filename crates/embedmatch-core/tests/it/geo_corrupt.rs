@@ -78,10 +78,21 @@ fn corrupted_files_never_panic() {
 fn a_fifo_or_device_as_a_raster_is_refused_without_blocking() {
     let dir = tempfile::tempdir().unwrap();
     let fifo = dir.path().join("map.tif");
-    let made = std::process::Command::new("mkfifo").arg(&fifo).status().unwrap();
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
     assert!(made.success());
-    let e = Raster::open(&fifo, &OpenOptions::default()).err().expect("a FIFO");
+    let e = Raster::open(&fifo, &OpenOptions::default())
+        .err()
+        .expect("a FIFO");
     assert!(e.to_string().contains("not a regular file (a FIFO)"), "{e}");
-    let e = Raster::open("/dev/zero", &OpenOptions::default()).err().expect("a device");
-    assert!(e.to_string().contains("not a regular file (a character device)"), "{e}");
+    let e = Raster::open("/dev/zero", &OpenOptions::default())
+        .err()
+        .expect("a device");
+    assert!(
+        e.to_string()
+            .contains("not a regular file (a character device)"),
+        "{e}"
+    );
 }
