@@ -21,7 +21,7 @@ use std::process::ExitCode;
 /// exit code. Help and version go to stdout as clap prints them; a usage error is
 /// clap's first line (exit 2); a failure is `error: ` and the error's one line
 /// (exit 1); a reader of stdout that went away ends it quietly (exit 141, see
-/// [`stdout::EXIT_BROKEN_PIPE`]); stdout closed from the start is refused.
+/// [`stdout::EXIT_BROKEN_PIPE`]).
 pub fn main_with<P: Parser>(run: impl FnOnce(P) -> anyhow::Result<()>) -> ExitCode {
     let parsed = match P::try_parse() {
         Ok(parsed) => parsed,
@@ -35,10 +35,6 @@ pub fn main_with<P: Parser>(run: impl FnOnce(P) -> anyhow::Result<()>) -> ExitCo
             return ExitCode::from(2);
         }
     };
-    if stdout::started_with_stdout_closed() {
-        eprintln!("error: stdout is closed: nothing this command prints would reach anyone");
-        return ExitCode::FAILURE;
-    }
     match run(parsed) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) if stdout::is_broken_pipe(&e) => ExitCode::from(stdout::EXIT_BROKEN_PIPE),

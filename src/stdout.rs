@@ -40,7 +40,9 @@ pub fn is_broken_pipe(e: &anyhow::Error) -> bool {
 /// Whether this process started with stdout closed (`>&-`). The Rust runtime
 /// puts `/dev/null` (opened read-write) on a closed standard descriptor before
 /// `main`, so everything printed would vanish while the command reports success;
-/// a shell's `>/dev/null` opens it write-only, which this does not flag.
+/// a shell's `>/dev/null` opens it write-only, which this does not flag. Some
+/// launchers (Python's `subprocess.DEVNULL`) also open it read-write, so only a
+/// command whose whole product is stdout (the alignment stream) refuses on it.
 #[cfg(target_os = "linux")]
 pub fn started_with_stdout_closed() -> bool {
     use std::os::unix::fs::{FileTypeExt, MetadataExt};

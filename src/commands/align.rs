@@ -133,6 +133,9 @@ pub fn run(args: Args) -> Result<()> {
         ..Default::default()
     };
     if args.stream {
+        if crate::stdout::started_with_stdout_closed() {
+            bail!("--stream: stdout is closed: the stream's responses would reach no one");
+        }
         let mut aligner = Aligner::open(&args.field, &options, AlignerSettings::default())
             .with_context(|| format!("field {}", args.field.display()))?;
         if let Some(rule) = &args.accept_rule {

@@ -64,33 +64,41 @@ fn a_full_disk_under_stdout_is_one_error_line() {
 }
 
 /// Stdout closed from the start (`>&-`): the runtime hands the process
-/// `/dev/null`, so without the check everything printed vanished and the exit
-/// was 0.
+/// `/dev/null`, so the stream used to answer into nothing, exit 0 and report
+/// fixes nobody got. It is refused before the field is even opened.
 #[cfg(target_os = "linux")]
 #[test]
-fn stdout_closed_from_the_start_is_refused() {
+fn a_stream_with_stdout_closed_from_the_start_is_refused() {
     use std::os::unix::process::CommandExt;
-    let dir = tempfile::tempdir().unwrap();
-    let region = synth_region(dir.path());
-    let mut cmd = command(EMBEDMATCH);
-    cmd.arg("inspect").arg(&region).stderr(Stdio::piped());
-    // SAFETY: close(2) is async-signal-safe, as pre_exec requires.
-    unsafe {
-        cmd.pre_exec(|| {
-            libc::close(libc::STDOUT_FILENO);
-            Ok(())
-        });
-    }
-    let o = cmd.output().unwrap();
+    let stream = |close_stdout: bool| {
+        let mut cmd = command(EMBEDMATCH);
+        cmd.args(["align", "--stream", "--field", "/nonexistent/region"])
+            .stdin(Stdio::null())
+            .stderr(Stdio::piped());
+        if close_stdout {
+            // SAFETY: close(2) is async-signal-safe, as pre_exec requires.
+            unsafe {
+                cmd.pre_exec(|| {
+                    libc::close(libc::STDOUT_FILENO);
+                    Ok(())
+                });
+            }
+        }
+        cmd.output().unwrap()
+    };
+    let o = stream(true);
     assert_eq!(o.status.code(), Some(1));
+    assert_eq!(
+        text(&o.stderr),
+        "error: --stream: stdout is closed: the stream's responses would reach no one\n"
+    );
+    // With stdout open the same command gets as far as the field.
+    let o = stream(false);
     assert!(
-        text(&o.stderr).starts_with("error: stdout is closed"),
+        text(&o.stderr).contains("/nonexistent/region"),
         "{}",
         text(&o.stderr)
     );
-    // A shell's `>/dev/null` is a choice, not a closed stdout.
-    let o = inspect_with_stdout(&region, Stdio::null());
-    assert!(o.status.success(), "{}", text(&o.stderr));
 }
 
 /// A manifest whose tile name carries terminal escapes (OSC title, CSI clear)
