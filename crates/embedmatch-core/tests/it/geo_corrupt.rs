@@ -83,16 +83,12 @@ fn a_fifo_or_device_as_a_raster_is_refused_without_blocking() {
         .status()
         .unwrap();
     assert!(made.success());
-    let e = Raster::open(&fifo, &OpenOptions::default())
-        .err()
-        .expect("a FIFO");
-    assert!(e.to_string().contains("not a regular file (a FIFO)"), "{e}");
-    let e = Raster::open("/dev/zero", &OpenOptions::default())
-        .err()
-        .expect("a device");
-    assert!(
-        e.to_string()
-            .contains("not a regular file (a character device)"),
-        "{e}"
-    );
+    let refused = |path: &std::path::Path| match Raster::open(path, &OpenOptions::default()) {
+        Ok(_) => panic!("{} opened", path.display()),
+        Err(e) => e.to_string(),
+    };
+    let e = refused(&fifo);
+    assert!(e.contains("not a regular file (a FIFO)"), "{e}");
+    let e = refused(std::path::Path::new("/dev/zero"));
+    assert!(e.contains("not a regular file (a character device)"), "{e}");
 }
