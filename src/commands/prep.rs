@@ -30,7 +30,7 @@ const DEFAULT_FIELDS_DIR: &str = "cache/fields";
                   (a directory of .emf tiles and region.json) for online alignment.\n\n\
                   Several rasters make one region; gaps between them become holes. Geographic \
                   (degree) rasters are prepped in the UTM zone of their centre. An interrupted \
-                  run (Ctrl-C, kill, crash) is continued with --resume and gives the same bytes."
+                  run (Ctrl-C, kill, crash) is continued with --resume and gives the same vectors and metadata (the tiles' creation time aside)."
 )]
 pub struct Args {
     /// Input rasters: GeoTIFFs, or PNG/JPEG/TIFF with a world file (then give --crs).
@@ -183,9 +183,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?;
     bar.finish_and_clear();
     if args.json {
-        println!("{}", serde_json::to_string(&summary_json(&outcome))?);
+        outln!("{}", serde_json::to_string(&summary_json(&outcome))?)?;
     } else {
-        print_summary(&outcome, mosaic.target_crs());
+        print_summary(&outcome, mosaic.target_crs())?;
     }
     Ok(())
 }
@@ -224,17 +224,19 @@ fn reproducing_command(args: &Args, s: &PrepSettings, weights: Option<&PathBuf>)
     c
 }
 
-/// Errors met while tiles were being written leave a resumable region: say so.
+/// Errors met while tiles were being written leave a resumable region: say so,
+/// unless the error is one a rerun would meet again (a file name too long).
 fn with_resume_hint(e: PrepError) -> anyhow::Error {
-    let mid_run = matches!(
-        e,
-        PrepError::Embed { .. }
-            | PrepError::Embedder(_)
-            | PrepError::Load(_)
-            | PrepError::Field(_)
-            | PrepError::Io { .. }
-            | PrepError::Mosaic(_)
-    );
+    let mid_run = resume_can_help(&e)
+        && matches!(
+            e,
+            PrepError::Embed { .. }
+                | PrepError::Embedder(_)
+                | PrepError::Load(_)
+                | PrepError::Field(_)
+                | PrepError::Io { .. }
+                | PrepError::Mosaic(_)
+        );
     if mid_run {
         anyhow::Error::new(e).context(
             "prep stopped (what is written is kept: fix the cause and rerun with --resume)",
@@ -242,6 +244,30 @@ fn with_resume_hint(e: PrepError) -> anyhow::Error {
     } else {
         e.into()
     }
+}
+
+/// Whether rerunning the same command with `--resume` can get past `e`: not when
+/// an I/O error under it is about the path itself (a name too long for the file
+/// system, a file where a directory must be), which the same `--out` meets again.
+fn resume_can_help(e: &PrepError) -> bool {
+    let mut cause: Option<&(dyn std::error::Error + 'static)> = Some(e);
+    while let Some(c) = cause {
+        if c.downcast_ref::<std::io::Error>()
+            .is_some_and(is_permanent_for_this_path)
+        {
+            return false;
+        }
+        cause = c.source();
+    }
+    true
+}
+
+fn is_permanent_for_this_path(e: &std::io::Error) -> bool {
+    use std::io::ErrorKind as K;
+    matches!(
+        e.kind(),
+        K::InvalidFilename | K::NotADirectory | K::IsADirectory
+    )
 }
 
 fn summary_json(o: &PrepOutcome) -> serde_json::Value {
@@ -252,7 +278,7 @@ fn summary_json(o: &PrepOutcome) -> serde_json::Value {
     })
 }
 
-fn print_summary(o: &PrepOutcome, crs: &Crs) {
+fn print_summary(o: &PrepOutcome, crs: &Crs) -> anyhow::Result<()> {
     let g = &o.grid;
     let e = g.extent();
     let mode = match o.mode {
@@ -260,12 +286,16 @@ fn print_summary(o: &PrepOutcome, crs: &Crs) {
         embedmatch_online::prep::run::RunMode::Resumed => "resumed and finished",
         embedmatch_online::prep::run::RunMode::AlreadyComplete => "already complete",
     };
-    println!("region {} {mode}", o.dir.display());
-    println!(
+    outln!("region {} {mode}", o.dir.display())?;
+    outln!(
         "  lattice   {} × {} cells of {} m (window {} m) in {crs}, {} dims",
-        g.rows, g.cols, g.cell_m, g.window_m, g.dims
-    );
-    println!(
+        g.rows,
+        g.cols,
+        g.cell_m,
+        g.window_m,
+        g.dims
+    )?;
+    outln!(
         "  extent    x {:.1}..{:.1}, y {:.1}..{:.1} (cell centres; {:.1} m × {:.1} m)",
         e.min_x,
         e.max_x,
@@ -273,21 +303,22 @@ fn print_summary(o: &PrepOutcome, crs: &Crs) {
         e.max_y,
         e.width(),
         e.height()
-    );
-    println!(
+    )?;
+    outln!(
         "  tiles     {} written, {} skipped (no imagery)",
-        o.tiles, o.skipped_tiles
-    );
+        o.tiles,
+        o.skipped_tiles
+    )?;
     let c = &o.coverage;
-    println!(
+    outln!(
         "  coverage  {} of {} cells ({:.1} %), {} holes of ≥ 4 cells",
         c.present,
         c.cells,
         100.0 * c.present_fraction(),
         c.holes.len()
-    );
+    )?;
     for h in c.holes.iter().take(5) {
-        println!(
+        outln!(
             "    hole    {} cells ({:.0} m²) x {:.0}..{:.0} y {:.0}..{:.0}{}",
             h.cells,
             h.area_m2,
@@ -296,10 +327,10 @@ fn print_summary(o: &PrepOutcome, crs: &Crs) {
             h.extent.min_y,
             h.extent.max_y,
             if h.touches_edge { " (at the edge)" } else { "" }
-        );
+        )?;
     }
     if o.cells_written > 0 {
-        println!(
+        outln!(
             "  this run  {} cells, {} windows in {:.1} s: {:.0} windows/s, {:.3} km²/min (render {:.1} s, embed {:.1} s)",
             o.cells_written,
             o.windows_embedded,
@@ -308,9 +339,36 @@ fn print_summary(o: &PrepOutcome, crs: &Crs) {
             o.km2_per_minute(),
             o.render_seconds,
             o.embed_seconds
-        );
+        )?;
     }
     if let Some(b) = o.peak_rss_bytes {
-        println!("  memory    peak resident {:.0} MB", b as f64 / 1e6);
+        outln!("  memory    peak resident {:.0} MB", b as f64 / 1e6)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// ENAMETOOLONG under a prep error: no "rerun with --resume" (the same --out
+    /// fails the same way); a full disk keeps the hint.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_name_too_long_gets_no_resume_hint() {
+        let too_long = std::io::Error::from_raw_os_error(libc::ENAMETOOLONG);
+        let e = with_resume_hint(PrepError::Io {
+            path: "x".into(),
+            op: "cannot create",
+            error: too_long,
+        });
+        assert!(!crate::error_line::one_line(&e).contains("--resume"));
+        let full = std::io::Error::from_raw_os_error(libc::ENOSPC);
+        let e = with_resume_hint(PrepError::Io {
+            path: "x".into(),
+            op: "cannot write",
+            error: full,
+        });
+        assert!(crate::error_line::one_line(&e).contains("rerun with --resume"));
     }
 }

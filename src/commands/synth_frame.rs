@@ -61,7 +61,10 @@ pub fn run(a: FrameArgs) -> Result<()> {
         ("--roll", a.roll),
     ] {
         if !v.is_finite() {
-            bail!("{name} must be a number of degrees, got {v}");
+            bail!(
+                "{name} must be a number of degrees, got {}",
+                embedmatch_core::numfmt::Shown(v)
+            );
         }
     }
     let opts = raster_options(a.crs.as_deref())?;
@@ -117,7 +120,7 @@ pub fn run(a: FrameArgs) -> Result<()> {
         .xy_to_wgs84(position.x, position.y)
         .map(|l| format!(" = {:.7}, {:.7}", l.lat, l.lon))
         .unwrap_or_default();
-    println!(
+    outln!(
         "{}: {}×{} px from ({:.2}, {:.2}) {}{lat_lon}; altitude {} m, hfov {}°, heading {}°, pitch {}°, roll {}°",
         a.out.display(),
         frame.rgb.width(),
@@ -130,6 +133,6 @@ pub fn run(a: FrameArgs) -> Result<()> {
         a.heading,
         a.pitch,
         a.roll
-    );
+    )?;
     Ok(())
 }

@@ -101,6 +101,7 @@ impl FieldMetadata {
 
     pub fn validate(&self) -> Result<(), String> {
         self.grid.validate().map_err(|e| e.to_string())?;
+        self.grid.check_map_placement()?;
         if self.embedder.dims != self.grid.dims {
             return Err(format!(
                 "embedder {} has {} dims but the grid has {}",
@@ -328,7 +329,7 @@ pub struct EmfInfo {
 impl EmfInfo {
     /// Parses and cross-checks the header, metadata and index of `path`.
     pub fn read(path: &Path) -> Result<EmfInfo, FieldError> {
-        let file = File::open(path).map_err(|e| FieldError::io(path, "cannot open", e))?;
+        let file = open_field_file(path)?;
         Self::read_from(&file, path)
     }
 
@@ -421,6 +422,13 @@ impl EmfInfo {
             serde_json::from_slice(&json).map_err(|source| FieldError::MetadataJson {
                 path: path.to_path_buf(),
                 source,
+            })?;
+        // A CRS or position a map cannot have is a wrong file, not a damaged one.
+        meta.grid
+            .check_map_placement()
+            .map_err(|what| FieldError::InvalidMetadata {
+                path: path.to_path_buf(),
+                what,
             })?;
         meta.validate()
             .map_err(|e| corrupt(format!("metadata: {e}")))?;
@@ -573,6 +581,14 @@ pub(crate) fn write_all_at(file: &File, mut buf: &[u8], mut offset: u64) -> std:
         offset += n as u64;
     }
     Ok(())
+}
+
+/// Opens a field file a user named: a regular file (a FIFO or a device is refused
+/// before anything blocks on it; the header check bounds what is read).
+pub(crate) fn open_field_file(path: &Path) -> Result<File, FieldError> {
+    crate::fsutil::open_regular_capped(path, u64::MAX)
+        .map(|(file, _)| file)
+        .map_err(|e| FieldError::io(path, "cannot open", e))
 }
 
 /// The `.partial` name a file is written under until it is complete.

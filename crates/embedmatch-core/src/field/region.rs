@@ -21,6 +21,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 /// File name of a region's manifest inside its directory.
 pub const MANIFEST_NAME: &str = "region.json";
+/// Largest manifest read: about 100 bytes per tile, so room for half a million
+/// tiles; more is a damaged or hostile file.
+const MAX_MANIFEST_BYTES: u64 = 64 << 20;
 /// Newest manifest version this build reads and the one it writes.
 pub const REGION_FORMAT_VERSION: u32 = 1;
 /// Value of the manifest's `format` field.
@@ -91,7 +94,7 @@ impl Region {
             path: manifest_path.clone(),
             what,
         };
-        let text = match std::fs::read_to_string(&manifest_path) {
+        let text = match crate::fsutil::read_text_capped(&manifest_path, MAX_MANIFEST_BYTES) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
                 return Err(bad(
@@ -122,6 +125,7 @@ impl Region {
             path: manifest_path.clone(),
             source: Box::new(e),
         })?;
+        union.check_map_placement().map_err(&bad)?;
         if manifest.tiles.is_empty() {
             return Err(bad("the manifest lists no tiles".into()));
         }
@@ -266,6 +270,10 @@ impl EmbeddingField for Region {
         &self.manifest.grid
     }
 
+    fn damage(&self) -> Result<(), FieldError> {
+        self.tiles.iter().try_for_each(|t| t.field.damage())
+    }
+
     fn sample(&self, p: Point, out: &mut [f32]) -> Result<(), NoCoverage> {
         match self.stencil_tile(p) {
             Some(view) => view.sample(p, out),
@@ -312,10 +320,21 @@ fn blocks_overlap(a: &TileEntry, b: &TileEntry) -> bool {
         && b.col0 < a.col0 + a.cols
 }
 
+/// A tile name from the manifest must be a plain relative file name: one normal
+/// path component (no separator, no `..`, not absolute), no backslash, and no
+/// control character, which a terminal showing an error would obey (OSC/CSI
+/// escapes) or which would cut the name short (NUL). It is quoted with `{:?}`,
+/// which escapes what it refuses.
 fn check_tile_name(name: &str) -> Result<(), String> {
     let p = Path::new(name);
     let plain = p.components().count() == 1
-        && matches!(p.components().next(), Some(std::path::Component::Normal(_)));
+        && matches!(p.components().next(), Some(std::path::Component::Normal(_)))
+        && !name.contains(['/', '\\']);
+    if name.chars().any(char::is_control) {
+        return Err(format!(
+            "tile file {name:?} has a control character; a tile name is a plain file name"
+        ));
+    }
     if plain {
         Ok(())
     } else {
@@ -467,7 +486,8 @@ impl RegionManifest {
 }
 
 /// Writes `manifest` as the manifest of the region in `dir`, atomically (temporary
-/// file, sync, rename): the last step of writing a region, after every tile listed is
+/// file created new, never through a link planted under its name; sync; rename):
+/// the last step of writing a region, after every tile listed is
 /// complete, so that a region whose manifest exists is whole.
 pub fn write_manifest(dir: &Path, manifest: &RegionManifest) -> Result<PathBuf, FieldError> {
     let manifest_path = dir.join(MANIFEST_NAME);
@@ -477,12 +497,8 @@ pub fn write_manifest(dir: &Path, manifest: &RegionManifest) -> Result<PathBuf, 
             source,
         })?;
     let tmp = dir.join(format!("{MANIFEST_NAME}.partial"));
-    std::fs::write(&tmp, json).map_err(|e| FieldError::io(&tmp, "cannot write", e))?;
-    std::fs::File::open(&tmp)
-        .and_then(|f| f.sync_all())
-        .map_err(|e| FieldError::io(&tmp, "cannot sync", e))?;
-    std::fs::rename(&tmp, &manifest_path)
-        .map_err(|e| FieldError::io(&manifest_path, "cannot rename", e))?;
+    crate::fsutil::write_via_temporary(&tmp, &manifest_path, &json)
+        .map_err(|e| FieldError::io(&tmp, "cannot write", e))?;
     Ok(manifest_path)
 }
 
@@ -532,5 +548,10 @@ mod tests {
         assert!(check_tile_name("../a.emf").is_err());
         assert!(check_tile_name("/etc/passwd").is_err());
         assert!(check_tile_name("sub/a.emf").is_err());
+        assert!(check_tile_name("a/").is_err());
+        assert!(check_tile_name("..").is_err());
+        assert!(check_tile_name("a\\b.emf").is_err());
+        assert!(check_tile_name("\u{1b}]0;x\u{7}a.emf").is_err());
+        assert!(check_tile_name("a\0.emf").is_err());
     }
 }
