@@ -599,6 +599,9 @@ fn an_accept_rule_file_decides_what_eval_and_fly_accept() {
         "smooth",
         "--accept-rule",
         &never,
+        // Temporal evidence accepts fixes the frame's rule refuses (that is what
+        // it is for): the frame's rule alone decides only without it.
+        "--single-frame",
         "--out",
         &s(&out),
     ]);

@@ -54,3 +54,14 @@ pub fn wildnav_tile_boxes(dir: &Path) -> Vec<(u32, [f64; 4])> {
         })
         .collect()
 }
+
+/// Makes a named pipe at `path`: a hostile input that blocks whoever opens it
+/// for reading before a writer comes.
+#[cfg(unix)]
+pub fn make_fifo(path: &Path) {
+    let made = std::process::Command::new("mkfifo")
+        .arg(path)
+        .status()
+        .unwrap();
+    assert!(made.success(), "mkfifo {}", path.display());
+}

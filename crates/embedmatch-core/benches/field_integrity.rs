@@ -5,12 +5,14 @@
 //! Run: `cargo bench -p embedmatch-core --bench field_integrity`.
 
 use embedmatch_core::align::{align, AlignConfig, Method, Prior};
+#[path = "../../../tests/support/field_common.rs"]
+mod field_common;
+
 use embedmatch_core::field::{
-    fill_field, EmbeddingField, FieldMetadata, FieldWriter, Grid, MmapField, StorageDtype,
+    EmbeddingField, FieldMetadata, Grid, MmapField, StorageDtype, DEFAULT_BLOCK_ROWS,
 };
 use embedmatch_core::geom::Point;
 use embedmatch_core::mea::{Mea, WindowSet};
-use embedmatch_core::EmbedderIdentity;
 use std::path::Path;
 use std::time::Instant;
 
@@ -24,47 +26,15 @@ const FRESH_RUNS: usize = 30;
 const STEADY_RUNS: usize = 300;
 const EMAX_M: f64 = 30.0;
 
+/// The fixtures' smooth field (the field tests' own) on the bench's lattice.
 fn meta() -> FieldMetadata {
-    let grid = Grid {
-        crs: "LOCAL".into(),
-        origin_x: 0.0,
-        origin_y: 1000.0,
-        cell_m: CELL_M,
-        rows: SIDE_CELLS,
-        cols: SIDE_CELLS,
-        dims: DIMS,
-        window_m: 8.0,
-    };
-    let id = EmbedderIdentity {
-        name: "bench-sines".into(),
-        dims: DIMS,
-        weights_sha256: "0".repeat(64),
-        preprocessing: "none".into(),
-    };
-    FieldMetadata::new(grid, id, vec![], StorageDtype::F16)
-}
-
-fn cell_vector(r: usize, c: usize, out: &mut [f32]) {
-    for (k, o) in out.iter_mut().enumerate() {
-        let k = k as f64;
-        *o = ((0.21 + 0.011 * k) * c as f64 + (0.13 + 0.007 * k) * r as f64 + k).sin() as f32;
-    }
-    let n = out.iter().map(|v| v * v).sum::<f32>().sqrt();
-    out.iter_mut().for_each(|v| *v /= n);
+    let north_west = Point::new(0.0, 1000.0);
+    let grid = Grid::local(north_west, CELL_M, 8.0, [SIDE_CELLS, SIDE_CELLS], DIMS);
+    field_common::meta(grid, StorageDtype::F16, DEFAULT_BLOCK_ROWS)
 }
 
 fn write(path: &Path) {
-    let w = FieldWriter::create(path, meta()).unwrap();
-    fill_field(
-        &w,
-        |r, c, out| {
-            cell_vector(r, c, out);
-            true
-        },
-        &|_| {},
-    )
-    .unwrap();
-    w.finish().unwrap();
+    field_common::write_field(path, &meta());
 }
 
 /// A 7×7 frame of windows 8 m apart, sampled from the field at `truth`.

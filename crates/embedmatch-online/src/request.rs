@@ -144,6 +144,18 @@ pub enum PriorInput {
     LatLon(LatLon),
 }
 
+/// Refuses a latitude/longitude that is not finite or off the globe.
+fn check_on_earth(ll: LatLon) -> Result<(), OnlineError> {
+    if !(ll.lat.is_finite() && ll.lon.is_finite()) || ll.lat.abs() > 90.0 || ll.lon.abs() > 180.0 {
+        return Err(OnlineError::InvalidRequest(format!(
+            "prior lat/lon ({}, {}) is not a position on Earth",
+            Shown(ll.lat),
+            Shown(ll.lon)
+        )));
+    }
+    Ok(())
+}
+
 impl PriorInput {
     /// The prior in the field's map CRS (`None`: a field in local metres).
     pub fn to_map(self, crs: Option<&Crs>) -> Result<Point, OnlineError> {
@@ -158,15 +170,7 @@ impl PriorInput {
                 Ok(p)
             }
             PriorInput::LatLon(ll) => {
-                if !(ll.lat.is_finite() && ll.lon.is_finite())
-                    || ll.lat.abs() > 90.0
-                    || ll.lon.abs() > 180.0
-                {
-                    return Err(OnlineError::InvalidRequest(format!(
-                        "prior lat/lon ({}, {}) is not a position on Earth",
-                        ll.lat, ll.lon
-                    )));
-                }
+                check_on_earth(ll)?;
                 let crs = crs.ok_or_else(|| {
                     OnlineError::InvalidRequest(
                         "the field is in local metres: give the prior as x/y, not lat/lon".into(),
@@ -360,16 +364,7 @@ impl RequestParts {
     /// later), so that bad input is refused before anything is loaded.
     pub fn validate_given(&self) -> Result<(), OnlineError> {
         if let Some(PriorInput::LatLon(ll)) = self.prior {
-            if !(ll.lat.is_finite() && ll.lon.is_finite())
-                || ll.lat.abs() > 90.0
-                || ll.lon.abs() > 180.0
-            {
-                return Err(OnlineError::InvalidRequest(format!(
-                    "prior lat/lon ({}, {}) is not a position on Earth",
-                    Shown(ll.lat),
-                    Shown(ll.lon)
-                )));
-            }
+            check_on_earth(ll)?;
         }
         AlignRequest {
             lens: self.lens.unwrap_or(Lens::HfovDeg(PLACEHOLDER_HFOV_DEG)),

@@ -78,11 +78,7 @@ fn corrupted_files_never_panic() {
 fn a_fifo_or_device_as_a_raster_is_refused_without_blocking() {
     let dir = tempfile::tempdir().unwrap();
     let fifo = dir.path().join("map.tif");
-    let made = std::process::Command::new("mkfifo")
-        .arg(&fifo)
-        .status()
-        .unwrap();
-    assert!(made.success());
+    crate::inputs::make_fifo(&fifo);
     let refused = |path: &std::path::Path| match Raster::open(path, &OpenOptions::default()) {
         Ok(_) => panic!("{} opened", path.display()),
         Err(e) => e.to_string(),

@@ -3,16 +3,48 @@
 
 use crate::online_common::*;
 use embedmatch_core::align::AcceptRule;
-use embedmatch_online::stream::run_stream;
+use embedmatch_online::stream::{run_stream, StreamSummary};
 use embedmatch_online::{Aligner, AlignerSettings, LoadedField, RequestParts};
 use serde_json::Value;
+
+/// The scene's summer region prepared with the thumbnail embedder under `dir`.
+fn thumb_region(fx: &SceneFixture, dir: &std::path::Path) -> std::path::PathBuf {
+    fx.prep_summer_region(&ThumbEmbedder::new(), &dir.join("r"), |_, _| true)
+}
+
+/// An aligner over `region` with the thumbnail embedder it was prepared with.
+fn thumb_aligner(region: &std::path::Path, settings: AlignerSettings) -> Aligner {
+    let field = LoadedField::open(region).unwrap();
+    Aligner::with_embedder(field, Box::new(ThumbEmbedder::new()), settings).unwrap()
+}
+
+/// The command line's defaults: lens and altitude for every request.
+fn lens_and_altitude() -> RequestParts {
+    RequestParts {
+        altitude_m: Some(ALTITUDE_M),
+        lens: Some(embedmatch_online::Lens::HfovDeg(FRAME_HFOV_DEG)),
+        ..Default::default()
+    }
+}
+
+/// Runs the stream over `input` with [`lens_and_altitude`]: its summary and
+/// every response line as JSON.
+fn stream_lines(aligner: &Aligner, input: &str) -> (StreamSummary, Vec<Value>) {
+    let mut out = Vec::new();
+    let summary = run_stream(aligner, input.as_bytes(), &mut out, &lens_and_altitude()).unwrap();
+    let lines = String::from_utf8(out)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    (summary, lines)
+}
 
 #[test]
 fn stream_answers_every_line_and_survives_bad_requests() {
     let fx = SceneFixture::new(31).with_summer_frames();
     let dir = tempfile::tempdir().unwrap();
-    let thumb = ThumbEmbedder::new();
-    let region = fx.prep_summer_region(&thumb, &dir.path().join("r"), |_, _| true);
+    let region = thumb_region(&fx, dir.path());
     let settings = AlignerSettings {
         accept: Some(AcceptRule {
             min_margin: 0.03,
@@ -21,12 +53,7 @@ fn stream_answers_every_line_and_survives_bad_requests() {
         }),
         ..Default::default()
     };
-    let aligner = Aligner::with_embedder(
-        LoadedField::open(&region).unwrap(),
-        Box::new(thumb),
-        settings,
-    )
-    .unwrap();
+    let aligner = thumb_aligner(&region, settings);
     let cs = cases(&fx, 2, 5, 10.0, 0.0, 15.0);
     let png = dir.path().join("f0.png");
     let f0 = fx.frame(cs[0].truth);
@@ -67,19 +94,7 @@ fn stream_answers_every_line_and_survives_bad_requests() {
         ),
     ]
     .join("\n");
-    // The command line's defaults: lens and altitude for every request.
-    let defaults = RequestParts {
-        altitude_m: Some(ALTITUDE_M),
-        lens: Some(embedmatch_online::Lens::HfovDeg(FRAME_HFOV_DEG)),
-        ..Default::default()
-    };
-    let mut out = Vec::new();
-    let summary = run_stream(&aligner, input.as_bytes(), &mut out, &defaults).unwrap();
-    let lines: Vec<Value> = String::from_utf8(out)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let (summary, lines) = stream_lines(&aligner, &input);
     assert_eq!(lines.len(), 6, "{lines:?}");
     assert_eq!((summary.requests, summary.fixes, summary.errors), (6, 2, 4));
     let fix_error = |v: &Value, c: &Case| {
@@ -110,23 +125,13 @@ fn stream_answers_every_line_and_survives_bad_requests() {
 fn hostile_requests_get_error_lines_and_the_stream_goes_on() {
     let fx = SceneFixture::new(31).with_summer_frames();
     let dir = tempfile::tempdir().unwrap();
-    let thumb = ThumbEmbedder::new();
-    let region = fx.prep_summer_region(&thumb, &dir.path().join("r"), |_, _| true);
-    let aligner = Aligner::with_embedder(
-        LoadedField::open(&region).unwrap(),
-        Box::new(thumb),
-        AlignerSettings::default(),
-    )
-    .unwrap();
+    let region = thumb_region(&fx, dir.path());
+    let aligner = thumb_aligner(&region, AlignerSettings::default());
     let cs = cases(&fx, 2, 5, 10.0, 0.0, 15.0);
     let png = dir.path().join("f0.png");
     fx.frame(cs[0].truth).rgb.save(&png).unwrap();
     let fifo = dir.path().join("fifo");
-    let made = std::process::Command::new("mkfifo")
-        .arg(&fifo)
-        .status()
-        .unwrap();
-    assert!(made.success());
+    crate::inputs::make_fifo(&fifo);
     let c = &cs[0];
     let prior = format!(r#""prior":{{"x":{},"y":{}}}"#, c.prior.x, c.prior.y);
     let input = [
@@ -146,18 +151,7 @@ fn hostile_requests_get_error_lines_and_the_stream_goes_on() {
         format!(r#"{{"id":6,"frame":"{}",{prior}}}"#, png.display()),
     ]
     .join("\n");
-    let defaults = RequestParts {
-        altitude_m: Some(ALTITUDE_M),
-        lens: Some(embedmatch_online::Lens::HfovDeg(FRAME_HFOV_DEG)),
-        ..Default::default()
-    };
-    let mut out = Vec::new();
-    let summary = run_stream(&aligner, input.as_bytes(), &mut out, &defaults).unwrap();
-    let lines: Vec<Value> = String::from_utf8(out)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let (summary, lines) = stream_lines(&aligner, &input);
     assert_eq!((summary.requests, summary.errors), (6, 5), "{lines:?}");
     let error = |i: usize| lines[i]["error"].as_str().unwrap_or("").to_string();
     assert!(
@@ -198,14 +192,8 @@ fn a_failed_write_stops_the_stream_counting_only_what_was_written() {
     }
     let fx = SceneFixture::new(31);
     let dir = tempfile::tempdir().unwrap();
-    let thumb = ThumbEmbedder::new();
-    let region = fx.prep_summer_region(&thumb, &dir.path().join("r"), |_, _| true);
-    let aligner = Aligner::with_embedder(
-        LoadedField::open(&region).unwrap(),
-        Box::new(thumb),
-        AlignerSettings::default(),
-    )
-    .unwrap();
+    let region = thumb_region(&fx, dir.path());
+    let aligner = thumb_aligner(&region, AlignerSettings::default());
     let input = "not json\nnot json either\nnor this\n";
     let e = run_stream(
         &aligner,
@@ -254,20 +242,14 @@ fn poison_every_block(tile: &std::path::Path) {
 fn an_alignment_that_reads_a_poisoned_block_is_refused() {
     let fx = SceneFixture::new(31).with_summer_frames();
     let dir = tempfile::tempdir().unwrap();
-    let thumb = ThumbEmbedder::new();
-    let region = fx.prep_summer_region(&thumb, &dir.path().join("r"), |_, _| true);
+    let region = thumb_region(&fx, dir.path());
     for entry in std::fs::read_dir(&region).unwrap() {
         let p = entry.unwrap().path();
         if p.extension().is_some_and(|e| e == "emf") {
             poison_every_block(&p);
         }
     }
-    let aligner = Aligner::with_embedder(
-        LoadedField::open(&region).unwrap(),
-        Box::new(thumb),
-        AlignerSettings::default(),
-    )
-    .unwrap();
+    let aligner = thumb_aligner(&region, AlignerSettings::default());
     let c = &cases(&fx, 1, 5, 10.0, 0.0, 15.0)[0];
     let png = dir.path().join("f0.png");
     fx.frame(c.truth).rgb.save(&png).unwrap();
@@ -278,11 +260,7 @@ fn an_alignment_that_reads_a_poisoned_block_is_refused() {
         c.prior.x,
         c.prior.y
     );
-    let defaults = RequestParts {
-        altitude_m: Some(ALTITUDE_M),
-        lens: Some(embedmatch_online::Lens::HfovDeg(FRAME_HFOV_DEG)),
-        ..Default::default()
-    };
+    let defaults = lens_and_altitude();
     let v = embedmatch_online::stream::answer(&aligner, &line, &defaults);
     let e = v["error"].as_str().unwrap_or_else(|| panic!("a fix: {v}"));
     assert!(e.contains(".emf: row block "), "{e}");
