@@ -17,6 +17,7 @@ mod aligner;
 mod calibration;
 mod embedders;
 mod field_handle;
+pub mod mavlink;
 mod refine;
 mod report;
 mod request;

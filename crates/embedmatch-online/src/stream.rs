@@ -16,11 +16,13 @@
 //! pixels in a file, e.g. shared memory written by a camera driver). The prior is
 //! `{"lat", "lon"}` or `{"x", "y"}` (map CRS); `"from_exif": true` fills what is
 //! missing from the photo's EXIF/XMP. Anything the command line gave is a default.
+//! `time_usec` (UNIX epoch microseconds of the frame's exposure) is the frame's
+//! time; the MAVLink link ([`super::mavlink`]) stamps what it sends with it.
 
 use super::aligner::Aligner;
 use super::refine::RefineSpec;
 use super::report::FixReport;
-use super::request::{FrameInput, Lens, PriorInput, RequestParts};
+use super::request::{AlignRequest, FrameInput, Lens, PriorInput, RequestParts};
 use super::OnlineError;
 use embedmatch_core::align::Method;
 use embedmatch_core::camera::exif::PhotoMetadata;
@@ -56,6 +58,7 @@ struct Message {
     refine_scale: Option<f64>,
     #[serde(default)]
     from_exif: bool,
+    time_usec: Option<u64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -87,9 +90,21 @@ pub struct StreamSummary {
 /// input ends. Only an I/O error on `output` (or reading `input`) stops it.
 pub fn run_stream<R: BufRead, W: Write>(
     aligner: &Aligner,
+    input: R,
+    output: W,
+    defaults: &RequestParts,
+) -> std::io::Result<StreamSummary> {
+    for_each_request(input, output, |line| answer(aligner, line, defaults))
+}
+
+/// The stream's line handling, whatever answers it: each non-empty line of
+/// `input` (at most [`MAX_LINE_BYTES`]) is given to `respond`, and its object is
+/// written to `output` as one line, flushed. A line that is too long is answered
+/// by an error line without calling `respond`.
+pub fn for_each_request<R: BufRead, W: Write>(
     mut input: R,
     mut output: W,
-    defaults: &RequestParts,
+    mut respond: impl FnMut(&str) -> Value,
 ) -> std::io::Result<StreamSummary> {
     let mut summary = StreamSummary::default();
     let mut line = Vec::new();
@@ -120,7 +135,7 @@ pub fn run_stream<R: BufRead, W: Write>(
                 )),
             )
         } else {
-            answer(aligner, text.trim(), defaults)
+            respond(text.trim())
         };
         if response.get("error").is_some() {
             summary.errors += 1;
@@ -136,6 +151,40 @@ pub fn run_stream<R: BufRead, W: Write>(
 
 /// The response to one request line: a fix, or an error line.
 pub fn answer(aligner: &Aligner, line: &str, defaults: &RequestParts) -> Value {
+    answer_request(aligner, line, defaults).to_json()
+}
+
+/// One request, answered: what a caller that acts on fixes (the MAVLink link)
+/// needs besides the JSON line.
+#[derive(Debug)]
+pub struct Answered {
+    /// The request's `id`, when the line was JSON with one.
+    pub id: Option<Value>,
+    /// The request's `time_usec`, when given.
+    pub time_usec: Option<u64>,
+    /// The fix and the complete request it was aligned with, or why not.
+    pub outcome: Result<(FixReport, AlignRequest), OnlineError>,
+}
+
+impl Answered {
+    /// The stream's response object: the fix plus `id`, or `{"id", "error", "kind"}`.
+    pub fn to_json(&self) -> Value {
+        match &self.outcome {
+            Ok((report, _)) => {
+                let mut v = serde_json::to_value(report)
+                    .unwrap_or_else(|e| json!({"error": e.to_string()}));
+                if let (Some(obj), Some(id)) = (v.as_object_mut(), self.id.clone()) {
+                    obj.insert("id".into(), id);
+                }
+                v
+            }
+            Err(e) => error_line(self.id.clone(), e),
+        }
+    }
+}
+
+/// Parses and aligns one request line; `defaults` fill what it does not give.
+pub fn answer_request(aligner: &Aligner, line: &str, defaults: &RequestParts) -> Answered {
     let msg: Message = match serde_json::from_str(line) {
         Ok(m) => m,
         Err(e) => {
@@ -143,20 +192,17 @@ pub fn answer(aligner: &Aligner, line: &str, defaults: &RequestParts) -> Value {
             let id = serde_json::from_str::<Value>(line)
                 .ok()
                 .and_then(|v| v.get("id").cloned());
-            return error_line(id, &OnlineError::RequestJson(e));
+            return Answered {
+                id,
+                time_usec: None,
+                outcome: Err(OnlineError::RequestJson(e)),
+            };
         }
     };
-    let id = msg.id.clone();
-    match handle(aligner, msg, defaults) {
-        Ok(report) => {
-            let mut v =
-                serde_json::to_value(report).unwrap_or_else(|e| json!({"error": e.to_string()}));
-            if let (Some(obj), Some(id)) = (v.as_object_mut(), id) {
-                obj.insert("id".into(), id);
-            }
-            v
-        }
-        Err(e) => error_line(id, &e),
+    Answered {
+        id: msg.id.clone(),
+        time_usec: msg.time_usec,
+        outcome: handle(aligner, msg, defaults),
     }
 }
 
@@ -168,7 +214,7 @@ fn handle(
     aligner: &Aligner,
     msg: Message,
     defaults: &RequestParts,
-) -> Result<FixReport, OnlineError> {
+) -> Result<(FixReport, AlignRequest), OnlineError> {
     let t = Instant::now();
     let (frame, bytes) = read_frame(&msg)?;
     let lens = match (msg.hfov_deg, msg.focal_px) {
@@ -212,7 +258,7 @@ fn handle(
     let req = parts.or(defaults).build()?;
     let decode_ms = t.elapsed().as_secs_f64() * 1e3;
     let fix = aligner.align_frame(&frame, &req)?.with_load_ms(decode_ms);
-    Ok(FixReport::new(&fix, aligner.field().crs_name()))
+    Ok((FixReport::new(&fix, aligner.field().crs_name()), req))
 }
 
 /// The frame and, when it came encoded, its bytes (for EXIF).

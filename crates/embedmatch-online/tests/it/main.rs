@@ -5,6 +5,7 @@ mod inputs;
 #[path = "../../../../tests/support/prep_common.rs"]
 mod prep_common;
 
+mod mavlink_link;
 mod prep_region;
 mod prep_wildnav;
 mod slam_io;
