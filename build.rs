@@ -8,5 +8,6 @@ fn main() {
         Input::Wildnav,
         Input::Python3,
         Input::OpenCv,
+        Input::Pymavlink,
     ]);
 }

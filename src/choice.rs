@@ -8,6 +8,7 @@
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use embedmatch_core::align::Method;
 use embedmatch_embed::registry::EmbedderKind;
+use embedmatch_online::mavlink::CameraMount;
 use embedmatch_sim::flight::PathShape;
 
 /// An enum whose values the command line names.
@@ -93,6 +94,26 @@ impl Choice for EmbedderKind {
     }
     fn hidden(self) -> bool {
         self == EmbedderKind::TestColour
+    }
+}
+
+impl Choice for CameraMount {
+    fn all() -> &'static [Self] {
+        &[CameraMount::Body, CameraMount::Gimbal]
+    }
+    fn name(self) -> &'static str {
+        match self {
+            CameraMount::Body => "body",
+            CameraMount::Gimbal => "gimbal",
+        }
+    }
+    fn help(self) -> Option<&'static str> {
+        Some(match self {
+            CameraMount::Body => {
+                "fixed to the body, image top to the nose: yaw, pitch and roll are the camera's"
+            }
+            CameraMount::Gimbal => "on a gimbal holding nadir: only the yaw is the camera's",
+        })
     }
 }
 

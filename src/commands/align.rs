@@ -7,6 +7,10 @@ use embedmatch_core::camera::exif::PhotoMetadata;
 use embedmatch_core::geo::LatLon;
 use embedmatch_core::geom::Point;
 use embedmatch_embed::clip::ComputeDtype;
+use embedmatch_online::mavlink::session::{DEFAULT_HORIZ_SIGMA_M, DEFAULT_VERT_SIGMA_M};
+use embedmatch_online::mavlink::{
+    run_mavlink_stream, CameraMount, Identity, Link, SessionSettings,
+};
 use embedmatch_online::{
     stream::run_stream, Aligner, AlignerSettings, EmbedderOptions, FixReport, FrameInput, Lens,
     PriorInput, RefineSpec, RequestParts, DEFAULT_EMAX_M,
@@ -88,6 +92,32 @@ pub struct Args {
     /// about twice as fast, vectors within ~1e-3 of f32).
     #[arg(long)]
     bf16: bool,
+    /// With --stream: send accepted fixes to the vehicle over MAVLink 2 and read
+    /// its attitude and position: udpout:HOST:PORT, udpin:HOST:PORT or
+    /// serial:DEVICE:BAUD (docs/MAVLINK.md).
+    #[arg(long, value_name = "ENDPOINT")]
+    mavlink: Option<String>,
+    /// MAVLink system id: the vehicle's (a companion shares it).
+    #[arg(long, requires = "mavlink", default_value_t = Identity::default().system_id)]
+    mavlink_system_id: u8,
+    /// MAVLink component id of this component (default MAV_COMP_ID_ONBOARD_COMPUTER).
+    #[arg(long, requires = "mavlink", default_value_t = Identity::default().component_id)]
+    mavlink_component_id: u8,
+    /// Also send each fix as VISION_POSITION_ESTIMATE (local NED from the first fix).
+    #[arg(long, requires = "mavlink")]
+    mavlink_vision: bool,
+    /// How the camera is mounted: which of the vehicle's angles are the camera's.
+    #[arg(long, requires = "mavlink", value_parser = crate::choice::parser::<CameraMount>(), default_value = "body")]
+    mavlink_camera: CameraMount,
+    /// GPS instance the fixes are sent as (GPS_INPUT gps_id).
+    #[arg(long, requires = "mavlink", default_value_t = 0)]
+    gps_id: u8,
+    /// 1σ horizontal accuracy sent with each accepted fix, metres.
+    #[arg(long, requires = "mavlink", default_value_t = DEFAULT_HORIZ_SIGMA_M)]
+    fix_sigma_m: f64,
+    /// 1σ of the altitude sent (the vehicle's own, echoed), metres.
+    #[arg(long, requires = "mavlink", default_value_t = DEFAULT_VERT_SIGMA_M)]
+    alt_sigma_m: f64,
 }
 
 impl Args {
@@ -132,7 +162,15 @@ pub fn run(args: Args) -> Result<()> {
         },
         ..Default::default()
     };
+    if args.mavlink.is_some() && !args.stream {
+        bail!("--mavlink sends the fixes of a stream: give --stream too");
+    }
     if args.stream {
+        // A bad endpoint fails here, before the model is loaded.
+        let link = match &args.mavlink {
+            Some(endpoint) => Some(open_link(&args, endpoint)?),
+            None => None,
+        };
         let mut aligner = Aligner::open(&args.field, &options, AlignerSettings::default())
             .with_context(|| format!("field {}", args.field.display()))?;
         if let Some(rule) = &args.accept_rule {
@@ -147,6 +185,40 @@ pub fn run(args: Args) -> Result<()> {
         );
         let stdin = std::io::stdin();
         let stdout = std::io::stdout();
+        if let Some(link) = &link {
+            let settings = SessionSettings {
+                horiz_sigma_m: args.fix_sigma_m,
+                vert_sigma_m: args.alt_sigma_m,
+                gps_id: args.gps_id,
+                vision: args.mavlink_vision,
+                mount: args.mavlink_camera,
+            };
+            let summary = run_mavlink_stream(
+                &aligner,
+                stdin.lock(),
+                stdout.lock(),
+                &parts,
+                link,
+                &settings,
+            )
+            .context("stream I/O")?;
+            let c = link.counts();
+            eprintln!(
+                "stream ended: {} requests, {} fixes, {} errors; MAVLink: {} fixes sent, {} not sent, {} heartbeats; received {} messages ({} used, {} refused), {} unreadable, {} dropped",
+                summary.stream.requests,
+                summary.stream.fixes,
+                summary.stream.errors,
+                summary.sent,
+                summary.unsent,
+                c.heartbeats_sent,
+                c.received,
+                c.used,
+                c.refused,
+                c.unreadable,
+                c.dropped
+            );
+            return Ok(());
+        }
         let summary =
             run_stream(&aligner, stdin.lock(), stdout.lock(), &parts).context("stream I/O")?;
         eprintln!(
@@ -185,6 +257,31 @@ pub fn run(args: Args) -> Result<()> {
     }
     Ok(())
 }
+
+/// Checks the MAVLink options and opens the link.
+fn open_link(args: &Args, endpoint: &str) -> Result<Link> {
+    for (name, v) in [
+        ("--fix-sigma-m", args.fix_sigma_m),
+        ("--alt-sigma-m", args.alt_sigma_m),
+    ] {
+        if !(v.is_finite() && v > 0.0 && v <= MAX_SIGMA_M) {
+            bail!("{name} must be a positive number of metres up to {MAX_SIGMA_M}, got {v}");
+        }
+    }
+    let identity = Identity {
+        system_id: args.mavlink_system_id,
+        component_id: args.mavlink_component_id,
+    };
+    let link = Link::open(endpoint, identity)?;
+    eprintln!(
+        "MAVLink: {endpoint} as system {} component {}",
+        identity.system_id, identity.component_id
+    );
+    Ok(link)
+}
+
+/// Larger accuracies than this are not a fix worth sending.
+const MAX_SIGMA_M: f64 = 1000.0;
 
 fn print_text(r: &FixReport, fix: &embedmatch_online::OnlineFix) {
     match (r.lat, r.lon) {

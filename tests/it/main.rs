@@ -22,6 +22,7 @@ mod field;
 mod field_corruption;
 mod field_region;
 mod layers;
+mod mavlink;
 mod prep;
 mod projection;
 mod simulation;

@@ -1,6 +1,7 @@
 // Shared by the build scripts of the crates whose tests need inputs that a fresh
 // clone may lack: the EfficientNet-Lite0 weights (tools/fetch-weights.sh), the
-// WildNav tiles beside the checkout, python3 with OpenCV, an AMX-BF16 CPU. Each
+// WildNav tiles beside the checkout, python3 with OpenCV or pymavlink, an
+// AMX-BF16 CPU. Each
 // present input sets a cfg, and a test that needs an absent one is compiled as
 // `#[ignore = "needs …"]`, so the runner reports it as skipped, not passed.
 //
@@ -16,6 +17,7 @@ enum Input {
     Python3,
     OpenCv,
     AmxBf16,
+    Pymavlink,
 }
 
 #[allow(dead_code)]
@@ -34,6 +36,7 @@ fn probe_inputs(inputs: &[Input]) {
         "has_python3",
         "has_cv2",
         "has_amx_bf16",
+        "has_pymavlink",
     ];
     for n in names {
         println!("cargo::rustc-check-cfg=cfg({n})");
@@ -82,6 +85,14 @@ fn probe_inputs(inputs: &[Input]) {
             }
             Input::AmxBf16 => std::fs::read_to_string("/proc/cpuinfo")
                 .is_ok_and(|s| s.split_whitespace().any(|w| w == "amx_bf16")),
+            // The MAVLink vehicle end (tools/mavlink_vehicle.py), in the same
+            // Python as the baselines (tools/setup-mavlink.sh installs it).
+            Input::Pymavlink => {
+                let bin = root.join("cache/venv/bin");
+                let watched = if bin.is_dir() { bin } else { root.join("cache") };
+                println!("cargo::rerun-if-changed={}", watched.display());
+                python(&baselines_python, "import pymavlink.dialects.v20.common")
+            }
         };
         if present {
             let i = inputs_index(input);
@@ -99,5 +110,6 @@ fn inputs_index(input: Input) -> usize {
         Input::Python3 => 3,
         Input::OpenCv => 4,
         Input::AmxBf16 => 5,
+        Input::Pymavlink => 6,
     }
 }
