@@ -23,6 +23,7 @@ mod field_corruption;
 mod field_region;
 mod hostile;
 mod layers;
+mod mavlink;
 mod prep;
 mod projection;
 mod simulation;

@@ -16,12 +16,14 @@
 //! pixels in a file, e.g. shared memory written by a camera driver). The prior is
 //! `{"lat", "lon"}` or `{"x", "y"}` (map CRS); `"from_exif": true` fills what is
 //! missing from the photo's EXIF/XMP. Anything the command line gave is a default.
+//! `time_usec` (UNIX epoch microseconds of the frame's exposure) is the frame's
+//! time; the MAVLink link ([`super::mavlink`]) stamps what it sends with it.
 
 use super::aligner::Aligner;
 use super::refine::RefineSpec;
 use super::report::FixReport;
 use super::request::{
-    check_raw_frame_size, read_frame_file, FrameInput, Lens, PriorInput, RequestParts,
+    check_raw_frame_size, read_frame_file, AlignRequest, FrameInput, Lens, PriorInput, RequestParts,
 };
 use super::OnlineError;
 use embedmatch_core::align::Method;
@@ -58,6 +60,7 @@ struct Message {
     refine_scale: Option<f64>,
     #[serde(default)]
     from_exif: bool,
+    time_usec: Option<u64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -125,8 +128,21 @@ pub fn run_stream<R: BufRead, W: Write>(
     output: W,
     defaults: &RequestParts,
 ) -> Result<StreamSummary, StreamIoError> {
+    for_each_request(input, output, |line| answer(aligner, line, defaults))
+}
+
+/// The stream's line handling, whatever answers it: each non-empty line of
+/// `input` (at most [`MAX_LINE_BYTES`]) is given to `respond`, and its object is
+/// written to `output` as one line, flushed. A line that is too long is answered
+/// by an error line without calling `respond`. An I/O error stops it, with the
+/// counts of what was written by then.
+pub fn for_each_request<R: BufRead, W: Write>(
+    input: R,
+    output: W,
+    mut respond: impl FnMut(&str) -> Value,
+) -> Result<StreamSummary, StreamIoError> {
     let mut summary = StreamSummary::default();
-    answer_lines(aligner, input, output, defaults, &mut summary)
+    answer_lines(input, output, &mut respond, &mut summary)
         .map(|()| summary)
         .map_err(|source| StreamIoError {
             written: summary,
@@ -135,10 +151,9 @@ pub fn run_stream<R: BufRead, W: Write>(
 }
 
 fn answer_lines<R: BufRead, W: Write>(
-    aligner: &Aligner,
     mut input: R,
     mut output: W,
-    defaults: &RequestParts,
+    respond: &mut impl FnMut(&str) -> Value,
     summary: &mut StreamSummary,
 ) -> std::io::Result<()> {
     let mut line = Vec::new();
@@ -169,7 +184,7 @@ fn answer_lines<R: BufRead, W: Write>(
                 )),
             )
         } else {
-            answer(aligner, text.trim(), defaults)
+            respond(text.trim())
         };
         write_response(&mut output, &response)?;
         // Counted once written: a summary never reports an answer nobody got.
@@ -191,6 +206,40 @@ fn write_response<W: Write>(output: &mut W, response: &Value) -> std::io::Result
 
 /// The response to one request line: a fix, or an error line.
 pub fn answer(aligner: &Aligner, line: &str, defaults: &RequestParts) -> Value {
+    answer_request(aligner, line, defaults).to_json()
+}
+
+/// One request, answered: what a caller that acts on fixes (the MAVLink link)
+/// needs besides the JSON line.
+#[derive(Debug)]
+pub struct Answered {
+    /// The request's `id`, when the line was JSON with one.
+    pub id: Option<Value>,
+    /// The request's `time_usec`, when given.
+    pub time_usec: Option<u64>,
+    /// The fix and the complete request it was aligned with, or why not.
+    pub outcome: Result<(FixReport, AlignRequest), OnlineError>,
+}
+
+impl Answered {
+    /// The stream's response object: the fix plus `id`, or `{"id", "error", "kind"}`.
+    pub fn to_json(&self) -> Value {
+        match &self.outcome {
+            Ok((report, _)) => {
+                let mut v = serde_json::to_value(report)
+                    .unwrap_or_else(|e| json!({"error": e.to_string()}));
+                if let (Some(obj), Some(id)) = (v.as_object_mut(), self.id.clone()) {
+                    obj.insert("id".into(), id);
+                }
+                v
+            }
+            Err(e) => error_line(self.id.clone(), e),
+        }
+    }
+}
+
+/// Parses and aligns one request line; `defaults` fill what it does not give.
+pub fn answer_request(aligner: &Aligner, line: &str, defaults: &RequestParts) -> Answered {
     let msg: Message = match serde_json::from_str(line) {
         Ok(m) => m,
         Err(e) => {
@@ -198,20 +247,17 @@ pub fn answer(aligner: &Aligner, line: &str, defaults: &RequestParts) -> Value {
             let id = serde_json::from_str::<Value>(line)
                 .ok()
                 .and_then(|v| v.get("id").cloned());
-            return error_line(id, &OnlineError::RequestJson(e));
+            return Answered {
+                id,
+                time_usec: None,
+                outcome: Err(OnlineError::RequestJson(e)),
+            };
         }
     };
-    let id = msg.id.clone();
-    match handle(aligner, msg, defaults) {
-        Ok(report) => {
-            let mut v =
-                serde_json::to_value(report).unwrap_or_else(|e| json!({"error": e.to_string()}));
-            if let (Some(obj), Some(id)) = (v.as_object_mut(), id) {
-                obj.insert("id".into(), id);
-            }
-            v
-        }
-        Err(e) => error_line(id, &e),
+    Answered {
+        id: msg.id.clone(),
+        time_usec: msg.time_usec,
+        outcome: handle(aligner, msg, defaults),
     }
 }
 
@@ -223,7 +269,7 @@ fn handle(
     aligner: &Aligner,
     msg: Message,
     defaults: &RequestParts,
-) -> Result<FixReport, OnlineError> {
+) -> Result<(FixReport, AlignRequest), OnlineError> {
     let t = Instant::now();
     let (frame, bytes) = read_frame(&msg)?;
     let lens = match (msg.hfov_deg, msg.focal_px) {
@@ -264,7 +310,7 @@ fn handle(
     let req = parts.or(defaults).build()?;
     let decode_ms = t.elapsed().as_secs_f64() * 1e3;
     let fix = aligner.align_frame(&frame, &req)?.with_load_ms(decode_ms);
-    Ok(FixReport::new(&fix, aligner.field().crs_name()))
+    Ok((FixReport::new(&fix, aligner.field().crs_name()), req))
 }
 
 /// The frame and, when it came encoded, its bytes (for EXIF).
