@@ -80,8 +80,10 @@ pub struct Args {
     pub out: PathBuf,
 }
 
-/// The Python with OpenCV: `$EMBEDMATCH_PYTHON`, else the environment that
-/// `tools/setup-baselines.sh` makes, else `python3`.
+/// The project's Python (OpenCV for the baselines, pymavlink for the MAVLink
+/// test's vehicle end): `$EMBEDMATCH_PYTHON`, else the environment under
+/// `cache/venv` that `tools/setup-baselines.sh` and `tools/setup-mavlink.sh`
+/// make, else `python3`.
 pub fn baselines_python() -> PathBuf {
     if let Some(p) = std::env::var_os("EMBEDMATCH_PYTHON") {
         return PathBuf::from(p);

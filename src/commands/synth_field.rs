@@ -77,16 +77,13 @@ fn grid_of(a: &Args) -> anyhow::Result<Grid> {
         bail!("--dims must be at least 1");
     }
     let cells = |len: f64| (len / a.cell_m + CELL_COUNT_TOLERANCE).floor() as usize + 1;
-    let grid = Grid {
-        crs: "LOCAL".into(),
-        origin_x: 0.0,
-        origin_y: (cells(h) - 1) as f64 * a.cell_m,
-        cell_m: a.cell_m,
-        rows: cells(h),
-        cols: cells(w),
-        dims: a.dims,
-        window_m: a.window_m,
-    };
+    let grid = Grid::local(
+        embedmatch_core::geom::Point::new(0.0, (cells(h) - 1) as f64 * a.cell_m),
+        a.cell_m,
+        a.window_m,
+        [cells(h), cells(w)],
+        a.dims,
+    );
     grid.validate().context("--size-m / --cell-m")?;
     Ok(grid)
 }

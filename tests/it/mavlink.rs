@@ -31,18 +31,6 @@ const VEHICLE_ROLL_DEG: f64 = 3.0;
 const RELATIVE_ALT_M: f64 = 100.0;
 const ALT_MSL_M: f64 = 312.5;
 
-fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("EMBEDMATCH_PYTHON") {
-        return PathBuf::from(p);
-    }
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("cache/venv/bin/python");
-    if venv.is_file() {
-        venv
-    } else {
-        PathBuf::from("python3")
-    }
-}
-
 /// Lines of a child's stdout, read on a thread so that waits are bounded.
 fn lines_of(out: impl std::io::Read + Send + 'static) -> Receiver<String> {
     let (tx, rx) = channel();
@@ -97,7 +85,7 @@ impl Vehicle {
 
 fn start_vehicle(lat: f64, lon: f64, garbage: bool) -> Vehicle {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/mavlink_vehicle.py");
-    let mut cmd = Command::new(python());
+    let mut cmd = Command::new(embedmatch_cli::commands::eval::baselines_python());
     cmd.arg(script).args([
         "--listen",
         "127.0.0.1:0",

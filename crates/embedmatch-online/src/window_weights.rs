@@ -131,16 +131,7 @@ mod tests {
 
     #[test]
     fn weighted_mea_is_the_weighted_mean_of_the_window_cosines() {
-        let grid = Grid {
-            crs: "LOCAL".into(),
-            origin_x: 0.0,
-            origin_y: 4.0,
-            cell_m: 4.0,
-            rows: 2,
-            cols: 2,
-            dims: 2,
-            window_m: 4.0,
-        };
+        let grid = Grid::local(Point::new(0.0, 4.0), 4.0, 4.0, [2, 2], 2);
         // The west column of nodes holds x̂, the east one ŷ.
         let field = InMemoryField::new(grid, vec![1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0]).unwrap();
         let mut set = WindowSet::new(2);

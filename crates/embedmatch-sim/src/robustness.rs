@@ -235,16 +235,13 @@ pub fn run(
         None => {
             world = RandomField::new(cfg.dims, cfg.corr_m, cfg.seed)?;
             let n = (cfg.field_m / cfg.cell_m).floor() as usize + 1;
-            let grid = Grid {
-                crs: "LOCAL".into(),
-                origin_x: 0.0,
-                origin_y: (n - 1) as f64 * cfg.cell_m,
-                cell_m: cfg.cell_m,
-                rows: n,
-                cols: n,
-                dims: cfg.dims,
-                window_m: cfg.window_m,
-            };
+            let grid = Grid::local(
+                Point::new(0.0, (n - 1) as f64 * cfg.cell_m),
+                cfg.cell_m,
+                cfg.window_m,
+                [n, n],
+                cfg.dims,
+            );
             generated = world.rasterize(grid)?;
             let w = &world;
             (

@@ -149,16 +149,13 @@ mod tests {
         let world = RandomField::new(32, 10.0, seed).unwrap();
         let n = 61;
         let field = world
-            .rasterize(Grid {
-                crs: "LOCAL".into(),
-                origin_x: 0.0,
-                origin_y: (n - 1) as f64 * 4.0,
-                cell_m: 4.0,
-                rows: n,
-                cols: n,
-                dims: 32,
-                window_m: 8.0,
-            })
+            .rasterize(Grid::local(
+                Point::new(0.0, (n - 1) as f64 * 4.0),
+                4.0,
+                8.0,
+                [n, n],
+                32,
+            ))
             .unwrap();
         let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed);
         let mut set = WindowSet::new(32);

@@ -99,16 +99,13 @@ mod tests {
     fn world(seed: u64) -> (RandomField, InMemoryField) {
         let world = RandomField::new(64, 12.0, seed).unwrap();
         let n = 51;
-        let grid = Grid {
-            crs: "LOCAL".into(),
-            origin_x: 0.0,
-            origin_y: (n - 1) as f64 * CELL_M,
-            cell_m: CELL_M,
-            rows: n,
-            cols: n,
-            dims: 64,
-            window_m: 16.0,
-        };
+        let grid = Grid::local(
+            Point::new(0.0, (n - 1) as f64 * CELL_M),
+            CELL_M,
+            16.0,
+            [n, n],
+            64,
+        );
         let field = world.rasterize(grid).unwrap();
         (world, field)
     }

@@ -224,16 +224,7 @@ mod tests {
     use super::*;
 
     fn grid() -> Grid {
-        Grid {
-            crs: "LOCAL".into(),
-            origin_x: 100.0,
-            origin_y: 500.0,
-            cell_m: 4.0,
-            rows: 10,
-            cols: 20,
-            dims: 3,
-            window_m: 16.0,
-        }
+        Grid::local(Point::new(100.0, 500.0), 4.0, 16.0, [10, 20], 3)
     }
 
     #[test]

@@ -184,16 +184,7 @@ mod tests {
     use super::*;
 
     fn linear_field() -> InMemoryField {
-        let grid = Grid {
-            crs: "LOCAL".into(),
-            origin_x: 0.0,
-            origin_y: 40.0,
-            cell_m: 4.0,
-            rows: 11,
-            cols: 11,
-            dims: 2,
-            window_m: 16.0,
-        };
+        let grid = Grid::local(Point::new(0.0, 40.0), 4.0, 16.0, [11, 11], 2);
         InMemoryField::from_fn(grid, |p, out| {
             out[0] = p.x as f32;
             out[1] = (2.0 * p.y) as f32;
@@ -241,16 +232,7 @@ mod tests {
 
     #[test]
     fn a_patch_samples_exactly_like_the_field_inside_it_and_keeps_holes() {
-        let grid = Grid {
-            crs: "LOCAL".into(),
-            origin_x: 0.0,
-            origin_y: 100.0,
-            cell_m: 4.0,
-            rows: 26,
-            cols: 26,
-            dims: 3,
-            window_m: 16.0,
-        };
+        let grid = Grid::local(Point::new(0.0, 100.0), 4.0, 16.0, [26, 26], 3);
         let mut f = InMemoryField::from_fn(grid, |p, out| {
             out.copy_from_slice(&[p.x.sin() as f32, (0.1 * p.y).cos() as f32, 1.0]);
         })

@@ -447,17 +447,18 @@ where
             return FixOutcome::Rejected(summary);
         }
         summary.by_sequence = !by_frame;
+        // Accepted against the prediction: the odometry jumped.
+        let jumped = !(by_frame || fits_prediction);
         match self.config.fix_sigma_m {
-            Some(sf) if by_frame || fits_prediction => {
+            Some(sf) if !jumped => {
                 let (vp, vf) = (sigma * sigma, sf * sf);
                 let gain = vp / (vp + vf);
                 point.estimate = predicted + (fix.position - predicted) * gain;
                 point.sigma_m = (vp * vf / (vp + vf)).sqrt();
             }
             _ => {
-                if !(by_frame || fits_prediction) {
-                    // The odometry jumped: baselines across the jump measure it,
-                    // not the odometry's bias.
+                if jumped {
+                    // Baselines across the jump measure it, not the odometry's bias.
                     self.calibration.restart_baseline();
                 }
                 point.estimate = fix.position;

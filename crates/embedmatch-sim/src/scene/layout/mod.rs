@@ -61,8 +61,8 @@ impl Builder {
     /// `visit(self, p, dir)` handles the station at `p` (`dir` the unit direction of
     /// the line there) and returns the distance to the next station. Houses, cars
     /// and roadside trees are all strung along roads this way; the visitor draws its
-    /// gap before anything else so that the random stream is the same as before
-    /// this walk was shared.
+    /// gap before anything else, so that each layout's random stream stays in the
+    /// order its scenes were generated with.
     fn walk_line(
         &mut self,
         points: &[[f64; 2]],
