@@ -38,7 +38,7 @@ pub const DEFAULT_AGREE: usize = 3;
 /// (effnet-lite0, 8 m field; search fixes more than 5 m off had margins of at
 /// most 0.038; the fixes within 2 m had a median of 0.063–0.099 per domain).
 /// At 0.03, two fixes about 20 m off with margins of 0.032 and 0.035 were
-/// accepted on held-out flights.
+/// accepted on the procedural flights of scenes 51 and 52.
 pub const DEFAULT_MIN_MARGIN: f64 = 0.04;
 /// Two fixes agree when their offsets from dead reckoning differ by at most
 /// this many combined σ (both fixes' and the odometry's between them).

@@ -47,7 +47,7 @@ pub const MOTION_GATE_FLOOR_M: f64 = 3.0;
 /// A measured step's length may differ from the median of the last
 /// [`MOTION_GATE_LENGTH_STEPS`] good steps by at most this share of it plus
 /// [`MOTION_GATE_FLOOR_M`]: frames come at a steady spacing, and a turn changes
-/// the direction of a step, not its length. On a held-out lawnmower flight a
+/// the direction of a step, not its length. On a procedural lawnmower flight (scene 52) a
 /// wrong correlation peak at a turn gave a 7 m step after 20 m ones, which the
 /// direction gate let through (its change, 26 m, is what a right-angle turn
 /// gives) and dead reckoning then repeated for 25 frames. The median, not the
