@@ -38,6 +38,26 @@ pub fn escape_controls(text: &str) -> String {
     out
 }
 
+/// Exit status of a failure where a retry later can succeed without any change:
+/// `--finish` before every shard is done (sysexits' `EX_TEMPFAIL`), so that a job
+/// that polls for the shards can tell waiting from a real failure.
+pub const EXIT_TRY_AGAIN: u8 = 75;
+
+/// The exit status for a failure: [`EXIT_TRY_AGAIN`] or 1.
+pub fn exit_status(e: &anyhow::Error) -> u8 {
+    let waiting = e.chain().any(|c| {
+        matches!(
+            c.downcast_ref::<embedmatch_online::prep::PrepError>(),
+            Some(embedmatch_online::prep::PrepError::ShardsUnfinished { .. })
+        )
+    });
+    if waiting {
+        EXIT_TRY_AGAIN
+    } else {
+        1
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

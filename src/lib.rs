@@ -20,7 +20,7 @@ use std::process::ExitCode;
 /// The `main` of both binaries: parses `P`, runs it, and turns the outcome into an
 /// exit code. Help and version go to stdout as clap prints them; a usage error is
 /// clap's first line (exit 2); a failure is `error: ` and the error's one line
-/// (exit 1); a reader of stdout that went away ends it quietly (exit 141, see
+/// (exit 1, or 75 where trying again later can succeed); a reader of stdout that went away ends it quietly (exit 141, see
 /// [`stdout::EXIT_BROKEN_PIPE`]).
 pub fn main_with<P: Parser>(run: impl FnOnce(P) -> anyhow::Result<()>) -> ExitCode {
     let parsed = match P::try_parse() {
@@ -40,7 +40,7 @@ pub fn main_with<P: Parser>(run: impl FnOnce(P) -> anyhow::Result<()>) -> ExitCo
         Err(e) if stdout::is_broken_pipe(&e) => ExitCode::from(stdout::EXIT_BROKEN_PIPE),
         Err(e) => {
             eprintln!("error: {}", error_line::one_line(&e));
-            ExitCode::FAILURE
+            ExitCode::from(error_line::exit_status(&e))
         }
     }
 }

@@ -39,7 +39,8 @@ struct FileReport {
     dtype: StorageDtype,
     bytes_per_cell: usize,
     block_rows: u32,
-    created_utc: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    created_utc: Option<String>,
     file_bytes: u64,
     complete: bool,
     blocks_done: usize,
@@ -288,7 +289,12 @@ fn print_file(r: &FileReport, json: bool) -> anyhow::Result<()> {
         r.bytes_per_cell,
         r.block_rows
     )?;
-    outln!("created:     {}", r.created_utc)?;
+    outln!(
+        "created:     {}",
+        r.created_utc.as_deref().unwrap_or(
+            "not recorded (a prep tile: its bytes depend on the inputs and settings only)"
+        )
+    )?;
     outln!("size:        {} bytes", r.file_bytes)?;
     outln!(
         "complete:    {} ({} of {} row blocks)",

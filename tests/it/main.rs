@@ -25,6 +25,7 @@ mod hostile;
 mod layers;
 mod mavlink;
 mod prep;
+mod prep_shard;
 mod projection;
 mod simulation;
 mod synth_frame;

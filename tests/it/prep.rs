@@ -9,7 +9,7 @@ use std::process::{Command, Output};
 const EXE: &str = crate::cli::PREP;
 /// 8 m windows every metre in 64 m tiles: on the 128 m × 96 m raster, 121 × 89
 /// cells in 2 × 2 tiles, bands of 32 rows (two per full tile).
-const PREP_ARGS: [&str; 14] = [
+pub const PREP_ARGS: [&str; 14] = [
     "--embedder",
     "test-colour",
     "--window-m",
@@ -27,13 +27,13 @@ const PREP_ARGS: [&str; 14] = [
 ];
 // Long enough that a poll every 5 ms sees each kill point even when the test
 // process is starved by parallel tests on two cores.
-const BAND_DELAY_MS: &str = "400";
+pub const BAND_DELAY_MS: &str = "400";
 
-fn raster(dir: &Path) -> PathBuf {
+pub fn raster(dir: &Path) -> PathBuf {
     png_raster(dir, "map", (ORIGIN_X, ORIGIN_Y), (512, 384), 0.25, texture)
 }
 
-fn prep(input: &Path, out: &Path, extra: &[&str]) -> Output {
+pub fn prep(input: &Path, out: &Path, extra: &[&str]) -> Output {
     Command::new(EXE)
         .arg(input)
         .arg("--out")
@@ -45,7 +45,7 @@ fn prep(input: &Path, out: &Path, extra: &[&str]) -> Output {
 }
 
 /// Starts a slowed-down prep and SIGKILLs it once `ready()` holds.
-fn kill_when(input: &Path, out: &Path, extra: &[&str], ready: impl Fn() -> bool) {
+pub fn kill_when(input: &Path, out: &Path, extra: &[&str], ready: impl Fn() -> bool) {
     let mut cmd = Command::new(EXE);
     cmd.arg(input)
         .arg("--out")
@@ -59,11 +59,11 @@ fn kill_when(input: &Path, out: &Path, extra: &[&str], ready: impl Fn() -> bool)
 /// When to kill a run, from the state of its output directory.
 type KillPoint = Box<dyn Fn(&Path) -> bool>;
 
-fn blocks_done(path: &Path) -> usize {
+pub fn blocks_done(path: &Path) -> usize {
     EmfInfo::read(path).map(|i| i.blocks_done()).unwrap_or(0)
 }
 
-fn stderr(o: &Output) -> String {
+pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 

@@ -1,5 +1,5 @@
 //! Shared helpers of the prep tests: small georeferenced rasters made on the fly,
-//! and byte-level views of region files.
+//! the files of a region, and a deterministic test embedder.
 #![allow(dead_code)]
 
 use embedmatch_core::field::EmfInfo;
@@ -47,14 +47,6 @@ pub fn png_raster(
     path
 }
 
-/// The data section of a complete or partial `.emf` file.
-pub fn data_section(path: &Path) -> Vec<u8> {
-    let info = EmfInfo::read(path).unwrap();
-    let bytes = std::fs::read(path).unwrap();
-    let l = info.layout;
-    bytes[l.data_offset as usize..(l.data_offset + l.data_len) as usize].to_vec()
-}
-
 /// The `.emf` files of a region directory, sorted.
 pub fn tile_files(dir: &Path) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
@@ -65,9 +57,9 @@ pub fn tile_files(dir: &Path) -> Vec<PathBuf> {
     v
 }
 
-/// Asserts that two regions hold the same tiles with the same bytes of data, the
-/// same block checksums, the same manifest, and the same metadata apart from the
-/// creation time.
+/// Asserts that two regions are the same bytes: the same tile files, each
+/// identical (data, block checksums, metadata: prep keeps wall-clock time out of
+/// them), and the same manifest.
 pub fn assert_same_region(a: &Path, b: &Path) {
     let (ta, tb) = (tile_files(a), tile_files(b));
     assert!(!ta.is_empty());
@@ -76,17 +68,16 @@ pub fn assert_same_region(a: &Path, b: &Path) {
         tb.iter().map(|p| p.file_name()).collect::<Vec<_>>()
     );
     for (x, y) in ta.iter().zip(&tb) {
+        let (ix, iy) = (EmfInfo::read(x).unwrap(), EmfInfo::read(y).unwrap());
+        assert!(ix.complete && iy.complete, "{}", y.display());
+        assert_eq!(ix.meta.first_difference(&iy.meta), None, "{}", y.display());
         assert!(
-            data_section(x) == data_section(y),
-            "{}: data differs",
+            std::fs::read(x).unwrap() == std::fs::read(y).unwrap(),
+            "{}: bytes differ",
             y.display()
         );
-        let (ix, iy) = (EmfInfo::read(x).unwrap(), EmfInfo::read(y).unwrap());
-        assert_eq!(ix.block_crc, iy.block_crc, "{}", y.display());
-        assert!(ix.complete && iy.complete);
-        assert_eq!(ix.meta.first_difference(&iy.meta), None, "{}", y.display());
     }
-    let manifest = |d: &Path| std::fs::read_to_string(d.join("region.json")).unwrap();
+    let manifest = |d: &Path| std::fs::read(d.join("region.json")).unwrap();
     assert_eq!(manifest(a), manifest(b));
 }
 

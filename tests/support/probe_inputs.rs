@@ -1,7 +1,7 @@
 // Shared by the build scripts of the crates whose tests need inputs that a fresh
 // clone may lack: the EfficientNet-Lite0 weights (tools/fetch-weights.sh), the
 // WildNav tiles beside the checkout, python3 with OpenCV or pymavlink, an
-// AMX-BF16 CPU. Each
+// AMX-BF16 CPU, a Slurm installation. Each
 // present input sets a cfg, and a test that needs an absent one is compiled as
 // `#[ignore = "needs …"]`, so the runner reports it as skipped, not passed.
 //
@@ -18,6 +18,7 @@ enum Input {
     OpenCv,
     AmxBf16,
     Pymavlink,
+    Slurm,
 }
 
 #[allow(dead_code)]
@@ -37,6 +38,7 @@ fn probe_inputs(inputs: &[Input]) {
         "has_cv2",
         "has_amx_bf16",
         "has_pymavlink",
+        "has_slurm",
     ];
     for n in names {
         println!("cargo::rustc-check-cfg=cfg({n})");
@@ -93,6 +95,26 @@ fn probe_inputs(inputs: &[Input]) {
                 println!("cargo::rerun-if-changed={}", watched.display());
                 python(&baselines_python, "import pymavlink.dialects.v20.common")
             }
+            // A single-node cluster the test brings up itself
+            // (tools/slurm/local-cluster.sh): the daemons, the client, and root,
+            // as the daemons run jobs as their own user.
+            Input::Slurm => {
+                let on_path = |name: &str| {
+                    let path = std::env::var_os("PATH").unwrap_or_default();
+                    std::env::split_paths(&path)
+                        .chain([PathBuf::from("/usr/sbin"), PathBuf::from("/sbin")])
+                        .any(|d| d.join(name).is_file())
+                };
+                let root_user = std::fs::read_to_string("/proc/self/status").is_ok_and(|s| {
+                    s.lines()
+                        .find(|l| l.starts_with("Uid:"))
+                        .is_some_and(|l| l.split_whitespace().nth(2) == Some("0"))
+                });
+                ["munged", "slurmctld", "slurmd", "sbatch", "sinfo"]
+                    .iter()
+                    .all(|n| on_path(n))
+                    && root_user
+            }
         };
         if present {
             let i = inputs_index(input);
@@ -111,5 +133,6 @@ fn inputs_index(input: Input) -> usize {
         Input::OpenCv => 4,
         Input::AmxBf16 => 5,
         Input::Pymavlink => 6,
+        Input::Slurm => 7,
     }
 }

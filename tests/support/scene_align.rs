@@ -64,6 +64,7 @@ pub fn prep_scene(
         out_dir: out.to_path_buf(),
         resume: false,
         windows_per_call: None,
+        shard: None,
         band_delay: Duration::ZERO,
     };
     let prep = run_prep(&job, &|_| {}).unwrap();

@@ -24,6 +24,38 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     write_via_temporary(&tmp, path, bytes)
 }
 
+/// Writes `bytes` under `path` only if nothing is there yet, atomically: into a
+/// temporary file beside it (see [`write_atomically`]), then hard-linked to `path`,
+/// which fails rather than replace anything. Returns `false` (and writes nothing)
+/// where `path` already exists. Several processes racing to create one file on a
+/// shared file system (the shards of one prep run) thus agree on a single winner,
+/// and a reader never sees the file half-written.
+pub fn write_new_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<bool> {
+    let Some(file_name) = path.file_name() else {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("{}: not a file path", path.display()),
+        ));
+    };
+    if std::fs::symlink_metadata(path).is_ok() {
+        return Ok(false);
+    }
+    let mut tmp_name = std::ffi::OsString::from(".");
+    tmp_name.push(file_name);
+    tmp_name.push(format!(".partial-{}", std::process::id()));
+    let tmp = path.with_file_name(tmp_name);
+    let mut f = create_new_refusing_links(&tmp)?;
+    let written = f.write_all(bytes).and_then(|()| f.sync_all());
+    drop(f);
+    let linked = written.and_then(|()| match std::fs::hard_link(&tmp, path) {
+        Ok(()) => Ok(true),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Ok(false),
+        Err(e) => Err(e),
+    });
+    let _ = std::fs::remove_file(&tmp);
+    linked
+}
+
 /// Writes `bytes` to the new file `tmp` (refusing a link or anything else planted
 /// under that name, see [`create_new_refusing_links`]), syncs it and renames it to
 /// `path`. The rename replaces `path` itself, never what a link there points to.
@@ -162,6 +194,24 @@ pub fn create_new_refusing_links(path: &Path) -> std::io::Result<File> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_new_file_is_written_once_and_never_replaced() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("plan.json");
+        assert!(write_new_atomically(&path, b"first").unwrap());
+        assert!(!write_new_atomically(&path, b"second").unwrap());
+        assert_eq!(std::fs::read(&path).unwrap(), b"first");
+        // A link planted under the name is left alone, not written through.
+        let target = dir.path().join("elsewhere");
+        let link = dir.path().join("linked.json");
+        std::os::unix::fs::symlink(&target, &link).unwrap();
+        assert!(!write_new_atomically(&link, b"x").unwrap());
+        assert!(!target.exists());
+        // No temporary file is left beside them.
+        let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+        assert_eq!(names.len(), 2);
+    }
 
     #[test]
     fn a_file_over_its_cap_is_refused_before_reading() {

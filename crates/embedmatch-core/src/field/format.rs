@@ -73,8 +73,12 @@ pub struct FieldMetadata {
     pub dtype: StorageDtype,
     /// Rows per checksummed block.
     pub block_rows: u32,
-    /// RFC 3339 UTC time the file was first created (kept across resumes).
-    pub created_utc: String,
+    /// RFC 3339 UTC time the file was first created (kept across resumes); absent
+    /// where the writer keeps wall-clock time out of the bytes (prep, whose tiles
+    /// are a function of the inputs and settings alone, so that a sharded run and a
+    /// single process write the same files).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub created_utc: Option<String>,
     /// How the field was made; absent in fields from writers that record none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub provenance: Option<Provenance>,
@@ -94,7 +98,7 @@ impl FieldMetadata {
             sources,
             dtype,
             block_rows: DEFAULT_BLOCK_ROWS,
-            created_utc: utc_now_rfc3339(),
+            created_utc: Some(utc_now_rfc3339()),
             provenance: None,
         }
     }

@@ -217,7 +217,7 @@ fn writer_refuses_bad_rows_and_unfinished_files_stay_partial() {
 
     // Different metadata: refused, naming the field.
     let mut other = meta(g.clone(), StorageDtype::F16, 4);
-    other.created_utc = "2001-01-01T00:00:00Z".into();
+    other.created_utc = Some("2001-01-01T00:00:00Z".into());
     match FieldWriter::create(&path, other) {
         Err(FieldError::MetadataMismatch { field, .. }) => assert_eq!(field, "dtype"),
         Err(e) => panic!("unexpected error {e}"),

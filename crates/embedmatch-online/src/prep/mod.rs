@@ -17,11 +17,14 @@
 
 pub mod coverage;
 pub mod embedders;
+pub mod estimate;
+pub mod finish;
 pub mod inputs;
 pub mod plan;
 pub mod resources;
 pub mod run;
 pub mod settings;
+pub mod shard;
 pub mod state;
 
 pub use coverage::{region_coverage, Coverage, HoleComponent};
@@ -29,9 +32,12 @@ pub use embedders::{
     default_window_m, load_embedder, EmbedderKind, EmbedderProfile, LoadedEmbedder,
 };
 pub use embedmatch_embed::colour_stats::ColourStatsEmbedder;
+pub use estimate::{estimate_plan, PlanEstimate};
+pub use finish::{finish_region, FinishEvent, FinishOutcome};
 pub use plan::{BandRender, PrepPlan};
 pub use run::{run_prep, PrepEvent, PrepJob, PrepOutcome, RunMode};
 pub use settings::{window_and_stride_from_camera, PrepSettings};
+pub use shard::Shard;
 
 use std::path::PathBuf;
 
@@ -50,6 +56,24 @@ pub enum PrepError {
     TooSmall(String),
     #[error("{}: already exists; pass --resume to continue that run, or choose another --out", path.display())]
     OutputExists { path: PathBuf },
+    #[error("{}: shard {shard} {}; pass --resume to {}", path.display(), if *finished { "is already finished" } else { "was begun by an earlier run" }, if *finished { "check it and stop" } else { "continue it" })]
+    ShardBegun {
+        path: PathBuf,
+        shard: shard::Shard,
+        finished: bool,
+    },
+    #[error("{}: {} of {count} shards not finished ({}): run them (with --resume where one was stopped), then finish again; nothing was written", path.display(), missing.len(), shown_shards(missing))]
+    ShardsUnfinished {
+        path: PathBuf,
+        count: usize,
+        missing: Vec<usize>,
+    },
+    #[error("{}: shard {shard}: {what}; rerun that shard with --resume, then finish again; nothing was written", path.display())]
+    ShardDisagrees {
+        path: PathBuf,
+        shard: shard::Shard,
+        what: String,
+    },
     #[error("{}: exists but holds no prep run to resume (no {}); choose another --out", path.display(), state::STATE_NAME)]
     NothingToResume { path: PathBuf },
     #[error("{}: cannot resume: {what} differs (was {was}, now {now}); rerun with the original settings, or choose another --out", path.display())]
@@ -102,6 +126,16 @@ pub enum PrepError {
 impl From<embedmatch_embed::registry::LoadError> for PrepError {
     fn from(e: embedmatch_embed::registry::LoadError) -> Self {
         PrepError::Load(Box::new(e))
+    }
+}
+
+/// Shard numbers for a message: all of a few, or the first ones and a count.
+fn shown_shards(missing: &[usize]) -> String {
+    const SHOWN: usize = 12;
+    let head: Vec<String> = missing.iter().take(SHOWN).map(|k| k.to_string()).collect();
+    match missing.len().checked_sub(SHOWN) {
+        Some(more) if more > 0 => format!("{} and {more} more", head.join(", ")),
+        _ => head.join(", "),
     }
 }
 

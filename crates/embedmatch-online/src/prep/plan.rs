@@ -228,7 +228,7 @@ pub fn rect_meets_polygon(rect: &Extent, polygon: &[Point]) -> bool {
     })
 }
 
-fn point_in_polygon(p: Point, polygon: &[Point]) -> bool {
+pub(crate) fn point_in_polygon(p: Point, polygon: &[Point]) -> bool {
     let n = polygon.len();
     let mut inside = false;
     let mut j = n - 1;

@@ -9,6 +9,14 @@ pub fn peak_rss_bytes() -> Option<u64> {
     Some(kib * 1024)
 }
 
+/// The CPU's model name as the kernel reports it (`/proc/cpuinfo`), for
+/// measurements that must say which machine they came from.
+pub fn cpu_model() -> Option<String> {
+    let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("model name"))?;
+    Some(line.split_once(':')?.1.trim().to_string())
+}
+
 #[cfg(test)]
 mod tests {
     #[test]

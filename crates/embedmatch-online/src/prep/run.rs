@@ -3,6 +3,7 @@
 
 use super::coverage::{region_coverage, Coverage};
 use super::plan::PrepPlan;
+use super::shard::{self, Shard, ShardManifest};
 use super::state::{self, PrepState, Start};
 use super::{PrepError, PrepSettings};
 use embedmatch_core::field::{
@@ -35,6 +36,9 @@ pub struct PrepJob<'a> {
     pub out_dir: PathBuf,
     /// Continue an interrupted run in `out_dir` instead of refusing it.
     pub resume: bool,
+    /// Write only this part of the region (and record it in `shards/`), leaving
+    /// `region.json` to the finish step; `None` writes the whole region.
+    pub shard: Option<Shard>,
     /// Windows per embedder call; `None` embeds a band's windows in one call (what a
     /// dense model needs: one forward pass per band).
     pub windows_per_call: Option<usize>,
@@ -65,10 +69,17 @@ pub enum RunMode {
 pub struct PrepOutcome {
     pub dir: PathBuf,
     pub mode: RunMode,
+    /// The part of the region this run wrote; `None` for the whole region.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub shard: Option<Shard>,
     pub grid: Grid,
+    /// Tiles this run is responsible for (the shard's, or the region's).
     pub tiles: usize,
     pub skipped_tiles: usize,
-    pub coverage: Coverage,
+    /// Which cells hold embeddings; only for a whole region (a shard alone does
+    /// not open as one).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub coverage: Option<Coverage>,
     /// Cells written by this run (the rest came from an earlier one).
     pub cells_written: usize,
     /// Windows embedded by this run (written cells whose window is imaged).
@@ -109,25 +120,16 @@ pub fn run_prep(
 ) -> Result<PrepOutcome, PrepError> {
     let started = Instant::now();
     let identity = job.embedder.identity().clone();
-    let plan = PrepPlan::new(
-        job.mosaic.footprints(),
-        job.mosaic.extent(),
-        &job.mosaic.target_crs().to_string(),
-        &job.settings,
-        identity.dims,
-        DEFAULT_BLOCK_ROWS,
-    )?;
-    if plan.tiles.is_empty() {
-        return Err(PrepError::TooSmall(
-            "no tile of the lattice reaches the imagery".into(),
-        ));
-    }
+    let plan = plan_of(job)?;
     let mut meta = FieldMetadata::new(
         plan.grid.clone(),
         identity,
         job.sources.clone(),
         job.settings.dtype,
     );
+    // The wall-clock time goes to prep.json, not into the tiles: their bytes are a
+    // function of the inputs and settings, whichever process writes them.
+    meta.created_utc = None;
     meta.block_rows = plan.block_rows;
     let mut provenance = job.provenance.clone();
     for (k, v) in job.settings.to_json() {
@@ -136,22 +138,26 @@ pub fn run_prep(
     meta.provenance = Some(provenance);
     meta.validate()
         .map_err(|what| PrepError::Settings(format!("field metadata: {what}")))?;
-    let fresh = PrepState::new(meta, plan.tile_cells, plan.band_rows, plan.tiles.clone());
-    let (state, mode) = match state::begin(&job.out_dir, fresh, job.resume)? {
+    let mut fresh = PrepState::new(meta, plan.tile_cells, plan.band_rows, plan.tiles.clone());
+    if let Some(s) = job.shard {
+        let weights = shard::imaged_cells(&plan, job.mosaic.footprints());
+        fresh = fresh.sharded(s.count, shard::partition(&weights, s.count));
+    }
+    let (state, mode) = match state::begin(&job.out_dir, fresh, job.resume, job.shard)? {
         Start::Fresh(s) => (s, RunMode::Fresh),
         Start::Resumed(s) => (s, RunMode::Resumed),
         Start::Complete(s) => (s, RunMode::AlreadyComplete),
     };
+    let mine = state.tiles_of(job.shard.unwrap_or(Shard { index: 0, count: 1 }));
     let mut counters = Counters::default();
     if mode != RunMode::AlreadyComplete {
-        let total = plan.planned_cells();
-        let done = state
-            .tiles
+        let total = mine.iter().map(|t| t.rows * t.cols).sum();
+        let done = mine
             .iter()
             .map(|t| cells_already_done(&job.out_dir, t))
             .sum();
         events(PrepEvent::Started { total, done });
-        for entry in &state.tiles {
+        for entry in &mine {
             let tile = TileJob {
                 job,
                 plan: &plan,
@@ -160,20 +166,31 @@ pub fn run_prep(
             };
             tile.run(&mut counters, events)?;
         }
-        let manifest = RegionManifest::new(
-            state.metadata.grid.clone(),
-            state.metadata.embedder.clone(),
-            state.tiles.clone(),
-        );
-        write_manifest(&job.out_dir, &manifest)?;
+        match job.shard {
+            Some(s) => {
+                let (_, plan_sha256) = state::read_with_hash(&job.out_dir)?;
+                ShardManifest::write(&job.out_dir, s, &plan_sha256, &mine)?;
+            }
+            None => {
+                let manifest = RegionManifest::new(
+                    state.metadata.grid.clone(),
+                    state.metadata.embedder.clone(),
+                    state.tiles.clone(),
+                );
+                write_manifest(&job.out_dir, &manifest)?;
+            }
+        }
     }
-    let region = Region::open(&job.out_dir)?;
-    let coverage = region_coverage(&region)?;
+    let coverage = match job.shard {
+        Some(_) => None,
+        None => Some(region_coverage(&Region::open(&job.out_dir)?)?),
+    };
     Ok(PrepOutcome {
         dir: job.out_dir.clone(),
         mode,
+        shard: job.shard,
         grid: state.metadata.grid.clone(),
-        tiles: state.tiles.len(),
+        tiles: mine.len(),
         skipped_tiles: plan.skipped_tiles,
         coverage,
         cells_written: counters.cells,
@@ -185,8 +202,26 @@ pub fn run_prep(
     })
 }
 
+/// The tiles and bands of `job`'s region; an error where no tile reaches imagery.
+pub(crate) fn plan_of(job: &PrepJob) -> Result<PrepPlan, PrepError> {
+    let plan = PrepPlan::new(
+        job.mosaic.footprints(),
+        job.mosaic.extent(),
+        &job.mosaic.target_crs().to_string(),
+        &job.settings,
+        job.embedder.identity().dims,
+        DEFAULT_BLOCK_ROWS,
+    )?;
+    if plan.tiles.is_empty() {
+        return Err(PrepError::TooSmall(
+            "no tile of the lattice reaches the imagery".into(),
+        ));
+    }
+    Ok(plan)
+}
+
 /// The metadata of one tile: the region's, on the tile's block of the lattice.
-fn tile_metadata(region: &FieldMetadata, entry: &TileEntry) -> FieldMetadata {
+pub(crate) fn tile_metadata(region: &FieldMetadata, entry: &TileEntry) -> FieldMetadata {
     let mut m = region.clone();
     let origin = region.grid.cell_center(entry.row0, entry.col0);
     m.grid = Grid {
@@ -218,7 +253,7 @@ fn cells_already_done(dir: &Path, entry: &TileEntry) -> usize {
 }
 
 /// A band's imagery and which of its windows are imaged.
-struct RenderedBand {
+pub(crate) struct RenderedBand {
     rows: Range<usize>,
     /// Tile-local rows to write, ascending.
     missing: Vec<usize>,
@@ -230,11 +265,11 @@ struct RenderedBand {
     centres: Vec<[f64; 2]>,
 }
 
-struct TileJob<'a> {
-    job: &'a PrepJob<'a>,
-    plan: &'a PrepPlan,
-    entry: &'a TileEntry,
-    meta: FieldMetadata,
+pub(crate) struct TileJob<'a> {
+    pub job: &'a PrepJob<'a>,
+    pub plan: &'a PrepPlan,
+    pub entry: &'a TileEntry,
+    pub meta: FieldMetadata,
 }
 
 impl TileJob<'_> {
@@ -303,7 +338,13 @@ impl TileJob<'_> {
         Ok(())
     }
 
-    fn render(&self, rows: Range<usize>, missing: Vec<usize>) -> Result<RenderedBand, PrepError> {
+    /// The imagery of tile-local `rows` and which windows of the `missing` ones
+    /// are imaged enough to embed.
+    pub(crate) fn render(
+        &self,
+        rows: Range<usize>,
+        missing: Vec<usize>,
+    ) -> Result<RenderedBand, PrepError> {
         let r = self.plan.band_render(self.entry, rows.clone());
         let image = self
             .job
@@ -352,45 +393,8 @@ impl TileJob<'_> {
     ) -> Result<(), PrepError> {
         let dims = self.meta.grid.dims;
         let cols = self.entry.cols;
-        let embedder = self.job.embedder;
         let t = Instant::now();
-        let mut vectors = Vec::with_capacity(band.centres.len() * dims);
-        if !band.centres.is_empty() {
-            let image = NorthUpImage {
-                rgb: band.image.rgb,
-                gsd_m: band.image.gsd_m,
-                valid: Some(band.image.valid),
-            };
-            let per_call = self
-                .job
-                .windows_per_call
-                .unwrap_or(band.centres.len())
-                .max(1);
-            for chunk in band.centres.chunks(per_call) {
-                let spec = WindowSpec {
-                    side_m: self.plan.grid.window_m,
-                    centres_m: chunk.to_vec(),
-                };
-                let v =
-                    embedder
-                        .embed_windows(&image, &spec)
-                        .map_err(|source| PrepError::Embed {
-                            embedder: embedder.identity().name.clone(),
-                            tile: self.entry.file.clone(),
-                            rows: band.rows.clone(),
-                            source,
-                        })?;
-                if v.len() != chunk.len() * dims {
-                    return Err(PrepError::Embedder(format!(
-                        "{} returned {} values for {} windows of {dims} dims",
-                        embedder.identity().name,
-                        v.len(),
-                        chunk.len()
-                    )));
-                }
-                vectors.extend_from_slice(&v);
-            }
-        }
+        let (vectors, band) = self.embed(band)?;
         counters.embed += t.elapsed();
         counters.windows += band.centres.len();
         let mut next = vectors.chunks_exact(dims);
@@ -415,6 +419,71 @@ impl TileJob<'_> {
         }
         Ok(())
     }
+
+    /// The vectors of the band's imaged windows, in the order of its centres
+    /// (the band comes back without its image, which the embedder consumed).
+    pub(crate) fn embed(&self, band: RenderedBand) -> Result<(Vec<f32>, BandWindows), PrepError> {
+        let dims = self.meta.grid.dims;
+        let embedder = self.job.embedder;
+        let RenderedBand {
+            rows,
+            missing,
+            image,
+            valid,
+            centres,
+        } = band;
+        let mut vectors = Vec::with_capacity(centres.len() * dims);
+        if !centres.is_empty() {
+            let image = NorthUpImage {
+                rgb: image.rgb,
+                gsd_m: image.gsd_m,
+                valid: Some(image.valid),
+            };
+            let per_call = self.job.windows_per_call.unwrap_or(centres.len()).max(1);
+            for chunk in centres.chunks(per_call) {
+                let spec = WindowSpec {
+                    side_m: self.plan.grid.window_m,
+                    centres_m: chunk.to_vec(),
+                };
+                let v =
+                    embedder
+                        .embed_windows(&image, &spec)
+                        .map_err(|source| PrepError::Embed {
+                            embedder: embedder.identity().name.clone(),
+                            tile: self.entry.file.clone(),
+                            rows: rows.clone(),
+                            source,
+                        })?;
+                if v.len() != chunk.len() * dims {
+                    return Err(PrepError::Embedder(format!(
+                        "{} returned {} values for {} windows of {dims} dims",
+                        embedder.identity().name,
+                        v.len(),
+                        chunk.len()
+                    )));
+                }
+                vectors.extend_from_slice(&v);
+            }
+        }
+        Ok((
+            vectors,
+            BandWindows {
+                missing,
+                valid,
+                centres,
+            },
+        ))
+    }
+}
+
+/// Which of a band's cells were embedded, once its image is gone.
+pub(crate) struct BandWindows {
+    /// Tile-local rows, ascending.
+    pub missing: Vec<usize>,
+    /// Per missing row × column: whether the cell's window was embedded.
+    pub valid: Vec<bool>,
+    /// Centres of the embedded windows.
+    pub centres: Vec<[f64; 2]>,
 }
 
 /// Summed-area table of a band's validity mask.

@@ -7,5 +7,6 @@ mod prep_common;
 
 mod mavlink_link;
 mod prep_region;
+mod prep_shard;
 mod prep_wildnav;
 mod slam_io;

@@ -46,6 +46,7 @@ fn job<'a>(
         out_dir: out.to_path_buf(),
         resume,
         windows_per_call: None,
+        shard: None,
         band_delay: Duration::ZERO,
     }
 }
@@ -86,7 +87,7 @@ fn every_cell_holds_the_embedding_of_its_own_window() {
         Point::new(ORIGIN_X + 4.0, ORIGIN_Y - 4.0)
     );
     assert_eq!(g.crs, UTM34N);
-    assert_eq!(outcome.coverage.present, g.cells());
+    assert_eq!(outcome.coverage.as_ref().unwrap().present, g.cells());
     assert!(outcome.tiles >= 9 && outcome.skipped_tiles == 0);
     // Each cell against the window rendered and embedded on its own.
     let mosaic = open_mosaic(&[input], Some(Crs::parse(UTM34N).unwrap()), None).unwrap();
@@ -177,10 +178,10 @@ fn gaps_between_rasters_are_holes_and_tiles_without_imagery_are_skipped() {
             present += usize::from(expected);
         }
     }
-    assert_eq!(outcome.coverage.present, present);
-    assert_eq!(outcome.coverage.cells, g.cells());
+    assert_eq!(outcome.coverage.as_ref().unwrap().present, present);
+    assert_eq!(outcome.coverage.as_ref().unwrap().cells, g.cells());
     // The gap is one hole reaching the lattice edge on both sides.
-    let big = &outcome.coverage.holes[0];
+    let big = &outcome.coverage.as_ref().unwrap().holes[0];
     assert!(big.touches_edge && big.cells > g.cells() / 2, "{big:?}");
     assert_eq!(
         region.manifest().tiles.len() + outcome.skipped_tiles,
@@ -233,7 +234,10 @@ fn nodata_of_a_geotiff_fixture_becomes_holes() {
         }
     }
     assert!(holes > 0);
-    assert_eq!(outcome.coverage.cells - outcome.coverage.present, holes);
+    assert_eq!(
+        outcome.coverage.as_ref().unwrap().cells - outcome.coverage.as_ref().unwrap().present,
+        holes
+    );
     region.verify().unwrap();
     // The metadata records the input's hash and the settings.
     let (_, tile) = region.tiles().next().unwrap();

@@ -95,13 +95,14 @@ fn prep_wildnav(name: &str, embedder: &dyn Embedder, settings: PrepSettings) {
         out_dir: out.path().join("wildnav"),
         resume: false,
         windows_per_call: None,
+        shard: None,
         band_delay: Duration::ZERO,
     };
     let outcome = run_prep(&job, &|_| {}).unwrap();
     let region = Region::open(&job.out_dir).unwrap();
     let g = region.grid().clone();
     let e = g.extent();
-    let c = &outcome.coverage;
+    let c = outcome.coverage.as_ref().unwrap();
     println!(
         "wildnav, {name} at {} m/px: {} inputs ({} files hashed) → lattice {}×{} cells of {} m in {}, cell-centre extent {:.0} m × {:.0} m",
         settings.gsd_m,

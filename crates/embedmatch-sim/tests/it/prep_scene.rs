@@ -25,7 +25,8 @@ fn run_both_seasons(
     let summer = dir.join("summer.tif");
     write_scene(&scene, Domain::Summer, &summer);
     let (prep, region) = prep_scene(&summer, &dir.join("field"), embedder, &settings);
-    assert_eq!(prep.coverage.present, prep.coverage.cells);
+    let coverage = prep.coverage.as_ref().unwrap();
+    assert_eq!(coverage.present, coverage.cells);
     println!(
         "scene {SCENE_M} m at {GSD_M} m/px, {name}: prepped {} windows at {:.0} windows/s",
         prep.windows_embedded,

@@ -2,16 +2,20 @@
 //! embedding-field region, once, before a flight. Parses, calls `embedmatch_online::prep`,
 //! prints.
 
+mod finish;
+mod plan;
+
 use anyhow::Context;
 use clap::Parser;
 use embedmatch_core::field::{Provenance, StorageDtype};
 use embedmatch_core::geo::Crs;
 use embedmatch_embed::projection::{ProjectedEmbedder, Projection};
+use embedmatch_online::prep::coverage::Coverage;
 use embedmatch_online::prep::inputs::{absolute, default_region_name, fingerprint, open_mosaic};
 use embedmatch_online::prep::settings::{DEFAULT_STRIDE_M, DEFAULT_TILE_M};
 use embedmatch_online::prep::{
     default_window_m, load_embedder, run_prep, window_and_stride_from_camera, EmbedderKind,
-    PrepError, PrepEvent, PrepJob, PrepOutcome, PrepSettings, TOOL_NAME,
+    PrepError, PrepEvent, PrepJob, PrepOutcome, PrepSettings, Shard, TOOL_NAME,
 };
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::PathBuf;
@@ -30,7 +34,7 @@ const DEFAULT_FIELDS_DIR: &str = "cache/fields";
                   (a directory of .emf tiles and region.json) for online alignment.\n\n\
                   Several rasters make one region; gaps between them become holes. Geographic \
                   (degree) rasters are prepped in the UTM zone of their centre. An interrupted \
-                  run (Ctrl-C, kill, crash) is continued with --resume and gives the same vectors and metadata (the tiles' creation time aside)."
+                  run (Ctrl-C, kill, crash) is continued with --resume and gives the same bytes. A large region can be split over many machines with --shard K/N and completed with --finish DIR."
 )]
 pub struct Args {
     /// Input rasters: GeoTIFFs, or PNG/JPEG/TIFF with a world file (then give --crs).
@@ -80,6 +84,19 @@ pub struct Args {
     /// Continue an interrupted run in --out (settings must be the same).
     #[arg(long)]
     resume: bool,
+    /// Write only part K of N of the region (K from 0), balanced by imaged area,
+    /// so that N processes (a Slurm array, a Kubernetes Indexed Job) share one
+    /// --out on a shared file system; `--finish` then completes the region.
+    #[arg(long, value_name = "K/N")]
+    shard: Option<Shard>,
+    /// Complete a sharded region: check that every shard finished to the same
+    /// plan and write its region.json (no rasters or settings needed).
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["rasters", "shard", "resume", "plan_only"])]
+    finish: Option<PathBuf>,
+    /// Print the plan and its cost (tiles, imaged area, field size per dtype,
+    /// machine-hours from one band embedded here) and write nothing.
+    #[arg(long, conflicts_with = "resume")]
+    plan_only: bool,
     /// CRS of world-file inputs (overrides a GeoTIFF's own), e.g. EPSG:4326.
     #[arg(long)]
     crs: Option<String>,
@@ -100,6 +117,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .num_threads(n)
             .build_global()
             .context("cannot start the worker threads")?;
+    }
+    if let Some(dir) = &args.finish {
+        return finish::run(dir, args.json);
     }
     if args.rasters.is_empty() {
         return Err(PrepError::NoInputs.into());
@@ -159,9 +179,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         provenance,
         out_dir: out.clone(),
         resume: args.resume,
+        shard: args.shard,
         windows_per_call: loaded.profile.windows_per_call,
         band_delay: Duration::from_millis(args.band_delay_ms),
     };
+    if args.plan_only {
+        return plan::run(&job, args.shard.map(|s| s.count), args.json);
+    }
     let bar = ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr());
     bar.set_style(
         ProgressStyle::with_template(
@@ -286,7 +310,10 @@ fn print_summary(o: &PrepOutcome, crs: &Crs) -> anyhow::Result<()> {
         embedmatch_online::prep::run::RunMode::Resumed => "resumed and finished",
         embedmatch_online::prep::run::RunMode::AlreadyComplete => "already complete",
     };
-    outln!("region {} {mode}", o.dir.display())?;
+    match o.shard {
+        Some(s) => outln!("shard {s} of region {} {mode}", o.dir.display())?,
+        None => outln!("region {} {mode}", o.dir.display())?,
+    }
     outln!(
         "  lattice   {} × {} cells of {} m (window {} m) in {crs}, {} dims",
         g.rows,
@@ -309,7 +336,33 @@ fn print_summary(o: &PrepOutcome, crs: &Crs) -> anyhow::Result<()> {
         o.tiles,
         o.skipped_tiles
     )?;
-    let c = &o.coverage;
+    match &o.coverage {
+        Some(c) => print_coverage(c)?,
+        None => outln!(
+            "  next      when every shard is done: embedmatch-prep --finish {}",
+            o.dir.display()
+        )?,
+    }
+    if o.cells_written > 0 {
+        outln!(
+            "  this run  {} cells, {} windows in {:.1} s: {:.0} windows/s, {:.3} km²/min (render {:.1} s, embed {:.1} s)",
+            o.cells_written,
+            o.windows_embedded,
+            o.seconds,
+            o.windows_per_second(),
+            o.km2_per_minute(),
+            o.render_seconds,
+            o.embed_seconds
+        )?;
+    }
+    if let Some(b) = o.peak_rss_bytes {
+        outln!("  memory    peak resident {:.0} MB", b as f64 / 1e6)?;
+    }
+    Ok(())
+}
+
+/// Present cells and the largest holes of a region.
+pub(crate) fn print_coverage(c: &Coverage) -> anyhow::Result<()> {
     outln!(
         "  coverage  {} of {} cells ({:.1} %), {} holes of ≥ 4 cells",
         c.present,
@@ -328,21 +381,6 @@ fn print_summary(o: &PrepOutcome, crs: &Crs) -> anyhow::Result<()> {
             h.extent.max_y,
             if h.touches_edge { " (at the edge)" } else { "" }
         )?;
-    }
-    if o.cells_written > 0 {
-        outln!(
-            "  this run  {} cells, {} windows in {:.1} s: {:.0} windows/s, {:.3} km²/min (render {:.1} s, embed {:.1} s)",
-            o.cells_written,
-            o.windows_embedded,
-            o.seconds,
-            o.windows_per_second(),
-            o.km2_per_minute(),
-            o.render_seconds,
-            o.embed_seconds
-        )?;
-    }
-    if let Some(b) = o.peak_rss_bytes {
-        outln!("  memory    peak resident {:.0} MB", b as f64 / 1e6)?;
     }
     Ok(())
 }
