@@ -162,6 +162,7 @@ fn inspect_region(args: &Args) -> anyhow::Result<()> {
     let mut tiles = Vec::new();
     let mut first_error = None;
     for (entry, field) in region.tiles() {
+        let field = field?;
         let tile_path = args.path.join(&entry.file);
         let info = EmfInfo::read(&tile_path)?;
         let mut report = file_report(&info)?;

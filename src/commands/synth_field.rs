@@ -1,12 +1,15 @@
 //! `embedmatch synth-field`: writes a synthetic embedding field (a smooth random
 //! unit-vector field, `synth::RandomField`) to an `.emf` file or, with `--tile-m`,
 //! to a tiled region directory. Interrupted runs resume when rerun with the same
-//! arguments.
+//! arguments. With `--data-box`, only the tiles meeting a box hold the field, so a
+//! region of a province's extent (10⁴–10⁵ tiles) is written in seconds: the other
+//! tiles are sparse zero-vector placeholders (`--outside zero`) or left out
+//! (`--outside absent`).
 
 use anyhow::{bail, Context};
 use embedmatch_core::field::{
-    fill_field, partial_path, tile_spans, write_region, FieldMetadata, FieldWriter, Grid,
-    MmapField, StorageDtype,
+    fill_field, partial_path, tile_spans, write_region_with, FieldMetadata, FieldWriter, Grid,
+    MmapField, StorageDtype, TileKind,
 };
 use embedmatch_embed::EmbedderIdentity;
 use embedmatch_sim::RandomField;
@@ -51,9 +54,35 @@ pub struct Args {
     /// Ground side of the window each cell stands for, metres.
     #[arg(long, default_value_t = DEFAULT_WINDOW_M)]
     window_m: f64,
+    /// With `--tile-m`: only tiles meeting this box (map metres, x east and y north
+    /// as `--size-m`) hold the field; the others are as `--outside` says.
+    #[arg(long, num_args = 4, value_names = ["MIN_X", "MIN_Y", "MAX_X", "MAX_Y"], requires = "tile_m")]
+    data_box: Option<Vec<f64>>,
+    /// With `--data-box`: the tiles outside it are `zero` (listed, complete tiles of
+    /// zero vectors stored as sparse files, no disk space for their data) or
+    /// `absent` (not written; their cells hold no embedding).
+    #[arg(long, value_enum, default_value_t = Outside::Zero, requires = "data_box")]
+    outside: Outside,
     /// Pause after each row (for crash-safety tests of the writer).
     #[arg(long, hide = true, default_value_t = 0)]
     row_delay_ms: u64,
+}
+
+/// What `--data-box` makes of the tiles outside the box.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Outside {
+    Zero,
+    Absent,
+}
+
+/// The `--data-box` corners, checked.
+fn data_box(v: &[f64]) -> anyhow::Result<[f64; 4]> {
+    let [x0, y0, x1, y1] = <[f64; 4]>::try_from(v)
+        .map_err(|_| anyhow::anyhow!("--data-box needs four numbers: MIN_X MIN_Y MAX_X MAX_Y"))?;
+    if !(v.iter().all(|c| c.is_finite()) && x0 <= x1 && y0 <= y1) {
+        bail!("--data-box must be finite with MIN_X <= MAX_X and MIN_Y <= MAX_Y");
+    }
+    Ok([x0, y0, x1, y1])
 }
 
 fn positive(name: &str, v: f64) -> anyhow::Result<()> {
@@ -126,9 +155,29 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 bail!("--tile-m {tile_m} is less than two cells of {} m", a.cell_m);
             }
             bar.set_message("tiles");
-            let tile_columns = tile_spans(grid.cols, tile_cells).len();
-            bar.set_length((grid.rows * tile_columns) as u64);
-            write_region(&a.out, &meta, tile_cells, |_, _| true, cell, &progress)
+            let row_spans = tile_spans(grid.rows, tile_cells);
+            let col_spans = tile_spans(grid.cols, tile_cells);
+            bar.set_length((grid.rows * col_spans.len()) as u64);
+            let boxed = a.data_box.as_deref().map(data_box).transpose()?;
+            let kind = |tr: usize, tc: usize| {
+                let Some([x0, y0, x1, y1]) = boxed else {
+                    return TileKind::Data;
+                };
+                let ((r0, rows), (c0, cols)) = (row_spans[tr], col_spans[tc]);
+                // The tile's footprint: its cell centres ± half a cell.
+                let (nw, se) = (
+                    grid.cell_center(r0, c0),
+                    grid.cell_center(r0 + rows - 1, c0 + cols - 1),
+                );
+                let h = 0.5 * grid.cell_m;
+                let meets = nw.x - h <= x1 && se.x + h >= x0 && se.y - h <= y1 && nw.y + h >= y0;
+                match (meets, a.outside) {
+                    (true, _) => TileKind::Data,
+                    (false, Outside::Zero) => TileKind::Zero,
+                    (false, Outside::Absent) => TileKind::Absent,
+                }
+            };
+            write_region_with(&a.out, &meta, tile_cells, kind, cell, &progress)
                 .with_context(|| format!("writing region {}", a.out.display()))?;
             bar.finish_and_clear();
             outln!(

@@ -137,7 +137,7 @@ fn a_clip_field_is_aligned_against_with_the_model_it_records() {
     if embedmatch_embed::amx::available() {
         assert!(o.status.success(), "{}", text(&o.stderr));
         let region = embedmatch_core::field::Region::open(&d.join("field-bf16")).unwrap();
-        let (_, tile) = region.tiles().next().unwrap();
+        let tile = region.tiles().next().unwrap().1.unwrap();
         let p = tile.metadata().provenance.clone().unwrap();
         assert_eq!(p.settings["compute"], "bf16");
         assert!(p.command.iter().any(|a| a == "--bf16"), "{:?}", p.command);

@@ -180,6 +180,7 @@ fn eight_threads_sampling_one_region_agree_with_one_thread() {
 #[test]
 fn broken_regions_are_refused_with_the_reason() {
     let m = region_meta();
+    // The manifest itself is wrong: refused at open.
     let err_of = |edit: &dyn Fn(&Path)| -> String {
         let dir = tempfile::tempdir().unwrap();
         write_test_region(dir.path(), &m, None);
@@ -188,6 +189,21 @@ fn broken_regions_are_refused_with_the_reason() {
             Ok(_) => panic!("broken region opened"),
             Err(e) => e.to_string(),
         }
+    };
+    // A tile disagrees with the manifest: opening reads no tile, so this is found
+    // when the tile is first read (as damage) and by verify. (Tile (0, 1) is left
+    // out, so that moving tile (0, 0) a column east overlaps nothing.)
+    let tile_err_of = |edit: &dyn Fn(&Path), cell: (usize, usize)| -> String {
+        let dir = tempfile::tempdir().unwrap();
+        write_test_region(dir.path(), &m, Some((0, 1)));
+        edit(dir.path());
+        let region = Region::open(dir.path()).unwrap();
+        let mut v = vec![0.0; m.grid.dims];
+        assert!(!region.accumulate_cell(cell.0, cell.1, &mut [(1.0, &mut v)]));
+        let damage = region.damage().unwrap_err().to_string();
+        let verify = region.verify().unwrap_err().to_string();
+        assert_eq!(damage, verify);
+        verify
     };
     let edit_manifest = |dir: &Path, f: &dyn Fn(&mut serde_json::Value)| {
         let p = dir.join(MANIFEST_NAME);
@@ -198,12 +214,18 @@ fn broken_regions_are_refused_with_the_reason() {
     };
     let e = err_of(&|d| std::fs::remove_file(d.join(MANIFEST_NAME)).unwrap());
     assert!(e.contains("no manifest"), "{e}");
-    let e = err_of(&|d| std::fs::remove_file(d.join("tile_r001_c001.emf")).unwrap());
+    let e = tile_err_of(
+        &|d| std::fs::remove_file(d.join("tile_r001_c001.emf")).unwrap(),
+        (TILE_CELLS, TILE_CELLS),
+    );
     assert!(
         e.contains("tile_r001_c001.emf") && e.contains("cannot open"),
         "{e}"
     );
-    let e = err_of(&|d| edit_manifest(d, &|v| v["tiles"][0]["col0"] = 1.into()));
+    let e = tile_err_of(
+        &|d| edit_manifest(d, &|v| v["tiles"][0]["col0"] = 1.into()),
+        (0, 1),
+    );
     assert!(e.contains("is not at cell (0, 1)"), "{e}");
     let e = err_of(&|d| {
         edit_manifest(d, &|v| {
@@ -211,15 +233,27 @@ fn broken_regions_are_refused_with_the_reason() {
             v["tiles"].as_array_mut().unwrap().push(dup);
         })
     });
+    assert!(e.contains("tile tile_r000_c001.emf is listed twice"), "{e}");
+    let e = err_of(&|d| {
+        edit_manifest(d, &|v| {
+            let mut shifted = v["tiles"][1].clone();
+            shifted["file"] = "elsewhere.emf".into();
+            shifted["row0"] = 3.into();
+            v["tiles"].as_array_mut().unwrap().push(shifted);
+        })
+    });
     assert!(
-        e.contains("tile_r000_c001.emf and tile_r000_c001.emf overlap"),
+        e.contains("tiles tile_r000_c001.emf and elsewhere.emf overlap"),
         "{e}"
     );
     let e = err_of(&|d| edit_manifest(d, &|v| v["tiles"][0]["file"] = "../x.emf".into()));
     assert!(e.contains("plain file name"), "{e}");
     let e = err_of(&|d| edit_manifest(d, &|v| v["version"] = 9.into()));
     assert!(e.contains("newer"), "{e}");
-    let e = err_of(&|d| edit_manifest(d, &|v| v["embedder"]["name"] = "other".into()));
+    let e = tile_err_of(
+        &|d| edit_manifest(d, &|v| v["embedder"]["name"] = "other".into()),
+        (0, 0),
+    );
     assert!(e.contains("embedder"), "{e}");
     let e = err_of(&|d| std::fs::write(d.join(MANIFEST_NAME), "{not json").unwrap());
     assert!(e.contains("manifest JSON"), "{e}");

@@ -136,7 +136,7 @@ fn the_metadata_records_how_to_remake_the_field() {
     let o = prep(&input, &out, &["--threads", "2"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let region = Region::open(&out).unwrap();
-    let (_, tile) = region.tiles().next().unwrap();
+    let tile = region.tiles().next().unwrap().1.unwrap();
     let meta = tile.metadata();
     let p = meta.provenance.as_ref().unwrap();
     assert_eq!(p.tool, "embedmatch-prep");

@@ -24,10 +24,12 @@ impl LoadedField {
             if path.is_dir() {
                 let region = Region::open(path)?;
                 let id = region.manifest().embedder.clone();
-                let gsd = region
-                    .tiles()
-                    .next()
-                    .and_then(|(_, t)| source_gsd_m(t.metadata()));
+                // Every tile records the same prep settings; the first one read
+                // tells them (opening one tile, not the region's thousands).
+                let gsd = match region.tiles().next() {
+                    Some((_, tile)) => source_gsd_m(tile?.metadata()),
+                    None => None,
+                };
                 (Box::new(region), id, gsd)
             } else {
                 let file = MmapField::open(path)?;

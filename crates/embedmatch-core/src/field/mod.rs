@@ -28,8 +28,9 @@ pub use mmap::{verify_file, BadBlock, BlockFault, MmapField};
 pub use pairs::{place_pairs, PlacePair, MAX_PAIRS};
 pub use random::{normalise, RandomField};
 pub use region::{
-    open_field, tile_spans, write_manifest, write_region, Region, RegionManifest, TileEntry,
-    MANIFEST_NAME, REGION_FORMAT_VERSION,
+    open_field, tile_spans, write_manifest, write_region, write_region_with, Region,
+    RegionManifest, TileEntry, TileKind, MANIFEST_NAME, MAX_MAPPED_TILES, MAX_REGION_TILES,
+    REGION_FORMAT_VERSION,
 };
 pub use writer::{fill_field, write_zero_field, FieldWriter, WriterOptions};
 
@@ -141,6 +142,10 @@ pub enum FieldError {
     RowAlreadyWritten { row: usize },
     #[error("{}: region: {what}", path.display())]
     Region { path: PathBuf, what: String },
+    /// A tile of a region that did not open, or damage found in a tile since
+    /// unmapped; shared, because the region reports it each time it is asked.
+    #[error(transparent)]
+    Tile(std::sync::Arc<FieldError>),
     #[error("{}: region: manifest JSON: {source}", path.display())]
     ManifestJson {
         path: PathBuf,

@@ -6,24 +6,41 @@
 //! cell and reads it there. Bilinear sampling near a tile edge therefore reaches
 //! across into the neighbouring tile by itself, and tiles need no overlap. Cells no
 //! tile covers (a tile that was never made) hold no embedding.
+//!
+//! Opening reads only the manifest: a region of a province lists 10⁴–10⁵ tiles and
+//! a flight reads a handful of them, so a tile file is opened, checked against the
+//! region and mapped the first time a cell of it is read, and at most
+//! [`MAX_MAPPED_TILES`] stay mapped (the least recently used is unmapped first).
+//! A tile that cannot be opened reads as holding no embedding and is reported by
+//! [`EmbeddingField::damage`], like a damaged row block.
 
 use super::format::FieldMetadata;
-use super::writer::{fill_field, FieldWriter};
+use super::writer::{fill_field, sync_filesystem_of, write_zero_field_unsynced, FieldWriter};
 use super::{EmbeddingField, FieldError, Grid, MmapField, NoCoverage};
 use crate::geom::Point;
 use crate::EmbedderIdentity;
 use rstar::primitives::{GeomWithData, Rectangle};
 use rstar::{RTree, RTreeObject};
 use serde::{Deserialize, Serialize};
-use std::cell::Cell;
+use std::cell::RefCell;
+use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
 
 /// File name of a region's manifest inside its directory.
 pub const MANIFEST_NAME: &str = "region.json";
 /// Largest manifest read: about 100 bytes per tile, so room for half a million
 /// tiles; more is a damaged or hostile file.
 const MAX_MANIFEST_BYTES: u64 = 64 << 20;
+/// Most tiles a manifest may list: 524 288. A 10 000 km² region in tiles of 256 m
+/// is about 1.5·10⁵; the bound keeps what one manifest can make this process hold
+/// (its entries and their index, about 150 bytes a tile) below 100 MB.
+pub const MAX_REGION_TILES: usize = 1 << 19;
+/// Tiles kept mapped at once by default. An alignment reads the frame's footprint
+/// plus its search radius, a few tiles; the bound keeps a long flight's mapped
+/// (and so resident) tiles from growing with the distance flown.
+pub const MAX_MAPPED_TILES: usize = 32;
 /// Newest manifest version this build reads and the one it writes.
 pub const REGION_FORMAT_VERSION: u32 = 1;
 /// Value of the manifest's `format` field.
@@ -53,42 +70,104 @@ pub struct RegionManifest {
     pub tiles: Vec<TileEntry>,
 }
 
-struct Tile {
-    entry: TileEntry,
-    field: MmapField,
-}
-
-impl Tile {
-    #[inline]
-    fn contains(&self, row: usize, col: usize) -> bool {
-        row >= self.entry.row0
-            && col >= self.entry.col0
-            && row < self.entry.row0 + self.entry.rows
-            && col < self.entry.col0 + self.entry.cols
-    }
-}
+/// Tile blocks in lattice coordinates: closed rectangles of (row, col), so that
+/// tiles sharing an edge do not intersect and a point query is exact.
+type BlockIndex = RTree<GeomWithData<Rectangle<[i64; 2]>, usize>>;
 
 /// Distinguishes regions in the per-thread tile cache.
 static NEXT_REGION_ID: AtomicU64 = AtomicU64::new(0);
 
+/// A mapped tile as a thread caches it: its block and its field.
+struct CachedTile {
+    region: u64,
+    row0: usize,
+    col0: usize,
+    rows: usize,
+    cols: usize,
+    field: Arc<MmapField>,
+}
+
+impl CachedTile {
+    #[inline]
+    fn contains(&self, row: usize, col: usize) -> bool {
+        row >= self.row0
+            && col >= self.col0
+            && row - self.row0 < self.rows
+            && col - self.col0 < self.cols
+    }
+}
+
 thread_local! {
-    /// (region id, tile index) of the last tile this thread read from. Consecutive
-    /// cells almost always fall in the same tile, so this skips the R-tree query.
-    static LAST_TILE: Cell<(u64, usize)> = const { Cell::new((u64::MAX, 0)) };
+    /// The last tile this thread read from. Consecutive cells almost always fall in
+    /// the same tile, so this skips the R-tree query and the lock of the open
+    /// tiles. It holds the map: a tile unmapped by its region meanwhile stays
+    /// mapped until this thread moves to another tile (one map per thread at most).
+    static LAST_TILE: RefCell<Option<CachedTile>> = const { RefCell::new(None) };
+}
+
+/// The tiles mapped now, and what went wrong with tiles so far.
+#[derive(Default)]
+struct OpenTiles {
+    /// Tile index → its field and the tick of its last use.
+    mapped: HashMap<usize, (Arc<MmapField>, u64)>,
+    /// Tiles unmapped by the region while a thread still held them: kept until
+    /// that thread lets go, so that damage found in them meanwhile is not lost.
+    retired: Vec<Arc<MmapField>>,
+    tick: u64,
+    /// Tiles that could not be opened; not retried (that would be one failing
+    /// open per cell read).
+    failed: HashSet<usize>,
+    /// The first problem found: a tile that did not open, or damage found in a
+    /// tile since unmapped.
+    first_problem: Option<Arc<FieldError>>,
+    /// Tile opens so far, reopens after unmapping included.
+    opens: usize,
+}
+
+impl OpenTiles {
+    fn note(&mut self, problem: FieldError) {
+        self.first_problem.get_or_insert_with(|| Arc::new(problem));
+    }
+
+    /// Lets go of a tile, recording damage found in it if nobody else holds it.
+    fn release(&mut self, field: Arc<MmapField>) {
+        if Arc::strong_count(&field) == 1 {
+            if let Err(e) = field.damage() {
+                self.note(e);
+            }
+        } else {
+            self.retired.push(field);
+        }
+    }
+
+    /// Drops retired tiles no thread holds any more.
+    fn prune_retired(&mut self) {
+        let retired = std::mem::take(&mut self.retired);
+        for field in retired {
+            self.release(field);
+        }
+    }
 }
 
 pub struct Region {
     dir: PathBuf,
     manifest: RegionManifest,
-    tiles: Vec<Tile>,
-    /// Tile footprints in map metres (cell centres ± half a cell).
-    index: RTree<GeomWithData<Rectangle<[f64; 2]>, usize>>,
+    index: BlockIndex,
+    open: Mutex<OpenTiles>,
+    max_mapped: usize,
     id: u64,
 }
 
 impl Region {
-    /// Opens the region in directory `dir`, opening (and validating) every tile.
+    /// Opens the region in directory `dir`: reads and checks the manifest and
+    /// indexes its tiles. Tile files are opened when first read (see the module
+    /// documentation); [`Region::verify`] opens and checks every one.
     pub fn open(dir: &Path) -> Result<Region, FieldError> {
+        Self::open_with_mapped(dir, MAX_MAPPED_TILES)
+    }
+
+    /// [`Region::open`] keeping at most `max_mapped` (at least one) tiles mapped.
+    pub fn open_with_mapped(dir: &Path, max_mapped: usize) -> Result<Region, FieldError> {
         let manifest_path = dir.join(MANIFEST_NAME);
         let bad = |what: String| FieldError::Region {
             path: manifest_path.clone(),
@@ -108,6 +187,7 @@ impl Region {
                 path: manifest_path.clone(),
                 source,
             })?;
+        drop(text);
         if manifest.format != REGION_FORMAT_TAG {
             return Err(bad(format!(
                 "format is {:?}, expected {REGION_FORMAT_TAG:?}",
@@ -129,52 +209,51 @@ impl Region {
         if manifest.tiles.is_empty() {
             return Err(bad("the manifest lists no tiles".into()));
         }
-        let mut tiles = Vec::with_capacity(manifest.tiles.len());
+        if manifest.tiles.len() > MAX_REGION_TILES {
+            return Err(bad(format!(
+                "the manifest lists {} tiles, more than the {MAX_REGION_TILES} a region may have",
+                manifest.tiles.len()
+            )));
+        }
+        let mut names = HashSet::with_capacity(manifest.tiles.len());
         for entry in &manifest.tiles {
             check_tile_name(&entry.file).map_err(&bad)?;
-            if entry.row0 + entry.rows > union.rows || entry.col0 + entry.cols > union.cols {
-                return Err(bad(format!(
-                    "tile {} reaches outside the region lattice",
-                    entry.file
-                )));
+            check_tile_block(union, entry).map_err(&bad)?;
+            if !names.insert(entry.file.as_str()) {
+                return Err(bad(format!("tile {} is listed twice", entry.file)));
             }
-            let field = MmapField::open(&dir.join(&entry.file))?;
-            check_tile_lattice(union, &manifest.embedder, entry, field.metadata()).map_err(&bad)?;
-            tiles.push(Tile {
-                entry: entry.clone(),
-                field,
-            });
         }
-        let half = 0.5 * union.cell_m;
-        let rects = tiles
-            .iter()
-            .enumerate()
-            .map(|(i, t)| {
-                let e = t.field.grid().extent();
-                let rect = Rectangle::from_corners(
-                    [e.min_x - half, e.min_y - half],
-                    [e.max_x + half, e.max_y + half],
-                );
-                GeomWithData::new(rect, i)
-            })
-            .collect();
-        let index = RTree::bulk_load(rects);
+        drop(names);
+        let index = BlockIndex::bulk_load(
+            manifest
+                .tiles
+                .iter()
+                .enumerate()
+                .map(|(i, e)| GeomWithData::new(block_rect(e), i))
+                .collect(),
+        );
         // Overlapping tiles would make the answer for a cell depend on which tile a
         // thread happened to read last.
-        for entry in index.iter() {
-            let a = &tiles[entry.data].entry;
-            for other in index.locate_in_envelope_intersecting(&entry.envelope()) {
-                let b = &tiles[other.data].entry;
-                if other.data != entry.data && blocks_overlap(a, b) {
-                    return Err(bad(format!("tiles {} and {} overlap", a.file, b.file)));
-                }
+        // In manifest order, so that the pair named does not depend on the tree.
+        for (i, a) in manifest.tiles.iter().enumerate() {
+            if let Some(j) = index
+                .locate_in_envelope_intersecting(&block_rect(a).envelope())
+                .map(|o| o.data)
+                .filter(|&j| j != i)
+                .min()
+            {
+                return Err(bad(format!(
+                    "tiles {} and {} overlap",
+                    a.file, manifest.tiles[j].file
+                )));
             }
         }
         Ok(Region {
             dir: dir.to_path_buf(),
             manifest,
-            tiles,
             index,
+            open: Mutex::new(OpenTiles::default()),
+            max_mapped: max_mapped.max(1),
             id: NEXT_REGION_ID.fetch_add(1, Ordering::Relaxed),
         })
     }
@@ -187,43 +266,130 @@ impl Region {
         &self.manifest
     }
 
-    /// Each tile's manifest entry and open field.
-    pub fn tiles(&self) -> impl Iterator<Item = (&TileEntry, &MmapField)> {
-        self.tiles.iter().map(|t| (&t.entry, &t.field))
+    /// Each tile's manifest entry and its field, opened (and checked against the
+    /// region) in turn and not kept: walking every tile of a large region maps
+    /// one at a time.
+    pub fn tiles(&self) -> impl Iterator<Item = (&TileEntry, Result<MmapField, FieldError>)> + '_ {
+        self.manifest
+            .tiles
+            .iter()
+            .map(|e| (e, self.open_tile_file(e)))
     }
 
-    /// Checks every tile's checksums; the first failure.
+    /// Opens every tile and checks its checksums; the first failure.
     pub fn verify(&self) -> Result<(), FieldError> {
-        self.tiles.iter().try_for_each(|t| t.field.verify())
+        self.tiles().try_for_each(|(_, field)| field?.verify())
     }
 
-    /// Index of the tile holding cell (row, col) of the union lattice.
-    #[inline]
-    fn tile_of(&self, row: usize, col: usize) -> Option<usize> {
-        let (id, last) = LAST_TILE.with(Cell::get);
-        if id == self.id && self.tiles[last].contains(row, col) {
-            return Some(last);
+    /// Indices (into the manifest's tiles) of the tiles mapped now, ascending.
+    pub fn mapped_tiles(&self) -> Vec<usize> {
+        let open = self.lock_open();
+        let mut v: Vec<usize> = open.mapped.keys().copied().collect();
+        v.sort_unstable();
+        v
+    }
+
+    /// How many times a tile file was opened since the region was: each tile read
+    /// counts once, and again each time it is read after being unmapped.
+    pub fn tile_opens(&self) -> usize {
+        self.lock_open().opens
+    }
+
+    fn lock_open(&self) -> MutexGuard<'_, OpenTiles> {
+        // Every update of the open tiles is complete before any call that could
+        // panic, so a panic elsewhere cannot leave them inconsistent.
+        self.open
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Opens the file of `entry` and checks that it is that block of the region.
+    fn open_tile_file(&self, entry: &TileEntry) -> Result<MmapField, FieldError> {
+        let field = MmapField::open(&self.dir.join(&entry.file))?;
+        check_tile_lattice(
+            &self.manifest.grid,
+            &self.manifest.embedder,
+            entry,
+            field.metadata(),
+        )
+        .map_err(|what| FieldError::Region {
+            path: self.dir.join(MANIFEST_NAME),
+            what,
+        })?;
+        Ok(field)
+    }
+
+    /// Tile `i`, mapped: from the open tiles, or opened now (unmapping the least
+    /// recently used tile beyond the bound). `None` for a tile that cannot be
+    /// opened; the reason is kept for [`EmbeddingField::damage`].
+    #[cold]
+    fn acquire(&self, i: usize) -> Option<Arc<MmapField>> {
+        let mut open = self.lock_open();
+        open.tick += 1;
+        let tick = open.tick;
+        if let Some((field, used)) = open.mapped.get_mut(&i) {
+            *used = tick;
+            return Some(field.clone());
         }
-        let c = self.manifest.grid.cell_center(row, col);
-        let found = self
-            .index
-            .locate_all_at_point(&[c.x, c.y])
-            .map(|g| g.data)
-            .find(|&i| self.tiles[i].contains(row, col))?;
-        LAST_TILE.with(|l| l.set((self.id, found)));
-        Some(found)
+        if open.failed.contains(&i) {
+            return None;
+        }
+        open.prune_retired();
+        open.opens += 1;
+        let field = match self.open_tile_file(&self.manifest.tiles[i]) {
+            Ok(f) => Arc::new(f),
+            Err(e) => {
+                open.failed.insert(i);
+                open.note(e);
+                return None;
+            }
+        };
+        while open.mapped.len() >= self.max_mapped {
+            let Some(oldest) = open
+                .mapped
+                .iter()
+                .min_by_key(|(_, (_, used))| *used)
+                .map(|(&k, _)| k)
+            else {
+                break;
+            };
+            if let Some((old, _)) = open.mapped.remove(&oldest) {
+                open.release(old);
+            }
+        }
+        open.mapped.insert(i, (field.clone(), tick));
+        Some(field)
     }
-}
 
-impl Region {
-    /// The tile holding the whole 2×2 interpolation stencil of `p`, if one does.
+    /// Index of the tile whose block holds cell (row, col) of the union lattice.
+    fn locate(&self, row: usize, col: usize) -> Option<usize> {
+        let p = [i64::try_from(row).ok()?, i64::try_from(col).ok()?];
+        self.index.locate_at_point(&p).map(|g| g.data)
+    }
+
+    /// Runs `f` on the tile holding cell (row, col); `None` where no usable tile
+    /// holds it.
     #[inline]
-    fn stencil_tile(&self, p: Point) -> Option<TileView<'_>> {
-        let s = self.manifest.grid.stencil(p)?;
-        let tile = &self.tiles[self.tile_of(s.row, s.col)?];
-        tile.contains(s.row + 1, s.col + 1).then_some(TileView {
-            grid: &self.manifest.grid,
-            tile,
+    fn with_tile<R>(&self, row: usize, col: usize, f: impl FnOnce(&CachedTile) -> R) -> Option<R> {
+        LAST_TILE.with(|last| {
+            let mut last = last.borrow_mut();
+            if let Some(t) = last.as_ref() {
+                if t.region == self.id && t.contains(row, col) {
+                    return Some(f(t));
+                }
+            }
+            let i = self.locate(row, col)?;
+            let field = self.acquire(i)?;
+            let e = &self.manifest.tiles[i];
+            let tile = last.insert(CachedTile {
+                region: self.id,
+                row0: e.row0,
+                col0: e.col0,
+                rows: e.rows,
+                cols: e.cols,
+                field,
+            });
+            Some(f(tile))
         })
     }
 }
@@ -233,7 +399,7 @@ impl Region {
 /// per-cell path; it only skips looking up the tile of every corner.
 struct TileView<'a> {
     grid: &'a Grid,
-    tile: &'a Tile,
+    tile: &'a CachedTile,
 }
 
 impl EmbeddingField for TileView<'_> {
@@ -244,9 +410,7 @@ impl EmbeddingField for TileView<'_> {
     #[inline]
     fn accumulate_cell(&self, row: usize, col: usize, terms: &mut [(f32, &mut [f32])]) -> bool {
         let t = self.tile;
-        t.contains(row, col)
-            && t.field
-                .accumulate_cell(row - t.entry.row0, col - t.entry.col0, terms)
+        t.contains(row, col) && t.field.accumulate_cell(row - t.row0, col - t.col0, terms)
     }
 }
 
@@ -265,18 +429,41 @@ impl EmbeddingField for PerCell<'_> {
     }
 }
 
+impl Region {
+    /// Runs `f` on the view of the tile holding the whole 2×2 interpolation
+    /// stencil of `p`, if one does.
+    #[inline]
+    fn with_stencil_tile<R>(&self, p: Point, f: impl FnOnce(&TileView<'_>) -> R) -> Option<R> {
+        let grid = &self.manifest.grid;
+        let s = grid.stencil(p)?;
+        self.with_tile(s.row, s.col, |tile| {
+            tile.contains(s.row + 1, s.col + 1)
+                .then(|| f(&TileView { grid, tile }))
+        })
+        .flatten()
+    }
+}
+
 impl EmbeddingField for Region {
     fn grid(&self) -> &Grid {
         &self.manifest.grid
     }
 
     fn damage(&self) -> Result<(), FieldError> {
-        self.tiles.iter().try_for_each(|t| t.field.damage())
+        let open = self.lock_open();
+        if let Some(e) = &open.first_problem {
+            return Err(FieldError::Tile(e.clone()));
+        }
+        open.mapped
+            .values()
+            .map(|(f, _)| f)
+            .chain(&open.retired)
+            .try_for_each(|f| f.damage())
     }
 
     fn sample(&self, p: Point, out: &mut [f32]) -> Result<(), NoCoverage> {
-        match self.stencil_tile(p) {
-            Some(view) => view.sample(p, out),
+        match self.with_stencil_tile(p, |view| view.sample(p, &mut *out)) {
+            Some(r) => r,
             None => PerCell(self).sample(p, out),
         }
     }
@@ -288,36 +475,59 @@ impl EmbeddingField for Region {
         d_dx: &mut [f32],
         d_dy: &mut [f32],
     ) -> Result<(), NoCoverage> {
-        match self.stencil_tile(p) {
-            Some(view) => view.sample_with_gradient(p, value, d_dx, d_dy),
+        match self.with_stencil_tile(p, |view| {
+            view.sample_with_gradient(p, &mut *value, &mut *d_dx, &mut *d_dy)
+        }) {
+            Some(r) => r,
             None => PerCell(self).sample_with_gradient(p, value, d_dx, d_dy),
         }
     }
 
     #[inline]
     fn accumulate_cell(&self, row: usize, col: usize, terms: &mut [(f32, &mut [f32])]) -> bool {
-        match self.tile_of(row, col) {
-            Some(i) => {
-                let t = &self.tiles[i];
-                t.field
-                    .accumulate_cell(row - t.entry.row0, col - t.entry.col0, terms)
-            }
-            None => false,
-        }
+        self.with_tile(row, col, |t| {
+            t.field.accumulate_cell(row - t.row0, col - t.col0, terms)
+        })
+        .unwrap_or(false)
     }
 
     #[inline]
     fn dot_cell(&self, row: usize, col: usize, v: &[f32]) -> Option<(f32, f32)> {
-        let t = &self.tiles[self.tile_of(row, col)?];
-        t.field.dot_cell(row - t.entry.row0, col - t.entry.col0, v)
+        self.with_tile(row, col, |t| {
+            t.field.dot_cell(row - t.row0, col - t.col0, v)
+        })
+        .flatten()
     }
 }
 
-fn blocks_overlap(a: &TileEntry, b: &TileEntry) -> bool {
-    a.row0 < b.row0 + b.rows
-        && b.row0 < a.row0 + a.rows
-        && a.col0 < b.col0 + b.cols
-        && b.col0 < a.col0 + a.cols
+/// The closed rectangle of lattice cells a tile covers.
+fn block_rect(e: &TileEntry) -> Rectangle<[i64; 2]> {
+    // check_tile_block bounded every coordinate by the lattice, whose cell count
+    // Grid::validate bounds far below i64::MAX.
+    let at = |v: usize| v as i64;
+    Rectangle::from_corners(
+        [at(e.row0), at(e.col0)],
+        [at(e.row0 + e.rows - 1), at(e.col0 + e.cols - 1)],
+    )
+}
+
+/// A tile's block must be non-empty and inside the union lattice.
+fn check_tile_block(union: &Grid, e: &TileEntry) -> Result<(), String> {
+    if e.rows == 0 || e.cols == 0 {
+        return Err(format!(
+            "tile {} has no cells ({}×{})",
+            e.file, e.rows, e.cols
+        ));
+    }
+    let inside =
+        |first: usize, len: usize, n: usize| first.checked_add(len).is_some_and(|end| end <= n);
+    if !inside(e.row0, e.rows, union.rows) || !inside(e.col0, e.cols, union.cols) {
+        return Err(format!(
+            "tile {} reaches outside the region lattice",
+            e.file
+        ));
+    }
+    Ok(())
 }
 
 /// A tile name from the manifest must be a plain relative file name: one normal
@@ -404,6 +614,19 @@ pub fn tile_spans(n: usize, tile: usize) -> Vec<(usize, usize)> {
     out
 }
 
+/// What a region writer puts in one tile of the lattice.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TileKind {
+    /// A tile of the field's vectors.
+    Data,
+    /// A complete tile of zero vectors that costs no disk space for its data (a
+    /// sparse file): a placeholder listed in the manifest, for synthetic regions of
+    /// a province's size whose flights read only a few data tiles.
+    Zero,
+    /// No tile: its cells hold no embedding.
+    Absent,
+}
+
 /// Writes `union` as a region in `dir`: tiles of `tile_cells`×`tile_cells`, each a
 /// crash-safe `.emf` (complete tiles with matching metadata are kept, partial ones
 /// resumed), then the manifest, atomically, last. `cell(row, col, out)` fills the
@@ -421,6 +644,32 @@ where
     F: Fn(usize, usize, &mut [f32]) -> bool + Sync,
     K: Fn(usize, usize) -> bool,
 {
+    let kind = |tr, tc| {
+        if keep_tile(tr, tc) {
+            TileKind::Data
+        } else {
+            TileKind::Absent
+        }
+    };
+    write_region_with(dir, meta, tile_cells, kind, cell, progress)
+}
+
+/// [`write_region`] with each tile's kind given by `kind(tile_row, tile_col)`.
+/// Zero tiles are written without a sync each (thousands of syncs would take
+/// longer than the rest); the filesystem is synced once before the manifest, so a
+/// region whose manifest exists is still whole after a power loss.
+pub fn write_region_with<F, K>(
+    dir: &Path,
+    meta: &FieldMetadata,
+    tile_cells: usize,
+    kind: K,
+    cell: F,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<PathBuf, FieldError>
+where
+    F: Fn(usize, usize, &mut [f32]) -> bool + Sync,
+    K: Fn(usize, usize) -> TileKind,
+{
     meta.validate()
         .map_err(|what| FieldError::InvalidMetadata {
             path: dir.to_path_buf(),
@@ -435,9 +684,12 @@ where
     std::fs::create_dir_all(dir).map_err(|e| FieldError::io(dir, "cannot create directory", e))?;
     let union = &meta.grid;
     let mut tiles = Vec::new();
+    let mut unsynced = false;
+    let col_spans = tile_spans(union.cols, tile_cells);
     for (tr, &(row0, rows)) in tile_spans(union.rows, tile_cells).iter().enumerate() {
-        for (tc, &(col0, cols)) in tile_spans(union.cols, tile_cells).iter().enumerate() {
-            if !keep_tile(tr, tc) {
+        for (tc, &(col0, cols)) in col_spans.iter().enumerate() {
+            let kind = kind(tr, tc);
+            if kind == TileKind::Absent {
                 continue;
             }
             let entry = TileEntry {
@@ -459,6 +711,12 @@ where
             let path = dir.join(&entry.file);
             if path.exists() {
                 keep_existing_tile(&path, &tile_meta)?;
+                // Left by a run that may have stopped before its sync.
+                unsynced |= kind == TileKind::Zero;
+            } else if kind == TileKind::Zero {
+                write_zero_field_unsynced(&path, tile_meta)?;
+                unsynced = true;
+                progress(rows);
             } else {
                 let writer = FieldWriter::create(&path, tile_meta)?;
                 fill_field(&writer, |r, c, out| cell(row0 + r, col0 + c, out), progress)?;
@@ -466,6 +724,15 @@ where
             }
             tiles.push(entry);
         }
+    }
+    if tiles.is_empty() {
+        return Err(FieldError::Region {
+            path: manifest_path,
+            what: "no tile to write: every tile of the lattice is absent".into(),
+        });
+    }
+    if unsynced {
+        sync_filesystem_of(dir)?;
     }
     let manifest = RegionManifest::new(union.clone(), meta.embedder.clone(), tiles);
     write_manifest(dir, &manifest)?;

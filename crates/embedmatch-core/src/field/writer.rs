@@ -64,6 +64,10 @@ pub struct FieldWriter {
     layout: Layout,
     state: Mutex<WriterState>,
     resumed_blocks: usize,
+    /// Whether creating and finishing the file sync it and its directory. Only
+    /// writers of many small placeholder files turn this off, and make them
+    /// durable together afterwards ([`sync_filesystem_of`]).
+    durable: bool,
 }
 
 impl FieldWriter {
@@ -87,7 +91,7 @@ impl FieldWriter {
         if partial.exists() {
             Self::resume(path, &partial, &meta)
         } else {
-            Self::start(path, &partial, meta, options)
+            Self::start(path, &partial, meta, options, true)
         }
     }
 
@@ -96,6 +100,7 @@ impl FieldWriter {
         partial: &Path,
         meta: FieldMetadata,
         options: WriterOptions,
+        durable: bool,
     ) -> Result<FieldWriter, FieldError> {
         let (header, layout) =
             encode_header(&meta).map_err(|what| FieldError::InvalidMetadata {
@@ -125,7 +130,10 @@ impl FieldWriter {
             write_all_at(&file, &header, 0).map_err(io("cannot write header of"))?;
             write_all_at(&file, &empty_index(&layout), layout.index_offset)
                 .map_err(io("cannot write index of"))?;
-            file.sync_all().map_err(io("cannot sync"))
+            if durable {
+                file.sync_all().map_err(io("cannot sync"))?;
+            }
+            Ok(())
         };
         if let Err(e) = prepare() {
             // Nothing of it is usable; a full disk must not keep a full-size file.
@@ -145,7 +153,9 @@ impl FieldWriter {
             }
             Err(e) => return Err(FieldError::io(partial, "cannot create", e)),
         }
-        sync_parent_dir(partial)?;
+        if durable {
+            sync_parent_dir(partial)?;
+        }
         let blocks = layout.blocks as usize;
         Ok(FieldWriter {
             final_path: path.to_path_buf(),
@@ -159,6 +169,7 @@ impl FieldWriter {
             meta,
             layout,
             resumed_blocks: 0,
+            durable,
         })
     }
 
@@ -223,6 +234,7 @@ impl FieldWriter {
             meta: info.meta,
             layout,
             resumed_blocks,
+            durable: true,
         })
     }
 
@@ -401,21 +413,27 @@ impl FieldWriter {
         }
         let partial = self.partial_path.as_path();
         let io = |what: &'static str| move |e| FieldError::io(partial, what, e);
-        self.file.sync_all().map_err(io("cannot sync"))?;
+        if self.durable {
+            self.file.sync_all().map_err(io("cannot sync"))?;
+        }
         write_all_at(
             &self.file,
             &STATE_COMPLETE.to_le_bytes(),
             self.layout.index_offset + STATE_OFFSET_IN_INDEX,
         )
         .map_err(io("cannot write"))?;
-        self.file.sync_all().map_err(io("cannot sync"))?;
+        if self.durable {
+            self.file.sync_all().map_err(io("cannot sync"))?;
+        }
         if self.final_path.exists() {
             return Err(FieldError::AlreadyExists {
                 path: self.final_path.clone(),
             });
         }
         std::fs::rename(&self.partial_path, &self.final_path).map_err(io("cannot rename"))?;
-        sync_parent_dir(&self.final_path)?;
+        if self.durable {
+            sync_parent_dir(&self.final_path)?;
+        }
         Ok(self.final_path.clone())
     }
 
@@ -459,17 +477,44 @@ where
 /// The file stays sparse. For benchmark fixtures and placeholders (a zero vector
 /// has cosine similarity 0 with any frame).
 pub fn write_zero_field(path: &Path, meta: FieldMetadata) -> Result<PathBuf, FieldError> {
+    write_zero_field_with(path, meta, true)
+}
+
+/// [`write_zero_field`] without syncing the file or its directory: five syncs a
+/// file would dominate writing thousands of placeholder tiles. Crash-safe against
+/// a killed process as the synced writer is (the file gets its name only when
+/// complete); against power loss only once [`sync_filesystem_of`] has run.
+pub(crate) fn write_zero_field_unsynced(
+    path: &Path,
+    meta: FieldMetadata,
+) -> Result<PathBuf, FieldError> {
+    write_zero_field_with(path, meta, false)
+}
+
+fn write_zero_field_with(
+    path: &Path,
+    meta: FieldMetadata,
+    durable: bool,
+) -> Result<PathBuf, FieldError> {
+    if path.exists() {
+        return Err(FieldError::AlreadyExists {
+            path: path.to_path_buf(),
+        });
+    }
     if partial_path(path).exists() {
         return Err(FieldError::AlreadyExists {
             path: partial_path(path),
         });
     }
-    let writer = FieldWriter::create_with(
+    let partial = partial_path(path);
+    let writer = FieldWriter::start(
         path,
+        &partial,
         meta,
         WriterOptions {
             reserve_space: false,
         },
+        durable,
     )?;
     let layout = writer.layout;
     let full_block_crc = zero_crc(layout.block_rows * layout.row_bytes);
@@ -538,6 +583,33 @@ fn reserve_space(file: &File, len: u64) -> std::io::Result<()> {
 
 #[cfg(not(target_os = "linux"))]
 fn reserve_space(_file: &File, _len: u64) -> std::io::Result<()> {
+    Ok(())
+}
+
+/// Makes everything written to the filesystem holding `dir` durable (one
+/// `syncfs` on Linux), after files written with syncing turned off.
+pub(crate) fn sync_filesystem_of(dir: &Path) -> Result<(), FieldError> {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::fd::AsRawFd;
+        let d = File::open(dir).map_err(|e| FieldError::io(dir, "cannot open directory", e))?;
+        // SAFETY: syncfs only reads the descriptor, which `d` keeps open.
+        if unsafe { libc::syncfs(d.as_raw_fd()) } != 0 {
+            return Err(FieldError::io(
+                dir,
+                "cannot sync the filesystem of",
+                std::io::Error::last_os_error(),
+            ));
+        }
+    }
+    #[cfg(all(unix, not(target_os = "linux")))]
+    {
+        let _ = dir;
+        // SAFETY: sync takes no arguments and cannot fail.
+        unsafe { libc::sync() };
+    }
+    #[cfg(not(unix))]
+    let _ = dir;
     Ok(())
 }
 

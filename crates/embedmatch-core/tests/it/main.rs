@@ -16,3 +16,4 @@ mod geo_crs;
 mod geo_mosaic;
 mod geo_raster;
 mod geo_wildnav;
+mod region_large;

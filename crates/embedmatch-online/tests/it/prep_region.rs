@@ -236,7 +236,7 @@ fn nodata_of_a_geotiff_fixture_becomes_holes() {
     assert_eq!(outcome.coverage.cells - outcome.coverage.present, holes);
     region.verify().unwrap();
     // The metadata records the input's hash and the settings.
-    let (_, tile) = region.tiles().next().unwrap();
+    let tile = region.tiles().next().unwrap().1.unwrap();
     let meta = tile.metadata();
     assert_eq!(meta.sources.len(), 1);
     assert_eq!(
