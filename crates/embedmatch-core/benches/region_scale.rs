@@ -13,7 +13,14 @@
 //!
 //! ```text
 //! cargo bench -p embedmatch-core --bench region_scale
-//! REGION_BENCH_DIR=/path/kept cargo bench -p embedmatch-core --bench region_scale   # keep the regions
+//! REGION_BENCH_DIR=DIR cargo bench -p embedmatch-core --bench region_scale   # regions elsewhere
+//! ```
+//!
+//! The regions (about 1.1 GB, mostly the 10⁵ tiles' headers) stay in
+//! `target/tmp/region_scale` for the next run; delete it when done:
+//!
+//! ```text
+//! rm -r target/tmp/region_scale
 //! ```
 
 use embedmatch_core::align::{align, AlignConfig, Method, Prior};
@@ -39,6 +46,8 @@ const CORR_M: f64 = 30.0;
 const SEED: u64 = 7;
 /// Opens measured per region (each a fresh open of the manifest).
 const OPENS: usize = 7;
+/// Times each region is measured, in turn with the others.
+const ROUNDS: usize = 3;
 /// Alignments measured in steady state.
 const STEADY_RUNS: usize = 200;
 /// Argument by which the bench runs itself on one region.
@@ -58,32 +67,66 @@ fn main() {
         measure(Path::new(&args[i + 1]));
         return;
     }
-    let kept = std::env::var_os("REGION_BENCH_DIR").map(PathBuf::from);
-    let temp = tempfile::tempdir().unwrap();
-    let root = kept.unwrap_or_else(|| temp.path().to_path_buf());
+    // Kept between runs: writing 10⁵ tiles takes a minute, and deleting them
+    // longer on filesystems that discard freed blocks at once.
+    let root = std::env::var_os("REGION_BENCH_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_TARGET_TMPDIR")).join("region_scale"));
     std::fs::create_dir_all(&root).unwrap();
+    println!("regions in {}", root.display());
+    let dirs: Vec<PathBuf> = REGIONS
+        .iter()
+        .map(|&(label, side, tile)| {
+            let dir = root.join(format!("region_{side}_{tile}"));
+            if let Some(s) = make_region(&dir, side, tile) {
+                println!("made {label} in {s:.1} s");
+            }
+            dir
+        })
+        .collect();
+    // Rounds over all regions in turn, so that a change in the machine's other
+    // load falls on every region alike; each figure is the median over rounds.
+    let mut rows: Vec<Vec<Vec<f64>>> = vec![Vec::new(); REGIONS.len()];
+    for _ in 0..ROUNDS {
+        for (row, dir) in rows.iter_mut().zip(&dirs) {
+            let out = Command::new(std::env::current_exe().unwrap())
+                .arg(CHILD_FLAG)
+                .arg(dir)
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let text = String::from_utf8(out.stdout).unwrap();
+            row.push(
+                text.split_whitespace()
+                    .map(|v| v.parse().unwrap())
+                    .collect(),
+            );
+        }
+    }
     println!(
-        "regions: 4 m cells, {DIMS}-d f16, data in the {DATA_SIDE_M} m square at the query, \
-         zero-vector sparse tiles elsewhere; search, e_max {EMAX_M} m, 49 windows"
+        "4 m cells, {DIMS}-d f16, data in the {DATA_SIDE_M} m square at the query, zero-vector \
+         sparse tiles elsewhere; search, e_max {EMAX_M} m, 49 windows; medians of {ROUNDS} rounds"
     );
-    println!("| region | tiles | made in s | open ms | RSS after open MB | open adds MB | first alignment ms | alignment ms | peak RSS MB | tiles mapped |");
+    println!("| region | tiles | open ms | open CPU ms | RSS after open MB | first alignment ms | alignment ms | alignment CPU ms | peak RSS MB | tiles mapped |");
     println!("|---|---|---|---|---|---|---|---|---|---|");
-    for (label, side, tile) in REGIONS {
-        let dir = root.join(format!("region_{side}_{tile}"));
-        let made = make_region(&dir, side, tile);
-        let out = Command::new(std::env::current_exe().unwrap())
-            .arg(CHILD_FLAG)
-            .arg(&dir)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
+    for ((label, _, _), runs) in REGIONS.iter().zip(&rows) {
+        let col = |k: usize| median(&runs.iter().map(|r| r[k]).collect::<Vec<_>>());
+        println!(
+            "| {label} | {:.0} | {:.1} | {:.1} | {:.1} | {:.2} | {:.3} | {:.3} | {:.0} | {:.0} |",
+            col(0),
+            col(1),
+            col(2),
+            col(3),
+            col(4),
+            col(5),
+            col(6),
+            col(7),
+            col(8)
         );
-        let line = String::from_utf8(out.stdout).unwrap();
-        let made = made.map_or("(kept)".into(), |s| format!("{s:.1}"));
-        println!("| {label} | {made} {}", line.trim());
     }
 }
 
@@ -184,44 +227,67 @@ fn align_ms(region: &Region, set: &WindowSet, prior: Prior, truth: Point) -> f64
     ms
 }
 
-/// The child: one region, one row of the table after its tile count.
+/// CPU time of the calling thread and of the process, ms.
+fn cpu_ms() -> (f64, f64) {
+    let read = |clock| {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: clock_gettime writes only the timespec it is given.
+        unsafe { libc::clock_gettime(clock, &mut ts) };
+        ts.tv_sec as f64 * 1e3 + ts.tv_nsec as f64 / 1e6
+    };
+    (
+        read(libc::CLOCK_THREAD_CPUTIME_ID),
+        read(libc::CLOCK_PROCESS_CPUTIME_ID),
+    )
+}
+
+/// The child: one region; prints its figures, space-separated.
 fn measure(dir: &Path) {
-    let (rss_before, _) = rss_mb();
-    let t = Instant::now();
-    let region = Region::open(dir).unwrap();
-    let first_open = t.elapsed().as_secs_f64() * 1e3;
-    let (rss_open, _) = rss_mb();
-    let mut opens = vec![first_open];
-    for _ in 1..OPENS {
+    let mut opens = Vec::new();
+    let mut open_cpu = Vec::new();
+    let mut rss_open = 0.0;
+    for k in 0..OPENS {
+        let (c, _) = cpu_ms();
         let t = Instant::now();
-        let again = Region::open(dir).unwrap();
+        let region = Region::open(dir).unwrap();
         opens.push(t.elapsed().as_secs_f64() * 1e3);
-        drop(again);
+        open_cpu.push(cpu_ms().0 - c);
+        if k == 0 {
+            rss_open = rss_mb().0;
+        }
+        drop(region);
     }
     let truth = Point::new(500.0, 500.0);
     let prior = Prior {
         position: truth + Point::new(9.0, -7.0),
         emax_m: EMAX_M,
     };
-    let set = frame(&region, truth);
+    let set = frame(&Region::open(dir).unwrap(), truth);
     // The frame's sampling mapped the tiles under it; a fresh region measures the
     // first alignment from nothing mapped.
-    drop(region);
     let region = Region::open(dir).unwrap();
     let first = align_ms(&region, &set, prior, truth);
-    let steady: Vec<f64> = (0..STEADY_RUNS)
-        .map(|_| align_ms(&region, &set, prior, truth))
-        .collect();
+    let mut steady = Vec::new();
+    let mut steady_cpu = Vec::new();
+    for _ in 0..STEADY_RUNS {
+        let (_, c) = cpu_ms();
+        steady.push(align_ms(&region, &set, prior, truth));
+        steady_cpu.push(cpu_ms().1 - c);
+    }
     region.damage().unwrap();
     let (_, peak) = rss_mb();
     println!(
-        "| {} | {:.1} | {:.1} | {:.1} | {:.2} | {:.3} | {:.0} | {} |",
+        "{} {} {} {} {} {} {} {} {}",
         region.manifest().tiles.len(),
         median(&opens),
+        median(&open_cpu),
         rss_open,
-        rss_open - rss_before,
         first,
         median(&steady),
+        median(&steady_cpu),
         peak,
         region.mapped_tiles().len()
     );

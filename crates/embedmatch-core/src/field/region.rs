@@ -72,7 +72,131 @@ pub struct RegionManifest {
 
 /// Tile blocks in lattice coordinates: closed rectangles of (row, col), so that
 /// tiles sharing an edge do not intersect and a point query is exact.
-type BlockIndex = RTree<GeomWithData<Rectangle<[i64; 2]>, usize>>;
+type BlockTree = RTree<GeomWithData<Rectangle<[i64; 2]>, usize>>;
+
+/// Where the tile of a cell is found.
+enum BlockIndex {
+    /// Tiles laid out in bands, each tile one row band by one column band, as
+    /// every region writer lays them: two binary searches and a table, built in
+    /// a few milliseconds for 10⁵ tiles where the R-tree and its overlap check
+    /// take ten times longer.
+    Bands(Bands),
+    /// Any other layout.
+    Tree(BlockTree),
+}
+
+/// No tile in a band slot.
+const NO_TILE: u32 = u32::MAX;
+/// The band table may hold at most this many slots per listed tile (plus a
+/// constant), so that a few tiles scattered over a huge lattice take the tree
+/// instead of a table of empty slots.
+const MAX_SLOTS_PER_TILE: usize = 4;
+const MIN_SLOTS: usize = 1 << 16;
+
+struct Bands {
+    /// First row and height of each row band: ascending and disjoint.
+    rows: Vec<(usize, usize)>,
+    cols: Vec<(usize, usize)>,
+    /// The tile of row band r and column band c at `r * cols.len() + c`.
+    slots: Vec<u32>,
+}
+
+impl Bands {
+    /// The band layout of `tiles` if they have one: `Ok(None)` if they do not,
+    /// `Err((a, b))` for two tiles in one slot (they overlap).
+    fn of(tiles: &[TileEntry]) -> Result<Option<Bands>, (usize, usize)> {
+        let (Some(rows), Some(cols)) = (
+            bands(tiles.iter().map(|e| (e.row0, e.rows))),
+            bands(tiles.iter().map(|e| (e.col0, e.cols))),
+        ) else {
+            return Ok(None);
+        };
+        let cap = MAX_SLOTS_PER_TILE * tiles.len() + MIN_SLOTS;
+        match rows.len().checked_mul(cols.len()) {
+            Some(n) if n <= cap => {}
+            _ => return Ok(None),
+        }
+        let mut slots = vec![NO_TILE; rows.len() * cols.len()];
+        for (i, e) in tiles.iter().enumerate() {
+            // Every tile's start is a band start: the bands were made of them.
+            let (Ok(r), Ok(c)) = (
+                rows.binary_search(&(e.row0, e.rows)),
+                cols.binary_search(&(e.col0, e.cols)),
+            ) else {
+                return Ok(None);
+            };
+            let slot = &mut slots[r * cols.len() + c];
+            if *slot != NO_TILE {
+                return Err((*slot as usize, i));
+            }
+            // MAX_REGION_TILES is far below NO_TILE.
+            *slot = i as u32;
+        }
+        Ok(Some(Bands { rows, cols, slots }))
+    }
+
+    #[inline]
+    fn locate(&self, row: usize, col: usize) -> Option<usize> {
+        let (r, c) = (band_of(&self.rows, row)?, band_of(&self.cols, col)?);
+        let t = self.slots[r * self.cols.len() + c];
+        (t != NO_TILE).then_some(t as usize)
+    }
+}
+
+/// The distinct (start, length) spans, if they form disjoint bands: one length
+/// per start, each ending before the next starts.
+fn bands(spans: impl Iterator<Item = (usize, usize)>) -> Option<Vec<(usize, usize)>> {
+    let mut v: Vec<(usize, usize)> = spans.collect();
+    v.sort_unstable();
+    v.dedup();
+    v.windows(2).all(|w| w[0].0 + w[0].1 <= w[1].0).then_some(v)
+}
+
+/// The band holding `x`.
+#[inline]
+fn band_of(bands: &[(usize, usize)], x: usize) -> Option<usize> {
+    let i = bands.partition_point(|b| b.0 <= x).checked_sub(1)?;
+    (x - bands[i].0 < bands[i].1).then_some(i)
+}
+
+impl BlockIndex {
+    /// The index of `tiles`, or the first two (in manifest order) that overlap.
+    fn build(tiles: &[TileEntry]) -> Result<BlockIndex, (usize, usize)> {
+        if let Some(bands) = Bands::of(tiles)? {
+            return Ok(BlockIndex::Bands(bands));
+        }
+        let tree = BlockTree::bulk_load(
+            tiles
+                .iter()
+                .enumerate()
+                .map(|(i, e)| GeomWithData::new(block_rect(e), i))
+                .collect(),
+        );
+        // In manifest order, so that the pair named does not depend on the tree.
+        for (i, a) in tiles.iter().enumerate() {
+            if let Some(j) = tree
+                .locate_in_envelope_intersecting(&block_rect(a).envelope())
+                .map(|o| o.data)
+                .filter(|&j| j != i)
+                .min()
+            {
+                return Err((i.min(j), i.max(j)));
+            }
+        }
+        Ok(BlockIndex::Tree(tree))
+    }
+
+    #[inline]
+    fn locate(&self, row: usize, col: usize) -> Option<usize> {
+        match self {
+            BlockIndex::Bands(b) => b.locate(row, col),
+            BlockIndex::Tree(t) => {
+                let p = [i64::try_from(row).ok()?, i64::try_from(col).ok()?];
+                t.locate_at_point(&p).map(|g| g.data)
+            }
+        }
+    }
+}
 
 /// Distinguishes regions in the per-thread tile cache.
 static NEXT_REGION_ID: AtomicU64 = AtomicU64::new(0);
@@ -215,39 +339,26 @@ impl Region {
                 manifest.tiles.len()
             )));
         }
-        let mut names = HashSet::with_capacity(manifest.tiles.len());
         for entry in &manifest.tiles {
             check_tile_name(&entry.file).map_err(&bad)?;
             check_tile_block(union, entry).map_err(&bad)?;
-            if !names.insert(entry.file.as_str()) {
-                return Err(bad(format!("tile {} is listed twice", entry.file)));
-            }
+        }
+        // One file listed for two blocks would be read as both. Sorted rather than
+        // hashed: a hostile manifest cannot make a sort slow.
+        let mut names: Vec<&str> = manifest.tiles.iter().map(|e| e.file.as_str()).collect();
+        names.sort_unstable();
+        if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
+            return Err(bad(format!("tile {} is listed twice", w[0])));
         }
         drop(names);
-        let index = BlockIndex::bulk_load(
-            manifest
-                .tiles
-                .iter()
-                .enumerate()
-                .map(|(i, e)| GeomWithData::new(block_rect(e), i))
-                .collect(),
-        );
         // Overlapping tiles would make the answer for a cell depend on which tile a
         // thread happened to read last.
-        // In manifest order, so that the pair named does not depend on the tree.
-        for (i, a) in manifest.tiles.iter().enumerate() {
-            if let Some(j) = index
-                .locate_in_envelope_intersecting(&block_rect(a).envelope())
-                .map(|o| o.data)
-                .filter(|&j| j != i)
-                .min()
-            {
-                return Err(bad(format!(
-                    "tiles {} and {} overlap",
-                    a.file, manifest.tiles[j].file
-                )));
-            }
-        }
+        let index = BlockIndex::build(&manifest.tiles).map_err(|(a, b)| {
+            bad(format!(
+                "tiles {} and {} overlap",
+                manifest.tiles[a].file, manifest.tiles[b].file
+            ))
+        })?;
         Ok(Region {
             dir: dir.to_path_buf(),
             manifest,
@@ -363,8 +474,7 @@ impl Region {
 
     /// Index of the tile whose block holds cell (row, col) of the union lattice.
     fn locate(&self, row: usize, col: usize) -> Option<usize> {
-        let p = [i64::try_from(row).ok()?, i64::try_from(col).ok()?];
-        self.index.locate_at_point(&p).map(|g| g.data)
+        self.index.locate(row, col)
     }
 
     /// Runs `f` on the tile holding cell (row, col); `None` where no usable tile
@@ -536,6 +646,12 @@ fn check_tile_block(union: &Grid, e: &TileEntry) -> Result<(), String> {
 /// escapes) or which would cut the name short (NUL). It is quoted with `{:?}`,
 /// which escapes what it refuses.
 fn check_tile_name(name: &str) -> Result<(), String> {
+    // What writers name tiles (`tile_r012_c034.emf`): plain without parsing a
+    // path, which for 10⁵ names would be a good part of the open.
+    let simple = |b: &u8| b.is_ascii_alphanumeric() || matches!(b, b'_' | b'-' | b'.');
+    if name.bytes().all(|b| simple(&b)) && !name.is_empty() && name != "." && name != ".." {
+        return Ok(());
+    }
     let p = Path::new(name);
     let plain = p.components().count() == 1
         && matches!(p.components().next(), Some(std::path::Component::Normal(_)))
@@ -807,6 +923,35 @@ mod tests {
                 assert!(s.iter().all(|x| x.1 >= 2));
             }
         }
+    }
+
+    #[test]
+    fn band_layouts_are_recognised_and_others_take_the_tree() {
+        let t = |row0, col0, rows, cols| TileEntry {
+            file: String::new(),
+            row0,
+            col0,
+            rows,
+            cols,
+        };
+        // Two row bands and two column bands, one slot empty.
+        let b = Bands::of(&[t(0, 0, 3, 4), t(0, 4, 3, 2), t(3, 0, 5, 4)])
+            .unwrap()
+            .unwrap();
+        assert_eq!(b.locate(2, 5), Some(1));
+        assert_eq!(b.locate(7, 3), Some(2));
+        assert_eq!(b.locate(4, 5), None, "the empty slot");
+        assert_eq!(b.locate(8, 0), None, "below the last band");
+        assert_eq!(b.locate(0, 6), None, "east of the last band");
+        // A tile across two column bands: no band layout.
+        assert!(Bands::of(&[t(0, 0, 3, 6), t(3, 0, 3, 4), t(3, 4, 3, 2)])
+            .unwrap()
+            .is_none());
+        // One block twice: the two tiles overlap, named in manifest order.
+        assert_eq!(
+            Bands::of(&[t(0, 0, 3, 4), t(3, 0, 3, 4), t(0, 0, 3, 4)]).err(),
+            Some((0, 2))
+        );
     }
 
     #[test]

@@ -2,13 +2,13 @@
 //! tiles near its query (and at most the bound of them), a tile that cannot be
 //! opened is reported as damage when read, and hostile manifests (huge tile
 //! counts, duplicates, overlaps, blocks outside the lattice) are refused at open
-//! with one line.
+//! with one line. Tiles in any non-overlapping layout read as the uncut field.
 
 use crate::field_common::*;
 use embedmatch_core::align::{align, AlignConfig, Method, Prior};
 use embedmatch_core::field::{
-    write_region_with, EmbeddingField, FieldMetadata, RandomField, Region, StorageDtype, TileKind,
-    MANIFEST_NAME, MAX_REGION_TILES,
+    fill_field, write_region_with, EmbeddingField, FieldMetadata, FieldWriter, RandomField, Region,
+    RegionManifest, StorageDtype, TileKind, MANIFEST_NAME, MAX_REGION_TILES,
 };
 use embedmatch_core::geom::Point;
 use embedmatch_core::mea::{Mea, WindowSet};
@@ -292,4 +292,70 @@ fn a_manifest_listing_more_tiles_than_a_region_may_have_is_refused() {
         e.contains(&format!("lists {} tiles", MAX_REGION_TILES + 1)),
         "{e}"
     );
+}
+
+/// Writes the block (row0, col0, rows, cols) of the analytic field on `union` as
+/// the tile file `name`.
+fn write_tile(dir: &Path, union: &FieldMetadata, name: &str, block: [usize; 4]) -> String {
+    let [row0, col0, rows, cols] = block;
+    let origin = union.grid.cell_center(row0, col0);
+    let mut m = union.clone();
+    m.grid.origin_x = origin.x;
+    m.grid.origin_y = origin.y;
+    (m.grid.rows, m.grid.cols) = (rows, cols);
+    let writer = FieldWriter::create(&dir.join(name), m).unwrap();
+    fill_field(
+        &writer,
+        |r, c, out| {
+            cell_vector(row0 + r, col0 + c, out);
+            true
+        },
+        &|_| {},
+    )
+    .unwrap();
+    writer.finish().unwrap();
+    tile(name, row0, col0, rows, cols)
+}
+
+#[test]
+fn tiles_not_laid_out_in_bands_read_as_the_uncut_field() {
+    // A full-width tile over two that split the lower rows, and a lone corner
+    // tile: no band layout, so the region takes its R-tree.
+    let dir = tempfile::tempdir().unwrap();
+    let m = meta(grid(12, 10, 8), StorageDtype::F32, 4);
+    let tiles = [
+        write_tile(dir.path(), &m, "top.emf", [0, 0, 5, 10]),
+        write_tile(dir.path(), &m, "left.emf", [5, 0, 7, 4]),
+        write_tile(dir.path(), &m, "right.emf", [5, 4, 4, 6]),
+    ];
+    let manifest = RegionManifest::new(m.grid.clone(), m.embedder.clone(), Vec::new());
+    let mut v = serde_json::to_value(&manifest).unwrap();
+    v["tiles"] = serde_json::from_str(&format!("[{}]", tiles.join(","))).unwrap();
+    std::fs::write(dir.path().join(MANIFEST_NAME), v.to_string()).unwrap();
+    let region = Region::open(dir.path()).unwrap();
+    let uncut = memory_field(&m.grid);
+    let (mut a, mut b) = (vec![0.0; 8], vec![0.0; 8]);
+    let mut covered = 0;
+    for r in 0..12 {
+        for c in 0..10 {
+            a.fill(0.0);
+            b.fill(0.0);
+            let got = region.accumulate_cell(r, c, &mut [(1.0, &mut a)]);
+            // Rows 9–11 east of column 4 belong to no tile.
+            assert_eq!(got, !(r >= 9 && c >= 4), "cell ({r}, {c})");
+            if got {
+                assert!(uncut.accumulate_cell(r, c, &mut [(1.0, &mut b)]));
+                assert_eq!(a, b, "cell ({r}, {c})");
+                covered += 1;
+            }
+        }
+    }
+    assert_eq!(covered, 50 + 28 + 24);
+    // Between the three tiles, bilinear samples read across them.
+    let p = m.grid.cell_center(5, 4);
+    let q = Point::new(p.x - 1.5, p.y + 2.5);
+    region.sample(q, &mut a).unwrap();
+    uncut.sample(q, &mut b).unwrap();
+    assert_eq!(a, b);
+    region.verify().unwrap();
 }
