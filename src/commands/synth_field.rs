@@ -61,7 +61,7 @@ pub struct Args {
     /// With `--data-box`: the tiles outside it are `zero` (listed, complete tiles of
     /// zero vectors stored as sparse files, no disk space for their data) or
     /// `absent` (not written; their cells hold no embedding).
-    #[arg(long, value_enum, default_value_t = Outside::Zero, requires = "data_box")]
+    #[arg(long, value_enum, default_value_t = Outside::Zero)]
     outside: Outside,
     /// Pause after each row (for crash-safety tests of the writer).
     #[arg(long, hide = true, default_value_t = 0)]

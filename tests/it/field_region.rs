@@ -373,3 +373,67 @@ fn inspect_describes_a_region_and_verify_names_a_damaged_tile() {
     // Without --verify the damage is not looked for: opening stays cheap.
     assert!(run(&[]).0);
 }
+
+/// `synth-field --data-box`: the field only in the tiles meeting the box; the
+/// others sparse zero-vector tiles (`--outside zero`) or left out (`absent`).
+#[test]
+fn synth_field_data_box_fills_only_the_tiles_meeting_the_box() {
+    let synth = |out: &Path, outside: &str| {
+        let o = std::process::Command::new(crate::cli::EMBEDMATCH)
+            .arg("synth-field")
+            .arg("--out")
+            .arg(out)
+            .args(["--size-m", "2000", "2000", "--cell-m", "4", "--dims", "8"])
+            .args(["--corr-m", "20", "--seed", "1", "--tile-m", "256"])
+            .args(["--data-box", "900", "900", "1100", "1100"])
+            .args(["--outside", outside])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        Region::open(out).unwrap()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let inside = Point::new(1000.0, 1000.0);
+    let outside = Point::new(300.0, 1700.0);
+    let norm = |v: &[f32]| v.iter().map(|x| x * x).sum::<f32>().sqrt();
+    let mut v = vec![0.0f32; 8];
+
+    let zero = synth(&dir.path().join("zero"), "zero");
+    // 501 cells a side in tiles of 64: 8×8 tiles, all listed.
+    assert_eq!(zero.manifest().tiles.len(), 64);
+    zero.sample(inside, &mut v).unwrap();
+    assert!((norm(&v) - 1.0).abs() < 0.05, "a unit vector: {v:?}");
+    zero.sample(outside, &mut v).unwrap();
+    assert_eq!(norm(&v), 0.0, "a placeholder tile holds zero vectors");
+    zero.verify().unwrap();
+    // The box meets the tiles on both sides of x = 1024 m and y = 976 m: 2×2 data
+    // tiles, the 60 others sparse (a few KB on disk each).
+    let mut data_tiles = 0;
+    for (entry, tile) in zero.tiles() {
+        let tile = tile.unwrap();
+        let mut c = vec![0.0f32; 8];
+        assert!(tile.accumulate_cell(0, 0, &mut [(1.0, &mut c)]));
+        if norm(&c) > 0.0 {
+            data_tiles += 1;
+        } else {
+            #[cfg(unix)]
+            {
+                use std::os::unix::fs::MetadataExt;
+                let m = std::fs::metadata(zero.dir().join(&entry.file)).unwrap();
+                assert!(
+                    m.blocks() * 512 < m.len() / 4,
+                    "{}: {} bytes on disk of {}",
+                    entry.file,
+                    m.blocks() * 512,
+                    m.len()
+                );
+            }
+        }
+    }
+    assert_eq!(data_tiles, 4);
+
+    let absent = synth(&dir.path().join("absent"), "absent");
+    assert_eq!(absent.manifest().tiles.len(), 4);
+    absent.sample(inside, &mut v).unwrap();
+    assert!(absent.sample(outside, &mut v).is_err(), "no tile there");
+}
