@@ -7,7 +7,7 @@
 #   apt-get install -y gdal-bin proj-bin && tools/make_geotiff_fixtures.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
-OUT=tests/fixtures/geotiff
+OUT=${OUT:-tests/fixtures/geotiff}
 mkdir -p "$OUT"
 TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
@@ -112,6 +112,53 @@ open(sys.argv[1], "w").write(
     '</VRTRasterBand></VRTDataset>' % (entries, sys.argv[2]))
 PY
 gdal_translate -q -of GTiff -co COMPRESS=DEFLATE "$TMP/palette.vrt" "$OUT/palette_deflate.tif"
+
+# --- Layouts where a plain TIFF reading differs from GDAL's.
+# An external mask (.msk beside the file, 8-bit, 0 = masked) from the alpha band.
+gdal_translate -q --config GDAL_TIFF_INTERNAL_MASK NO -of GTiff -b 1 -b 2 -b 3 -mask 4 \
+  -co COMPRESS=DEFLATE "$OUT/rgba_deflate.tif" "$OUT/external_mask.tif"
+# SPARSE_OK: the all-zero blocks (the top-left 32×16 px) are never written; GDAL
+# reads them as 0 (no nodata is set), so they are black data, not holes.
+python3 - "$TMP/zero.raw" "$TMP/zero.hdr" <<'PY2'
+import math, sys
+w, h = 70, 50
+bands = [bytearray(w * h) for _ in range(3)]
+for y in range(h):
+    for x in range(w):
+        v = (30 + 3 * x, 40 + 4 * y, int(round(128 + 60 * math.sin(x / 5.0) * math.cos(y / 7.0))))
+        if x < 32 and y < 16:
+            v = (0, 0, 0)
+        for k in range(3):
+            bands[k][y * w + x] = v[k]
+open(sys.argv[1], "wb").write(bytes(bands[0] + bands[1] + bands[2]))
+open(sys.argv[2], "w").write("ENVI\nsamples = 70\nlines = 50\nbands = 3\nheader offset = 0\n"
+                             "file type = ENVI Standard\ndata type = 1\ninterleave = bsq\nbyte order = 0\n")
+PY2
+gdal_translate -q "${UTM[@]}" -of GTiff -co TILED=YES -co BLOCKXSIZE=16 -co BLOCKYSIZE=16 \
+  -co SPARSE_OK=TRUE -co COMPRESS=DEFLATE "$TMP/zero.raw" "$OUT/sparse_tiled.tif"
+gdal_translate -q -of PNG "$OUT/sparse_tiled.tif" "$OUT/sparse_tiled.gdal.png"
+# A palette whose ColorMap holds 0–255 values (some writers store 8-bit tables):
+# palette_deflate with every ColorMap entry divided by 257. GDAL detects such tables.
+python3 - "$OUT/palette_deflate.tif" "$OUT/palette_8bit_colormap.tif" <<'PY2'
+import struct, sys
+d = bytearray(open(sys.argv[1], "rb").read())
+assert d[:4] == b"II*\0"
+ifd = struct.unpack_from("<I", d, 4)[0]
+for i in range(struct.unpack_from("<H", d, ifd)[0]):
+    tag, typ, count, at = struct.unpack_from("<HHII", d, ifd + 2 + 12 * i)
+    if tag == 320:
+        values = struct.unpack_from("<%dH" % count, d, at)
+        struct.pack_into("<%dH" % count, d, at, *[v // 257 for v in values])
+open(sys.argv[2], "wb").write(d)
+PY2
+# Three bands written PHOTOMETRIC=MINISBLACK: GDAL's metadata (tag 42112) says they
+# are red, green and blue.
+t minisblack_rgb -co PHOTOMETRIC=MINISBLACK -co COMPRESS=DEFLATE
+# RGBA through JPEG (four components, no colour transform), and GDAL's decoding of it.
+gdal_translate -q -of GTiff -co TILED=YES -co BLOCKXSIZE=16 -co BLOCKYSIZE=16 -co COMPRESS=JPEG \
+  -co JPEG_QUALITY=90 -co ALPHA=YES "$OUT/rgba_deflate.tif" "$OUT/rgba_jpeg_tiled.tif"
+gdal_translate -q -of PNG "$OUT/rgba_jpeg_tiled.tif" "$OUT/rgba_jpeg_tiled.gdal.png"
+rm -f "$OUT"/*.aux.xml
 
 # --- World files: rasters without GeoTIFF tags plus a sidecar (CRS given by the caller).
 gdal_translate -q -of GTiff -co PROFILE=BASELINE -co TFW=YES "$TMP/base.tif" "$OUT/worldfile_plain.tif"

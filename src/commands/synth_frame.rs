@@ -23,8 +23,10 @@ pub struct FrameArgs {
     /// CRS of world-file rasters (e.g. EPSG:4326).
     #[arg(long)]
     pub crs: Option<String>,
-    /// Camera position in the map CRS (the raster's, or the UTM zone of a
-    /// geographic raster's centre — the CRS `embedmatch-prep` gives its field), metres.
+    /// Camera position in metres, in the CRS the frame is rendered in (the one
+    /// `embedmatch-prep` gives its field): the rasters' own when they share a
+    /// ground-metric one (UTM, CS92, LAEA), else (geographic or Web Mercator
+    /// EPSG:3857 rasters, or several CRSs) the WGS84 UTM zone of their centre.
     #[arg(long, allow_negative_numbers = true, requires = "y", conflicts_with_all = ["lat", "lon"])]
     pub x: Option<f64>,
     #[arg(long, allow_negative_numbers = true, requires = "x")]

@@ -144,3 +144,25 @@ fn frames_off_the_raster_and_bad_options_are_refused_without_output() {
         stderr(&missing)
     );
 }
+
+#[test]
+fn the_help_says_a_web_mercator_raster_takes_utm_x_and_y() {
+    let o = embedmatch()
+        .args(["synth", "frame", "--help"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let help = String::from_utf8_lossy(&o.stdout);
+    let words: Vec<&str> = help.split_whitespace().collect();
+    let text = words.join(" ");
+    // The text of --x, up to the next option.
+    let x = text
+        .split("--x <X>")
+        .nth(1)
+        .and_then(|t| t.split("--y").next())
+        .unwrap_or_default();
+    assert!(
+        x.contains("Web Mercator EPSG:3857") && x.contains("UTM zone of their centre"),
+        "--x help: {x}"
+    );
+}

@@ -31,6 +31,12 @@ impl Compression {
         })
     }
 
+    /// Whether the chunk's own stream decides its colour space and components
+    /// (so a chunk must be decoded to know whether the file can be shown).
+    pub(crate) fn colour_in_stream(self) -> bool {
+        matches!(self, Compression::Jpeg)
+    }
+
     pub(crate) fn name(self) -> &'static str {
         match self {
             Compression::None => "none",
@@ -222,6 +228,9 @@ fn decode_jpeg_unguarded(
     let colour = match input {
         ColorSpace::YCbCr => JpegColour::YCbCr,
         ColorSpace::RGB => JpegColour::Rgb,
+        // Four components without an Adobe transform (what libtiff writes for RGBA):
+        // the samples as stored, like RGB, with no colour conversion.
+        ColorSpace::CMYK => JpegColour::Rgb,
         ColorSpace::Luma => JpegColour::Grey,
         other => {
             return Err(Problem::unsupported(format!(

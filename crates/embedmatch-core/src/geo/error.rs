@@ -63,6 +63,20 @@ impl Problem {
         Problem::Unsupported(what.into())
     }
 
+    /// Names a second file the problem is about (`what` `path`: …), e.g. an
+    /// external mask beside the raster.
+    pub(crate) fn in_file(self, what: &str, path: &Path) -> Self {
+        let p = path.display();
+        match self {
+            Problem::Io(e) => {
+                Problem::Io(std::io::Error::new(e.kind(), format!("{what} {p}: {e}")))
+            }
+            Problem::Malformed(w) => Problem::Malformed(format!("{what} {p}: {w}")),
+            Problem::Unsupported(w) => Problem::Unsupported(format!("{what} {p}: {w}")),
+            Problem::TooLarge(w) => Problem::TooLarge(format!("{what} {p}: {w}")),
+        }
+    }
+
     /// Attaches the file the problem is about.
     pub(crate) fn at(self, path: &Path) -> RasterError {
         let path = path.to_path_buf();

@@ -9,6 +9,9 @@ use super::cache::ChunkCache;
 use super::chunk::RgbChunk;
 use super::crs::Crs;
 use super::error::RasterError;
+/// GDAL's external mask beside a GeoTIFF (`<file>.msk`), which the reader honours
+/// when the file has no internal mask; part of the raster's inputs.
+pub use super::tiff_pixels::external_mask_path;
 use super::tiff_pixels::TiffPixels;
 use super::transform::GeoTransform;
 use super::world_file::{find_world_file, parse_world_file};

@@ -40,6 +40,7 @@ pub(crate) mod tag {
     pub const MODEL_TIEPOINT: u16 = 33922;
     pub const MODEL_TRANSFORMATION: u16 = 34264;
     pub const GEO_KEY_DIRECTORY: u16 = 34735;
+    pub const GDAL_METADATA: u16 = 42112;
     pub const GDAL_NODATA: u16 = 42113;
 }
 
@@ -338,6 +339,20 @@ impl TiffFile {
         match ifd.entries.get(&tag) {
             None => Ok(None),
             Some(e) => self.entry_bytes(tag, e).map(Some),
+        }
+    }
+
+    /// The tag's ASCII text, or `None` when it is absent, not ASCII or longer than
+    /// `max_bytes` (for advisory tags that can be ignored).
+    pub(crate) fn ascii_capped(
+        &self,
+        ifd: &Ifd,
+        tag: u16,
+        max_bytes: u64,
+    ) -> Result<Option<String>, Problem> {
+        match ifd.entries.get(&tag) {
+            Some(e) if e.field_type == 2 && e.count <= max_bytes => self.ascii(ifd, tag),
+            _ => Ok(None),
         }
     }
 

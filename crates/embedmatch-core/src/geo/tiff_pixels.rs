@@ -4,12 +4,14 @@
 //! sample plane. Decoding works unit by unit so that memory never holds more than
 //! the units a window touches.
 
+use super::cache::ChunkCache;
 use super::chunk::RgbChunk;
 use super::codec::{self, Compression};
 use super::error::Problem;
 use super::geotiff::{read_geo_tags, GeoTags};
 use super::tiff_file::{tag, Ifd, TiffFile};
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// The largest decoded chunk accepted; a bigger strip or tile is refused so that one
 /// chunk cannot exhaust memory.
@@ -26,12 +28,19 @@ const PHOTOMETRIC_MASK: u64 = 4;
 const SUBFILE_MASK: u64 = 4;
 /// Directories searched for an internal mask after the image's own.
 const MAX_DIRECTORIES: usize = 64;
+/// Byte budget of the decoded chunks of an external mask kept between image chunks.
+const EXTERNAL_MASK_CACHE_BYTES: usize = 32 << 20;
 const PREDICTOR_NONE: u64 = 1;
 const PREDICTOR_HORIZONTAL: u64 = 2;
 const SAMPLE_FORMAT_UINT: u64 = 1;
 const EXTRA_SAMPLE_ASSOCIATED_ALPHA: u64 = 1;
 const EXTRA_SAMPLE_UNASSOCIATED_ALPHA: u64 = 2;
 const U16_MAX: f64 = 65535.0;
+/// GDAL's metadata XML is read only up to this size (it is a few hundred bytes).
+const MAX_GDAL_METADATA_BYTES: u64 = 1 << 20;
+/// Alpha below this, through lossy JPEG, is transparent: the codec's noise leaves
+/// small non-zero values (up to about 8 at quality 90) where the alpha was 0.
+const JPEG_ALPHA_OPAQUE_FROM: u16 = 16;
 
 #[derive(Clone, Debug, PartialEq)]
 enum Photometric {
@@ -88,8 +97,42 @@ pub(crate) struct TiffPixels {
     jpeg_tables: Option<Vec<u8>>,
     nodata: Option<f64>,
     sample_max: f64,
-    /// GDAL's internal mask (a 1-bit directory with the same chunk grid), if any.
-    mask: Option<Box<TiffPixels>>,
+    /// A mask of the image, if it has one.
+    mask: Option<Mask>,
+}
+
+/// Where a pixel is masked out (0) beyond its alpha and nodata.
+#[derive(Debug)]
+enum Mask {
+    /// GDAL's internal mask: a 1-bit directory with the image's chunk grid.
+    Internal(Box<TiffPixels>),
+    /// GDAL's external mask: `<file>.msk` beside the image, a TIFF of the same
+    /// size (8-bit, 0 = masked, or 1-bit), with a chunk grid of its own.
+    External(Box<ExternalMask>),
+}
+
+struct ExternalMask {
+    path: PathBuf,
+    px: TiffPixels,
+    /// Decoded mask chunks: 0/1 per pixel in `valid` (`rgb` is empty).
+    cache: ChunkCache,
+}
+
+impl std::fmt::Debug for ExternalMask {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ExternalMask")
+            .field("path", &self.path)
+            .field("px", &self.px)
+            .finish()
+    }
+}
+
+/// GDAL's external mask file of `path` (`<path>.msk`), if one is there.
+pub fn external_mask_path(path: &Path) -> Option<PathBuf> {
+    let mut name = path.file_name()?.to_os_string();
+    name.push(".msk");
+    let p = path.with_file_name(name);
+    p.is_file().then_some(p)
 }
 
 fn required(tf: &TiffFile, ifd: &Ifd, t: u16, name: &str) -> Result<u64, Problem> {
@@ -104,7 +147,7 @@ impl TiffPixels {
         let (tf, ifd) = TiffFile::open(path)?;
         let geo = read_geo_tags(&tf, &ifd)?;
         let mask_ifd = find_mask_ifd(&tf, &ifd)?;
-        let mut px = Self::from_ifd(tf, &ifd, geo.nodata, sample_max)?;
+        let mut px = Self::from_ifd(tf, &ifd, geo.nodata, sample_max, false)?;
         if px.photometric == Photometric::Mask {
             return Err(Problem::unsupported(
                 "the first image is a transparency mask",
@@ -112,7 +155,7 @@ impl TiffPixels {
         }
         if let Some(m) = mask_ifd {
             let (mtf, _) = TiffFile::open(path)?;
-            let mask = Self::from_ifd(mtf, &m, None, None)?;
+            let mask = Self::from_ifd(mtf, &m, None, None, false)?;
             if mask.photometric != Photometric::Mask
                 || (
                     mask.width,
@@ -126,7 +169,19 @@ impl TiffPixels {
                     "an internal mask whose size or chunking differs from the image's",
                 ));
             }
-            px.mask = Some(Box::new(mask));
+            px.mask = Some(Mask::Internal(Box::new(mask)));
+        } else if let Some(mp) = external_mask_path(path) {
+            let mask = ExternalMask::open(&mp, &px).map_err(|p| p.in_file("external mask", &mp))?;
+            px.mask = Some(Mask::External(Box::new(mask)));
+        }
+        if px.compression.colour_in_stream() {
+            // The stream, not the tags, says how its colours are coded: decode the
+            // first stored chunk now, so that a file this reader cannot show is
+            // refused at open, before any output is written, not half-way through.
+            let first = (0..px.unit_count()).find(|&u| px.counts[u as usize] > 0);
+            if let Some(u) = first {
+                px.decode_unit(u)?;
+            }
         }
         Ok((px, geo))
     }
@@ -136,6 +191,7 @@ impl TiffPixels {
         ifd: &Ifd,
         nodata: Option<f64>,
         sample_max: Option<u16>,
+        mask_source: bool,
     ) -> Result<TiffPixels, Problem> {
         let width = required(&tf, ifd, tag::IMAGE_WIDTH, "ImageWidth")?;
         let height = required(&tf, ifd, tag::IMAGE_LENGTH, "ImageLength")?;
@@ -163,7 +219,8 @@ impl TiffPixels {
                 "samples of different bit depths {bits_v:?}"
             )));
         }
-        let is_mask = tf.unsigned_one(ifd, tag::PHOTOMETRIC)? == Some(PHOTOMETRIC_MASK);
+        let is_mask = tf.unsigned_one(ifd, tag::PHOTOMETRIC)? == Some(PHOTOMETRIC_MASK)
+            || (mask_source && bits == 1);
         if is_mask && (bits != 1 || samples != 1) {
             return Err(Problem::unsupported(format!(
                 "a transparency mask of {samples}×{bits}-bit samples"
@@ -179,13 +236,22 @@ impl TiffPixels {
             Compression::from_code(tf.unsigned_one(ifd, tag::COMPRESSION)?.unwrap_or(1))?;
         let photometric = match tf.unsigned_one(ifd, tag::PHOTOMETRIC)? {
             Some(PHOTOMETRIC_MIN_IS_WHITE) => Photometric::MinIsWhite,
-            Some(PHOTOMETRIC_MIN_IS_BLACK) => Photometric::MinIsBlack,
+            Some(PHOTOMETRIC_MIN_IS_BLACK) if samples < 3 => Photometric::MinIsBlack,
             Some(PHOTOMETRIC_RGB) => Photometric::Rgb,
             Some(PHOTOMETRIC_YCBCR) => Photometric::YCbCr,
             Some(PHOTOMETRIC_PALETTE) => Photometric::Palette(read_palette(&tf, ifd, bits)?),
             Some(PHOTOMETRIC_MASK) => Photometric::Mask,
             None if samples >= 3 => Photometric::Rgb,
             None => Photometric::MinIsBlack,
+            Some(PHOTOMETRIC_MIN_IS_BLACK) if samples >= 3 => {
+                // GDAL writes RGB it was told to store as PHOTOMETRIC=MINISBLACK with
+                // the bands' colours in its metadata, and reads them back as RGB.
+                if gdal_says_rgb(&tf, ifd)? {
+                    Photometric::Rgb
+                } else {
+                    Photometric::MinIsBlack
+                }
+            }
             Some(p) => {
                 return Err(Problem::unsupported(format!(
                     "photometric interpretation {p} (grey, RGB, palette and YCbCr are supported)"
@@ -320,7 +386,7 @@ impl TiffPixels {
     /// A one-line description of the layout, for messages and reports.
     pub fn describe(&self) -> String {
         format!(
-            "{}{} {}×{} {}{} {}-bit, {} {}×{}, {}{}",
+            "{}{} {}×{} {}{} {}-bit, {} {}×{}, {}{}{}",
             if self.file.is_big_tiff() {
                 "BigTIFF"
             } else {
@@ -341,6 +407,11 @@ impl TiffPixels {
             self.chunk_h,
             if self.planar { "planar, " } else { "" },
             self.compression.name(),
+            match &self.mask {
+                None => "",
+                Some(Mask::Internal(_)) => ", internal mask",
+                Some(Mask::External(_)) => ", external mask",
+            },
         )
     }
 
@@ -370,13 +441,14 @@ impl TiffPixels {
             let ci = p * self.unit_count() as usize + unit as usize;
             let (off, cnt) = (self.offsets[ci], self.counts[ci]);
             if cnt == 0 {
-                // A sparse chunk (GDAL's SPARSE_OK): nothing was written there.
-                return Ok(RgbChunk {
-                    width: out_w,
-                    height: out_h,
-                    rgb: vec![0; 3 * out_w * out_h],
-                    valid: vec![0; out_w * out_h],
-                });
+                // A sparse chunk (GDAL's SPARSE_OK): nothing was written there. GDAL
+                // reads it as the nodata value, or 0 without one.
+                data.push(vec![self.sparse_fill(); cw * ch * spp]);
+                if self.photometric == Photometric::YCbCr {
+                    // GDAL reads YCbCr files as RGB, so the fill is black.
+                    jpeg_colour = Some(JpegColour::Rgb);
+                }
+                continue;
             }
             let raw = self.file.read_at(off, cnt)?;
             let samples = if self.compression == Compression::Jpeg {
@@ -401,6 +473,11 @@ impl TiffPixels {
             Some(JpegColour::Grey) | None => &self.photometric,
         };
         let ncol = photometric.colour_samples();
+        let alpha_opaque_from = if self.compression == Compression::Jpeg {
+            JPEG_ALPHA_OPAQUE_FROM
+        } else {
+            1
+        };
         let mut rgb = vec![0u8; 3 * out_w * out_h];
         let mut valid = vec![1u8; out_w * out_h];
         let to8 = |v: u16| -> u8 {
@@ -417,7 +494,7 @@ impl TiffPixels {
                 let i = y * cw + x;
                 let o = y * out_w + x;
                 if let Some(a) = self.alpha {
-                    if sample(i, a) == 0 {
+                    if sample(i, a) < alpha_opaque_from {
                         valid[o] = 0;
                     }
                 }
@@ -448,12 +525,21 @@ impl TiffPixels {
                 rgb[3 * o..3 * o + 3].copy_from_slice(&px);
             }
         }
-        if let Some(mask) = &self.mask {
-            let m = mask.decode_mask_unit(unit)?;
-            for (v, m) in valid.iter_mut().zip(&m) {
-                if *m == 0 {
-                    *v = 0;
+        match &self.mask {
+            None => {}
+            Some(Mask::Internal(mask)) => {
+                let m = mask.decode_mask_unit(unit)?;
+                for (v, m) in valid.iter_mut().zip(&m) {
+                    if *m == 0 {
+                        *v = 0;
+                    }
                 }
+            }
+            Some(Mask::External(mask)) => {
+                let x0 = (unit % self.across) as usize * self.chunk_w as usize;
+                let y0 = (unit / self.across) as usize * self.chunk_h as usize;
+                mask.apply(x0, y0, out_w, out_h, &mut valid)
+                    .map_err(|p| p.in_file("external mask", &mask.path))?;
             }
         }
         Ok(RgbChunk {
@@ -462,6 +548,24 @@ impl TiffPixels {
             rgb,
             valid,
         })
+    }
+
+    /// The mask values (1 = data) of one unit of a mask image, cropped to it.
+    fn mask_values(&self, unit: u32) -> Result<Vec<u8>, Problem> {
+        if self.bits == 1 {
+            return self.decode_mask_unit(unit);
+        }
+        let c = self.decode_unit(unit)?;
+        Ok(c.rgb.chunks_exact(3).map(|p| u8::from(p[0] != 0)).collect())
+    }
+
+    /// The sample value of a chunk that was never written: GDAL's nodata, else 0.
+    fn sparse_fill(&self) -> u16 {
+        let max = if self.bits == 8 { 255.0 } else { U16_MAX };
+        match self.nodata {
+            Some(nd) if (0.0..=max).contains(&nd) && nd.fract() == 0.0 => nd as u16,
+            _ => 0,
+        }
     }
 
     /// Decodes one unit of a 1-bit mask to 0/1 per pixel, cropped to the image.
@@ -558,6 +662,74 @@ impl TiffPixels {
 
 pub(crate) use codec::JpegColour;
 
+impl ExternalMask {
+    fn open(path: &Path, image: &TiffPixels) -> Result<ExternalMask, Problem> {
+        let (tf, ifd) = TiffFile::open(path)?;
+        let px = TiffPixels::from_ifd(tf, &ifd, None, None, true)?;
+        if (px.width, px.height) != (image.width, image.height) {
+            return Err(Problem::malformed(format!(
+                "is {}×{} px, the image {}×{}",
+                px.width, px.height, image.width, image.height
+            )));
+        }
+        if !matches!(px.photometric, Photometric::MinIsBlack | Photometric::Mask) {
+            return Err(Problem::unsupported(format!(
+                "a {} mask (grey or 1-bit masks are supported)",
+                px.photometric.name()
+            )));
+        }
+        Ok(ExternalMask {
+            path: path.to_path_buf(),
+            px,
+            cache: ChunkCache::new(EXTERNAL_MASK_CACHE_BYTES),
+        })
+    }
+
+    /// Clears `valid` (a `w`×`h` block at image pixel (`x0`, `y0`)) where the
+    /// mask is 0.
+    fn apply(
+        &self,
+        x0: usize,
+        y0: usize,
+        w: usize,
+        h: usize,
+        valid: &mut [u8],
+    ) -> Result<(), Problem> {
+        let (mw, mh) = (self.px.chunk_w as usize, self.px.chunk_h as usize);
+        for mr in y0 / mh..=(y0 + h - 1) / mh {
+            for mc in x0 / mw..=(x0 + w - 1) / mw {
+                let unit = (mr * self.px.across as usize + mc) as u32;
+                let chunk = match self.cache.get(unit) {
+                    Some(c) => c,
+                    None => {
+                        let values = self.px.mask_values(unit)?;
+                        let (_, _, out_w, out_h) = self.px.unit_size(unit);
+                        let c = Arc::new(RgbChunk {
+                            width: out_w,
+                            height: out_h,
+                            rgb: Vec::new(),
+                            valid: values,
+                        });
+                        self.cache.insert(unit, c.clone());
+                        c
+                    }
+                };
+                let (cx, cy) = (mc * mw, mr * mh);
+                let (xa, xb) = (x0.max(cx), (x0 + w).min(cx + chunk.width));
+                let (ya, yb) = (y0.max(cy), (y0 + h).min(cy + chunk.height));
+                for y in ya..yb {
+                    for x in xa..xb {
+                        if chunk.valid[(y - cy) * chunk.width + (x - cx)] == 0 {
+                            valid[(y - y0) * w + (x - x0)] = 0;
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The first directory after the image's that is a full-size transparency mask.
 fn find_mask_ifd(tf: &TiffFile, image: &Ifd) -> Result<Option<Ifd>, Problem> {
     let width = tf.unsigned_one(image, tag::IMAGE_WIDTH)?;
@@ -579,6 +751,44 @@ fn find_mask_ifd(tf: &TiffFile, image: &Ifd) -> Result<Option<Ifd>, Problem> {
     Ok(None)
 }
 
+/// Whether GDAL's metadata (tag 42112) names samples 0, 1 and 2 red, green and blue.
+fn gdal_says_rgb(tf: &TiffFile, ifd: &Ifd) -> Result<bool, Problem> {
+    let Some(xml) = tf.ascii_capped(ifd, tag::GDAL_METADATA, MAX_GDAL_METADATA_BYTES)? else {
+        return Ok(false);
+    };
+    let interp = gdal_colour_interpretation(&xml);
+    Ok(["Red", "Green", "Blue"]
+        .iter()
+        .enumerate()
+        .all(|(i, c)| interp.iter().any(|(s, v)| *s == i && v == c)))
+}
+
+/// The (sample, colour) pairs of GDAL's `<Item name="COLORINTERP" sample="N"
+/// role="colorinterp">Red</Item>` entries.
+fn gdal_colour_interpretation(xml: &str) -> Vec<(usize, String)> {
+    let mut out = Vec::new();
+    for item in xml.split("<Item ").skip(1) {
+        let Some((attrs, rest)) = item.split_once('>') else {
+            continue;
+        };
+        let attr = |name: &str| {
+            let key = format!("{name}=\"");
+            let at = attrs.find(&key)? + key.len();
+            attrs[at..].split('"').next()
+        };
+        if attr("name") != Some("COLORINTERP") {
+            continue;
+        }
+        let Some(sample) = attr("sample").and_then(|v| v.parse().ok()) else {
+            continue;
+        };
+        if let Some((value, _)) = rest.split_once("</Item>") {
+            out.push((sample, value.trim().to_string()));
+        }
+    }
+    out
+}
+
 fn read_palette(tf: &TiffFile, ifd: &Ifd, bits: u16) -> Result<Vec<[u8; 3]>, Problem> {
     let map = tf
         .unsigned(ifd, tag::COLOR_MAP)?
@@ -591,9 +801,16 @@ fn read_palette(tf: &TiffFile, ifd: &Ifd, bits: u16) -> Result<Vec<[u8; 3]>, Pro
             3 * n
         )));
     }
+    // The TIFF specification stores 16-bit colours, but some writers store 8-bit
+    // ones; like GDAL, a table with no value above 255 is read as 8-bit.
+    let shift = if map[..3 * n].iter().all(|&v| v <= 255) {
+        0
+    } else {
+        8
+    };
     Ok((0..n)
         .map(|i| {
-            let c = |k: usize| (map[k * n + i] >> 8) as u8;
+            let c = |k: usize| ((map[k * n + i] >> shift) & 0xFF) as u8;
             [c(0), c(1), c(2)]
         })
         .collect())

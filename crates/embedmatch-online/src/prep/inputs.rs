@@ -3,6 +3,7 @@
 
 use super::PrepError;
 use embedmatch_core::field::SourceRaster;
+use embedmatch_core::geo::raster::external_mask_path;
 use embedmatch_core::geo::world_file::find_world_file;
 use embedmatch_core::geo::{Crs, Mosaic, OpenOptions};
 use rayon::prelude::*;
@@ -38,12 +39,17 @@ pub fn absolute(path: &Path) -> PathBuf {
     std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf())
 }
 
-/// SHA-256 of every input raster and of the world file found beside it, in input
-/// order (a raster's world file right after it), hashed in parallel.
+/// SHA-256 of every input raster and of the world file or external mask (`.msk`)
+/// found beside it, in input order (a raster's side files right after it), hashed
+/// in parallel.
 pub fn fingerprint(paths: &[PathBuf]) -> Result<Vec<SourceRaster>, PrepError> {
     let files: Vec<PathBuf> = paths
         .iter()
-        .flat_map(|p| std::iter::once(p.clone()).chain(find_world_file(p)))
+        .flat_map(|p| {
+            std::iter::once(p.clone())
+                .chain(find_world_file(p))
+                .chain(external_mask_path(p))
+        })
         .collect();
     files
         .par_iter()
