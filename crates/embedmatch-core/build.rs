@@ -3,5 +3,5 @@
 include!("../../tests/support/probe_inputs.rs");
 
 fn main() {
-    probe_inputs(&[Input::Wildnav]);
+    probe_inputs(&[Input::Wildnav, Input::Gdal]);
 }

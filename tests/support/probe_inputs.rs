@@ -1,7 +1,7 @@
 // Shared by the build scripts of the crates whose tests need inputs that a fresh
 // clone may lack: the EfficientNet-Lite0 weights (tools/fetch-weights.sh), the
 // WildNav tiles beside the checkout, python3 with OpenCV or pymavlink, an
-// AMX-BF16 CPU. Each
+// AMX-BF16 CPU, GDAL's command-line tools (gdal-bin). Each
 // present input sets a cfg, and a test that needs an absent one is compiled as
 // `#[ignore = "needs …"]`, so the runner reports it as skipped, not passed.
 //
@@ -18,6 +18,7 @@ enum Input {
     OpenCv,
     AmxBf16,
     Pymavlink,
+    Gdal,
 }
 
 #[allow(dead_code)]
@@ -37,6 +38,7 @@ fn probe_inputs(inputs: &[Input]) {
         "has_cv2",
         "has_amx_bf16",
         "has_pymavlink",
+        "has_gdal",
     ];
     for n in names {
         println!("cargo::rustc-check-cfg=cfg({n})");
@@ -93,6 +95,23 @@ fn probe_inputs(inputs: &[Input]) {
                 println!("cargo::rerun-if-changed={}", watched.display());
                 python(&baselines_python, "import pymavlink.dialects.v20.common")
             }
+            // gdal_translate on PATH (tools/setup-gdal.sh installs gdal-bin); the
+            // probe reruns when the folder that holds it, or would, changes.
+            Input::Gdal => {
+                let path = std::env::var_os("PATH").unwrap_or_default();
+                let dirs: Vec<PathBuf> = std::env::split_paths(&path).collect();
+                let found = dirs.iter().find(|d| d.join("gdal_translate").is_file());
+                let watched = found.or_else(|| dirs.iter().find(|d| d.ends_with("usr/bin")));
+                if let Some(d) = watched {
+                    println!("cargo::rerun-if-changed={}", d.display());
+                }
+                println!("cargo::rerun-if-env-changed=PATH");
+                found.is_some()
+                    && std::process::Command::new("gdal_translate")
+                        .arg("--version")
+                        .output()
+                        .is_ok_and(|o| o.status.success())
+            }
         };
         if present {
             let i = inputs_index(input);
@@ -111,5 +130,6 @@ fn inputs_index(input: Input) -> usize {
         Input::OpenCv => 4,
         Input::AmxBf16 => 5,
         Input::Pymavlink => 6,
+        Input::Gdal => 7,
     }
 }

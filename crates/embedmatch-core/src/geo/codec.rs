@@ -15,6 +15,10 @@ pub(crate) enum Compression {
     Deflate,
     PackBits,
     Zstd,
+    /// libtiff's LZMA: an .xz stream per chunk (LZMA2, after a delta filter).
+    Lzma,
+    /// One WebP image per chunk (RGB or RGBA, 8-bit).
+    Webp,
 }
 
 impl Compression {
@@ -26,6 +30,10 @@ impl Compression {
             8 | 32946 => Compression::Deflate,
             32773 => Compression::PackBits,
             50000 => Compression::Zstd,
+            34925 => Compression::Lzma,
+            50001 => Compression::Webp,
+            34887 => return Err(Problem::unsupported("LERC compression (34887)")),
+            50002 => return Err(Problem::unsupported("JPEG XL compression (50002)")),
             6 => return Err(Problem::unsupported("old-style JPEG compression (6)")),
             c => return Err(Problem::unsupported(format!("compression scheme {c}"))),
         })
@@ -45,6 +53,8 @@ impl Compression {
             Compression::Deflate => "DEFLATE",
             Compression::PackBits => "PackBits",
             Compression::Zstd => "ZSTD",
+            Compression::Lzma => "LZMA",
+            Compression::Webp => "WEBP",
         }
     }
 }
@@ -87,8 +97,12 @@ fn decompress_unguarded(
         }
         Compression::Lzw => lzw(raw, expected)?,
         Compression::PackBits => packbits(raw, expected)?,
-        Compression::Jpeg => {
-            return Err(Problem::malformed("JPEG chunk passed to the byte decoder"))
+        Compression::Lzma => xz(raw, expected)?,
+        Compression::Jpeg | Compression::Webp => {
+            return Err(Problem::malformed(format!(
+                "{} chunk passed to the byte decoder",
+                compression.name()
+            )))
         }
     };
     if out.len() < expected {
@@ -107,6 +121,183 @@ fn read_bounded(r: impl Read, expected: usize, what: &str) -> Result<Vec<u8>, Pr
         .read_to_end(&mut out)
         .map_err(|e| Problem::malformed(format!("{what} chunk: {e}")))?;
     Ok(out)
+}
+
+/// Bytes of the .xz stream header, and the magic it starts with.
+const XZ_STREAM_HEADER: usize = 12;
+const XZ_MAGIC: [u8; 6] = [0xFD, b'7', b'z', b'X', b'Z', 0];
+const XZ_FILTER_DELTA: u8 = 0x03;
+const XZ_FILTER_LZMA2: u8 = 0x21;
+
+/// Decodes a libtiff LZMA chunk: an .xz stream whose blocks hold LZMA2 data,
+/// optionally after a delta filter. The LZMA2 chunk headers are walked first and
+/// the sizes they declare summed, so that the decoder (which keeps its whole output
+/// in memory) is only run on data that expands to at most `expected` bytes.
+fn xz(raw: &[u8], expected: usize) -> Result<Vec<u8>, Problem> {
+    let bad = |what: &str| Problem::malformed(format!("LZMA chunk: {what}"));
+    if raw.len() < XZ_STREAM_HEADER || raw[..6] != XZ_MAGIC {
+        return Err(bad("not an .xz stream"));
+    }
+    let check_size = match raw[7] & 0x0F {
+        0 => 0,
+        1 => 4,
+        4 => 8,
+        10 => 32,
+        c => return Err(bad(&format!("unknown check type {c}"))),
+    };
+    let mut at = XZ_STREAM_HEADER;
+    let mut out = Vec::with_capacity(expected);
+    while out.len() < expected {
+        let size_byte = *raw.get(at).ok_or_else(|| bad("ends before its data"))?;
+        if size_byte == 0 {
+            break; // the index: no more blocks
+        }
+        let header_len = (usize::from(size_byte) + 1) * 4;
+        let header = raw
+            .get(at..at + header_len)
+            .ok_or_else(|| bad("block header truncated"))?;
+        let delta = xz_block_filters(header).map_err(|w| bad(&w))?;
+        at += header_len;
+        let data = raw.get(at..).unwrap_or_default();
+        let (lzma2_len, unpacked) = lzma2_extent(data).map_err(|w| bad(&w))?;
+        if unpacked > (expected - out.len()) as u64 {
+            return Err(bad(&format!(
+                "expands to more than the {expected} bytes of the chunk"
+            )));
+        }
+        let start = out.len();
+        lzma_rs::lzma2_decompress(&mut &data[..lzma2_len], &mut out)
+            .map_err(|e| bad(&e.to_string()))?;
+        if let Some(distance) = delta {
+            let block = &mut out[start..];
+            for i in distance..block.len() {
+                block[i] = block[i].wrapping_add(block[i - distance]);
+            }
+        }
+        // The block's padding to four bytes, then its check (not verified: the
+        // chunk's size and the TIFF's own structure bound what it can do).
+        at += lzma2_len;
+        at = at.div_ceil(4) * 4 + check_size;
+    }
+    out.truncate(expected);
+    Ok(out)
+}
+
+/// The delta distance of an .xz block header's filter chain (delta? then LZMA2).
+fn xz_block_filters(header: &[u8]) -> Result<Option<usize>, String> {
+    let flags = header[1];
+    let n_filters = usize::from(flags & 0x03) + 1;
+    let mut at = 2;
+    // Optional compressed and uncompressed sizes (variable-length integers).
+    for present in [flags & 0x40 != 0, flags & 0x80 != 0] {
+        if present {
+            while *header.get(at).ok_or("block header truncated")? & 0x80 != 0 {
+                at += 1;
+            }
+            at += 1;
+        }
+    }
+    let mut delta = None;
+    for i in 0..n_filters {
+        let id = *header.get(at).ok_or("block header truncated")?;
+        let props_len = usize::from(*header.get(at + 1).ok_or("block header truncated")?);
+        let props = header
+            .get(at + 2..at + 2 + props_len)
+            .ok_or("block header truncated")?;
+        at += 2 + props_len;
+        match (id, props) {
+            (XZ_FILTER_DELTA, [d]) if i + 1 < n_filters => delta = Some(usize::from(*d) + 1),
+            (XZ_FILTER_LZMA2, [_]) if i + 1 == n_filters => {}
+            _ => return Err(format!("filter {id:#x} (delta and LZMA2 are supported)")),
+        }
+    }
+    Ok(delta)
+}
+
+/// The length of an LZMA2 stream (through its end marker) and the bytes its
+/// chunk headers say it unpacks to.
+fn lzma2_extent(data: &[u8]) -> Result<(usize, u64), String> {
+    let mut at = 0;
+    let mut unpacked = 0u64;
+    let be16 = |at: usize| -> Result<usize, String> {
+        data.get(at..at + 2)
+            .map(|b| usize::from(u16::from_be_bytes([b[0], b[1]])))
+            .ok_or_else(|| "LZMA2 data truncated".to_string())
+    };
+    loop {
+        let control = *data.get(at).ok_or("LZMA2 data has no end marker")?;
+        match control {
+            0 => return Ok((at + 1, unpacked)),
+            1 | 2 => {
+                let n = be16(at + 1)? + 1;
+                unpacked += n as u64;
+                at += 3 + n;
+            }
+            0x80..=0xFF => {
+                let n = ((usize::from(control & 0x1F) << 16) | be16(at + 1)?) + 1;
+                let packed = be16(at + 3)? + 1;
+                let props = usize::from(control >= 0xC0);
+                unpacked += n as u64;
+                at += 5 + props + packed;
+            }
+            c => return Err(format!("bad LZMA2 control byte {c:#x}")),
+        }
+    }
+}
+
+/// Decodes a WEBP chunk to `width`×`height` pixels of `samples` (3 or 4) bytes.
+/// A chunk without alpha in a four-sample image is opaque; alpha in a
+/// three-sample image is dropped.
+pub(crate) fn decode_webp(
+    raw: &[u8],
+    width: usize,
+    height: usize,
+    samples: usize,
+) -> Result<Vec<u8>, Problem> {
+    guarded("WEBP", || {
+        decode_webp_unguarded(raw, width, height, samples)
+    })
+}
+
+fn decode_webp_unguarded(
+    raw: &[u8],
+    width: usize,
+    height: usize,
+    samples: usize,
+) -> Result<Vec<u8>, Problem> {
+    let err = |e: image_webp::DecodingError| Problem::malformed(format!("WEBP chunk: {e}"));
+    let mut dec = image_webp::WebPDecoder::new(std::io::Cursor::new(raw)).map_err(err)?;
+    let (w, h) = dec.dimensions();
+    if (w as usize, h as usize) != (width, height) {
+        return Err(Problem::malformed(format!(
+            "WEBP chunk is {w}×{h}, the chunk is {width}×{height}"
+        )));
+    }
+    if dec.is_animated() {
+        return Err(Problem::malformed("WEBP chunk is an animation"));
+    }
+    let has_alpha = dec.has_alpha();
+    let channels = if has_alpha { 4 } else { 3 };
+    let need = width * height * channels;
+    dec.set_memory_limit(need.saturating_mul(2).max(1 << 20));
+    let mut buf = vec![0u8; need];
+    dec.read_image(&mut buf).map_err(err)?;
+    Ok(match (channels, samples) {
+        (c, s) if c == s => buf,
+        (3, 4) => buf
+            .chunks_exact(3)
+            .flat_map(|p| [p[0], p[1], p[2], u8::MAX])
+            .collect(),
+        (4, 3) => buf
+            .chunks_exact(4)
+            .flat_map(|p| [p[0], p[1], p[2]])
+            .collect(),
+        _ => {
+            return Err(Problem::unsupported(format!(
+                "WEBP in a {samples}-sample image (3 or 4 are supported)"
+            )))
+        }
+    })
 }
 
 fn lzw(raw: &[u8], expected: usize) -> Result<Vec<u8>, Problem> {

@@ -1,7 +1,8 @@
 //! Georeferenced rasters in and out, and coordinate systems.
 //!
 //! - [`raster`]: GeoTIFF (classic/BigTIFF, strips/tiles, chunky/planar, 8/16-bit,
-//!   DEFLATE/LZW/JPEG/ZSTD/PackBits, YCbCr JPEG) and PNG/JPEG/TIFF with a world file,
+//!   DEFLATE/LZW/JPEG/ZSTD/PackBits/LZMA/WEBP, YCbCr JPEG, alpha, nodata, GDAL's
+//!   internal and external masks) and PNG/JPEG/TIFF with a world file,
 //!   read window by window through a bounded cache of decoded chunks.
 //! - [`crs`]: EPSG systems and conversion to and from WGS84.
 //! - [`mosaic`]: one or more rasters rendered into any extent of a metric CRS at a

@@ -274,6 +274,18 @@ impl TiffPixels {
                 ));
             }
         }
+        if compression == Compression::Webp
+            && (bits != 8
+                || !(3..=4).contains(&samples)
+                || photometric != Photometric::Rgb
+                || tf.unsigned_one(ifd, tag::PLANAR_CONFIGURATION)? == Some(2))
+        {
+            return Err(Problem::unsupported(format!(
+                "WEBP compression of {samples} {bits}-bit {} sample(s) per pixel \
+                 (interleaved 8-bit RGB or RGBA is supported)",
+                photometric.name()
+            )));
+        }
         if compression == Compression::Jpeg && bits != 8 {
             return Err(Problem::unsupported("JPEG compression with 16-bit samples"));
         }
@@ -451,7 +463,12 @@ impl TiffPixels {
                 continue;
             }
             let raw = self.file.read_at(off, cnt)?;
-            let samples = if self.compression == Compression::Jpeg {
+            let samples = if self.compression == Compression::Webp {
+                codec::decode_webp(&raw, cw, ch, spp)?
+                    .into_iter()
+                    .map(u16::from)
+                    .collect()
+            } else if self.compression == Compression::Jpeg {
                 let (s, cs) = self.decode_jpeg_chunk(&raw, cw, ch, spp)?;
                 jpeg_colour = Some(cs);
                 s

@@ -13,6 +13,7 @@ mod field_properties;
 mod field_roundtrip;
 mod geo_corrupt;
 mod geo_crs;
+mod geo_gdal_differential;
 mod geo_gdal_parity;
 mod geo_mosaic;
 mod geo_raster;
