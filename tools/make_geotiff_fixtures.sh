@@ -53,6 +53,9 @@ t tiled_deflate     -co TILED=YES -co BLOCKXSIZE=16 -co BLOCKYSIZE=16 -co COMPRE
 t tiled_lzw_pred    -co TILED=YES -co BLOCKXSIZE=32 -co BLOCKYSIZE=16 -co COMPRESS=LZW -co PREDICTOR=2
 t tiled_zstd        -co TILED=YES -co BLOCKXSIZE=16 -co BLOCKYSIZE=16 -co COMPRESS=ZSTD
 t tiled_planar_lzw  -co TILED=YES -co BLOCKXSIZE=16 -co BLOCKYSIZE=16 -co COMPRESS=LZW -co INTERLEAVE=BAND
+t strip_lzma        -co COMPRESS=LZMA
+t tiled_lzma_pred   -co TILED=YES -co BLOCKXSIZE=16 -co BLOCKYSIZE=16 -co COMPRESS=LZMA -co PREDICTOR=2
+t tiled_webp_lossless -co TILED=YES -co BLOCKXSIZE=32 -co BLOCKYSIZE=32 -co COMPRESS=WEBP -co WEBP_LOSSLESS=TRUE
 t tiled_planar_zstd -co TILED=YES -co BLOCKXSIZE=16 -co BLOCKYSIZE=16 -co COMPRESS=ZSTD -co INTERLEAVE=BAND -co PREDICTOR=2
 t bigtiff_tiled_deflate -co BIGTIFF=YES -co TILED=YES -co BLOCKXSIZE=16 -co BLOCKYSIZE=16 -co COMPRESS=DEFLATE
 t bigtiff_strip_none    -co BIGTIFF=YES

@@ -500,6 +500,37 @@ mod tests {
         assert_eq!(d, vec![10, 20, 11, 21, 12, 22, 5, 6, 6, 7, 7, 8]);
     }
 
+    /// An .xz stream of one block holding one uncompressed LZMA2 chunk of `data`.
+    fn xz_stored(data: &[u8]) -> Vec<u8> {
+        let mut s = XZ_MAGIC.to_vec();
+        s.extend([0, 0, 0, 0, 0, 0]); // flags (no check), CRC32 (not verified)
+        s.extend([0x02, 0x00, XZ_FILTER_LZMA2, 0x01, 0x16, 0, 0, 0, 0, 0, 0, 0]);
+        let n = (data.len() - 1) as u16;
+        s.push(0x01);
+        s.extend(n.to_be_bytes());
+        s.extend(data);
+        s.push(0x00);
+        s
+    }
+
+    #[test]
+    fn lzma_chunks_decode_and_cannot_expand_past_the_chunk() {
+        let data: Vec<u8> = (0..100u8).collect();
+        let raw = xz_stored(&data);
+        assert_eq!(decompress(Compression::Lzma, &raw, 100).unwrap(), data);
+        let e = decompress(Compression::Lzma, &raw, 50).unwrap_err();
+        assert!(
+            matches!(&e, Problem::Malformed(w) if w.contains("expands to more than the 50 bytes")),
+            "{e:?}"
+        );
+        let mut bad = raw.clone();
+        bad[14] = 0x03; // the delta filter as the last one
+        assert!(matches!(
+            decompress(Compression::Lzma, &bad, 100),
+            Err(Problem::Malformed(w)) if w.contains("filter 0x3")
+        ));
+    }
+
     #[test]
     fn short_deflate_chunk_is_an_error() {
         let mut enc = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());

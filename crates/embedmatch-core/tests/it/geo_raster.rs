@@ -67,6 +67,9 @@ const LOSSLESS_RGB: &[&str] = &[
     "rgb16_deflate.tif",
     "rgb16_bigendian_planar_tiled.tif",
     "pixel_is_point.tif",
+    "strip_lzma.tif",
+    "tiled_lzma_pred.tif",
+    "tiled_webp_lossless.tif",
 ];
 
 #[test]
