@@ -29,6 +29,13 @@ pub const DEFAULT_MAX_WHOLE_IMAGE_BYTES: u64 = 2 << 30;
 const MAX_WORLD_FILE_BYTES: u64 = 64 << 10;
 /// The largest window one `read_window` call returns (pixels).
 pub const MAX_WINDOW_PIXELS: u64 = 1 << 28;
+/// The decoded chunks one window read holds at a time beyond the cache (bytes, at
+/// 4 per pixel): the chunks a window touches are decoded and copied in batches of
+/// about this size, so a window over wide strips or 1-row chunks (whose chunks
+/// are far wider than the window) holds at most this much, not every chunk it
+/// touches. A single chunk larger than this (at most
+/// `tiff_pixels::MAX_CHUNK_BYTES`) is a batch of its own.
+pub const READ_BATCH_BYTES: usize = 32 << 20;
 /// Mask value of a valid pixel in [`RgbWindow::valid`].
 pub const VALID: u8 = 255;
 
@@ -348,6 +355,8 @@ impl Raster {
         let r1 = (win.row + i64::from(win.height)).min(i64::from(self.height));
         if c0 < c1 && r0 < r1 {
             let (cw, ch, across, _) = self.grid();
+            let chunk_bytes = 4 * cw as usize * ch as usize;
+            let per_batch = (READ_BATCH_BYTES / chunk_bytes.max(1)).max(1);
             let (cw, ch) = (i64::from(cw), i64::from(ch));
             let mut units = Vec::new();
             for ur in r0 / ch..=(r1 - 1) / ch {
@@ -355,31 +364,20 @@ impl Raster {
                     units.push((ur, uc, (ur * i64::from(across) + uc) as u32));
                 }
             }
-            let chunks: Vec<Arc<RgbChunk>> = units
-                .par_iter()
-                .map(|&(_, _, u)| self.unit(u))
-                .collect::<Result<_, _>>()?;
-            for (&(ur, uc, _), chunk) in units.iter().zip(&chunks) {
-                let (x0, y0) = (uc * cw, ur * ch);
-                let xa = c0.max(x0);
-                let xb = c1.min(x0 + chunk.width as i64);
-                let ya = r0.max(y0);
-                let yb = r1.min(y0 + chunk.height as i64);
-                if xa >= xb {
-                    continue;
-                }
-                let n = (xb - xa) as usize;
-                for y in ya..yb {
-                    let src = (y - y0) as usize * chunk.width + (xa - x0) as usize;
-                    let dst = (y - win.row) as usize * w + (xa - win.col) as usize;
-                    rgb[3 * dst..3 * (dst + n)].copy_from_slice(&chunk.rgb[3 * src..3 * (src + n)]);
-                    for (d, s) in valid[dst..dst + n]
-                        .iter_mut()
-                        .zip(&chunk.valid[src..src + n])
-                    {
-                        *d = if *s != 0 { VALID } else { 0 };
-                    }
-                }
+            for batch in units.chunks(per_batch) {
+                let chunks: Vec<Arc<RgbChunk>> = batch
+                    .par_iter()
+                    .map(|&(_, _, u)| self.unit(u))
+                    .collect::<Result<_, _>>()?;
+                copy_chunks(
+                    batch,
+                    &chunks,
+                    (cw, ch),
+                    (c0, r0, c1, r1),
+                    win,
+                    &mut rgb,
+                    &mut valid,
+                );
             }
         }
         let bad = |_| RasterError::InvalidWindow {
@@ -399,6 +397,42 @@ impl Raster {
     /// Reads the whole raster (small rasters and tests).
     pub fn read_all(&self) -> Result<RgbWindow, RasterError> {
         self.read_window(PixelWindow::new(0, 0, self.width, self.height))
+    }
+}
+
+/// Copies the part of each decoded chunk (at unit row, column) that lies in the
+/// window's clipped area `(c0, r0, c1, r1)` into its output buffers.
+fn copy_chunks(
+    units: &[(i64, i64, u32)],
+    chunks: &[Arc<RgbChunk>],
+    (cw, ch): (i64, i64),
+    (c0, r0, c1, r1): (i64, i64, i64, i64),
+    win: PixelWindow,
+    rgb: &mut [u8],
+    valid: &mut [u8],
+) {
+    let w = win.width as usize;
+    for (&(ur, uc, _), chunk) in units.iter().zip(chunks) {
+        let (x0, y0) = (uc * cw, ur * ch);
+        let xa = c0.max(x0);
+        let xb = c1.min(x0 + chunk.width as i64);
+        let ya = r0.max(y0);
+        let yb = r1.min(y0 + chunk.height as i64);
+        if xa >= xb {
+            continue;
+        }
+        let n = (xb - xa) as usize;
+        for y in ya..yb {
+            let src = (y - y0) as usize * chunk.width + (xa - x0) as usize;
+            let dst = (y - win.row) as usize * w + (xa - win.col) as usize;
+            rgb[3 * dst..3 * (dst + n)].copy_from_slice(&chunk.rgb[3 * src..3 * (src + n)]);
+            for (d, s) in valid[dst..dst + n]
+                .iter_mut()
+                .zip(&chunk.valid[src..src + n])
+            {
+                *d = if *s != 0 { VALID } else { 0 };
+            }
+        }
     }
 }
 

@@ -15,6 +15,7 @@ mod geo_corrupt;
 mod geo_crs;
 mod geo_gdal_differential;
 mod geo_gdal_parity;
+mod geo_memory;
 mod geo_mosaic;
 mod geo_raster;
 mod geo_wildnav;
