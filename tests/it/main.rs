@@ -21,6 +21,7 @@ mod eval_suite;
 mod field;
 mod field_corruption;
 mod field_region;
+mod fuzz_replay;
 mod hostile;
 mod layers;
 mod mavlink;

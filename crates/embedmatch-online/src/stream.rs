@@ -271,6 +271,28 @@ fn handle(
     defaults: &RequestParts,
 ) -> Result<(FixReport, AlignRequest), OnlineError> {
     let t = Instant::now();
+    let (frame, req) = prepare(msg, defaults)?;
+    let decode_ms = t.elapsed().as_secs_f64() * 1e3;
+    let fix = aligner.align_frame(&frame, &req)?.with_load_ms(decode_ms);
+    Ok((FixReport::new(&fix, aligner.field().crs_name()), req))
+}
+
+/// Parses one request line as the stream does, up to the point where the
+/// aligner takes over: the JSON, the frame (by path, base64 or `frame_raw`), its
+/// EXIF/XMP when asked for, the prior and the camera. What a request can make
+/// the process do before any alignment (used by the fuzzing harness).
+pub fn parse_request(
+    line: &str,
+    defaults: &RequestParts,
+) -> Result<(FrameInput, AlignRequest), OnlineError> {
+    let msg: Message = serde_json::from_str(line).map_err(OnlineError::RequestJson)?;
+    prepare(msg, defaults)
+}
+
+fn prepare(
+    msg: Message,
+    defaults: &RequestParts,
+) -> Result<(FrameInput, AlignRequest), OnlineError> {
     let (frame, bytes) = read_frame(&msg)?;
     let lens = match (msg.hfov_deg, msg.focal_px) {
         (Some(_), Some(_)) => {
@@ -308,9 +330,7 @@ fn handle(
         parts.fill_from_photo(&meta, frame.rgb.width());
     }
     let req = parts.or(defaults).build()?;
-    let decode_ms = t.elapsed().as_secs_f64() * 1e3;
-    let fix = aligner.align_frame(&frame, &req)?.with_load_ms(decode_ms);
-    Ok((FixReport::new(&fix, aligner.field().crs_name()), req))
+    Ok((frame, req))
 }
 
 /// The frame and, when it came encoded, its bytes (for EXIF).
