@@ -6,8 +6,9 @@
 //! This file holds the targets of `embedmatch-core`'s parsers; harness_models.rs
 //! those of the weights importers and the stream (they need the `models`
 //! feature of the fuzz crate, which builds candle). Shared by the fuzz targets
-//! (`fuzz_targets/*.rs`) and by the replay test of the saved corpora and crash
-//! inputs (`tests/it/fuzz_replay.rs`), which include these files by path.
+//! (`fuzz_targets/*.rs`) and by the replay tests of the saved corpora and crash
+//! inputs (`crates/embedmatch-core/tests/it/fuzz_replay.rs` for these,
+//! `tests/it/fuzz_replay.rs` for the others), which include the files by path.
 #![allow(dead_code)]
 
 use std::path::PathBuf;
@@ -83,7 +84,7 @@ pub fn emf(data: &[u8]) {
     let _ = f.damage();
 }
 
-/// The seed region's tiles (made by tools/fuzz.sh with embedmatch-prep), found
+/// The seed region's tiles (made by tools/fuzz.sh), found
 /// from the package being built: the fuzz crate or the repository root.
 fn region_seed_dir() -> Option<PathBuf> {
     let base = PathBuf::from(env!("CARGO_MANIFEST_DIR"));

@@ -6,7 +6,7 @@
 #   tools/fuzz.sh [SECONDS_PER_TARGET] [TARGET...]    (default: 60 s, every target)
 #
 # Seeds each corpus from the test fixtures and from inputs made here (a small
-# region from embedmatch-prep, a legacy checkpoint and its wheel, EXIF/XMP
+# region written by a test of embedmatch-core, a legacy checkpoint and its wheel, EXIF/XMP
 # photos, stream requests), runs each target for the given time, then merges the
 # corpus it grew into fuzz/corpus/TARGET, kept small: it is committed and
 # replayed by an ordinary test (tests/it/fuzz_replay.rs), with every crash input
@@ -33,15 +33,15 @@ seeds=$TD/seeds
 make_seeds() {
     rm -rf "$seeds" && mkdir -p "$seeds"/{tiff,emf,region,exif,pickle,wheel,safetensors,stream}
     cp tests/fixtures/geotiff/*.tif "$seeds/tiff/"
-    # A region of two small tiles, and its manifest.
+    # A region of two small tiles with a hole, and its manifest.
     local region=$TD/seed-region
     rm -rf "$region"
-    cargo run --quiet --bin embedmatch-prep -- tests/fixtures/geotiff/tiled_deflate.tif \
-        --embedder test-colour --window-m 8 --stride-m 4 --tile-m 64 --out "$region" >/dev/null
+    EMBEDMATCH_FUZZ_SEEDS=$PWD/$region cargo nextest run -p embedmatch-core --run-ignored only \
+        -E 'test(writes_fuzz_seed_region)' >/dev/null
     cp "$region"/*.emf "$seeds/emf/"
+    cp "$region/region.json" "$seeds/region/"
     # The region target's manifest sits beside these tiles (committed).
     mkdir -p fuzz/seeds/region && cp "$region"/*.emf fuzz/seeds/region/
-    cp "$region/region.json" "$seeds/region/"
     cp tests/fixtures/clip/weights_f16.safetensors tests/fixtures/clip/expected.safetensors "$seeds/safetensors/"
     python3 - "$seeds" <<'PY'
 import base64, struct, sys, zipfile

@@ -11,11 +11,9 @@ mod harness_models;
 use std::path::Path;
 
 type Target = fn(&[u8]);
-const TARGETS: [(&str, Target); 8] = [
-    ("tiff", harness::tiff),
-    ("emf", harness::emf),
-    ("region", harness::region),
-    ("exif", harness::exif),
+/// The weights and stream targets (the core parsers' targets are replayed by
+/// crates/embedmatch-core/tests/it/fuzz_replay.rs).
+const TARGETS: [(&str, Target); 4] = [
     ("pickle", harness_models::pickle),
     ("wheel", harness_models::wheel),
     ("safetensors", harness_models::safetensors),

@@ -11,6 +11,8 @@ mod field_crash;
 mod field_hostile;
 mod field_properties;
 mod field_roundtrip;
+mod fuzz_replay;
+mod fuzz_seeds;
 mod geo_corrupt;
 mod geo_crs;
 mod geo_gdal_differential;
