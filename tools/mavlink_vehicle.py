@@ -68,14 +68,19 @@ def check_frame(msg):
 
 
 def jsonable(fields):
-    out = {}
-    for k, v in fields.items():
+    """Fields as strict JSON: bytes as lists, non-finite floats (also inside
+    arrays, such as ODOMETRY's unknown velocity covariance) as strings."""
+
+    def value(v):
         if isinstance(v, (bytes, bytearray)):
-            v = list(v)
+            return list(v)
+        if isinstance(v, (list, tuple)):
+            return [value(x) for x in v]
         if isinstance(v, float) and not math.isfinite(v):
-            v = str(v)
-        out[k] = v
-    return out
+            return str(v)
+        return v
+
+    return {k: value(v) for k, v in fields.items()}
 
 
 def main():

@@ -9,7 +9,7 @@ use embedmatch_core::geom::Point;
 use embedmatch_embed::clip::ComputeDtype;
 use embedmatch_online::mavlink::session::{DEFAULT_HORIZ_SIGMA_M, DEFAULT_VERT_SIGMA_M};
 use embedmatch_online::mavlink::{
-    run_mavlink_stream, CameraMount, Identity, Link, SessionSettings,
+    run_mavlink_stream, CameraMount, Identity, Link, LocalMessage, SessionSettings,
 };
 use embedmatch_online::{
     stream::run_stream, Aligner, AlignerSettings, EmbedderOptions, FixReport, FrameInput, Lens,
@@ -106,6 +106,10 @@ pub struct Args {
     /// Also send each fix as VISION_POSITION_ESTIMATE (local NED from the first fix).
     #[arg(long, requires = "mavlink")]
     mavlink_vision: bool,
+    /// Also send each fix as ODOMETRY (local NED from the first fix, covariance
+    /// from the σ), instead of VISION_POSITION_ESTIMATE.
+    #[arg(long, requires = "mavlink", conflicts_with = "mavlink_vision")]
+    mavlink_odometry: bool,
     /// How the camera is mounted: which of the vehicle's angles are the camera's.
     #[arg(long, requires = "mavlink", value_parser = crate::choice::parser::<CameraMount>(), default_value = "body")]
     mavlink_camera: CameraMount,
@@ -193,7 +197,13 @@ pub fn run(args: Args) -> Result<()> {
                 horiz_sigma_m: args.fix_sigma_m,
                 vert_sigma_m: args.alt_sigma_m,
                 gps_id: args.gps_id,
-                vision: args.mavlink_vision,
+                local: if args.mavlink_odometry {
+                    Some(LocalMessage::Odometry)
+                } else if args.mavlink_vision {
+                    Some(LocalMessage::VisionPositionEstimate)
+                } else {
+                    None
+                },
                 mount: args.mavlink_camera,
             };
             let summary = run_mavlink_stream(

@@ -144,7 +144,9 @@ struct Ours {
     lines: Receiver<String>,
 }
 
-fn start_ours(region: &Path, port: u16, rule: &Path) -> Ours {
+/// Our end, sending the local-frame message `local` (`--mavlink-vision` or
+/// `--mavlink-odometry`) beside GPS_INPUT.
+fn start_ours(region: &Path, port: u16, rule: &Path, local: &str) -> Ours {
     let mut child = command(EMBEDMATCH)
         .args([
             "align",
@@ -157,7 +159,7 @@ fn start_ours(region: &Path, port: u16, rule: &Path) -> Ours {
             rule.to_str().unwrap(),
             "--mavlink",
             &format!("udpout:127.0.0.1:{port}"),
-            "--mavlink-vision",
+            local,
             "--fix-sigma-m",
             "1.5",
             "--alt-sigma-m",
@@ -248,7 +250,7 @@ fn fixes_reach_pymavlink_as_gps_input_with_the_vehicles_pose() {
 
     // Run 1: garbage first, then an accepted fix and an error line.
     let mut vehicle = start_vehicle(prior.lat, prior.lon, true);
-    let mut ours = start_ours(&region, vehicle.port, &accept_all);
+    let mut ours = start_ours(&region, vehicle.port, &accept_all, "--mavlink-vision");
     wait_for_event(&mut vehicle, "streaming");
     std::thread::sleep(SETTLE);
     let fix = ask(
@@ -363,7 +365,7 @@ fn fixes_reach_pymavlink_as_gps_input_with_the_vehicles_pose() {
     // Run 2: a rule no fix passes: the fix is printed, refused, and not sent.
     let never = rule_file(dir.path(), "never.json", json!({"min_peak": 1.0}));
     let mut vehicle = start_vehicle(prior.lat, prior.lon, false);
-    let mut ours = start_ours(&region, vehicle.port, &never);
+    let mut ours = start_ours(&region, vehicle.port, &never, "--mavlink-vision");
     wait_for_event(&mut vehicle, "streaming");
     std::thread::sleep(SETTLE);
     let refused = ask(
@@ -382,6 +384,151 @@ fn fixes_reach_pymavlink_as_gps_input_with_the_vehicles_pose() {
     );
     assert!(messages.len() >= 2, "{counts}");
     assert!(summary.contains("0 fixes sent"), "{summary}");
+}
+
+/// North and east metres from `o` to `p` (lat, lon degrees) on the WGS84
+/// ellipsoid's meridian and prime-vertical radii at `o`.
+fn north_east_m(o: (f64, f64), p: (f64, f64)) -> (f64, f64) {
+    let (a, f) = (6_378_137.0_f64, 1.0 / 298.257_223_563);
+    let e2 = f * (2.0 - f);
+    let w = (1.0 - e2 * o.0.to_radians().sin().powi(2)).sqrt();
+    let north = (p.0 - o.0).to_radians() * a * (1.0 - e2) / w.powi(3);
+    let east = (p.1 - o.1).to_radians() * a / w * o.0.to_radians().cos();
+    (north, east)
+}
+
+/// A float field of pymavlink's JSON (non-finite ones arrive as strings).
+fn float(v: &Value) -> f64 {
+    match v {
+        Value::String(s) => s.parse().unwrap_or_else(|_| panic!("not a float: {v}")),
+        _ => v.as_f64().unwrap_or_else(|| panic!("not a float: {v}")),
+    }
+}
+
+#[test]
+#[cfg_attr(
+    not(has_effnet_weights),
+    ignore = "needs cache/models/efficientnet-lite0.safetensors (tools/fetch-weights.sh)"
+)]
+#[cfg_attr(
+    not(has_pymavlink),
+    ignore = "needs pymavlink in cache/venv (tools/setup-mavlink.sh)"
+)]
+fn odometry_reaches_pymavlink_in_local_ned_with_the_fix_sigma() {
+    let effnet = crate::online_common::load_effnet();
+    let fx = SceneFixture::new(42).with_summer_frames();
+    let dir = tempfile::tempdir().unwrap();
+    let region = fx.prep_summer_region(&effnet, &dir.path().join("r"), |_, _| true);
+    let pose_at = |east: f64, south: f64| Pose {
+        position: fx.at(east, south),
+        altitude_m: RELATIVE_ALT_M,
+        heading_deg: YAW_DEG,
+        pitch_deg: PITCH_DEG,
+        roll_deg: -VEHICLE_ROLL_DEG,
+    };
+    // Two frames 12 m east and 8 m north of each other, a second apart.
+    let truths = [pose_at(160.0, 150.0), pose_at(172.0, 142.0)];
+    let times = [FRAME_TIME_USEC, FRAME_TIME_USEC + 1_000_000];
+    let crs = Crs::parse("EPSG:32634").unwrap();
+    let vehicle_prior = crs
+        .xy_to_wgs84(truths[0].position.x + 6.0, truths[0].position.y - 6.7)
+        .unwrap();
+    let accept_all = rule_file(
+        dir.path(),
+        "all.json",
+        json!({"min_margin": -2.0, "min_z": 0.0, "min_votes": 0.0, "min_peak": -1.0}),
+    );
+    let mut vehicle = start_vehicle(vehicle_prior.lat, vehicle_prior.lon, false);
+    let mut ours = start_ours(&region, vehicle.port, &accept_all, "--mavlink-odometry");
+    wait_for_event(&mut vehicle, "streaming");
+    std::thread::sleep(SETTLE);
+    let mut fixes = Vec::new();
+    for (k, (truth, time)) in truths.iter().zip(times).enumerate() {
+        let frame = dir.path().join(format!("frame{k}.png"));
+        fx.frame(*truth).rgb.save(&frame).unwrap();
+        // The first takes the vehicle's prior; the second gives its own, 6.4 m off.
+        let mut request = json!({"id": k, "frame": frame, "time_usec": time});
+        if k == 1 {
+            request["prior"] = json!({"x": truth.position.x + 5.0, "y": truth.position.y - 4.0});
+        }
+        fixes.push(ask(&mut ours, request));
+    }
+    let summary = finish_ours(ours);
+    let (messages, counts) = finish_vehicle(vehicle);
+
+    for (fix, truth) in fixes.iter().zip(&truths) {
+        assert_eq!(fix["confidence"]["accepted"], true, "{fix}");
+        assert_eq!(fix["mavlink"]["sent"], json!(["GPS_INPUT", "ODOMETRY"]), "{fix}");
+        let (x, y) = (fix["x"].as_f64().unwrap(), fix["y"].as_f64().unwrap());
+        let err = (x - truth.position.x).hypot(y - truth.position.y);
+        assert!(err < 3.0, "{err} m off: {fix}");
+    }
+    assert!(summary.contains("2 fixes sent, 0 not sent"), "{summary}");
+    for msg in &messages {
+        assert_eq!((&msg["mavlink2"], &msg["crc_ok"]), (&json!(true), &json!(true)), "{msg}");
+    }
+    let odometry: Vec<&Value> = messages
+        .iter()
+        .filter(|m| m["type"] == "ODOMETRY")
+        .map(|m| &m["fields"])
+        .collect();
+    assert_eq!(odometry.len(), 2, "{counts}");
+    assert_eq!(counts.get("VISION_POSITION_ESTIMATE"), None, "{counts}");
+    let ll = |f: &Value| (f["lat"].as_f64().unwrap(), f["lon"].as_f64().unwrap());
+    let origin = ll(&fixes[0]);
+    for (k, o) in odometry.iter().enumerate() {
+        assert_eq!(o["time_usec"], times[k], "the frame's time: {o}");
+        assert_eq!(o["frame_id"], 1, "MAV_FRAME_LOCAL_NED: {o}");
+        assert_eq!(o["child_frame_id"], 12, "MAV_FRAME_BODY_FRD: {o}");
+        assert_eq!(o["estimator_type"], 2, "MAV_ESTIMATOR_TYPE_VISION: {o}");
+        // North/east of this fix from the first one (the origin), down = −height.
+        let (north, east) = north_east_m(origin, ll(&fixes[k]));
+        assert!((float(&o["x"]) - north).abs() < 0.01, "{o} vs north {north}");
+        assert!((float(&o["y"]) - east).abs() < 0.01, "{o} vs east {east}");
+        assert!((float(&o["z"]) + RELATIVE_ALT_M).abs() < 1e-3, "{o}");
+        // Covariance: σ² = 1.5² on x and y, 8² on z, the echoed angles' 1 rad².
+        let cov: Vec<f64> = o["pose_covariance"].as_array().unwrap().iter().map(float).collect();
+        assert_eq!((cov[0], cov[6], cov[11]), (2.25, 2.25, 64.0), "{o}");
+        assert_eq!((cov[15], cov[18], cov[20]), (1.0, 1.0, 1.0), "{o}");
+        assert_eq!(cov[1], 0.0, "{o}");
+        // No velocity measured: NaN speeds and an unknown velocity covariance.
+        assert!(float(&o["vx"]).is_nan() && float(&o["yawspeed"]).is_nan(), "{o}");
+        assert!(float(&o["velocity_covariance"][0]).is_nan(), "{o}");
+        // The attitude is the vehicle's (yaw 30°, pitch 4°, roll 3°), as a quaternion.
+        let q: Vec<f64> = o["q"].as_array().unwrap().iter().map(float).collect();
+        let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
+        let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+        let pitch = (2.0 * (w * y - z * x)).asin();
+        let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+        for (got, want) in [(yaw, YAW_DEG), (pitch, PITCH_DEG), (roll, VEHICLE_ROLL_DEG)] {
+            assert!((got.to_degrees() - want).abs() < 1e-3, "{o}: {got} vs {want}");
+        }
+    }
+    // The second fix lies where the second frame was: 8 m north, 12 m east.
+    let (x1, y1) = (float(&odometry[1]["x"]), float(&odometry[1]["y"]));
+    assert!((x1 - 8.0).hypot(y1 - 12.0) < 4.0, "({x1}, {y1})");
+}
+
+#[test]
+fn odometry_and_vision_are_one_choice() {
+    let (ok, stdout, stderr) = embedmatch(&[
+        "align",
+        "--field",
+        "/nonexistent/field",
+        "--stream",
+        "--mavlink",
+        "udpout:127.0.0.1:9",
+        "--mavlink-vision",
+        "--mavlink-odometry",
+    ]);
+    assert!(!ok && stdout.is_empty(), "{stdout}");
+    assert!(
+        stderr.contains("--mavlink-odometry") && stderr.contains("cannot be used with"),
+        "{stderr}"
+    );
+    // Without --mavlink it is refused too.
+    let (ok, _, stderr) = embedmatch(&["align", "--field", "f", "--stream", "--mavlink-odometry"]);
+    assert!(!ok && stderr.contains("--mavlink"), "{stderr}");
 }
 
 #[test]

@@ -8,7 +8,8 @@
 //!   request take its heading, pitch, roll, height and prior from them when it
 //!   does not give them itself ([`vehicle`]);
 //! - sends each accepted fix as GPS_INPUT, and optionally as
-//!   VISION_POSITION_ESTIMATE, stamped with the frame's time ([`outgoing`]).
+//!   VISION_POSITION_ESTIMATE or ODOMETRY in a local NED frame, stamped with the
+//!   frame's time ([`outgoing`]).
 //!
 //! The transports (UDP out/in, serial) are ours ([`transport`]); the mavlink
 //! crate frames and checks the messages.
@@ -24,7 +25,7 @@ pub mod vehicle;
 
 pub use endpoint::Endpoint;
 pub use link::{Identity, Link, LinkCounts};
-pub use session::{run_mavlink_stream, SessionSettings, SessionSummary};
+pub use session::{run_mavlink_stream, LocalMessage, SessionSettings, SessionSummary};
 pub use vehicle::{CameraMount, VehiclePose, VehicleState, MAX_STATE_AGE};
 
 /// Why a link could not be set up.

@@ -1,11 +1,12 @@
 //! The messages this component sends: HEARTBEAT (who we are), GPS_INPUT (a fix
-//! as a GPS receiver would report it) and VISION_POSITION_ESTIMATE (the same fix
-//! in a local NED frame, for the EKFs' external-vision input).
+//! as a GPS receiver would report it), and VISION_POSITION_ESTIMATE or ODOMETRY
+//! (the same fix in a local NED frame, for the EKFs' external-vision input).
 
 use super::gps_time::gps_week_time;
 use ::mavlink::dialects::common::{
-    GpsFixType, GpsInputIgnoreFlags, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType,
-    GPS_INPUT_DATA, HEARTBEAT_DATA, VISION_POSITION_ESTIMATE_DATA,
+    GpsFixType, GpsInputIgnoreFlags, MavAutopilot, MavEstimatorType, MavFrame, MavMessage,
+    MavModeFlag, MavState, MavType, GPS_INPUT_DATA, HEARTBEAT_DATA, ODOMETRY_DATA,
+    VISION_POSITION_ESTIMATE_DATA,
 };
 
 /// GPS_INPUT has no field for "not a satellite receiver"; autopilots gate on a
@@ -94,32 +95,107 @@ pub fn degrees_e7(deg: f64) -> i32 {
         .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
 }
 
-/// The fix in a local NED frame whose origin is `origin` (lat, lon degrees; the
-/// first fix sent): north and east on the WGS84 ellipsoid's local radii, down as
-/// minus the height above ground.
-pub fn vision_position(fix: &OutgoingFix, origin: (f64, f64)) -> MavMessage {
+/// The fix as a pose in a local NED frame: position, the vehicle's angles and
+/// the pose covariance both local-frame messages carry.
+struct LocalPose {
+    north: f32,
+    east: f32,
+    down: f32,
+    /// The camera's pose back in the vehicle's angles (CameraMount::Body), radians.
+    roll: f64,
+    pitch: f64,
+    yaw: f64,
+    /// Upper triangle of the 6×6 covariance of (x, y, z, roll, pitch, yaw), row
+    /// by row: σ² on x and y, σ_alt² on z, the echoed angles' variance.
+    covariance: [f32; 21],
+}
+
+/// Where the diagonal of a 6×6 upper triangle stored row by row sits.
+const DIAGONAL: [usize; 6] = [0, 6, 11, 15, 18, 20];
+
+/// The fix in the local NED frame whose origin is `origin` (lat, lon degrees;
+/// the first fix sent): north and east on the WGS84 ellipsoid's local radii,
+/// down as minus the height above ground.
+fn local_pose(fix: &OutgoingFix, origin: (f64, f64)) -> LocalPose {
     let (north, east) = local_north_east(origin, (fix.lat_deg, fix.lon_deg));
     let h = (fix.horiz_sigma_m * fix.horiz_sigma_m) as f32;
     let v = (fix.vert_sigma_m * fix.vert_sigma_m) as f32;
     let a = ECHOED_ANGLE_VARIANCE_RAD2;
-    // Upper triangle of the 6×6 covariance of (x, y, z, roll, pitch, yaw), row by
-    // row: the diagonal sits at 0, 6, 11, 15, 18, 20.
     let mut covariance = [0.0f32; 21];
-    for (i, var) in [(0, h), (6, h), (11, v), (15, a), (18, a), (20, a)] {
+    for (i, var) in DIAGONAL.into_iter().zip([h, h, v, a, a, a]) {
         covariance[i] = var;
     }
+    LocalPose {
+        north: north as f32,
+        east: east as f32,
+        down: -fix.height_m as f32,
+        roll: (-fix.roll_deg).to_radians(),
+        pitch: fix.pitch_deg.to_radians(),
+        yaw: wrap_pi(fix.heading_deg.to_radians()),
+        covariance,
+    }
+}
+
+/// The fix as VISION_POSITION_ESTIMATE in the local NED frame whose origin is
+/// `origin` (see [`local_pose`]); `usec` is the frame's time.
+pub fn vision_position(fix: &OutgoingFix, origin: (f64, f64)) -> MavMessage {
+    let p = local_pose(fix, origin);
     MavMessage::VISION_POSITION_ESTIMATE(VISION_POSITION_ESTIMATE_DATA {
         usec: fix.time_usec,
-        x: north as f32,
-        y: east as f32,
-        z: -fix.height_m as f32,
-        // The camera's pose back in the vehicle's angles (CameraMount::Body).
-        roll: (-fix.roll_deg).to_radians() as f32,
-        pitch: fix.pitch_deg.to_radians() as f32,
-        yaw: wrap_pi(fix.heading_deg.to_radians()) as f32,
-        covariance,
+        x: p.north,
+        y: p.east,
+        z: p.down,
+        roll: p.roll as f32,
+        pitch: p.pitch as f32,
+        yaw: p.yaw as f32,
+        covariance: p.covariance,
         reset_counter: 0,
     })
+}
+
+/// The fix as ODOMETRY: the same pose and covariance as
+/// [`vision_position`], in `MAV_FRAME_LOCAL_NED`, its attitude as a quaternion;
+/// no velocity is measured, so the velocities and angular rates are NaN and the
+/// velocity covariance is marked unknown (NaN first element), as the message
+/// defines; the quality is 0 (unknown). `time_usec` is the frame's time.
+pub fn odometry(fix: &OutgoingFix, origin: (f64, f64)) -> MavMessage {
+    let p = local_pose(fix, origin);
+    let mut velocity_covariance = [0.0f32; 21];
+    velocity_covariance[0] = f32::NAN;
+    MavMessage::ODOMETRY(ODOMETRY_DATA {
+        time_usec: fix.time_usec,
+        frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
+        child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+        x: p.north,
+        y: p.east,
+        z: p.down,
+        q: quaternion(p.roll, p.pitch, p.yaw),
+        vx: f32::NAN,
+        vy: f32::NAN,
+        vz: f32::NAN,
+        rollspeed: f32::NAN,
+        pitchspeed: f32::NAN,
+        yawspeed: f32::NAN,
+        pose_covariance: p.covariance,
+        velocity_covariance,
+        reset_counter: 0,
+        estimator_type: MavEstimatorType::MAV_ESTIMATOR_TYPE_VISION,
+        quality: 0,
+    })
+}
+
+/// The rotation of intrinsic yaw, pitch, roll (z-y'-x'', the aerospace
+/// convention MAVLink uses) as a unit quaternion (w, x, y, z).
+pub fn quaternion(roll: f64, pitch: f64, yaw: f64) -> [f32; 4] {
+    let (sr, cr) = (roll / 2.0).sin_cos();
+    let (sp, cp) = (pitch / 2.0).sin_cos();
+    let (sy, cy) = (yaw / 2.0).sin_cos();
+    [
+        (cr * cp * cy + sr * sp * sy) as f32,
+        (sr * cp * cy - cr * sp * sy) as f32,
+        (cr * sp * cy + sr * cp * sy) as f32,
+        (cr * cp * sy - sr * sp * cy) as f32,
+    ]
 }
 
 fn wrap_pi(a: f64) -> f64 {
@@ -209,5 +285,35 @@ mod tests {
             (2.25, 2.25, 16.0)
         );
         assert!((v.yaw - (-10f32).to_radians()).abs() < 1e-6, "{}", v.yaw);
+    }
+
+    #[test]
+    fn odometry_is_the_vision_pose_in_local_ned_with_unknown_velocity() {
+        let f = OutgoingFix {
+            lat_deg: 50.001,
+            lon_deg: 20.001,
+            ..fix()
+        };
+        let MavMessage::ODOMETRY(o) = odometry(&f, (50.0, 20.0)) else {
+            panic!("not ODOMETRY")
+        };
+        let MavMessage::VISION_POSITION_ESTIMATE(v) = vision_position(&f, (50.0, 20.0)) else {
+            panic!("not VISION_POSITION_ESTIMATE")
+        };
+        assert_eq!((o.x, o.y, o.z), (v.x, v.y, v.z));
+        assert!((o.x - 111.25).abs() < 0.05 && (o.y - 71.70).abs() < 0.05);
+        assert_eq!(o.pose_covariance, v.covariance);
+        assert_eq!(o.time_usec, f.time_usec);
+        assert_eq!(o.frame_id, MavFrame::MAV_FRAME_LOCAL_NED);
+        assert!(o.vx.is_nan() && o.yawspeed.is_nan() && o.velocity_covariance[0].is_nan());
+        // The quaternion turns the body x axis to the heading (350°) and is of unit length.
+        let [w, x, y, z] = o.q.map(f64::from);
+        assert!(((w * w + x * x + y * y + z * z) - 1.0).abs() < 1e-6);
+        let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+        let pitch = (2.0 * (w * y - z * x)).asin();
+        let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+        assert!((yaw.to_degrees() + 10.0).abs() < 1e-4, "{yaw}");
+        assert!((pitch.to_degrees() - 2.0).abs() < 1e-4, "{pitch}");
+        assert!((roll.to_degrees() - 3.0).abs() < 1e-4, "{roll}");
     }
 }

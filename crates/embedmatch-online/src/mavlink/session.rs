@@ -6,7 +6,7 @@
 //! A refused fix or an error line sends nothing.
 
 use super::link::Link;
-use super::outgoing::{gps_input, vision_position, OutgoingFix};
+use super::outgoing::{gps_input, odometry, vision_position, OutgoingFix};
 use super::vehicle::{CameraMount, VehiclePose};
 use crate::aligner::Aligner;
 use crate::request::{AlignRequest, RequestParts};
@@ -34,9 +34,17 @@ pub struct SessionSettings {
     pub vert_sigma_m: f64,
     /// GPS instance the fixes are for (GPS_INPUT `gps_id`).
     pub gps_id: u8,
-    /// Also send VISION_POSITION_ESTIMATE.
-    pub vision: bool,
+    /// Also send the fix in the local NED frame of the first fix sent, as this
+    /// message (None: GPS_INPUT only).
+    pub local: Option<LocalMessage>,
     pub mount: CameraMount,
+}
+
+/// The message that carries a fix in the local NED frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LocalMessage {
+    VisionPositionEstimate,
+    Odometry,
 }
 
 /// Fixes sent over a whole stream.
@@ -159,9 +167,14 @@ fn send_fix(
         height_m: request.altitude_m,
     };
     let mut messages = vec![("GPS_INPUT", gps_input(&fix, settings.gps_id))];
-    if settings.vision {
+    if let Some(local) = settings.local {
         let o = *origin.get_or_insert((lat, lon));
-        messages.push(("VISION_POSITION_ESTIMATE", vision_position(&fix, o)));
+        messages.push(match local {
+            LocalMessage::VisionPositionEstimate => {
+                ("VISION_POSITION_ESTIMATE", vision_position(&fix, o))
+            }
+            LocalMessage::Odometry => ("ODOMETRY", odometry(&fix, o)),
+        });
     }
     let mut names = Vec::new();
     for (name, msg) in &messages {
