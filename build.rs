@@ -9,5 +9,6 @@ fn main() {
         Input::Python3,
         Input::OpenCv,
         Input::Pymavlink,
+        Input::Peers,
     ]);
 }

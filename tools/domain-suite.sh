@@ -10,7 +10,10 @@
 # SUITE_SIZE_M (scene side, 600), WILDNAV_DIR (the real tiles; default
 # ../shared/data/wildnav-tiles beside the checkout; their domains are left out
 # when absent, with a line saying so), BIN_DIR (prebuilt binaries to use instead
-# of a release build).
+# of a release build), SUITE_BASELINES (1, the default: also run the baselines
+# of tools/baselines.py on every domain, OpenCV in cache/venv from
+# tools/setup-baselines.sh and the learned peers where tools/setup-peers.sh has
+# run; 0: without them).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -44,18 +47,18 @@ for s in $SEEDS; do
     [ -f "$scene/autumn.tif" ] || "$BIN/embedmatch" synth scene --out "$scene" --size-m "$SIZE_M" --seed "$s" >/dev/null
     prep "$scene/summer.tif" "$OUT/fields/s$s-summer"
     prep "$scene/autumn.tif" "$OUT/fields/s$s-autumn"
-    DOMAINS+=("{\"name\": \"scene $s, summer map, autumn frames\", \"field\": \"fields/s$s-summer\", \"drone_raster\": \"scenes/s$s/autumn.tif\"}")
-    DOMAINS+=("{\"name\": \"scene $s, autumn map, summer frames\", \"field\": \"fields/s$s-autumn\", \"drone_raster\": \"scenes/s$s/summer.tif\"}")
+    DOMAINS+=("{\"name\": \"scene $s, summer map, autumn frames\", \"field\": \"fields/s$s-summer\", \"drone_raster\": \"scenes/s$s/autumn.tif\", \"map_raster\": [\"scenes/s$s/summer.tif\"]}")
+    DOMAINS+=("{\"name\": \"scene $s, autumn map, summer frames\", \"field\": \"fields/s$s-autumn\", \"drone_raster\": \"scenes/s$s/summer.tif\", \"map_raster\": [\"scenes/s$s/autumn.tif\"]}")
 done
 first="${SEEDS%% *}"
-DOMAINS+=("{\"name\": \"scene $first, oblique 15-30 deg\", \"field\": \"fields/s$first-summer\", \"drone_raster\": \"scenes/s$first/autumn.tif\", \"tilt_deg\": 30, \"min_tilt_deg\": 15}")
+DOMAINS+=("{\"name\": \"scene $first, oblique 15-30 deg\", \"field\": \"fields/s$first-summer\", \"drone_raster\": \"scenes/s$first/autumn.tif\", \"map_raster\": [\"scenes/s$first/summer.tif\"], \"tilt_deg\": 30, \"min_tilt_deg\": 15}")
 
 if ls "$WILDNAV"/sat_map_*.png >/dev/null 2>&1; then
     tiles=("$WILDNAV"/sat_map_*.png)
     prep "${tiles[@]}" --crs EPSG:4326 "$OUT/fields/wildnav"
     list=$(printf '"%s", ' "${tiles[@]}")
     list="[${list%, }]"
-    w() { DOMAINS+=("{\"name\": \"$1\", \"field\": \"fields/wildnav\", \"drone_raster\": $list, \"crs\": \"EPSG:4326\", $2}"); }
+    w() { DOMAINS+=("{\"name\": \"$1\", \"field\": \"fields/wildnav\", \"drone_raster\": $list, \"map_raster\": $list, \"crs\": \"EPSG:4326\", $2}"); }
     w "tiles, another camera and day" '"appearance": {"kind": "radiometric", "strength": 1.0}'
     w "tiles, another season" '"appearance": {"kind": "season", "strength": 1.0}'
     w "tiles, oblique 15-30 deg, camera change" '"tilt_deg": 30, "min_tilt_deg": 15, "appearance": {"kind": "radiometric", "strength": 0.5}'
@@ -76,4 +79,13 @@ fi
     echo " ]}"
 } > "$OUT/suite.json"
 
-"$BIN/embedmatch" eval-suite "$OUT/suite.json" --out "$OUT/results"
+BASELINES=()
+if [ "${SUITE_BASELINES:-1}" != 0 ]; then
+    if EMBEDMATCH_PYTHON="$("$ROOT/tools/setup-baselines.sh")"; then
+        export EMBEDMATCH_PYTHON
+        BASELINES=(--baselines)
+    else
+        echo "domain-suite: OpenCV unavailable (tools/setup-baselines.sh failed): running without the baselines" >&2
+    fi
+fi
+"$BIN/embedmatch" eval-suite "$OUT/suite.json" --out "$OUT/results" "${BASELINES[@]}"

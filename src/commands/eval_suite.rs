@@ -4,9 +4,10 @@
 
 use super::sim::cli_error;
 use anyhow::Result;
+use embedmatch_sim::eval::Baselines;
 use embedmatch_sim::suite::{run_suite, SuiteSpec};
 use indicatif::{ProgressBar, ProgressStyle};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -15,10 +16,21 @@ pub struct Args {
     /// Output directory: suite.md, suite.json, rule.json and one eval folder per domain.
     #[arg(long)]
     pub out: PathBuf,
+    /// Also run tools/baselines.py on every domain that names its `map_raster`
+    /// (OpenCV: `tools/setup-baselines.sh`; the learned peers where
+    /// `tools/setup-peers.sh` has run).
+    #[arg(long)]
+    pub baselines: bool,
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let suite = SuiteSpec::read(&args.suite).map_err(cli_error)?;
+    let mut suite = SuiteSpec::read(&args.suite).map_err(cli_error)?;
+    if args.baselines {
+        suite.baselines = Some(Baselines {
+            script: Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/baselines.py"),
+            python: super::eval::baselines_python(),
+        });
+    }
     let n = suite.domains.len();
     let bar = ProgressBar::new(0);
     bar.set_style(

@@ -242,6 +242,8 @@ pub struct EvalRun {
     pub embedder: String,
     /// Window side of the field, metres.
     pub window_m: f64,
+    /// The table's rows: each method's, then the baselines' (when they ran).
+    pub rows: Vec<MethodMetrics>,
 }
 
 /// As [`evaluate`], returning the outcomes too.
@@ -390,6 +392,7 @@ pub fn evaluate_with_outcomes(
         rule: world.aligner.accept_rule(),
         embedder,
         window_m: world.aligner.field().field().grid().window_m,
+        rows,
     })
 }
 

@@ -16,6 +16,7 @@ mod table;
 
 pub use spec::{DomainSettings, DomainSpec, SuiteSpec, FORMAT_NAME, FORMAT_VERSION};
 
+use crate::eval::metrics::MethodMetrics;
 use crate::eval::{evaluate_with_outcomes, EvalSpec};
 use crate::world::{output_dir, write_output, Progress, RunError};
 use embedmatch_core::align::AcceptRule;
@@ -35,6 +36,9 @@ pub struct DomainResult {
     pub row: crate::eval::metrics::MethodMetrics,
     /// The rule the run used.
     pub rule: AcceptRule,
+    /// The baselines' rows on the same frames (with `SuiteSpec::baselines` and
+    /// the domain's `map_raster`; empty otherwise).
+    pub baselines: Vec<MethodMetrics>,
     #[serde(skip)]
     pub records: Vec<FixRecord>,
 }
@@ -70,14 +74,18 @@ pub fn run_suite(
     output_dir(out)?;
     let mut domains = Vec::new();
     for d in &suite.domains {
-        let spec: EvalSpec = d.eval_spec(out.join(&d.slug));
+        let mut spec: EvalSpec = d.eval_spec(out.join(&d.slug));
+        if let (Some(tool), Some(maps)) = (&suite.baselines, &d.settings.map_raster) {
+            spec.baselines = Some(tool.clone());
+            spec.map_raster = maps.clone();
+        }
         let run = match finished_run(d, &spec) {
             Some(run) => run,
             None => {
                 let run = evaluate_with_outcomes(&spec, &mut |p| progress(&d.name, p))
                     .map_err(|e| RunError::step(format!("domain {:?}", d.name), e))?;
                 // Written last: a domain folder with this file holds a finished run.
-                write_output(&spec.out, DOMAIN_FILE, format!("{d:?}").as_bytes())?;
+                write_output(&spec.out, DOMAIN_FILE, marker(d, &spec).as_bytes())?;
                 run
             }
         };
@@ -88,6 +96,11 @@ pub fn run_suite(
             .map(|o| o.method.clone())
             .unwrap_or_default();
         let row = crate::eval::metrics::metrics(&method, &run.outcomes);
+        let baselines = if spec.baselines.is_some() {
+            run.rows.iter().filter(|r| r.method != method).cloned().collect()
+        } else {
+            Vec::new()
+        };
         domains.push(DomainResult {
             name: d.name.clone(),
             embedder: run.embedder.clone(),
@@ -95,6 +108,7 @@ pub fn run_suite(
             frame_width_m: spec.camera.frame_width_m(),
             row,
             rule: run.rule,
+            baselines,
             records,
         });
     }
@@ -119,8 +133,8 @@ const DOMAIN_FILE: &str = "domain.txt";
 /// that a suite stopped by one domain's error, or extended by a domain, does not
 /// align the others again.
 fn finished_run(d: &DomainSpec, spec: &EvalSpec) -> Option<crate::eval::EvalRun> {
-    let marker = std::fs::read_to_string(spec.out.join(DOMAIN_FILE)).ok()?;
-    if marker != format!("{d:?}") {
+    let found = std::fs::read_to_string(spec.out.join(DOMAIN_FILE)).ok()?;
+    if found != marker(d, spec) {
         return None;
     }
     let text = std::fs::read_to_string(spec.out.join("eval.json")).ok()?;
@@ -131,13 +145,21 @@ fn finished_run(d: &DomainSpec, spec: &EvalSpec) -> Option<crate::eval::EvalRun>
     let embedder = v.get("embedder")?.as_str()?.to_string();
     let window_m = v.get("window_m")?.as_f64()?;
     let table = std::fs::read_to_string(spec.out.join("table.md")).ok()?;
+    let rows = serde_json::from_value(v.get("methods")?.clone()).ok()?;
     Some(crate::eval::EvalRun {
         table,
         outcomes,
         rule,
         embedder,
         window_m,
+        rows,
     })
+}
+
+/// What a finished domain run was run with: its settings, and whether the
+/// baselines ran beside it.
+fn marker(d: &DomainSpec, spec: &EvalSpec) -> String {
+    format!("{d:?} baselines: {}", spec.baselines.is_some())
 }
 
 /// The calibration over finished domain runs.

@@ -55,6 +55,10 @@ pub struct DomainSettings {
     pub method: Option<Method>,
     /// An acceptance rule file for the runs (the table's "built-in" columns).
     pub accept_rule: Option<PathBuf>,
+    /// The satellite raster(s) the field was prepared from: the map the
+    /// baselines search (`eval-suite --baselines`); a domain without it has no
+    /// baseline rows.
+    pub map_raster: Option<Vec<PathBuf>>,
 }
 
 impl DomainSettings {
@@ -81,7 +85,8 @@ impl DomainSettings {
             refine_scale,
             refine_heading,
             method,
-            accept_rule
+            accept_rule,
+            map_raster
         )
     }
 }
@@ -130,6 +135,9 @@ pub struct DomainSpec {
 pub struct SuiteSpec {
     pub path: PathBuf,
     pub domains: Vec<DomainSpec>,
+    /// Run the baselines beside every domain that names its `map_raster`
+    /// (not part of the file: `eval-suite --baselines`).
+    pub baselines: Option<crate::eval::Baselines>,
 }
 
 impl SuiteSpec {
@@ -196,6 +204,9 @@ impl SuiteSpec {
             }
             let mut settings = settings.over(&raw.defaults);
             settings.accept_rule = settings.accept_rule.map(|p| resolve(base, &p));
+            settings.map_raster = settings
+                .map_raster
+                .map(|v| v.iter().map(|p| resolve(base, p)).collect());
             domains.push(DomainSpec {
                 name: d.name,
                 slug,
@@ -208,6 +219,7 @@ impl SuiteSpec {
         Ok(SuiteSpec {
             path: path.to_path_buf(),
             domains,
+            baselines: None,
         })
     }
 }
@@ -277,7 +289,8 @@ mod tests {
             r#"{"format":"embedmatch-suite","version":1,
                 "defaults":{"frames":12,"refine_scale":0.05},
                 "domains":[{"name":"A b","field":"f","drone_raster":"r.tif","frames":5,
-                            "appearance":{"kind":"season","strength":0.5}},
+                            "appearance":{"kind":"season","strength":0.5},
+                            "map_raster":["m.tif","/abs/n.tif"]},
                            {"name":"c","field":"/abs/f","drone_raster":["x","y"],"prior_max_m":19,"altitude_m":200}]}"#,
         )
         .unwrap();
@@ -291,6 +304,12 @@ mod tests {
         assert_eq!(e1.frames, 12);
         assert!((e1.prior_frac * e1.camera.frame_width_m() - 19.0).abs() < 1e-9);
         assert_eq!(s.domains[1].drone_raster.len(), 2);
+        // The map the baselines search, resolved like the other paths; absent: none.
+        assert_eq!(
+            s.domains[0].settings.map_raster,
+            Some(vec![dir.path().join("m.tif"), PathBuf::from("/abs/n.tif")])
+        );
+        assert_eq!(s.domains[1].settings.map_raster, None);
 
         std::fs::write(
             &p,
