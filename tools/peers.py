@@ -6,7 +6,12 @@ Python of `tools/setup-peers.sh` (torch, kornia, opencv, numpy and the wheel).
 The weights are read from the wheel's installed files and nothing is
 downloaded: the wheel's own fallback to a download (torch.hub) is checked for
 before a model is built, and torch.hub's download is replaced by a function
-that raises, so a missing file is an error, never a fetch.
+that raises, so a missing file is an error, never a fetch. One of the wheel's
+files (DISK's) is in torch's pre-1.6 pickle format, which torch >= 2.6 refuses
+to read with its default `weights_only=True`; while the models are built,
+`torch.load` reads files inside the wheel's weights folder with
+`weights_only=False` (they come with the wheel's code, which runs anyway) onto
+the CPU, and every other path as torch does by default.
 
 The peers see what ORB sees (tools/baselines.py's `Prepared`: the frame
 north-up at the map GSD with its validity, the map crop of the e_max disk), in
@@ -21,6 +26,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import cv2
@@ -36,9 +42,12 @@ except ImportError as exc:  # pragma: no cover - depends on the machine
         f"{exc.name or 'a module'} is not installed (tools/setup-peers.sh makes cache/peers-venv)"
     ) from exc
 
-# Keypoints per image: LightGlue's examples use 2048; the frame (256 px at the
-# demo's 0.25 m/px) has far fewer corners than that anyway.
-MAX_KEYPOINTS = 2048
+# Keypoints: at most this many on the frame, and on the crop the same density
+# (scaled by area, as for ORB) up to the cap. LightGlue's examples use 2048 per
+# image; its cost grows with the square of the total, and a 256 px frame (the
+# demo's, at 0.25 m/px) has fewer distinct corners than that.
+FRAME_KEYPOINTS = 1024
+CROP_KEYPOINTS_CAP = 2048
 # ALIKED's own detection threshold (its default).
 ALIKED_DETECTION_THRESHOLD = 0.2
 # LightGlue's match filter (its default): a match's assignment probability.
@@ -64,6 +73,21 @@ def _no_download(url: str, *_args: Any, **_kwargs: Any) -> None:
 
 
 torch.hub.download_url_to_file = _no_download
+# The wheel's weights folder (an importlib.resources path; its files are plain files).
+WEIGHTS_DIR = Path(str(PRETRAINED_MODEL_WEIGHTS_PATH.joinpath(WEIGHT_FILES["aliked_lightglue"][0]))).resolve().parent
+_torch_load = torch.load
+
+
+def _wheel_load(f: Any, *args: Any, **kwargs: Any) -> Any:
+    """torch.load for the wheel's own weight files (see the module's doc)."""
+    try:
+        inside = Path(str(f)).resolve().is_relative_to(WEIGHTS_DIR)
+    except (OSError, ValueError):
+        inside = False
+    if inside:
+        kwargs["weights_only"] = False
+        kwargs.setdefault("map_location", "cpu")
+    return _torch_load(f, *args, **kwargs)
 
 
 def versions() -> dict[str, str]:
@@ -97,9 +121,13 @@ class Matcher:
     matcher: Any
 
     @torch.no_grad()
-    def features(self, grey: np.ndarray, valid: np.ndarray) -> dict[str, Any]:
-        """Keypoints (pixel-centre coordinates) and descriptors of one image,
-        those near invalid pixels dropped."""
+    def features(self, grey: np.ndarray, valid: np.ndarray, limit: int) -> dict[str, Any]:
+        """At most `limit` keypoints (pixel-centre coordinates) and their
+        descriptors of one image, those near invalid pixels dropped."""
+        if hasattr(self.extractor, "dkd"):  # ALIKED: the limit of its threshold mode
+            self.extractor.dkd.n_limit = limit
+        else:  # DISK: the top `limit` by score
+            self.extractor.conf.max_num_keypoints = limit
         img = torch.from_numpy(grey).float().div(255.0)[None, None].expand(1, 3, *grey.shape).contiguous()
         feats = self.extractor.extract(img, resize=None)
         kp = feats["keypoints"][0]
@@ -116,8 +144,9 @@ class Matcher:
         self, frame: np.ndarray, frame_valid: np.ndarray, crop: np.ndarray, crop_valid: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
         """Matched (frame points, crop points), N x 2 float32 each, and counts."""
-        f0 = self.features(frame, frame_valid)
-        f1 = self.features(crop, crop_valid)
+        crop_limit = min(CROP_KEYPOINTS_CAP, int(FRAME_KEYPOINTS * crop.size / frame.size))
+        f0 = self.features(frame, frame_valid, FRAME_KEYPOINTS)
+        f1 = self.features(crop, crop_valid, crop_limit)
         n0, n1 = int(f0["keypoints"].shape[1]), int(f1["keypoints"].shape[1])
         detail: dict[str, Any] = {"frame_keypoints": n0, "crop_keypoints": n1, "matches": 0, "inliers": 0}
         if n0 < 2 or n1 < 2:
@@ -148,16 +177,24 @@ def load(method: str) -> tuple[Matcher, float]:
     """Builds `method`'s models from the wheel's files; (matcher, load ms)."""
     t0 = time.perf_counter()
     weight_paths(method)
+    torch.load = _wheel_load
+    try:
+        m = _build(method)
+    finally:
+        torch.load = _torch_load
+    return m, (time.perf_counter() - t0) * 1e3
+
+
+def _build(method: str) -> Matcher:
     if method == "aliked_lightglue":
         extractor = ALIKED(
-            model_name="aliked-n16", max_num_keypoints=MAX_KEYPOINTS, detection_threshold=ALIKED_DETECTION_THRESHOLD
+            model_name="aliked-n16", max_num_keypoints=FRAME_KEYPOINTS, detection_threshold=ALIKED_DETECTION_THRESHOLD
         )
         features = "aliked"
     elif method == "disk_lightglue":
-        extractor = DISK(max_num_keypoints=MAX_KEYPOINTS)
+        extractor = DISK(max_num_keypoints=FRAME_KEYPOINTS)
         features = "disk"
     else:
         raise PeerError(f"unknown peer method {method}")
     matcher = LightGlue(features=features, filter_threshold=LIGHTGLUE_FILTER_THRESHOLD)
-    m = Matcher(method, extractor.eval(), matcher.eval())
-    return m, (time.perf_counter() - t0) * 1e3
+    return Matcher(method, extractor.eval(), matcher.eval())
