@@ -145,7 +145,15 @@ DEFAULT_METHODS = ("orb_ransac", "ncc", "ncc_edges")
 # The learned peers (tools/peers.py), run by default when their environment is present.
 PEER_METHODS = ("aliked_lightglue", "disk_lightglue")
 # Acceptance of a peer's homography: at least this many RANSAC inliers, with
-# ORB's near-translation checks and the nadir inside the e_max disk.
+# ORB's near-translation checks and the nadir inside the e_max disk. Measured on
+# one `--write-synthetic` dataset (seed 11, strong appearance change, 48 frames:
+# 40 correct priors, 8 wrong), a smaller sample than ORB's because the peers
+# take seconds a frame here: of the estimates more than 2 m off, the one with
+# the most inliers had 14 (ALIKED; it also failed the scale check), DISK's had
+# none. Correct fixes had 7-33 inliers with ALIKED (median 23) and 23-108 with
+# DISK (median 71). On wrong priors both found the true placement outside the
+# disk (DISK with 51-79 inliers): not accepted. ORB's bar, 15, lies above every
+# chance fit seen, so both keep it.
 PEER_MIN_INLIERS = {"aliked_lightglue": 15, "disk_lightglue": 15}
 # Exit status of a peers-only run whose environment lacks torch, kornia or the
 # wheel: the caller skips the peers' rows instead of failing.
