@@ -122,8 +122,5 @@ fn peers_without_their_environment_are_skipped_with_one_line_or_refused_when_nam
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
     assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
-    assert!(
-        stderr.contains("aliked_lightglue cannot run"),
-        "{stderr}"
-    );
+    assert!(stderr.contains("aliked_lightglue cannot run"), "{stderr}");
 }

@@ -458,14 +458,22 @@ fn odometry_reaches_pymavlink_in_local_ned_with_the_fix_sigma() {
 
     for (fix, truth) in fixes.iter().zip(&truths) {
         assert_eq!(fix["confidence"]["accepted"], true, "{fix}");
-        assert_eq!(fix["mavlink"]["sent"], json!(["GPS_INPUT", "ODOMETRY"]), "{fix}");
+        assert_eq!(
+            fix["mavlink"]["sent"],
+            json!(["GPS_INPUT", "ODOMETRY"]),
+            "{fix}"
+        );
         let (x, y) = (fix["x"].as_f64().unwrap(), fix["y"].as_f64().unwrap());
         let err = (x - truth.position.x).hypot(y - truth.position.y);
         assert!(err < 3.0, "{err} m off: {fix}");
     }
     assert!(summary.contains("2 fixes sent, 0 not sent"), "{summary}");
     for msg in &messages {
-        assert_eq!((&msg["mavlink2"], &msg["crc_ok"]), (&json!(true), &json!(true)), "{msg}");
+        assert_eq!(
+            (&msg["mavlink2"], &msg["crc_ok"]),
+            (&json!(true), &json!(true)),
+            "{msg}"
+        );
     }
     let odometry: Vec<&Value> = messages
         .iter()
@@ -483,16 +491,27 @@ fn odometry_reaches_pymavlink_in_local_ned_with_the_fix_sigma() {
         assert_eq!(o["estimator_type"], 2, "MAV_ESTIMATOR_TYPE_VISION: {o}");
         // North/east of this fix from the first one (the origin), down = −height.
         let (north, east) = north_east_m(origin, ll(&fixes[k]));
-        assert!((float(&o["x"]) - north).abs() < 0.01, "{o} vs north {north}");
+        assert!(
+            (float(&o["x"]) - north).abs() < 0.01,
+            "{o} vs north {north}"
+        );
         assert!((float(&o["y"]) - east).abs() < 0.01, "{o} vs east {east}");
         assert!((float(&o["z"]) + RELATIVE_ALT_M).abs() < 1e-3, "{o}");
         // Covariance: σ² = 1.5² on x and y, 8² on z, the echoed angles' 1 rad².
-        let cov: Vec<f64> = o["pose_covariance"].as_array().unwrap().iter().map(float).collect();
+        let cov: Vec<f64> = o["pose_covariance"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(float)
+            .collect();
         assert_eq!((cov[0], cov[6], cov[11]), (2.25, 2.25, 64.0), "{o}");
         assert_eq!((cov[15], cov[18], cov[20]), (1.0, 1.0, 1.0), "{o}");
         assert_eq!(cov[1], 0.0, "{o}");
         // No velocity measured: NaN speeds and an unknown velocity covariance.
-        assert!(float(&o["vx"]).is_nan() && float(&o["yawspeed"]).is_nan(), "{o}");
+        assert!(
+            float(&o["vx"]).is_nan() && float(&o["yawspeed"]).is_nan(),
+            "{o}"
+        );
         assert!(float(&o["velocity_covariance"][0]).is_nan(), "{o}");
         // The attitude is the vehicle's (yaw 30°, pitch 4°, roll 3°), as a quaternion.
         let q: Vec<f64> = o["q"].as_array().unwrap().iter().map(float).collect();
@@ -501,7 +520,10 @@ fn odometry_reaches_pymavlink_in_local_ned_with_the_fix_sigma() {
         let pitch = (2.0 * (w * y - z * x)).asin();
         let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
         for (got, want) in [(yaw, YAW_DEG), (pitch, PITCH_DEG), (roll, VEHICLE_ROLL_DEG)] {
-            assert!((got.to_degrees() - want).abs() < 1e-3, "{o}: {got} vs {want}");
+            assert!(
+                (got.to_degrees() - want).abs() < 1e-3,
+                "{o}: {got} vs {want}"
+            );
         }
     }
     // The second fix lies where the second frame was: 8 m north, 12 m east.

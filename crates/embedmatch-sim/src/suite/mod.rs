@@ -97,7 +97,11 @@ pub fn run_suite(
             .unwrap_or_default();
         let row = crate::eval::metrics::metrics(&method, &run.outcomes);
         let baselines = if spec.baselines.is_some() {
-            run.rows.iter().filter(|r| r.method != method).cloned().collect()
+            run.rows
+                .iter()
+                .filter(|r| r.method != method)
+                .cloned()
+                .collect()
         } else {
             Vec::new()
         };

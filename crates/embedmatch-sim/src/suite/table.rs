@@ -196,7 +196,10 @@ mod tests {
 
         let md = markdown(
             &report(vec![
-                domain("a", vec![row("ncc", 0.25, 23.5), row("aliked_lightglue", 0.5, 812.0)]),
+                domain(
+                    "a",
+                    vec![row("ncc", 0.25, 23.5), row("aliked_lightglue", 0.5, 812.0)],
+                ),
                 domain("b", Vec::new()),
             ]),
             &suite,
@@ -204,9 +207,17 @@ mod tests {
         let section = md.split("## Baselines on the same frames").nth(1).unwrap();
         let rows: Vec<&str> = section.lines().filter(|l| l.starts_with("| a ")).collect();
         assert_eq!(rows.len(), 3, "{section}");
-        assert!(rows[0].starts_with("| a | embedmatch-search | 75.0 % |"), "{}", rows[0]);
+        assert!(
+            rows[0].starts_with("| a | embedmatch-search | 75.0 % |"),
+            "{}",
+            rows[0]
+        );
         assert!(rows[1].starts_with("| a | ncc | 25.0 % |"), "{}", rows[1]);
-        assert!(rows[2].contains("| aliked_lightglue | 50.0 % |"), "{}", rows[2]);
+        assert!(
+            rows[2].contains("| aliked_lightglue | 50.0 % |"),
+            "{}",
+            rows[2]
+        );
         assert!(rows[2].ends_with("| – | 1/5 | 812.0 |"), "{}", rows[2]);
         assert!(!section.lines().any(|l| l.starts_with("| b ")), "{section}");
     }
