@@ -887,7 +887,7 @@ def run_peers(
         why = str(exc)
     python = peers_python()
     if python is None:
-        return f"{why}; tools/setup-peers.sh makes cache/peers-venv"
+        return why
     with tempfile.TemporaryDirectory(prefix="baselines-peers-") as tmp:
         out = Path(tmp) / "peers.json"
         cmd = [str(python), str(Path(__file__).resolve()), str(root), "--methods", ",".join(methods)]
