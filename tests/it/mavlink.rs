@@ -550,7 +550,10 @@ fn odometry_and_vision_are_one_choice() {
     );
     // Without --mavlink it is refused too.
     let (ok, _, stderr) = embedmatch(&["align", "--field", "f", "--stream", "--mavlink-odometry"]);
-    assert!(!ok && stderr.contains("--mavlink"), "{stderr}");
+    assert!(
+        !ok && stderr.contains("required arguments were not provided"),
+        "{stderr}"
+    );
 }
 
 #[test]
