@@ -10,5 +10,6 @@ fn main() {
         Input::OpenCv,
         Input::Pymavlink,
         Input::Slurm,
+        Input::Peers,
     ]);
 }
