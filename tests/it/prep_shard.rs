@@ -74,20 +74,29 @@ fn shards_killed_resumed_and_finished_in_any_order_give_the_region_of_one_proces
 }
 
 #[test]
-fn a_shard_of_another_count_or_setting_is_refused_naming_the_difference() {
+fn a_shard_of_another_count_or_other_inputs_is_refused_naming_the_difference() {
     let dir = tempfile::tempdir().unwrap();
     let input = raster(dir.path());
     let out = dir.path().join("region");
     let first = prep(&input, &out, &["--shard", "0/2"]);
     assert!(first.status.success(), "{}", stderr(&first));
-    for (extra, named) in [
-        (vec!["--shard", "1/3"], "the shard count"),
-        (
-            vec!["--shard", "1/2", "--tile-m", "32"],
-            "the tile size (--tile-m)",
-        ),
+    // Other imagery at the same place.
+    let elsewhere = dir.path().join("other");
+    std::fs::create_dir(&elsewhere).unwrap();
+    let other = png_raster(
+        &elsewhere,
+        "map",
+        (ORIGIN_X, ORIGIN_Y),
+        (512, 384),
+        0.25,
+        |x, y| texture(y, x),
+    );
+    for (raster, shard, named) in [
+        (&input, "1/3", "the shard count"),
+        (&other, "1/2", "the input rasters"),
     ] {
-        let o = prep(&input, &out, &extra);
+        let extra = ["--shard", shard];
+        let o = prep(raster, &out, &extra);
         assert_eq!(o.status.code(), Some(1), "{extra:?}");
         let e = stderr(&o);
         assert_eq!(e.lines().count(), 1, "{e}");
@@ -265,7 +274,7 @@ fn a_slurm_array_of_shards_and_a_finish_job_make_the_region_of_one_process() {
             );
             std::thread::sleep(Duration::from_millis(500));
         }
-        let logs = out.join("slurm-logs");
+        let logs = dir.path().join("sharded.slurm-logs");
         let shown: String = std::fs::read_dir(&logs)
             .map(|rd| {
                 rd.filter_map(Result::ok)

@@ -17,9 +17,10 @@ while [ $# -gt 0 ]; do
     if [ "$1" = "--" ]; then shift; sbatch_args=("$@"); break; fi
     prep_args+=("$1"); shift
 done
-mkdir -p "$dir"
-logs="$dir/slurm-logs"
-mkdir -p "$logs"
+# The tasks' logs go beside the region, not into it: a shard joins only a
+# directory that holds nothing but the run.
+logs="${dir%/}.slurm-logs"
+mkdir -p "$dir" "$logs"
 array=$(sbatch --parsable --array="0-$((n - 1))" --output="$logs/prep-%A_%a.out" \
     "${sbatch_args[@]}" "$HERE/prep.sbatch" "${prep_args[@]}" --out "$dir")
 array="${array%%;*}"

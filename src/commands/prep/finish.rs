@@ -38,15 +38,6 @@ fn print_summary(o: &FinishOutcome) -> anyhow::Result<()> {
         o.bytes_checked as f64 / 1e6,
         o.seconds
     )?;
-    let g = &o.grid;
-    outln!(
-        "  lattice   {} × {} cells of {} m (window {} m) in {}, {} dims",
-        g.rows,
-        g.cols,
-        g.cell_m,
-        g.window_m,
-        g.crs,
-        g.dims
-    )?;
+    outln!("  lattice   {}", super::lattice(&o.grid, &o.grid.crs))?;
     super::print_coverage(&o.coverage)
 }

@@ -314,14 +314,7 @@ fn print_summary(o: &PrepOutcome, crs: &Crs) -> anyhow::Result<()> {
         Some(s) => outln!("shard {s} of region {} {mode}", o.dir.display())?,
         None => outln!("region {} {mode}", o.dir.display())?,
     }
-    outln!(
-        "  lattice   {} × {} cells of {} m (window {} m) in {crs}, {} dims",
-        g.rows,
-        g.cols,
-        g.cell_m,
-        g.window_m,
-        g.dims
-    )?;
+    outln!("  lattice   {}", lattice(g, &crs.to_string()))?;
     outln!(
         "  extent    x {:.1}..{:.1}, y {:.1}..{:.1} (cell centres; {:.1} m × {:.1} m)",
         e.min_x,
@@ -359,6 +352,14 @@ fn print_summary(o: &PrepOutcome, crs: &Crs) -> anyhow::Result<()> {
         outln!("  memory    peak resident {:.0} MB", b as f64 / 1e6)?;
     }
     Ok(())
+}
+
+/// The lattice of a region in one line: cells, stride, window, CRS, dims.
+pub(crate) fn lattice(g: &embedmatch_core::field::Grid, crs: &str) -> String {
+    format!(
+        "{} × {} cells of {} m (window {} m) in {crs}, {} dims",
+        g.rows, g.cols, g.cell_m, g.window_m, g.dims
+    )
 }
 
 /// Present cells and the largest holes of a region.

@@ -16,16 +16,7 @@ pub fn run(job: &PrepJob, shards: Option<usize>, json: bool) -> anyhow::Result<(
 }
 
 fn print_estimate(e: &PlanEstimate) -> anyhow::Result<()> {
-    let g = &e.grid;
-    outln!(
-        "plan      {} × {} cells of {} m (window {} m) in {}, {} dims",
-        g.rows,
-        g.cols,
-        g.cell_m,
-        g.window_m,
-        g.crs,
-        g.dims
-    )?;
+    outln!("plan      {}", super::lattice(&e.grid, &e.grid.crs))?;
     outln!(
         "  tiles     {} to write, {} of the lattice skipped (no imagery)",
         e.tiles,
