@@ -4,7 +4,7 @@
 use super::OnlineError;
 use candle_core::Device;
 use embedmatch_embed::clip::{self, ComputeDtype};
-use embedmatch_embed::effnet::{self, EffnetConfig, Tap};
+use embedmatch_embed::effnet::{self, EffnetConfig, Tap, Tiling};
 use embedmatch_embed::projection::{self, ProjectedEmbedder, Projection, ProjectionError};
 use embedmatch_embed::registry::{self, EmbedderKind, LoadOptions};
 use embedmatch_embed::{Embedder, EmbedderIdentity};
@@ -186,7 +186,10 @@ fn effnet_config_from(preprocessing: &str) -> Result<EffnetConfig, OnlineError> 
     };
     let mut config = EffnetConfig::default();
     for part in preprocessing.split(';').map(str::trim) {
-        if let Some(rest) = part.strip_prefix("gsd ") {
+        if let Some(version) = part.strip_prefix('v').and_then(|v| v.parse::<u32>().ok()) {
+            config.tiling = Tiling::of_recipe_version(version)
+                .ok_or_else(|| bad("recipe version (this build knows v1 and v2)"))?;
+        } else if let Some(rest) = part.strip_prefix("gsd ") {
             let v = rest
                 .split_whitespace()
                 .next()
@@ -254,6 +257,11 @@ mod tests {
         assert_eq!(c.working_gsd_m, 0.25);
         assert_eq!(c.taps, vec![Tap::Block(10), Tap::Head]);
         assert_eq!((c.tile_px, c.halo_px), (256, 64));
+        assert_eq!(c.tiling, Tiling::Stepped, "v1 cuts tiles from the origin");
+        let v2 = effnet_config_from(&p.replacen("v1;", "v2;", 1)).unwrap();
+        assert_eq!(v2.tiling, Tiling::Balanced);
+        let e = effnet_config_from(&p.replacen("v1;", "v9;", 1)).unwrap_err();
+        assert!(e.to_string().contains("recipe version"), "{e}");
         assert_ne!(c, default);
         assert!(effnet_config_from("gsd x m/px").is_err());
         assert!(effnet_config_from("taps block99").is_err());

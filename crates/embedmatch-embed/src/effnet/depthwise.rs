@@ -226,6 +226,24 @@ impl CustomOp1 for DepthwiseOp {
         let &[c, h, w] = layout.dims() else {
             candle_core::bail!("depthwise: (channels, height, width) input expected");
         };
+        let mut out = Vec::new();
+        let (ho, wo) = self.run_into(&data[start..end], c, h, w, &mut out)?;
+        Ok((CpuStorage::F32(out), Shape::from((c, ho, wo))))
+    }
+}
+
+impl DepthwiseOp {
+    /// The layer on a `c × h × w` row-major input, into `out` (its allocation
+    /// reused, as for [`super::pointwise::PointwiseOp::run_into`]); returns the
+    /// output height and width.
+    pub(super) fn run_into(
+        &self,
+        x: &[f32],
+        c: usize,
+        h: usize,
+        w: usize,
+        out: &mut Vec<f32>,
+    ) -> candle_core::Result<(usize, usize)> {
         if self.bias.len() != c || self.weights.len() != c * self.kernel * self.kernel {
             candle_core::bail!(
                 "depthwise: {c} input channels, weights for {}",
@@ -239,12 +257,15 @@ impl CustomOp1 for DepthwiseOp {
                 self.stride
             );
         }
-        let x = &data[start..end];
+        if x.len() < c * h * w {
+            candle_core::bail!("depthwise: input shorter than {c} × {h} × {w}");
+        }
         let ho = h.div_ceil(self.stride);
         let wo = w.div_ceil(self.stride);
         let n = c * ho * wo;
-        let mut out: Vec<f32> = Vec::with_capacity(n);
+        out.clear();
         if n > 0 {
+            out.reserve(n);
             out.spare_capacity_mut()[..n]
                 .par_chunks_mut(ho * wo)
                 .enumerate()
@@ -264,7 +285,7 @@ impl CustomOp1 for DepthwiseOp {
             // every value of its chunk.
             unsafe { out.set_len(n) };
         }
-        Ok((CpuStorage::F32(out), Shape::from((c, ho, wo))))
+        Ok((ho, wo))
     }
 }
 

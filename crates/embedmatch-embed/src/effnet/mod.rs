@@ -27,13 +27,15 @@ use crate::torch_pickle::TorchPickleError;
 use crate::{EmbedError, EmbedResult, Embedder, EmbedderIdentity, NorthUpImage, WindowSpec};
 use arch::{INPUT_MEAN, INPUT_STD, TOTAL_STRIDE};
 use candle_core::{Device, Tensor};
-use net::{to_feature_map, EffnetNet, FeatureMap};
+use net::{to_feature_map, EffnetNet, FeatureMap, Workspace};
 use std::path::{Path, PathBuf};
+use std::sync::{Mutex, TryLockError};
 
 /// Name in identities and on the CLI.
 pub const EMBEDDER_NAME: &str = "effnet-lite0";
 /// Version of the preprocessing + pooling recipe; bump when vectors change.
-const RECIPE_VERSION: u32 = 1;
+/// Version 1 differs from 2 only in how a raster is cut into tiles ([`Tiling`]).
+const RECIPE_VERSION: u32 = 2;
 /// The 1000 ImageNet class names, in logit order.
 pub const IMAGENET_CLASSES: &str = include_str!("imagenet_classes.txt");
 /// Default feature layer (chosen by the peak-sharpness measurement in the README).
@@ -42,7 +44,7 @@ pub const DEFAULT_TAPS: &[Tap] = &[Tap::Block(10)];
 /// the sharpest MEA peaks on the wildnav tiles (README, "EfficientNet layer choice").
 pub const DEFAULT_WORKING_GSD_M: f64 = 0.25;
 /// Region tiles are this many pixels square (core, without halo).
-pub const DEFAULT_TILE_PX: usize = 512;
+pub const DEFAULT_TILE_PX: usize = 1536;
 /// Context added around every tile so that seams do not change the features.
 pub const DEFAULT_HALO_PX: usize = 128;
 /// Side of the whole-image classification input.
@@ -127,6 +129,75 @@ pub struct EffnetConfig {
     /// Tile core size and halo in working pixels, multiples of 32.
     pub tile_px: usize,
     pub halo_px: usize,
+    /// How rasters are cut into tiles; fields keep the rule they were made with.
+    pub tiling: Tiling,
+}
+
+/// How a raster side is cut into tile cores. Each tile is one forward pass
+/// over its core plus up to `halo` of context on each side; both rules bound a
+/// forward to `tile + 2·halo` pixels a side, and so its memory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Tiling {
+    /// Recipe v1: cores of `tile` from the origin, the last one shorter. A
+    /// side just longer than `tile` costs a second, mostly-halo forward.
+    Stepped,
+    /// Recipe v2: as few tiles as fit the bound, cores of near-equal length
+    /// (multiples of the total stride). A side of at most `tile + 2·halo` is
+    /// one forward with no halo to recompute; prep's bands are.
+    Balanced,
+}
+
+impl Tiling {
+    /// The recipe version that names this rule in identities.
+    fn recipe_version(self) -> u32 {
+        match self {
+            Tiling::Stepped => 1,
+            Tiling::Balanced => RECIPE_VERSION,
+        }
+    }
+
+    /// The rule of recipe `version`, if it is one this code knows.
+    pub fn of_recipe_version(version: u32) -> Option<Self> {
+        match version {
+            1 => Some(Tiling::Stepped),
+            RECIPE_VERSION => Some(Tiling::Balanced),
+            _ => None,
+        }
+    }
+
+    /// The tile cores `(start, end)` along a side of `len` pixels (a multiple
+    /// of the total stride), in order, covering it exactly.
+    pub fn cores(self, len: usize, tile: usize, halo: usize) -> Vec<(usize, usize)> {
+        if len == 0 {
+            return Vec::new();
+        }
+        let starts: Vec<usize> = match self {
+            Tiling::Stepped => (0..len).step_by(tile).collect(),
+            Tiling::Balanced => {
+                // n tiles reach 2·(tile + halo) + (n − 2)·tile pixels.
+                let n = if len <= tile + 2 * halo {
+                    1
+                } else {
+                    2 + len.saturating_sub(2 * (tile + halo)).div_ceil(tile)
+                };
+                // Every forward is about `extent` long; the edge ones spend one
+                // halo, the inner ones two.
+                let computed = len + 2 * (n - 1) * halo;
+                let extent = computed.div_ceil(n).div_ceil(TOTAL_STRIDE) * TOTAL_STRIDE;
+                let first = extent.saturating_sub(halo).max(TOTAL_STRIDE);
+                let inner = extent.saturating_sub(2 * halo).max(TOTAL_STRIDE);
+                std::iter::once(0)
+                    .chain((0..n - 1).map(|i| first + i * inner))
+                    .take_while(|&s| s < len)
+                    .collect()
+            }
+        };
+        starts
+            .iter()
+            .enumerate()
+            .map(|(i, &s)| (s, starts.get(i + 1).copied().unwrap_or(len)))
+            .collect()
+    }
 }
 
 impl Default for EffnetConfig {
@@ -136,6 +207,7 @@ impl Default for EffnetConfig {
             working_gsd_m: DEFAULT_WORKING_GSD_M,
             tile_px: DEFAULT_TILE_PX,
             halo_px: DEFAULT_HALO_PX,
+            tiling: Tiling::Balanced,
         }
     }
 }
@@ -171,9 +243,10 @@ impl EffnetConfig {
     fn preprocessing(&self) -> String {
         let taps: Vec<String> = self.taps.iter().map(|t| t.name()).collect();
         format!(
-            "v{RECIPE_VERSION}; rgb (x-{INPUT_MEAN})/{INPUT_STD}; tf-same padding; \
+            "v{}; rgb (x-{INPUT_MEAN})/{INPUT_STD}; tf-same padding; \
              gsd {:.4} m/px (triangle resample); taps {}; window mean by integral image, \
              validity-weighted, l2 per tap, concatenated; tile {} px halo {} px",
+            self.tiling.recipe_version(),
             self.working_gsd_m,
             taps.join("+"),
             self.tile_px,
@@ -187,6 +260,16 @@ pub struct EffnetEmbedder {
     net: EffnetNet,
     config: EffnetConfig,
     identity: EmbedderIdentity,
+    /// Buffers kept between forwards on the CPU (see [`net::Workspace`]); a
+    /// caller that finds them in use by another thread runs with its own.
+    scratch: Mutex<Scratch>,
+}
+
+/// A tile's input crop and the network's activations, reused between tiles.
+#[derive(Default)]
+struct Scratch {
+    input: Vec<f32>,
+    net: Workspace,
 }
 
 /// A normalised input raster at working resolution, padded to a multiple of
@@ -215,6 +298,7 @@ impl EffnetEmbedder {
             net,
             config,
             identity,
+            scratch: Mutex::default(),
         })
     }
 
@@ -349,8 +433,7 @@ impl EffnetEmbedder {
     /// forward per tile of `tile_px` with `halo_px` of context on each side.
     fn feature_maps(&self, p: &Prepared) -> Result<Vec<FeatureMap>, EffnetError> {
         let taps = &self.config.taps;
-        let tile = self.config.tile_px;
-        let halo = self.config.halo_px;
+        let (tile, halo) = (self.config.tile_px, self.config.halo_px);
         let mut maps: Vec<FeatureMap> = taps
             .iter()
             .map(|t| {
@@ -363,20 +446,28 @@ impl EffnetEmbedder {
                 }
             })
             .collect();
-        for ty in (0..p.height).step_by(tile) {
-            for tx in (0..p.width).step_by(tile) {
+        let mut own = None;
+        let mut held = match self.scratch.try_lock() {
+            Ok(guard) => Some(guard),
+            Err(TryLockError::Poisoned(e)) => Some(e.into_inner()),
+            Err(TryLockError::WouldBlock) => None,
+        };
+        let scratch: &mut Scratch = match held.as_deref_mut() {
+            Some(s) => s,
+            None => own.insert(Scratch::default()),
+        };
+        let tiling = self.config.tiling;
+        for &(ty, ty1) in &tiling.cores(p.height, tile, halo) {
+            for &(tx, tx1) in &tiling.cores(p.width, tile, halo) {
                 let x0 = tx.saturating_sub(halo);
                 let y0 = ty.saturating_sub(halo);
-                let x1 = (tx + tile + halo).min(p.width);
-                let y1 = (ty + tile + halo).min(p.height);
-                let input = self.crop_tensor(p, x0, y0, x1, y1)?;
-                let feats = self.net.features(&input, taps)?;
+                let x1 = (tx1 + halo).min(p.width);
+                let y1 = (ty1 + halo).min(p.height);
+                let feats = self.tile_features(p, [x0, y0, x1, y1], scratch)?;
                 for ((map, tap), f) in maps.iter_mut().zip(taps).zip(feats) {
                     let s = tap.lattice().stride_px;
-                    let f = to_feature_map(&f)?;
                     let (cx0, cy0) = (tx / s, ty / s);
-                    let cx1 = ((tx + tile).min(p.width)) / s;
-                    let cy1 = ((ty + tile).min(p.height)) / s;
+                    let (cx1, cy1) = (tx1 / s, ty1 / s);
                     let (ox, oy) = (x0 / s, y0 / s);
                     for c in 0..map.channels {
                         for cy in cy0..cy1 {
@@ -392,23 +483,37 @@ impl EffnetEmbedder {
         Ok(maps)
     }
 
-    fn crop_tensor(
+    /// The configured taps' feature maps of the crop `[x0, y0, x1, y1)` of `p`:
+    /// on the CPU in `scratch`'s buffers, elsewhere through candle tensors.
+    fn tile_features(
         &self,
         p: &Prepared,
-        x0: usize,
-        y0: usize,
-        x1: usize,
-        y1: usize,
-    ) -> Result<Tensor, EffnetError> {
+        [x0, y0, x1, y1]: [usize; 4],
+        scratch: &mut Scratch,
+    ) -> Result<Vec<FeatureMap>, EffnetError> {
         let (w, h) = (x1 - x0, y1 - y0);
-        let mut out = Vec::with_capacity(3 * w * h);
+        let input = &mut scratch.input;
+        input.clear();
+        input.reserve(3 * w * h);
         for c in 0..3 {
             for y in y0..y1 {
                 let row = c * p.width * p.height + y * p.width;
-                out.extend_from_slice(&p.planes[row + x0..row + x1]);
+                input.extend_from_slice(&p.planes[row + x0..row + x1]);
             }
         }
-        Tensor::from_vec(out, (3, h, w), self.net.device()).map_err(EffnetError::Candle)
+        let taps = &self.config.taps;
+        if self.net.device().is_cpu() {
+            return self
+                .net
+                .features_host(input, (h, w), taps, &mut scratch.net);
+        }
+        let tensor =
+            Tensor::from_slice(input, (3, h, w), self.net.device()).map_err(EffnetError::Candle)?;
+        self.net
+            .features(&tensor, taps)?
+            .iter()
+            .map(to_feature_map)
+            .collect()
     }
 
     /// Fraction of imaged pixels under each feature cell's nominal footprint.
@@ -581,4 +686,72 @@ pub fn top_k(values: &[f32], k: usize) -> Vec<usize> {
     idx.sort_by(|&a, &b| values[b].total_cmp(&values[a]));
     idx.truncate(k);
     idx
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every rule covers the side exactly, in order, with stride-aligned cores,
+    /// and keeps each forward (core plus its halos) within `tile + 2·halo`.
+    #[test]
+    fn tile_cores_cover_the_side_within_the_forward_bound() {
+        for tiling in [Tiling::Stepped, Tiling::Balanced] {
+            for (tile, halo) in [(512, 128), (1536, 128), (256, 0), (32, 32)] {
+                for len in (TOTAL_STRIDE..6000).step_by(TOTAL_STRIDE) {
+                    let cores = tiling.cores(len, tile, halo);
+                    assert_eq!(cores.first().map(|c| c.0), Some(0));
+                    assert_eq!(cores.last().map(|c| c.1), Some(len));
+                    for (a, b) in cores.iter().zip(cores.iter().skip(1)) {
+                        assert_eq!(a.1, b.0, "{tiling:?} {len}: cores must abut");
+                    }
+                    for &(s, e) in &cores {
+                        assert!(s < e && s % TOTAL_STRIDE == 0, "{tiling:?} {len}: {s}..{e}");
+                        let extent = e.min(len) + halo.min(len - e) - s.saturating_sub(halo);
+                        assert!(
+                            extent <= tile + 2 * halo,
+                            "{tiling:?} len {len} tile {tile} halo {halo}: forward of {extent}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// What the balanced rule buys: a prep band a little taller than a tile is
+    /// one forward, and a long side recomputes only one halo pair per seam.
+    #[test]
+    fn balanced_tiling_spends_fewer_pixels_than_stepped() {
+        let computed = |t: Tiling, len: usize| -> usize {
+            t.cores(len, 1536, 128)
+                .iter()
+                .map(|&(s, e)| (e + 128).min(len) - s.saturating_sub(128))
+                .sum()
+        };
+        assert_eq!(Tiling::Balanced.cores(1632, 1536, 128), vec![(0, 1632)]);
+        assert_eq!(computed(Tiling::Balanced, 1632), 1632);
+        assert_eq!(computed(Tiling::Stepped, 1632), 1632 + 224);
+        let long = 4384;
+        assert_eq!(Tiling::Balanced.cores(long, 1536, 128).len(), 3);
+        assert_eq!(computed(Tiling::Balanced, long), long + 4 * 128);
+        assert!(computed(Tiling::Stepped, long) >= computed(Tiling::Balanced, long));
+    }
+
+    #[test]
+    fn identities_name_the_tiling_rule_by_recipe_version() {
+        let v2 = EffnetConfig::default();
+        assert!(
+            v2.preprocessing().starts_with("v2; "),
+            "{}",
+            v2.preprocessing()
+        );
+        let v1 = EffnetConfig {
+            tiling: Tiling::Stepped,
+            ..v2.clone()
+        };
+        assert!(v1.preprocessing().starts_with("v1; "));
+        assert_eq!(Tiling::of_recipe_version(1), Some(Tiling::Stepped));
+        assert_eq!(Tiling::of_recipe_version(2), Some(Tiling::Balanced));
+        assert_eq!(Tiling::of_recipe_version(3), None);
+    }
 }

@@ -57,6 +57,23 @@ pub struct FeatureMap {
     pub data: Vec<f32>,
 }
 
+/// Activation buffers that the CPU forward reuses from tile to tile: at prep's
+/// tile sizes a layer's output is tens to hundreds of MB, and a fresh
+/// allocation per layer is returned to the kernel when dropped and faulted in
+/// again page by page by the next (a fifth of prep's CPU time went to that).
+/// One per concurrent forward.
+#[derive(Default)]
+pub struct Workspace {
+    /// The current block's input; the block's output goes to `next`, then the two swap.
+    x: Vec<f32>,
+    next: Vec<f32>,
+    /// The expansion's output, then the head's.
+    hidden: Vec<f32>,
+    depthwise: Vec<f32>,
+    /// The stem's patch matrix.
+    cols: Vec<f32>,
+}
+
 pub struct EffnetNet {
     device: Device,
     stem: Folded,
@@ -272,6 +289,91 @@ impl EffnetNet {
                     *slot = Some(head.clone());
                 }
             }
+        }
+        out.into_iter()
+            .zip(taps)
+            .map(|(t, tap)| {
+                t.ok_or_else(|| {
+                    EffnetError::InvalidConfig(format!("no feature layer {}", tap.name()))
+                })
+            })
+            .collect()
+    }
+
+    /// [`Self::features`] on the CPU, from a host (3, h, w) input, in `ws`'s
+    /// buffers: the same custom ops without a tensor (and an allocation) per layer.
+    pub fn features_host(
+        &self,
+        input: &[f32],
+        (h, w): (usize, usize),
+        taps: &[Tap],
+        ws: &mut Workspace,
+    ) -> Result<Vec<FeatureMap>, EffnetError> {
+        let Workspace {
+            x,
+            next,
+            hidden,
+            depthwise,
+            cols,
+        } = ws;
+        let deepest = taps.iter().map(|t| t.depth()).max().unwrap_or(0);
+        let mut out: Vec<Option<FeatureMap>> = vec![None; taps.len()];
+        let stem = StemOp {
+            pointwise: self.stem.op(true),
+            kernel: 3,
+            stride: 2,
+        };
+        let (mut h, mut w) = stem.run_into(input, (3, h, w), cols, x).map_err(candle)?;
+        let mut c = self.stem.host.1.len();
+        let keep = |out: &mut [Option<FeatureMap>],
+                    tap: Tap,
+                    data: &[f32],
+                    shape: (usize, usize, usize)| {
+            for (slot, t) in out.iter_mut().zip(taps) {
+                if *t == tap {
+                    *slot = Some(FeatureMap {
+                        channels: shape.0,
+                        height: shape.1,
+                        width: shape.2,
+                        data: data.to_vec(),
+                    });
+                }
+            }
+        };
+        for (i, b) in self.blocks.iter().enumerate() {
+            if i + 1 > deepest {
+                break;
+            }
+            let hidden_c = b.spec.hidden_channels();
+            let source: &[f32] = match &b.expand {
+                Some(e) => {
+                    e.op(true)
+                        .run_into(x, c, h * w, None, hidden)
+                        .map_err(candle)?;
+                    hidden
+                }
+                None => x,
+            };
+            let (ho, wo) = b
+                .depthwise
+                .op
+                .run_into(source, hidden_c, h, w, depthwise)
+                .map_err(candle)?;
+            let residual = b.spec.has_skip().then_some(x.as_slice());
+            b.project
+                .op(false)
+                .run_into(depthwise, hidden_c, ho * wo, residual, next)
+                .map_err(candle)?;
+            std::mem::swap(x, next);
+            (c, h, w) = (b.spec.out_channels, ho, wo);
+            keep(&mut out, Tap::Block(i), x, (c, h, w));
+        }
+        if taps.contains(&Tap::Head) {
+            self.head
+                .op(true)
+                .run_into(x, c, h * w, None, hidden)
+                .map_err(candle)?;
+            keep(&mut out, Tap::Head, hidden, (self.head.host.1.len(), h, w));
         }
         out.into_iter()
             .zip(taps)

@@ -52,6 +52,22 @@ impl PointwiseOp {
         hw: usize,
         residual: Option<&[f32]>,
     ) -> candle_core::Result<Vec<f32>> {
+        let mut out = Vec::new();
+        self.run_into(x, c, hw, residual, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`Self::run`] into `out`, whose allocation is reused: at prep's tile sizes
+    /// an output is tens to hundreds of MB, and a fresh one per layer costs as
+    /// much in page faults as the product itself.
+    pub(super) fn run_into(
+        &self,
+        x: &[f32],
+        c: usize,
+        hw: usize,
+        residual: Option<&[f32]>,
+        out: &mut Vec<f32>,
+    ) -> candle_core::Result<()> {
         let co = self.out_channels;
         if self.weights.len() != co * c || self.bias.len() != co {
             candle_core::bail!(
@@ -59,11 +75,15 @@ impl PointwiseOp {
                 self.weights.len() / co.max(1)
             );
         }
+        if x.len() < c * hw || residual.is_some_and(|r| r.len() < co * hw) {
+            candle_core::bail!("pointwise: input shorter than {c} × {hw}");
+        }
+        out.clear();
         if hw == 0 {
-            return Ok(Vec::new());
+            return Ok(());
         }
         let n = co * hw;
-        let mut out: Vec<f32> = Vec::with_capacity(n);
+        out.reserve(n);
         out.spare_capacity_mut()[..n]
             .par_chunks_mut(hw * ROWS_PER_TASK)
             .enumerate()
@@ -90,7 +110,7 @@ impl PointwiseOp {
         unsafe { out.set_len(n) };
         let parallelism = crate::gemm_parallelism();
         // SAFETY: W is co × c row-major, x is c × hw row-major, out is co × hw
-        // row-major; the lengths were checked above and by the callers.
+        // row-major; the lengths were checked above.
         unsafe {
             gemm::gemm(
                 co,
@@ -118,7 +138,7 @@ impl PointwiseOp {
             out.par_chunks_mut(hw * ROWS_PER_TASK)
                 .for_each(|r| r.iter_mut().for_each(|v| *v = v.clamp(0.0, RELU6_MAX)));
         }
-        Ok(out)
+        Ok(())
     }
 }
 

@@ -21,15 +21,16 @@ pub struct StemOp {
 impl StemOp {
     /// The patch matrix: row (ci, ky, kx), column (oy, ox), zero where the tap
     /// falls in the padding.
-    fn im2col(&self, x: &[f32], c: usize, h: usize, w: usize) -> Vec<f32> {
+    fn im2col_into(&self, x: &[f32], c: usize, h: usize, w: usize, cols: &mut Vec<f32>) {
         let (k, s) = (self.kernel, self.stride);
         let (ho, wo) = (h.div_ceil(s), w.div_ceil(s));
         let (pt, _) = same_padding(h, k, s);
         let (pl, _) = same_padding(w, k, s);
         let hw = ho * wo;
-        let mut cols = vec![0f32; c * k * k * hw];
+        cols.clear();
+        cols.resize(c * k * k * hw, 0.0);
         if hw == 0 {
-            return cols;
+            return;
         }
         cols.par_chunks_mut(hw).enumerate().for_each(|(r, dst)| {
             let (ci, ky, kx) = (r / (k * k), (r / k) % k, r % k);
@@ -52,7 +53,25 @@ impl StemOp {
                 }
             }
         });
-        cols
+    }
+
+    /// The layer on a `c × h × w` input into `out`, with `cols` as the patch
+    /// matrix; both allocations are reused. Returns the output height and width.
+    pub(super) fn run_into(
+        &self,
+        x: &[f32],
+        (c, h, w): (usize, usize, usize),
+        cols: &mut Vec<f32>,
+        out: &mut Vec<f32>,
+    ) -> candle_core::Result<(usize, usize)> {
+        if x.len() < c * h * w {
+            candle_core::bail!("stem: input shorter than {c} × {h} × {w}");
+        }
+        let (ho, wo) = (h.div_ceil(self.stride), w.div_ceil(self.stride));
+        self.im2col_into(x, c, h, w, cols);
+        self.pointwise
+            .run_into(cols, c * self.kernel * self.kernel, ho * wo, None, out)?;
+        Ok((ho, wo))
     }
 }
 
@@ -67,11 +86,8 @@ impl CustomOp1 for StemOp {
         layout: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
         let (x, c, h, w) = f32_input(storage, layout, "input")?;
-        let (ho, wo) = (h.div_ceil(self.stride), w.div_ceil(self.stride));
-        let cols = self.im2col(x, c, h, w);
-        let out = self
-            .pointwise
-            .run(&cols, c * self.kernel * self.kernel, ho * wo, None)?;
+        let (mut cols, mut out) = (Vec::new(), Vec::new());
+        let (ho, wo) = self.run_into(x, (c, h, w), &mut cols, &mut out)?;
         Ok((
             CpuStorage::F32(out),
             Shape::from((self.pointwise.out_channels, ho, wo)),

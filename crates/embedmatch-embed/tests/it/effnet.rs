@@ -133,6 +133,39 @@ fn block10_features_match_pytorch_reference() {
     assert!(diff <= FEATURE_TOLERANCE);
 }
 
+/// The CPU forward on host buffers (what prep and frames run) gives the tensor
+/// forward's feature maps, for a block tap and the head, twice over one
+/// workspace (the second run reuses the first run's buffers at another size).
+#[test]
+fn host_forward_matches_the_tensor_forward() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("w.safetensors");
+    synthetic_checkpoint(&p, |_| {});
+    let emb = EffnetEmbedder::load(&p, EffnetConfig::default(), &Device::Cpu).unwrap();
+    let taps = [Tap::Block(10), Tap::Head, Tap::Block(3)];
+    let mut ws = embedmatch_embed::effnet::net::Workspace::default();
+    for (w, h) in [(224, 160), (96, 128)] {
+        let img = image::imageops::resize(
+            &fixture_image(),
+            w,
+            h,
+            image::imageops::FilterType::Triangle,
+        );
+        let input = emb.input_tensor(&img).unwrap();
+        let host_input = input.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let tensors = emb.net().features(&input, &taps).unwrap();
+        let host = emb
+            .net()
+            .features_host(&host_input, (h as usize, w as usize), &taps, &mut ws)
+            .unwrap();
+        for ((t, m), tap) in tensors.iter().zip(&host).zip(&taps) {
+            assert_eq!(t.dims(), [m.channels, m.height, m.width], "{tap:?}");
+            let diff = max_abs_diff(&t.flatten_all().unwrap().to_vec1::<f32>().unwrap(), &m.data);
+            assert!(diff <= 1e-6, "{tap:?} at {w}×{h}: max diff {diff}");
+        }
+    }
+}
+
 /// A 768×768 raster from the fixture photo and its mirror images.
 fn mosaic() -> image::RgbImage {
     let src = fixture_image();
