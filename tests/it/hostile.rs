@@ -126,3 +126,69 @@ fn a_tile_name_with_terminal_escapes_is_refused_and_printed_escaped() {
     assert!(stderr.contains("\\u{1b}]0;pwned"), "{stderr}");
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
 }
+
+/// `embedmatch-prep` whose stdout is a full disk: the region is written and
+/// complete (region.json last, every tile verified), and the summary that could
+/// not be printed is one error line and exit 1 — it used to panic with exit 101
+/// after a complete run.
+#[cfg(target_os = "linux")]
+#[test]
+fn prep_with_stdout_on_a_full_disk_leaves_a_complete_region_and_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("region");
+    let full = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/full")
+        .unwrap();
+    let o = command(crate::cli::PREP)
+        .arg(crate::inputs::fixture("geotiff/epsg32734.tif"))
+        .args(["--embedder", "test-colour", "--out"])
+        .arg(&out)
+        .stdout(full)
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    let stderr = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert_eq!(
+        stderr,
+        "error: stdout: cannot write: No space left on device (os error 28)\n"
+    );
+    let verify = command(EMBEDMATCH)
+        .args(["inspect", "--verify"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(verify.status.success(), "{}", text(&verify.stderr));
+    assert!(out.join("region.json").is_file());
+}
+
+/// A FIFO named as prep's raster is refused before anything opens it for
+/// reading (which would block until a writer came), with one line naming it,
+/// and no output directory is made.
+#[cfg(unix)]
+#[test]
+fn prep_refuses_a_fifo_as_its_raster_without_blocking_or_writing() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("map.tif");
+    crate::inputs::make_fifo(&fifo);
+    let out = dir.path().join("region");
+    let started = std::time::Instant::now();
+    let o = command(crate::cli::PREP)
+        .arg(&fifo)
+        .args(["--embedder", "test-colour", "--out"])
+        .arg(&out)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let stderr = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!("{}", fifo.display()))
+            && stderr.contains("not a regular file (a FIFO)"),
+        "{stderr}"
+    );
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(!out.exists(), "an output directory was made for a refused input");
+    assert!(started.elapsed() < std::time::Duration::from_secs(60));
+}
