@@ -189,6 +189,9 @@ fn prep_refuses_a_fifo_as_its_raster_without_blocking_or_writing() {
         "{stderr}"
     );
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
-    assert!(!out.exists(), "an output directory was made for a refused input");
+    assert!(
+        !out.exists(),
+        "an output directory was made for a refused input"
+    );
     assert!(started.elapsed() < std::time::Duration::from_secs(60));
 }

@@ -207,6 +207,42 @@ fn rule_file(dir: &Path, name: &str, align: Value) -> PathBuf {
     p
 }
 
+/// The camera's pose over scene point (east, south) of `fx`: the vehicle's yaw
+/// and pitch, minus its roll.
+fn camera_pose(fx: &SceneFixture, east: f64, south: f64) -> Pose {
+    Pose {
+        position: fx.at(east, south),
+        altitude_m: RELATIVE_ALT_M,
+        heading_deg: YAW_DEG,
+        pitch_deg: PITCH_DEG,
+        roll_deg: -VEHICLE_ROLL_DEG,
+    }
+}
+
+/// A rule file that accepts every fix.
+fn accept_all(dir: &Path) -> PathBuf {
+    rule_file(
+        dir,
+        "all.json",
+        json!({"min_margin": -2.0, "min_z": 0.0, "min_votes": 0.0, "min_peak": -1.0}),
+    )
+}
+
+/// A vehicle whose position estimate is 9 m off `truth` (6 m east, 6.7 m
+/// south: the prior), and our stream linked to it with `output` and `rule`,
+/// both running and past the first heartbeat.
+fn link(region: &Path, truth: &Pose, rule: &Path, garbage: bool, output: &str) -> (Vehicle, Ours) {
+    let crs = Crs::parse("EPSG:32634").unwrap();
+    let prior = crs
+        .xy_to_wgs84(truth.position.x + 6.0, truth.position.y - 6.7)
+        .unwrap();
+    let mut vehicle = start_vehicle(prior.lat, prior.lon, garbage);
+    let ours = start_ours(region, vehicle.port, rule, output);
+    wait_for_event(&mut vehicle, "streaming");
+    std::thread::sleep(SETTLE);
+    (vehicle, ours)
+}
+
 fn gps_week_ms(unix_usec: u64) -> (u64, u64) {
     let gps_ms = unix_usec / 1000 - 315_964_800_000 + 18_000;
     (gps_ms / 604_800_000, gps_ms % 604_800_000)
@@ -226,33 +262,15 @@ fn fixes_reach_pymavlink_as_gps_input_with_the_vehicles_pose() {
     let fx = SceneFixture::new(42).with_summer_frames();
     let dir = tempfile::tempdir().unwrap();
     let region = fx.prep_summer_region(&effnet, &dir.path().join("r"), |_, _| true);
-    // The camera's pose: the vehicle's yaw and pitch, minus its roll.
-    let truth = Pose {
-        position: fx.at(160.0, 150.0),
-        altitude_m: RELATIVE_ALT_M,
-        heading_deg: YAW_DEG,
-        pitch_deg: PITCH_DEG,
-        roll_deg: -VEHICLE_ROLL_DEG,
-    };
+    let truth = camera_pose(&fx, 160.0, 150.0);
     let frame = dir.path().join("frame.png");
     fx.frame(truth).rgb.save(&frame).unwrap();
-    // The vehicle's position estimate is 9 m off the truth: the prior.
     let crs = Crs::parse("EPSG:32634").unwrap();
-    let prior = crs
-        .xy_to_wgs84(truth.position.x + 6.0, truth.position.y - 6.7)
-        .unwrap();
     let truth_ll = crs.xy_to_wgs84(truth.position.x, truth.position.y).unwrap();
-    let accept_all = rule_file(
-        dir.path(),
-        "all.json",
-        json!({"min_margin": -2.0, "min_z": 0.0, "min_votes": 0.0, "min_peak": -1.0}),
-    );
 
     // Run 1: garbage first, then an accepted fix and an error line.
-    let mut vehicle = start_vehicle(prior.lat, prior.lon, true);
-    let mut ours = start_ours(&region, vehicle.port, &accept_all, "--mavlink-vision");
-    wait_for_event(&mut vehicle, "streaming");
-    std::thread::sleep(SETTLE);
+    let all = accept_all(dir.path());
+    let (vehicle, mut ours) = link(&region, &truth, &all, true, "--mavlink-vision");
     let fix = ask(
         &mut ours,
         json!({"id": 1, "frame": frame, "time_usec": FRAME_TIME_USEC}),
@@ -364,10 +382,7 @@ fn fixes_reach_pymavlink_as_gps_input_with_the_vehicles_pose() {
 
     // Run 2: a rule no fix passes: the fix is printed, refused, and not sent.
     let never = rule_file(dir.path(), "never.json", json!({"min_peak": 1.0}));
-    let mut vehicle = start_vehicle(prior.lat, prior.lon, false);
-    let mut ours = start_ours(&region, vehicle.port, &never, "--mavlink-vision");
-    wait_for_event(&mut vehicle, "streaming");
-    std::thread::sleep(SETTLE);
+    let (vehicle, mut ours) = link(&region, &truth, &never, false, "--mavlink-vision");
     let refused = ask(
         &mut ours,
         json!({"id": 3, "frame": frame, "time_usec": FRAME_TIME_USEC}),
@@ -419,29 +434,14 @@ fn odometry_reaches_pymavlink_in_local_ned_with_the_fix_sigma() {
     let fx = SceneFixture::new(42).with_summer_frames();
     let dir = tempfile::tempdir().unwrap();
     let region = fx.prep_summer_region(&effnet, &dir.path().join("r"), |_, _| true);
-    let pose_at = |east: f64, south: f64| Pose {
-        position: fx.at(east, south),
-        altitude_m: RELATIVE_ALT_M,
-        heading_deg: YAW_DEG,
-        pitch_deg: PITCH_DEG,
-        roll_deg: -VEHICLE_ROLL_DEG,
-    };
     // Two frames 12 m east and 8 m north of each other, a second apart.
-    let truths = [pose_at(160.0, 150.0), pose_at(172.0, 142.0)];
+    let truths = [
+        camera_pose(&fx, 160.0, 150.0),
+        camera_pose(&fx, 172.0, 142.0),
+    ];
     let times = [FRAME_TIME_USEC, FRAME_TIME_USEC + 1_000_000];
-    let crs = Crs::parse("EPSG:32634").unwrap();
-    let vehicle_prior = crs
-        .xy_to_wgs84(truths[0].position.x + 6.0, truths[0].position.y - 6.7)
-        .unwrap();
-    let accept_all = rule_file(
-        dir.path(),
-        "all.json",
-        json!({"min_margin": -2.0, "min_z": 0.0, "min_votes": 0.0, "min_peak": -1.0}),
-    );
-    let mut vehicle = start_vehicle(vehicle_prior.lat, vehicle_prior.lon, false);
-    let mut ours = start_ours(&region, vehicle.port, &accept_all, "--mavlink-odometry");
-    wait_for_event(&mut vehicle, "streaming");
-    std::thread::sleep(SETTLE);
+    let all = accept_all(dir.path());
+    let (vehicle, mut ours) = link(&region, &truths[0], &all, false, "--mavlink-odometry");
     let mut fixes = Vec::new();
     for (k, (truth, time)) in truths.iter().zip(times).enumerate() {
         let frame = dir.path().join(format!("frame{k}.png"));

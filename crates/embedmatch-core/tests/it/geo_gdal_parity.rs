@@ -2,38 +2,18 @@
 //! (fixtures made by `tools/make_geotiff_fixtures.sh`): external masks, sparse
 //! files, 8-bit colour tables, GDAL's colour interpretation, RGBA through JPEG.
 
+use crate::geotiff_fixtures::{
+    fixture, in_hole, open, source, HOLE_COLS, HOLE_ROWS, JPEG_VS_GDAL_MAX_TOL,
+    JPEG_VS_GDAL_MEAN_TOL,
+};
 use embedmatch_core::geo::raster::VALID;
 use embedmatch_core::geo::{OpenOptions, Raster};
-use std::path::PathBuf;
 
-/// The black rectangle of the source picture (cols, rows), masked by alpha.
-const HOLE_COLS: std::ops::Range<u32> = 5..15;
-const HOLE_ROWS: std::ops::Range<u32> = 5..10;
 /// The all-zero blocks of `sparse_tiled.tif` that GDAL never wrote (cols, rows).
 const SPARSE_COLS: std::ops::Range<u32> = 0..32;
 const SPARSE_ROWS: std::ops::Range<u32> = 0..16;
-/// Our JPEG decoding against GDAL's (libjpeg's) of the same file, as for the
-/// other JPEG layouts in geo_raster.rs.
-const JPEG_VS_GDAL_MEAN_TOL: f64 = 1.0;
-const JPEG_VS_GDAL_MAX_TOL: u8 = 12;
 /// Alpha through JPEG counts as opaque from this value (the reader's rule).
 const JPEG_ALPHA_OPAQUE_FROM: u8 = 16;
-
-fn fixture(name: &str) -> PathBuf {
-    crate::inputs::fixture("geotiff").join(name)
-}
-
-fn source() -> image::RgbImage {
-    image::open(fixture("source.png")).unwrap().to_rgb8()
-}
-
-fn open(name: &str) -> Raster {
-    Raster::open(fixture(name), &OpenOptions::default()).unwrap_or_else(|e| panic!("{name}: {e}"))
-}
-
-fn in_hole(x: u32, y: u32) -> bool {
-    HOLE_COLS.contains(&x) && HOLE_ROWS.contains(&y)
-}
 
 /// Pixels whose validity is not `want(x, y)`.
 fn mask_mismatches(valid: &image::GrayImage, want: impl Fn(u32, u32) -> bool) -> usize {

@@ -2,38 +2,18 @@
 //! GDAL, committed): every layout decodes to the source pixels, georeferencing and
 //! EPSG codes are read as GDAL wrote them, and bad files give clear errors.
 
+use crate::geotiff_fixtures::{
+    fixture, in_hole, open, source, JPEG_VS_GDAL_MAX_TOL, JPEG_VS_GDAL_MEAN_TOL,
+};
 use embedmatch_core::geo::raster::VALID;
 use embedmatch_core::geo::{Crs, OpenOptions, PixelWindow, Raster, RasterError};
-use std::path::PathBuf;
 
 const W: u32 = 70;
 const H: u32 = 50;
-/// The black rectangle of the source picture (cols, rows), masked by nodata/alpha.
-const HOLE_COLS: std::ops::Range<u32> = 5..15;
-const HOLE_ROWS: std::ops::Range<u32> = 5..10;
 /// JPEG at quality 90 against the original: mean channel error. (The worst error is
 /// large at the black rectangle's edges, where chroma is subsampled, so only the
 /// comparison with libjpeg's decoding bounds it.)
 const JPEG_MEAN_TOL: f64 = 3.0;
-/// Our JPEG decoding against libjpeg's (GDAL's) decoding of the same file.
-const JPEG_VS_GDAL_MEAN_TOL: f64 = 1.0;
-const JPEG_VS_GDAL_MAX_TOL: u8 = 12;
-
-fn fixture(name: &str) -> PathBuf {
-    crate::inputs::fixture("geotiff").join(name)
-}
-
-fn source() -> image::RgbImage {
-    image::open(fixture("source.png")).unwrap().to_rgb8()
-}
-
-fn open(name: &str) -> Raster {
-    Raster::open(fixture(name), &OpenOptions::default()).unwrap_or_else(|e| panic!("{name}: {e}"))
-}
-
-fn in_hole(x: u32, y: u32) -> bool {
-    HOLE_COLS.contains(&x) && HOLE_ROWS.contains(&y)
-}
 
 /// (mean, max) absolute channel difference.
 fn diff(a: &image::RgbImage, b: &image::RgbImage) -> (f64, u8) {

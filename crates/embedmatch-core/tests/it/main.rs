@@ -21,4 +21,5 @@ mod geo_memory;
 mod geo_mosaic;
 mod geo_raster;
 mod geo_wildnav;
+mod geotiff_fixtures;
 mod region_large;
