@@ -219,6 +219,16 @@ fn camera_pose(fx: &SceneFixture, east: f64, south: f64) -> Pose {
     }
 }
 
+/// Scene 42 with its summer frames, and its summer field prepared in a
+/// temporary directory (kept as long as the returned handle).
+fn summer_region() -> (SceneFixture, tempfile::TempDir, PathBuf) {
+    let effnet = crate::online_common::load_effnet();
+    let fx = SceneFixture::new(42).with_summer_frames();
+    let dir = tempfile::tempdir().unwrap();
+    let region = fx.prep_summer_region(&effnet, &dir.path().join("r"), |_, _| true);
+    (fx, dir, region)
+}
+
 /// A rule file that accepts every fix.
 fn accept_all(dir: &Path) -> PathBuf {
     rule_file(
@@ -258,10 +268,7 @@ fn gps_week_ms(unix_usec: u64) -> (u64, u64) {
     ignore = "needs pymavlink in cache/venv (tools/setup-mavlink.sh)"
 )]
 fn fixes_reach_pymavlink_as_gps_input_with_the_vehicles_pose() {
-    let effnet = crate::online_common::load_effnet();
-    let fx = SceneFixture::new(42).with_summer_frames();
-    let dir = tempfile::tempdir().unwrap();
-    let region = fx.prep_summer_region(&effnet, &dir.path().join("r"), |_, _| true);
+    let (fx, dir, region) = summer_region();
     let truth = camera_pose(&fx, 160.0, 150.0);
     let frame = dir.path().join("frame.png");
     fx.frame(truth).rgb.save(&frame).unwrap();
@@ -430,10 +437,7 @@ fn float(v: &Value) -> f64 {
     ignore = "needs pymavlink in cache/venv (tools/setup-mavlink.sh)"
 )]
 fn odometry_reaches_pymavlink_in_local_ned_with_the_fix_sigma() {
-    let effnet = crate::online_common::load_effnet();
-    let fx = SceneFixture::new(42).with_summer_frames();
-    let dir = tempfile::tempdir().unwrap();
-    let region = fx.prep_summer_region(&effnet, &dir.path().join("r"), |_, _| true);
+    let (fx, dir, region) = summer_region();
     // Two frames 12 m east and 8 m north of each other, a second apart.
     let truths = [
         camera_pose(&fx, 160.0, 150.0),

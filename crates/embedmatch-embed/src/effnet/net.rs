@@ -290,14 +290,7 @@ impl EffnetNet {
                 }
             }
         }
-        out.into_iter()
-            .zip(taps)
-            .map(|(t, tap)| {
-                t.ok_or_else(|| {
-                    EffnetError::InvalidConfig(format!("no feature layer {}", tap.name()))
-                })
-            })
-            .collect()
+        in_tap_order(out, taps)
     }
 
     /// [`Self::features`] on the CPU, from a host (3, h, w) input, in `ws`'s
@@ -375,14 +368,7 @@ impl EffnetNet {
                 .map_err(candle)?;
             keep(&mut out, Tap::Head, hidden, (self.head.host.1.len(), h, w));
         }
-        out.into_iter()
-            .zip(taps)
-            .map(|(t, tap)| {
-                t.ok_or_else(|| {
-                    EffnetError::InvalidConfig(format!("no feature layer {}", tap.name()))
-                })
-            })
-            .collect()
+        in_tap_order(out, taps)
     }
 
     /// Globally pooled head features (1280) and the 1000 ImageNet logits.
@@ -403,6 +389,17 @@ impl EffnetNet {
             logits.to_vec1::<f32>().map_err(candle)?,
         ))
     }
+}
+
+/// The feature maps filled for `taps`, in their order; an error names a tap the
+/// network never reached.
+fn in_tap_order<T>(maps: Vec<Option<T>>, taps: &[Tap]) -> Result<Vec<T>, EffnetError> {
+    maps.into_iter()
+        .zip(taps)
+        .map(|(m, tap)| {
+            m.ok_or_else(|| EffnetError::InvalidConfig(format!("no feature layer {}", tap.name())))
+        })
+        .collect()
 }
 
 /// Copies a (C, H, W) tensor to the host.
