@@ -244,36 +244,66 @@ impl DepthwiseOp {
         w: usize,
         out: &mut Vec<f32>,
     ) -> candle_core::Result<(usize, usize)> {
-        if self.bias.len() != c || self.weights.len() != c * self.kernel * self.kernel {
+        if self.bias.len() != c {
             candle_core::bail!(
                 "depthwise: {c} input channels, weights for {}",
                 self.bias.len()
             );
         }
-        if self.stride == 0 || self.kernel == 0 || self.kernel * self.kernel > MAX_TAPS {
+        let (ho, wo) = (
+            h.div_ceil(self.stride.max(1)),
+            w.div_ceil(self.stride.max(1)),
+        );
+        let n = c * ho * wo;
+        out.clear();
+        out.reserve(n);
+        self.channels_into(x, 0..c, (h, w), &mut out.spare_capacity_mut()[..n])?;
+        // SAFETY: `channels_into` wrote every one of the first n values.
+        unsafe { out.set_len(n) };
+        Ok((ho, wo))
+    }
+
+    /// Channels `channels` of the layer: `x` holds just those input planes
+    /// (`channels.len() × h × w`), `out` receives just their output planes, every
+    /// value written. Returns the output height and width.
+    pub(super) fn channels_into(
+        &self,
+        x: &[f32],
+        channels: std::ops::Range<usize>,
+        (h, w): (usize, usize),
+        out: &mut [MaybeUninit<f32>],
+    ) -> candle_core::Result<(usize, usize)> {
+        let k2 = self.kernel * self.kernel;
+        if self.stride == 0 || self.kernel == 0 || k2 > MAX_TAPS {
             candle_core::bail!(
                 "depthwise: kernel {} stride {} unsupported",
                 self.kernel,
                 self.stride
             );
         }
-        if x.len() < c * h * w {
-            candle_core::bail!("depthwise: input shorter than {c} × {h} × {w}");
+        if channels.start > channels.end
+            || channels.end > self.bias.len()
+            || self.weights.len() != self.bias.len() * k2
+        {
+            candle_core::bail!(
+                "depthwise: channels {channels:?}, weights for {}",
+                self.bias.len()
+            );
         }
         let ho = h.div_ceil(self.stride);
         let wo = w.div_ceil(self.stride);
-        let n = c * ho * wo;
-        out.clear();
-        if n > 0 {
-            out.reserve(n);
-            out.spare_capacity_mut()[..n]
-                .par_chunks_mut(ho * wo)
+        let c = channels.len();
+        if x.len() < c * h * w || out.len() != c * ho * wo {
+            candle_core::bail!("depthwise: buffers are not {c} planes of {h} × {w} → {ho} × {wo}");
+        }
+        if c * ho * wo > 0 {
+            out.par_chunks_mut(ho * wo)
                 .enumerate()
-                .for_each_init(Vec::new, |scratch, (ch, o)| {
+                .for_each_init(Vec::new, |scratch, (i, o)| {
                     self.plane(
                         ChannelPlane {
-                            channel: ch,
-                            x: &x[ch * h * w..(ch + 1) * h * w],
+                            channel: channels.start + i,
+                            x: &x[i * h * w..(i + 1) * h * w],
                             h,
                             w,
                         },
@@ -281,9 +311,6 @@ impl DepthwiseOp {
                         scratch,
                     )
                 });
-            // SAFETY: the chunks partition the first n values and `plane` writes
-            // every value of its chunk.
-            unsafe { out.set_len(n) };
         }
         Ok((ho, wo))
     }

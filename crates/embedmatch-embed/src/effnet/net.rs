@@ -67,7 +67,7 @@ pub struct Workspace {
     /// The current block's input; the block's output goes to `next`, then the two swap.
     x: Vec<f32>,
     next: Vec<f32>,
-    /// The expansion's output, then the head's.
+    /// A slice of an expansion (see [`expand_depthwise`]), and the head's output.
     hidden: Vec<f32>,
     depthwise: Vec<f32>,
     /// The stem's patch matrix.
@@ -338,20 +338,12 @@ impl EffnetNet {
                 break;
             }
             let hidden_c = b.spec.hidden_channels();
-            let source: &[f32] = match &b.expand {
-                Some(e) => {
-                    e.op(true)
-                        .run_into(x, c, h * w, None, hidden)
-                        .map_err(candle)?;
-                    hidden
-                }
-                None => x,
-            };
-            let (ho, wo) = b
-                .depthwise
-                .op
-                .run_into(source, hidden_c, h, w, depthwise)
-                .map_err(candle)?;
+            let dw = &b.depthwise.op;
+            let (ho, wo) = match &b.expand {
+                Some(e) => expand_depthwise(&e.op(true), dw, x, (c, h, w), hidden, depthwise),
+                None => dw.run_into(x, hidden_c, h, w, depthwise),
+            }
+            .map_err(candle)?;
             let residual = b.spec.has_skip().then_some(x.as_slice());
             b.project
                 .op(false)
@@ -389,6 +381,40 @@ impl EffnetNet {
             logits.to_vec1::<f32>().map_err(candle)?,
         ))
     }
+}
+
+/// Hidden channels expanded at a time by [`expand_depthwise`].
+const EXPAND_SLICE: usize = 16;
+
+/// A block's expansion and depthwise layer, [`EXPAND_SLICE`] hidden channels at
+/// a time: each slice is expanded into `slice`, then convolved into its planes
+/// of `out`. The whole expansion is never held: at a prep band's size block 1's
+/// alone is 96 channels at half resolution, a quarter of a GB.
+fn expand_depthwise(
+    expand: &PointwiseOp,
+    depthwise: &DepthwiseOp,
+    x: &[f32],
+    (c, h, w): (usize, usize, usize),
+    slice: &mut Vec<f32>,
+    out: &mut Vec<f32>,
+) -> candle_core::Result<(usize, usize)> {
+    let hidden = expand.out_channels;
+    let s = depthwise.stride.max(1);
+    let plane = h.div_ceil(s) * w.div_ceil(s);
+    let n = hidden * plane;
+    out.clear();
+    out.reserve(n);
+    let mut size = (h.div_ceil(s), w.div_ceil(s));
+    for start in (0..hidden).step_by(EXPAND_SLICE) {
+        let rows = start..(start + EXPAND_SLICE).min(hidden);
+        expand.rows_into(x, c, h * w, rows.clone(), None, slice)?;
+        let dst = &mut out.spare_capacity_mut()[rows.start * plane..rows.end * plane];
+        size = depthwise.channels_into(slice, rows, (h, w), dst)?;
+    }
+    // SAFETY: the slices cover the first n values and `channels_into` wrote
+    // every value of each.
+    unsafe { out.set_len(n) };
+    Ok(size)
 }
 
 /// The feature maps filled for `taps`, in their order; an error names a tap the

@@ -68,13 +68,36 @@ impl PointwiseOp {
         residual: Option<&[f32]>,
         out: &mut Vec<f32>,
     ) -> candle_core::Result<()> {
-        let co = self.out_channels;
-        if self.weights.len() != co * c || self.bias.len() != co {
+        self.rows_into(x, c, hw, 0..self.out_channels, residual, out)
+    }
+
+    /// Output channels `rows` only (their weights rows and biases), into `out`
+    /// as a `rows.len() × hw` matrix: a slice of an expansion, for a depthwise
+    /// layer to consume before the next slice is made.
+    pub(super) fn rows_into(
+        &self,
+        x: &[f32],
+        c: usize,
+        hw: usize,
+        rows: std::ops::Range<usize>,
+        residual: Option<&[f32]>,
+        out: &mut Vec<f32>,
+    ) -> candle_core::Result<()> {
+        if self.weights.len() != self.out_channels * c || self.bias.len() != self.out_channels {
             candle_core::bail!(
                 "pointwise: {c} input channels, weights for {}",
-                self.weights.len() / co.max(1)
+                self.weights.len() / self.out_channels.max(1)
             );
         }
+        if rows.start > rows.end || rows.end > self.out_channels {
+            candle_core::bail!(
+                "pointwise: rows {rows:?} of {} output channels",
+                self.out_channels
+            );
+        }
+        let co = rows.len();
+        let weights = &self.weights[rows.start * c..rows.end * c];
+        let bias = &self.bias[rows];
         if x.len() < c * hw || residual.is_some_and(|r| r.len() < co * hw) {
             candle_core::bail!("pointwise: input shorter than {c} × {hw}");
         }
@@ -90,7 +113,7 @@ impl PointwiseOp {
             .for_each(|(t, rows)| {
                 for (i, row) in rows.chunks_mut(hw).enumerate() {
                     let o = t * ROWS_PER_TASK + i;
-                    let b = self.bias[o];
+                    let b = bias[o];
                     match residual {
                         Some(r) => {
                             row.iter_mut()
@@ -120,7 +143,7 @@ impl PointwiseOp {
                 1,
                 hw as isize,
                 true,
-                self.weights.as_ptr(),
+                weights.as_ptr(),
                 1,
                 c as isize,
                 x.as_ptr(),
