@@ -108,6 +108,9 @@ pub struct LoadedModel {
     pub context_m: f64,
     /// Windows per call (`None`: a whole band in one call).
     pub windows_per_call: Option<usize>,
+    /// The tallest raster a dense model embeds in one forward pass, metres (its
+    /// tile plus both halos): a band no taller costs no tile seam inside it.
+    pub max_forward_m: Option<f64>,
 }
 
 /// Why a model could not be loaded.
@@ -146,6 +149,7 @@ pub fn load(kind: EmbedderKind, options: &LoadOptions) -> Result<LoadedModel, Lo
             feature_period_m: None,
             context_m: 0.0,
             windows_per_call: None,
+            max_forward_m: None,
         }),
     }
 }
@@ -170,6 +174,7 @@ fn load_effnet(options: &LoadOptions) -> Result<LoadedModel, LoadError> {
         .max()
         .unwrap_or(1);
     let context_m = config.halo_px as f64 * gsd_m;
+    let max_forward_m = (config.tile_px + 2 * config.halo_px) as f64 * gsd_m;
     let model = EffnetEmbedder::load(&path, config, &options.device)
         .map_err(|e| LoadError::Effnet(Box::new(e)))?;
     Ok(LoadedModel {
@@ -180,6 +185,7 @@ fn load_effnet(options: &LoadOptions) -> Result<LoadedModel, LoadError> {
         feature_period_m: Some(stride as f64 * gsd_m),
         context_m,
         windows_per_call: None,
+        max_forward_m: Some(max_forward_m),
     })
 }
 
@@ -209,6 +215,7 @@ fn load_clip(options: &LoadOptions) -> Result<LoadedModel, LoadError> {
         feature_period_m: None,
         context_m: 0.0,
         windows_per_call: Some(PER_WINDOW_CALL),
+        max_forward_m: None,
     })
 }
 

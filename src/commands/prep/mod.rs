@@ -155,6 +155,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         stride_m,
         gsd_m: loaded.profile.gsd_m,
         context_m: loaded.profile.context_m,
+        max_band_m: loaded.profile.max_band_m,
         tile_m: args.tile_m,
         dtype: args.dtype,
         bf16: args.bf16,

@@ -43,8 +43,11 @@ pub const DEFAULT_TAPS: &[Tap] = &[Tap::Block(10)];
 /// Default working ground sample distance, metres per pixel: with block 10 it gave
 /// the sharpest MEA peaks on the wildnav tiles (README, "EfficientNet layer choice").
 pub const DEFAULT_WORKING_GSD_M: f64 = 0.25;
-/// Region tiles are this many pixels square (core, without halo).
-pub const DEFAULT_TILE_PX: usize = 1536;
+/// Tiles are at most this many pixels square (core, without halo). With the
+/// halo a forward is at most 1 920 px a side: a 1024 m prep tile's bands of 96
+/// rows of 4 m (three a tile, [`Tiling::Balanced`]) are one forward high, and a
+/// forward's activations stay under half a GB.
+pub const DEFAULT_TILE_PX: usize = 1664;
 /// Context added around every tile so that seams do not change the features.
 pub const DEFAULT_HALO_PX: usize = 128;
 /// Side of the whole-image classification input.

@@ -20,6 +20,8 @@ pub struct EmbedderProfile {
     pub context_m: f64,
     /// Windows per call (`None`: a whole band in one call).
     pub windows_per_call: Option<usize>,
+    /// The tallest band a dense model embeds in one forward, metres.
+    pub max_band_m: Option<f64>,
 }
 
 pub struct LoadedEmbedder {
@@ -75,6 +77,7 @@ pub fn load_embedder(
             gsd_m: m.gsd_m,
             context_m: m.context_m,
             windows_per_call: m.windows_per_call,
+            max_band_m: m.max_forward_m,
         },
         weights: m.weights,
     })

@@ -115,11 +115,15 @@ impl PrepPlan {
         }
         let block = block_rows.max(1) as usize;
         let margin = w + 2.0 * settings.context_m;
-        let blocks = (BAND_MARGIN_RATIO * margin / (block as f64 * s))
-            .ceil()
-            .max(1.0) as usize;
-        let blocks = blocks.min(tile_cells.div_ceil(block)).max(1);
-        let mut band_rows = blocks * block;
+        let mut band_rows = match settings.max_band_m {
+            Some(max_m) => forward_band_rows(tile_cells, block, s, margin, settings.gsd_m, max_m),
+            None => {
+                let blocks = (BAND_MARGIN_RATIO * margin / (block as f64 * s))
+                    .ceil()
+                    .max(1.0) as usize;
+                blocks.min(tile_cells.div_ceil(block)).max(1) * block
+            }
+        };
         let band_pixels = |rows: usize| {
             let wpx =
                 ((tile_cells + 1) as f64 * s + margin) / settings.gsd_m + 2.0 * PIXEL_ALIGN as f64;
@@ -189,6 +193,34 @@ impl PrepPlan {
     pub fn window_m(&self) -> f64 {
         self.window_m
     }
+}
+
+/// Band rows for a model that embeds at most `max_m` of height in one forward:
+/// the most whole row blocks whose band (windows, margin and the snap to the
+/// pixel lattice) still fits, then evened out over the tile, so that a tile
+/// has as few bands — each one margin of recomputed imagery — as fit, and no
+/// short last band that is mostly margin. At least one block.
+fn forward_band_rows(
+    tile_cells: usize,
+    block: usize,
+    stride_m: f64,
+    margin_m: f64,
+    gsd_m: f64,
+    max_m: f64,
+) -> usize {
+    let align = f64::from(PIXEL_ALIGN);
+    let band_px = |rows: usize| {
+        let px = ((rows.max(1) - 1) as f64 * stride_m + margin_m) / gsd_m + align;
+        (px / align).ceil() * align
+    };
+    let max_px = max_m / gsd_m;
+    let most_blocks = tile_cells.div_ceil(block).max(1);
+    let fit = (1..=most_blocks)
+        .take_while(|&b| band_px(b * block) <= max_px + LATTICE_TOLERANCE)
+        .last()
+        .unwrap_or(1);
+    let bands = most_blocks.div_ceil(fit);
+    most_blocks.div_ceil(bands) * block
 }
 
 /// The ground reached by the windows of tile-local `rows` of `tile`.
@@ -304,6 +336,46 @@ mod tests {
         assert_eq!(plan.skipped_tiles, 0);
         let covered: usize = plan.planned_cells();
         assert_eq!(covered, g.rows * g.cols);
+    }
+
+    /// A dense model's bound on one forward cuts a 1024 m tile (256 rows) into
+    /// as few bands as fit it, of equal height, each rendered within the bound.
+    #[test]
+    fn bands_fit_the_models_forward_and_are_even() {
+        let fp = square(0.0, 0.0, 1100.0);
+        for (max_px, bands, rows) in [(1920.0, 3, 96), (1792.0, 4, 64), (700.0, 16, 16)] {
+            let s = PrepSettings {
+                tile_m: 1024.0,
+                window_m: 8.0,
+                context_m: 32.0,
+                max_band_m: Some(max_px * 0.25),
+                ..PrepSettings::new(0.25)
+            };
+            let plan = PrepPlan::new(
+                std::slice::from_ref(&fp),
+                fp.extent,
+                "EPSG:32634",
+                &s,
+                3,
+                16,
+            )
+            .unwrap();
+            let full = plan
+                .tiles
+                .iter()
+                .find(|t| t.rows == 256)
+                .expect("a full tile");
+            let cut = plan.bands(full);
+            assert_eq!(
+                (cut.len(), plan.band_rows),
+                (bands, rows),
+                "bound {max_px} px"
+            );
+            for r in cut {
+                let h = plan.band_render(full, r.clone()).height;
+                assert!(f64::from(h) <= max_px, "band {r:?}: {h} px > {max_px}");
+            }
+        }
     }
 
     #[test]

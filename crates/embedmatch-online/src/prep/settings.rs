@@ -60,6 +60,12 @@ pub struct PrepSettings {
     /// A per-window model computed in bf16 (CLIP on AMX tiles): the vectors
     /// move by ~1e-3, so a resume must agree on it.
     pub bf16: bool,
+    /// The tallest band the embedder takes in one forward pass (a dense model's
+    /// tile plus halos), metres: bands are cut as tall as fit it and of equal
+    /// height, so that a tile has as few band margins as its model allows.
+    /// `None`: bands of four margins. Not a recorded setting: the embedder's
+    /// identity implies it, and the band height is part of the resume key.
+    pub max_band_m: Option<f64>,
 }
 
 impl PrepSettings {
@@ -70,6 +76,7 @@ impl PrepSettings {
             stride_m: DEFAULT_STRIDE_M,
             gsd_m,
             context_m: 0.0,
+            max_band_m: None,
             tile_m: DEFAULT_TILE_M,
             dtype: StorageDtype::F16,
             min_window_coverage: MIN_WINDOW_COVERAGE,
