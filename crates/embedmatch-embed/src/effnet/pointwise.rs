@@ -4,9 +4,10 @@
 //! candle's `matmul` + `broadcast_add` + `clamp` (+ the block's residual `add`)
 //! walk the `C' × H·W` output up to four times and allocate for each; at the
 //! dense frame sizes here the early layers' outputs are several MB, so those
-//! passes cost as much as the products. Here the output is filled with the bias
-//! (or the bias plus the residual) once, the GEMM accumulates into it, and ReLU6
-//! clamps it in place.
+//! passes cost as much as the products. Here the GEMM writes the product
+//! without reading its destination, and one pass adds the bias (or the bias
+//! plus the residual, summed first as the earlier bias-first accumulation did)
+//! and clamps.
 
 use super::arch::RELU6_MAX;
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape};
@@ -107,60 +108,53 @@ impl PointwiseOp {
         }
         let n = co * hw;
         out.reserve(n);
-        out.spare_capacity_mut()[..n]
-            .par_chunks_mut(hw * ROWS_PER_TASK)
-            .enumerate()
-            .for_each(|(t, rows)| {
-                for (i, row) in rows.chunks_mut(hw).enumerate() {
-                    let o = t * ROWS_PER_TASK + i;
-                    let b = bias[o];
-                    match residual {
-                        Some(r) => {
-                            row.iter_mut()
-                                .zip(&r[o * hw..(o + 1) * hw])
-                                .for_each(|(v, rv)| {
-                                    v.write(b + rv);
-                                })
-                        }
-                        None => row.iter_mut().for_each(|v| {
-                            v.write(b);
-                        }),
-                    }
-                }
-            });
-        // SAFETY: the rows partition the first n values and each was written
-        // above (the GEMM below reads them as its accumulator).
-        unsafe { out.set_len(n) };
         let parallelism = crate::gemm_parallelism();
-        // SAFETY: W is co × c row-major, x is c × hw row-major, out is co × hw
-        // row-major; the lengths were checked above.
+        // SAFETY: W is co × c row-major, x is c × hw row-major, and the output
+        // co × hw row-major in `out`'s reserved capacity; the lengths were
+        // checked above. Without `read_dst` the product overwrites every value
+        // of the output, which is therefore initialised afterwards.
         unsafe {
             gemm::gemm(
                 co,
                 hw,
                 c,
-                out.as_mut_ptr(),
+                out.spare_capacity_mut().as_mut_ptr().cast::<f32>(),
                 1,
                 hw as isize,
-                true,
+                false,
                 weights.as_ptr(),
                 1,
                 c as isize,
                 x.as_ptr(),
                 1,
                 hw as isize,
-                1.0,
+                0.0,
                 1.0,
                 false,
                 false,
                 false,
                 parallelism,
             );
+            out.set_len(n);
         }
-        if self.relu6 {
-            out.par_chunks_mut(hw * ROWS_PER_TASK)
-                .for_each(|r| r.iter_mut().for_each(|v| *v = v.clamp(0.0, RELU6_MAX)));
-        }
+        // Bias (plus the residual) and ReLU6 in one pass over the product.
+        let relu6 = self.relu6;
+        let finish = move |v: f32| if relu6 { v.clamp(0.0, RELU6_MAX) } else { v };
+        out.par_chunks_mut(hw * ROWS_PER_TASK)
+            .enumerate()
+            .for_each(|(t, rows)| {
+                for (i, row) in rows.chunks_mut(hw).enumerate() {
+                    let o = t * ROWS_PER_TASK + i;
+                    let b = bias[o];
+                    match residual {
+                        Some(r) => row
+                            .iter_mut()
+                            .zip(&r[o * hw..(o + 1) * hw])
+                            .for_each(|(v, rv)| *v = finish(*v + (b + rv))),
+                        None => row.iter_mut().for_each(|v| *v = finish(*v + b)),
+                    }
+                }
+            });
         Ok(())
     }
 }
