@@ -1,5 +1,5 @@
 //! Prep throughput and memory, per embedder: runs the release `embedmatch-prep` on
-//! procedural summer scenes at 0.25 m/px (16 m windows, 4 m stride) and prints
+//! procedural summer scenes at 0.25 m/px (each embedder's default window, 4 m stride) and prints
 //! windows/s, km² per minute and peak resident memory (the binary's own VmHWM).
 //!
 //!   cargo bench --bench prep
@@ -106,8 +106,15 @@ fn main() {
         w.is_file().then(|| w.display().to_string())
     };
     let mut rows = vec![run("test-colour", None, &scene(size), size)];
+    let mut times: Vec<(&str, Vec<f64>)> = Vec::new();
     match weights(EFFNET_WEIGHTS) {
-        Some(w) => rows.push(run("effnet-lite0", Some(&w), &scene(size), size)),
+        Some(w) => {
+            let (best, all) = best_of(repeats(), || {
+                run("effnet-lite0", Some(&w), &scene(size), size)
+            });
+            times.push(("effnet-lite0", all));
+            rows.push(best);
+        }
         None => eprintln!("effnet-lite0: skipped, no {EFFNET_WEIGHTS} (tools/fetch-weights.sh)"),
     }
     match weights(CLIP_WEIGHTS) {
@@ -130,12 +137,21 @@ fn main() {
     let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
     println!(
-        "prep at {GSD_M} m/px, 16 m windows, 4 m stride, f16; {cores} cores, load average {}",
+        "prep at {GSD_M} m/px, each embedder's default window, 4 m stride, f16; {} ({cores} cores), load average {}",
+        cpu_name(),
         load.split_whitespace()
             .take(3)
             .collect::<Vec<_>>()
             .join(" ")
     );
+    for (name, all) in &times {
+        let shown: Vec<String> = all.iter().map(|t| format!("{t:.2}")).collect();
+        println!(
+            "{name}: fastest of {} runs shown; all runs, seconds: {}",
+            all.len(),
+            shown.join(", ")
+        );
+    }
     println!(
         "{:<14} {:>8} {:>10} {:>9} {:>11} {:>9} {:>10} {:>12}",
         "embedder",
@@ -175,6 +191,47 @@ fn main() {
             ),
         }
     }
+}
+
+/// Runs of the slowest row (default 3, `PREP_BENCH_REPEATS`): a 2-core
+/// machine shared with others varies by ±10 % from run to run.
+fn repeats() -> usize {
+    std::env::var("PREP_BENCH_REPEATS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(3)
+        .max(1)
+}
+
+/// The fastest of `n` runs, and every run's seconds.
+fn best_of(n: usize, run: impl Fn() -> Row) -> (Row, Vec<f64>) {
+    let seconds = |r: &Row| {
+        r.result
+            .as_ref()
+            .ok()
+            .and_then(|v| v["outcome"]["seconds"].as_f64())
+            .unwrap_or(f64::INFINITY)
+    };
+    let rows: Vec<Row> = (0..n).map(|_| run()).collect();
+    let all: Vec<f64> = rows.iter().map(seconds).collect();
+    let best = rows
+        .into_iter()
+        .min_by(|a, b| seconds(a).total_cmp(&seconds(b)))
+        .expect("n ≥ 1");
+    (best, all)
+}
+
+/// The CPU's model name as the kernel reports it.
+fn cpu_name() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|n| n.trim().to_string())
+        })
+        .unwrap_or_else(|| "CPU not named by the kernel".into())
 }
 
 /// ViT-B/32 vision tower + projection with random weights (f16), Hugging Face names.

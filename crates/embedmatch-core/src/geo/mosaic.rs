@@ -22,6 +22,10 @@ const OUTLINE_POINTS_PER_EDGE: usize = 16;
 const GRID_STEP_PX: u32 = 16;
 /// Source pixels read beyond the projected bounding box, for bilinear neighbours.
 const WINDOW_MARGIN_PX: i64 = 2;
+/// How far (source pixels) the output lattice may sit from the source's for a
+/// render to copy pixels instead of interpolating them: well below what moves
+/// a bilinear sample by a grey level.
+const ALIGNED_TOLERANCE_PX: f64 = 1e-6;
 /// Most sub-samples per axis when an output pixel covers many source pixels.
 const MAX_SUPERSAMPLING: usize = 8;
 
@@ -317,6 +321,10 @@ impl Mosaic {
             let pixels = src.read_window(win)?;
             let k = supersampling(gsd_m, fp.gsd_m);
             let origin = (win.col as f64, win.row as f64);
+            if let Some(offset) = grid.integer_offset().filter(|_| k == 1) {
+                copy_aligned(&pixels, &win, offset, w, &mut rgb, &mut valid);
+                continue;
+            }
             rgb.par_chunks_mut(3 * w)
                 .zip(valid.par_chunks_mut(w))
                 .enumerate()
@@ -376,6 +384,20 @@ impl SourceGrid {
         }
     }
 
+    /// `(du, dv)` when every output pixel (c, r) lies exactly on source pixel
+    /// (c + du, r + dv): same CRS and GSD, on the source's pixel lattice, so
+    /// that bilinear sampling would only copy pixels.
+    fn integer_offset(&self) -> Option<(i64, i64)> {
+        let &(u0, v0) = self.nodes.first()?;
+        let (du, dv) = ((u0 - 0.5).round(), (v0 - 0.5).round());
+        let exact = |got: f64, want: f64| (got - want).abs() <= ALIGNED_TOLERANCE_PX;
+        let aligned = self.nodes.iter().enumerate().all(|(n, &(u, v))| {
+            let (i, j) = ((n % self.cols) as f64, (n / self.cols) as f64);
+            exact(u, i * self.step + 0.5 + du) && exact(v, j * self.step + 0.5 + dv)
+        });
+        (aligned && du.abs() < 1e15 && dv.abs() < 1e15).then_some((du as i64, dv as i64))
+    }
+
     /// Source pixel coordinates of the centre of output pixel (c, r).
     #[cfg(test)]
     fn source_pixel(&self, c: usize, r: usize) -> Option<(f64, f64)> {
@@ -419,6 +441,46 @@ impl SourceGrid {
         let r1 = (v1.ceil() as i64 + WINDOW_MARGIN_PX).min(i64::from(src.height()));
         (c0 < c1 && r0 < r1).then(|| PixelWindow::new(c0, r0, (c1 - c0) as u32, (r1 - r0) as u32))
     }
+}
+
+/// The render of an output grid that lies on the source's pixel lattice
+/// ([`SourceGrid::integer_offset`]): valid source pixels are copied, row by
+/// row, where no earlier source filled the output — what [`sample_pixel`]
+/// gives there, without its per-pixel interpolation (a prep band at the
+/// source's own GSD spent a tenth of prep's CPU in it).
+fn copy_aligned(
+    pixels: &RgbWindow,
+    win: &PixelWindow,
+    (du, dv): (i64, i64),
+    w: usize,
+    rgb: &mut [u8],
+    valid: &mut [u8],
+) {
+    let (ww, wh) = (
+        i64::from(pixels.rgb.width()),
+        i64::from(pixels.rgb.height()),
+    );
+    let (src_rgb, src_valid) = (pixels.rgb.as_raw(), pixels.valid.as_raw());
+    rgb.par_chunks_mut(3 * w)
+        .zip(valid.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(r, (rgb_row, valid_row))| {
+            let sr = r as i64 + dv - win.row;
+            if !(0..wh).contains(&sr) {
+                return;
+            }
+            // Output columns whose source column lies inside the window.
+            let first = (win.col - du).clamp(0, w as i64) as usize;
+            let end = (win.col - du + ww).clamp(0, w as i64) as usize;
+            for c in first..end {
+                let sc = (c as i64 + du - win.col) as usize;
+                let s = sr as usize * ww as usize + sc;
+                if valid_row[c] != VALID && src_valid[s] == VALID {
+                    rgb_row[3 * c..3 * c + 3].copy_from_slice(&src_rgb[3 * s..3 * s + 3]);
+                    valid_row[c] = VALID;
+                }
+            }
+        });
 }
 
 /// Sub-samples per axis for an output pixel of `out_gsd` over source pixels of
@@ -524,6 +586,74 @@ mod tests {
             }
         }
         RgbWindow { rgb, valid }
+    }
+
+    /// An output grid on the source's pixel lattice renders by copying, and
+    /// the copy is exactly what per-pixel sampling gives — holes, window edges
+    /// and pixels an earlier source filled included; a grid a tenth of a pixel
+    /// off is not taken for aligned.
+    #[test]
+    fn aligned_renders_copy_exactly_what_sampling_gives() {
+        let pixels = window(50, 40, |x, y| {
+            (
+                [(x * 5) as u8, (y * 6) as u8, (x * y) as u8],
+                (x + 2 * y) % 7 != 0,
+            )
+        });
+        let win = PixelWindow::new(100, 200, 50, 40);
+        let (w, h) = (64usize, 48usize);
+        let grid_at = |du: f64, dv: f64| {
+            let step = f64::from(GRID_STEP_PX);
+            let cols = w.div_ceil(GRID_STEP_PX as usize) + 1;
+            let rows = h.div_ceil(GRID_STEP_PX as usize) + 1;
+            let nodes = (0..rows)
+                .flat_map(|j| {
+                    (0..cols).map(move |i| (i as f64 * step + 0.5 + du, j as f64 * step + 0.5 + dv))
+                })
+                .collect();
+            SourceGrid { cols, step, nodes }
+        };
+        assert_eq!(grid_at(0.1, 0.0).integer_offset(), None);
+        // Output (0, 0) on source (93, 205): the window's corner is inside the output.
+        let grid = grid_at(93.0, 205.0);
+        let offset = grid.integer_offset().expect("aligned");
+        assert_eq!(offset, (93, 205));
+        // Pixels an earlier source filled stay as they were in both renders.
+        let earlier = |c: usize, r: usize| (c + r) % 11 == 0;
+        let mut rgb = vec![0u8; 3 * w * h];
+        let mut valid = vec![0u8; w * h];
+        for r in 0..h {
+            for c in 0..w {
+                if earlier(c, r) {
+                    valid[r * w + c] = VALID;
+                    rgb[3 * (r * w + c)] = 1;
+                }
+            }
+        }
+        let (mut copied_rgb, mut copied_valid) = (rgb.clone(), valid.clone());
+        copy_aligned(&pixels, &win, offset, w, &mut copied_rgb, &mut copied_valid);
+        let origin = (win.col as f64, win.row as f64);
+        let mut copies = 0;
+        for r in 0..h {
+            for c in 0..w {
+                let i = r * w + c;
+                let want = if earlier(c, r) {
+                    Some([1, 0, 0])
+                } else {
+                    sample_pixel(&grid, &pixels, origin, c, r, 1)
+                };
+                let got = (copied_valid[i] == VALID).then(|| {
+                    [
+                        copied_rgb[3 * i],
+                        copied_rgb[3 * i + 1],
+                        copied_rgb[3 * i + 2],
+                    ]
+                });
+                assert_eq!(got, want, "pixel ({c}, {r})");
+                copies += usize::from(got.is_some() && !earlier(c, r));
+            }
+        }
+        assert!(copies > 1000, "{copies} pixels copied");
     }
 
     /// The interpolated grid against exact conversion of every pixel, for the case
