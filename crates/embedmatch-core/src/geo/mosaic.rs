@@ -619,7 +619,7 @@ mod tests {
         let offset = grid.integer_offset().expect("aligned");
         assert_eq!(offset, (93, 205));
         // Pixels an earlier source filled stay as they were in both renders.
-        let earlier = |c: usize, r: usize| (c + r) % 11 == 0;
+        let earlier = |c: usize, r: usize| (c + r).is_multiple_of(11);
         let mut rgb = vec![0u8; 3 * w * h];
         let mut valid = vec![0u8; w * h];
         for r in 0..h {
