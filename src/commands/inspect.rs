@@ -241,15 +241,7 @@ fn print_grid(g: &Grid, e: &Extent, lat_lon: &str) -> anyhow::Result<()> {
         g.window_m,
         g.crs
     )?;
-    outln!(
-        "extent:      x {:.3} .. {:.3}, y {:.3} .. {:.3} m (cell centres; {:.1} × {:.1} m)",
-        e.min_x,
-        e.max_x,
-        e.min_y,
-        e.max_y,
-        e.width(),
-        e.height()
-    )?;
+    outln!("extent:      {}", super::prep::cell_centre_extent(e))?;
     outln!("lat/lon:     {lat_lon}")?;
     Ok(())
 }

@@ -11,6 +11,22 @@ pub const ORIGIN_X: f64 = 430_000.0;
 pub const ORIGIN_Y: f64 = 5_546_000.0;
 pub const UTM34N: &str = "EPSG:32634";
 
+/// Small-region prep settings of the library tests: 8 m windows on a 2 m
+/// lattice at 0.25 m/px with 4 m of context, tiles of `tile_m`.
+pub fn small_settings(
+    tile_m: f64,
+    dtype: embedmatch_core::field::StorageDtype,
+) -> embedmatch_online::prep::PrepSettings {
+    embedmatch_online::prep::PrepSettings {
+        window_m: 8.0,
+        stride_m: 2.0,
+        context_m: 4.0,
+        tile_m,
+        dtype,
+        ..embedmatch_online::prep::PrepSettings::new(0.25)
+    }
+}
+
 /// A texture with structure at several scales, so that windows differ.
 pub fn texture(x: u32, y: u32) -> [u8; 3] {
     let (xf, yf) = (f64::from(x), f64::from(y));

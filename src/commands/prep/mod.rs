@@ -316,15 +316,7 @@ fn print_summary(o: &PrepOutcome, crs: &Crs) -> anyhow::Result<()> {
         None => outln!("region {} {mode}", o.dir.display())?,
     }
     outln!("  lattice   {}", lattice(g, &crs.to_string()))?;
-    outln!(
-        "  extent    x {:.1}..{:.1}, y {:.1}..{:.1} (cell centres; {:.1} m × {:.1} m)",
-        e.min_x,
-        e.max_x,
-        e.min_y,
-        e.max_y,
-        e.width(),
-        e.height()
-    )?;
+    outln!("  extent    {}", cell_centre_extent(&e))?;
     outln!(
         "  tiles     {} written, {} skipped (no imagery)",
         o.tiles,
@@ -353,6 +345,19 @@ fn print_summary(o: &PrepOutcome, crs: &Crs) -> anyhow::Result<()> {
         outln!("  memory    peak resident {:.0} MB", b as f64 / 1e6)?;
     }
     Ok(())
+}
+
+/// The rectangle of a region's cell centres in one line, for `prep` and `inspect`.
+pub(crate) fn cell_centre_extent(e: &embedmatch_core::geom::Extent) -> String {
+    format!(
+        "x {:.1}..{:.1}, y {:.1}..{:.1} (cell centres; {:.1} m × {:.1} m)",
+        e.min_x,
+        e.max_x,
+        e.min_y,
+        e.max_y,
+        e.width(),
+        e.height()
+    )
 }
 
 /// The lattice of a region in one line: cells, stride, window, CRS, dims.

@@ -19,14 +19,7 @@ use std::time::Duration;
 const GSD: f64 = 0.25;
 
 fn settings() -> PrepSettings {
-    PrepSettings {
-        window_m: 8.0,
-        stride_m: 2.0,
-        context_m: 4.0,
-        tile_m: 32.0,
-        dtype: StorageDtype::F32,
-        ..PrepSettings::new(GSD)
-    }
+    small_settings(32.0, StorageDtype::F32)
 }
 
 fn job<'a>(

@@ -17,14 +17,7 @@ use std::time::Duration;
 const GSD: f64 = 0.25;
 
 fn settings() -> PrepSettings {
-    PrepSettings {
-        window_m: 8.0,
-        stride_m: 2.0,
-        context_m: 4.0,
-        tile_m: 24.0,
-        dtype: StorageDtype::F16,
-        ..PrepSettings::new(GSD)
-    }
+    small_settings(24.0, StorageDtype::F16)
 }
 
 /// Two rasters with a gap between them, so that tiles carry unequal imagery.
