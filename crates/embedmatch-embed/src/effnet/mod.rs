@@ -753,6 +753,15 @@ mod tests {
             ..v2.clone()
         };
         assert!(v1.preprocessing().starts_with("v1; "));
+        // Fields made before v2 carry this text; their embedder is rebuilt from
+        // it and must spell it the same, or the field would be refused.
+        let before_v2 = EffnetConfig { tile_px: 512, ..v1 };
+        assert_eq!(
+            before_v2.preprocessing(),
+            "v1; rgb (x-127)/128; tf-same padding; gsd 0.2500 m/px (triangle resample); \
+             taps block10; window mean by integral image, validity-weighted, l2 per tap, \
+             concatenated; tile 512 px halo 128 px"
+        );
         assert_eq!(Tiling::of_recipe_version(1), Some(Tiling::Stepped));
         assert_eq!(Tiling::of_recipe_version(2), Some(Tiling::Balanced));
         assert_eq!(Tiling::of_recipe_version(3), None);
