@@ -5,6 +5,11 @@
 #
 #   tools/fuzz.sh [SECONDS_PER_TARGET] [TARGET...]    (default: 60 s, every target)
 #
+# FUZZ_SANITIZER=none builds without AddressSanitizer (into target/fuzz-none):
+# libFuzzer still finds panics, aborts, timeouts and memory blow-ups, and
+# candle, which the weights and stream targets link, builds in minutes instead
+# of not fitting a session under the sanitizer.
+#
 # Seeds each corpus from the test fixtures and from inputs made here (a small
 # region written by a test of embedmatch-core, a legacy checkpoint and its wheel, EXIF/XMP
 # photos, stream requests), runs each target for the given time, then merges the
@@ -23,11 +28,13 @@ if [ ${#targets[@]} -eq 0 ]; then
 fi
 command -v cargo-fuzz >/dev/null 2>&1 || cargo install --locked cargo-fuzz
 export RUSTC_BOOTSTRAP=1
+SAN=${FUZZ_SANITIZER:-address}
 TD=target/fuzz
+[ "$SAN" = address ] || TD=target/fuzz-$SAN
 mkdir -p "$TD/logs" "$TD/seeds"
 # The weights and stream targets need the fuzz crate's `models` feature (candle).
 features() { case $1 in pickle|wheel|safetensors|stream) echo "--features=models" ;; esac; }
-cargo fuzz build --fuzz-dir fuzz --target-dir "$TD" $(for t in "${targets[@]}"; do features "$t"; done | sort -u)
+cargo fuzz build --sanitizer "$SAN" --fuzz-dir fuzz --target-dir "$TD" $(for t in "${targets[@]}"; do features "$t"; done | sort -u)
 
 seeds=$TD/seeds
 make_seeds() {
@@ -137,12 +144,12 @@ for t in "${targets[@]}"; do
     cp -n "$seeds/$t"/* "$work/" 2>/dev/null || true
     cp -n "$corpus"/* "$work/" 2>/dev/null || true
     echo "== $t: ${secs}s"
-    cargo fuzz run --fuzz-dir fuzz --target-dir "$TD" $(features "$t") "$t" "$work" -- \
+    cargo fuzz run --sanitizer "$SAN" --fuzz-dir fuzz --target-dir "$TD" $(features "$t") "$t" "$work" -- \
         -max_total_time="$secs" -rss_limit_mb=4096 -timeout=20 -print_final_stats=1 \
         2>&1 | tee "$TD/logs/$t.log" | grep -E "^#[0-9]+.*(DONE|pulse)|ERROR|panicked|stat::" || true
     # Keep the smallest corpus with the same coverage, at most 64 KiB a file.
     rm -rf "$corpus.new" && mkdir -p "$corpus.new"
-    cargo fuzz run --fuzz-dir fuzz --target-dir "$TD" $(features "$t") "$t" "$corpus.new" "$work" -- \
+    cargo fuzz run --sanitizer "$SAN" --fuzz-dir fuzz --target-dir "$TD" $(features "$t") "$t" "$corpus.new" "$work" -- \
         -merge=1 -max_len=65536 -rss_limit_mb=4096 -timeout=20 >"$TD/logs/$t.merge.log" 2>&1 || true
     rm -rf "$corpus" && mv "$corpus.new" "$corpus"
     echo "   corpus: $(ls "$corpus" | wc -l) files, $(du -sh "$corpus" | cut -f1)"
