@@ -147,10 +147,10 @@ for t in "${targets[@]}"; do
     cargo fuzz run --sanitizer "$SAN" --fuzz-dir fuzz --target-dir "$TD" $(features "$t") "$t" "$work" -- \
         -max_total_time="$secs" -rss_limit_mb=4096 -timeout=20 -print_final_stats=1 \
         2>&1 | tee "$TD/logs/$t.log" | grep -E "^#[0-9]+.*(DONE|pulse)|ERROR|panicked|stat::" || true
-    # Keep the smallest corpus with the same coverage, at most 64 KiB a file.
+    # Keep a small set of inputs with the same coverage (a set cover), at most 64 KiB a file.
     rm -rf "$corpus.new" && mkdir -p "$corpus.new"
     cargo fuzz run --sanitizer "$SAN" --fuzz-dir fuzz --target-dir "$TD" $(features "$t") "$t" "$corpus.new" "$work" -- \
-        -merge=1 -max_len=65536 -rss_limit_mb=4096 -timeout=20 >"$TD/logs/$t.merge.log" 2>&1 || true
+        -set_cover_merge=1 -max_len=65536 -rss_limit_mb=4096 -timeout=20 >"$TD/logs/$t.merge.log" 2>&1 || true
     rm -rf "$corpus" && mv "$corpus.new" "$corpus"
     echo "   corpus: $(ls "$corpus" | wc -l) files, $(du -sh "$corpus" | cut -f1)"
 done
