@@ -290,6 +290,13 @@ impl TiffPixels {
             return Err(Problem::unsupported("JPEG compression with 16-bit samples"));
         }
         let extra = tf.unsigned(ifd, tag::EXTRA_SAMPLES)?.unwrap_or_default();
+        if extra.len() > samples {
+            // Found by fuzzing: the position of the alpha sample underflowed.
+            return Err(Problem::malformed(format!(
+                "ExtraSamples lists {} samples, more than the {samples} samples per pixel",
+                extra.len()
+            )));
+        }
         let alpha = extra
             .iter()
             .position(|&e| {

@@ -88,3 +88,14 @@ fn a_fifo_or_device_as_a_raster_is_refused_without_blocking() {
     let e = refused(std::path::Path::new("/dev/zero"));
     assert!(e.contains("not a regular file (a character device)"), "{e}");
 }
+
+/// A TIFF whose ExtraSamples lists more samples than a pixel has (found by the
+/// `tiff` fuzz target, kept in fuzz/regressions/tiff/): the alpha position
+/// underflowed and panicked; it is refused as malformed, naming the tag.
+#[test]
+fn more_extra_samples_than_samples_is_refused_as_malformed() {
+    let path = crate::inputs::repo_root()
+        .join("fuzz/regressions/tiff/crash-71884e0d4d131cc03f94568957d32113b7f077de");
+    let e = Raster::open(&path, &OpenOptions::default()).expect_err("a malformed TIFF opened");
+    assert!(e.to_string().contains("ExtraSamples lists"), "{e}");
+}
