@@ -4,7 +4,7 @@
 //! nothing; the plan's estimate matches the run; and a Slurm job array of shards
 //! with a finish job after it makes the same region.
 
-use crate::prep::{blocks_done, kill_when, prep, raster, stderr, PREP_ARGS};
+use crate::prep::{blocks_done, kill_when, prep, raster, stderr};
 use crate::prep_common::*;
 use embedmatch_core::field::{partial_path, MANIFEST_NAME};
 use std::path::Path;
@@ -244,7 +244,7 @@ fn a_slurm_array_of_shards_and_a_finish_job_make_the_region_of_one_process() {
             .arg("4")
             .arg(&out)
             .arg(&input)
-            .args(PREP_ARGS)
+            .args(crate::prep::PREP_ARGS)
             .env("EMBEDMATCH_PREP", crate::cli::PREP)
             .output()
             .unwrap();

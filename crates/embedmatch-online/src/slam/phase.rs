@@ -39,8 +39,9 @@ pub const DEFAULT_PEAK_SIGMA_PX: f64 = 1.0;
 /// the surface are refused: below this, wrong peaks on textureless or
 /// non-overlapping pairs were common in our measurements (tests/slam_phase.rs).
 pub const DEFAULT_MIN_PSR: f64 = 10.0;
-/// A shift beyond this fraction of the frame side leaves too little common ground
-/// to trust (and aliases with the opposite shift in a circular correlation).
+/// A shift beyond this fraction of the frame side that the second pass could not
+/// confirm on the frames' common ground is refused: the coarse peak alone is
+/// not trusted that far. Confirmed shifts are bounded by the overlap instead.
 pub const DEFAULT_MAX_SHIFT_FRACTION: f64 = 0.4;
 /// Ramp, pixels, over which the validity mask fades to zero at its edge.
 pub const DEFAULT_MASK_FEATHER_PX: usize = 6;
@@ -223,7 +224,8 @@ impl PhaseCorrelation {
     /// 0.08 px per pair at shifts of a fifth of the frame, which summed to 0.8 m
     /// of drift over 40 frames (tests/slam_phase.rs); windows over common ground
     /// do not, and the same flight drifted 0.16 m.
-    /// `None` where the common ground is too small to refine on.
+    /// `None` where the common ground is too small to refine on, or its peak is
+    /// not at rest; else the refined peak, with the PSR of the second pass.
     fn refine(
         &mut self,
         a: &Prepared,
@@ -274,6 +276,41 @@ impl PhaseCorrelation {
             dy: coarse.dy.round() + rest.dy,
             psr: rest.psr,
         }))
+    }
+
+    /// The coarse peak's shift refined on common ground, choosing among its
+    /// aliases: a circular correlation on a `w × h` canvas finds the shift only
+    /// modulo the canvas, so a step longer than half the canvas in one axis
+    /// peaks at `s − w` (a reversed step of the wrong length, which the motion
+    /// gates cannot tell from a turn). Each alias (the peak plus −1, 0 or +1
+    /// canvas per axis) is correlated again over the ground the frames share at
+    /// it; only the true one has a peak at rest there, and the strongest such
+    /// one is kept. `None` where no alias refines.
+    fn resolve_alias(
+        &mut self,
+        a: &Prepared,
+        oa: (usize, usize),
+        b: &Prepared,
+        ob: (usize, usize),
+        coarse: &Peak,
+        (w, h): (usize, usize),
+    ) -> Result<Option<Peak>, LocalAlignError> {
+        let mut best: Option<Peak> = None;
+        for ky in [0i32, -1, 1] {
+            for kx in [0i32, -1, 1] {
+                let alias = Peak {
+                    dx: coarse.dx + f64::from(kx) * w as f64,
+                    dy: coarse.dy + f64::from(ky) * h as f64,
+                    psr: coarse.psr,
+                };
+                if let Some(fine) = self.refine(a, oa, b, ob, &alias)? {
+                    if best.as_ref().is_none_or(|b| fine.psr > b.psr) {
+                        best = Some(fine);
+                    }
+                }
+            }
+        }
+        Ok(best)
     }
 
     fn plan(&mut self, w: usize, h: usize) -> &mut Fft2d {
@@ -338,7 +375,9 @@ impl PhaseCorrelation {
             offset,
         };
         let coarse = self.correlate(whole(&a, oa), whole(&b, ob), (w, h))?;
-        let peak = match self.refine(&a, oa, &b, ob, &coarse)? {
+        let confirmed = self.resolve_alias(&a, oa, &b, ob, &coarse, (w, h))?;
+        let unconfirmed = confirmed.is_none();
+        let peak = match confirmed {
             Some(fine) => Peak {
                 psr: coarse.psr,
                 ..fine
@@ -348,7 +387,7 @@ impl PhaseCorrelation {
         let (sx, sy) = (peak.dx, peak.dy);
         let max_px = self.config.max_shift_fraction * a.width.min(a.height) as f64;
         let shift_px = sx.hypot(sy);
-        if shift_px > max_px {
+        if unconfirmed && shift_px > max_px {
             return Err(LocalAlignError::ShiftTooLarge { shift_px, max_px });
         }
         if peak.psr < self.config.min_psr {

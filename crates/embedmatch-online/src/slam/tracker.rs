@@ -178,6 +178,10 @@ pub struct FixSummary {
     /// Accepted on the agreement of recent fixes, not on this frame's confidence.
     #[serde(default)]
     pub by_sequence: bool,
+    /// This frame's own acceptance rule accepted the fix (the loop may still
+    /// refuse it as too far from the prediction).
+    #[serde(default)]
+    pub confident: bool,
 }
 
 impl FixSummary {
@@ -191,6 +195,7 @@ impl FixSummary {
             evaluations: fix.evaluations + fix.confidence_evaluations,
             agreeing,
             by_sequence: false,
+            confident: fix.confidence.accepted,
         }
     }
 }
@@ -268,6 +273,8 @@ pub struct EmbedMatchSlam<F, L, M> {
     matcher: M,
     previous: Option<F>,
     last_motion: Option<Motion>,
+    /// The last step LocalAlign measured, whether the gates passed it or not.
+    last_measured: Option<Motion>,
     /// Lengths of the last good steps, newest last (the length gate's reference).
     recent_step_m: std::collections::VecDeque<f64>,
     points: Vec<ImagePoint>,
@@ -290,6 +297,7 @@ where
             matcher,
             previous: None,
             last_motion: None,
+            last_measured: None,
             recent_step_m: std::collections::VecDeque::new(),
             points: Vec::new(),
             calibration: OdometryCalibration::default(),
@@ -330,10 +338,14 @@ where
             match (&self.previous, self.points.last()) {
                 (Some(prev), Some(last)) => {
                     let (motion, lost) = match self.local.relative_motion(prev, &frame) {
-                        Ok(m) => match self.implausible(&m) {
-                            Some(why) => (self.dead_reckoning(), Some(why)),
-                            None => (m, None),
-                        },
+                        Ok(m) => {
+                            let verdict = self.implausible(&m);
+                            self.last_measured = Some(m);
+                            match verdict {
+                                Some(why) => (self.dead_reckoning(), Some(why)),
+                                None => (m, None),
+                            }
+                        }
                         Err(e) if e.is_transient() => (self.dead_reckoning(), Some(e.to_string())),
                         Err(source) => return Err(SlamError::LocalAlign { index, source }),
                     };
@@ -503,9 +515,21 @@ where
             return None;
         }
         let last = self.last_motion?;
-        let change = (m.delta - last.delta).norm();
-        let allowed = MOTION_GATE_STEPS * last.delta.norm() + MOTION_GATE_FLOOR_M;
-        if change > allowed {
+        let differs = |reference: &Motion| {
+            let change = (m.delta - reference.delta).norm();
+            let allowed = MOTION_GATE_STEPS * reference.delta.norm() + MOTION_GATE_FLOOR_M;
+            (change > allowed).then_some((change, allowed))
+        };
+        // A step that agrees with the last measured one passes even where it
+        // differs from the last one used: when a wrong step slipped through,
+        // the right steps after it differ from it, and a gate against it alone
+        // refused every one of them (measured: a flight whose dead reckoning
+        // then repeated one wrong 35 m step for 60 frames).
+        let agrees_with_measured = self
+            .last_measured
+            .as_ref()
+            .is_some_and(|r| differs(r).is_none());
+        if let Some((change, allowed)) = differs(&last).filter(|_| !agrees_with_measured) {
             return Some(format!(
                 "step of {:.1} m differs from the previous one by {change:.1} m (at most {allowed:.1} m is plausible)",
                 m.delta.norm()

@@ -392,6 +392,7 @@ fn odometry(points: usize, jump_at: Option<(usize, Jump)>) -> Vec<Result<Motion,
             let delta = match jump_at {
                 Some((at, Jump::Turned)) if at == i => turned,
                 Some((at, Jump::Sideways)) if at == i => Point::new(20.0, 30.0),
+                Some((at, Jump::Reversed)) if at == i => Point::new(-15.0, 0.0),
                 _ => Point::new(20.0, 0.0),
             };
             Ok(Motion {
@@ -407,6 +408,9 @@ fn odometry(points: usize, jump_at: Option<(usize, Jump)>) -> Vec<Result<Motion,
 enum Jump {
     Turned,
     Sideways,
+    /// A 15 m step west among 20 m steps east: 35 m off, and a reversal, which
+    /// the direction gate lets through (a drone may turn back).
+    Reversed,
 }
 
 /// A few decimetres of scatter, different at every point.
@@ -444,6 +448,40 @@ fn a_30_m_odometry_jump_that_changes_the_step_length_is_refused_as_lost() {
         .map(|p| p.estimate.distance(truth(p.index)))
         .fold(0.0, f64::max);
     assert!(worst < 1.0, "max error {worst:.2} m");
+}
+
+/// After a wrong step that the gates let through, the right steps differ from
+/// it as much as it differed from them; they must not all be refused against
+/// it. Fixes are unconfident here, so only the odometry moves the estimate.
+#[test]
+fn right_steps_after_a_wrong_one_are_not_refused_against_it() {
+    let unsure = |i: usize, truth: Point| fix_with_margin(truth + scatter(i), false, 0.0);
+    let steps = odometry(20, Some((8, Jump::Reversed)));
+    let truth = |i: usize| Point::new(20.0 * i as f64, 0.0);
+    let matcher = |&i: &usize, _: Prior| -> Result<Fix, AlignError> { Ok(unsure(i, truth(i))) };
+    let mut cfg = SlamConfig::new(Point::default(), 5.0);
+    cfg.sequence = None;
+    let mut slam = EmbedMatchSlam::new(cfg, Scripted(steps), matcher).unwrap();
+    for i in 0..20 {
+        slam.push(i).unwrap();
+    }
+    let pts = slam.into_points();
+    assert!(pts[8].odometry_lost.is_none(), "{:?}", pts[8].odometry_lost);
+    // The first right step after it differs from it by 35 m: refused as lost
+    // (the wrong step is assumed again), then the steps agree with each other.
+    assert!(pts[9].odometry_lost.is_some());
+    let lost_after: Vec<usize> = pts[10..]
+        .iter()
+        .filter(|p| p.odometry_lost.is_some())
+        .map(|p| p.index)
+        .collect();
+    assert!(lost_after.is_empty(), "lost again at {lost_after:?}");
+    // Two 35 m errors, then none added.
+    let end = pts[19].odometry_only.distance(truth(19));
+    assert!(
+        (end - 70.0).abs() < 1.0,
+        "odometry alone {end:.1} m off at the end"
+    );
 }
 
 #[test]

@@ -326,6 +326,54 @@ impl RectifiedFrame for OffCentre {
     }
 }
 
+/// Steps beyond the coarse peak's limit (40 % of the frame side), confirmed by
+/// the second pass on common ground: before, each was refused as too large,
+/// and a step past half the canvas peaked at its alias (the step minus the
+/// canvas, a reversed step). Frames 64 m wide, steps of 27–30 m (42–47 % of the
+/// frame) in the four axis directions.
+#[test]
+fn measures_steps_beyond_the_coarse_limit_confirmed_on_common_ground() {
+    let (side, gsd) = (256u32, 0.25);
+    let tex = Texture::new(12);
+    let mut rng = StdRng::seed_from_u64(12);
+    let mut pc = PhaseCorrelation::default();
+    let frame_m = side as f64 * gsd;
+    let (mut worst, mut n) = (0.0f64, 0);
+    for k in 0..12 {
+        let along = rng.random_range(0.42..0.47) * frame_m;
+        let across = rng.random_range(-0.05..0.05) * frame_m;
+        let delta = match k % 4 {
+            0 => Point::new(along, across),
+            1 => Point::new(-along, across),
+            2 => Point::new(across, along),
+            _ => Point::new(across, -along),
+        };
+        let p = Photometry {
+            gain: rng.random_range(0.8..1.2),
+            offset: rng.random_range(-15.0..15.0),
+            noise: 4.0,
+        };
+        let start = Point::new(
+            rng.random_range(-300.0..300.0),
+            rng.random_range(-300.0..300.0),
+        );
+        let a = render(&tex, start, side, gsd, p, None, &mut rng);
+        let b = render(&tex, start + delta, side, gsd, p, None, &mut rng);
+        let m = pc
+            .relative_motion(&a, &b)
+            .unwrap_or_else(|e| panic!("step {delta:?}: {e}"));
+        let e = m.delta.distance(delta);
+        assert!(
+            e < 0.25,
+            "step {delta:?} measured {:?}: {e:.2} m off",
+            m.delta
+        );
+        worst = worst.max(e);
+        n += 1;
+    }
+    println!("{n} steps of 42–47 % of the frame: worst error {worst:.3} m");
+}
+
 #[test]
 fn refuses_featureless_mismatched_and_non_overlapping_pairs() {
     let mut rng = StdRng::seed_from_u64(4);
