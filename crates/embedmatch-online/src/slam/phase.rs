@@ -133,6 +133,15 @@ const MIN_REFINE_SIDE_PX: i64 = 32;
 /// different peak; the coarse result is kept.
 const MAX_REFINE_REST_PX: f64 = 1.5;
 
+/// The two prepared frames of a pair and where each lies on the FFT canvas.
+#[derive(Clone, Copy)]
+struct OnCanvas<'a> {
+    a: &'a Prepared,
+    oa: (usize, usize),
+    b: &'a Prepared,
+    ob: (usize, usize),
+}
+
 /// A part of a prepared frame and where it lies on the FFT canvas.
 #[derive(Clone, Copy)]
 struct Placed<'a> {
@@ -228,12 +237,10 @@ impl PhaseCorrelation {
     /// not at rest; else the refined peak, with the PSR of the second pass.
     fn refine(
         &mut self,
-        a: &Prepared,
-        oa: (usize, usize),
-        b: &Prepared,
-        ob: (usize, usize),
+        pair: OnCanvas<'_>,
         coarse: &Peak,
     ) -> Result<Option<Peak>, LocalAlignError> {
+        let OnCanvas { a, oa, b, ob } = pair;
         // A pixel x shows the ground that B pixel x + d shows.
         let d = [
             coarse.dx.round() as i64 + oa.0 as i64 - ob.0 as i64,
@@ -288,10 +295,7 @@ impl PhaseCorrelation {
     /// one is kept. `None` where no alias refines.
     fn resolve_alias(
         &mut self,
-        a: &Prepared,
-        oa: (usize, usize),
-        b: &Prepared,
-        ob: (usize, usize),
+        pair: OnCanvas<'_>,
         coarse: &Peak,
         (w, h): (usize, usize),
     ) -> Result<Option<Peak>, LocalAlignError> {
@@ -303,7 +307,7 @@ impl PhaseCorrelation {
                     dy: coarse.dy + f64::from(ky) * h as f64,
                     psr: coarse.psr,
                 };
-                if let Some(fine) = self.refine(a, oa, b, ob, &alias)? {
+                if let Some(fine) = self.refine(pair, &alias)? {
                     if best.as_ref().is_none_or(|b| fine.psr > b.psr) {
                         best = Some(fine);
                     }
@@ -375,7 +379,13 @@ impl PhaseCorrelation {
             offset,
         };
         let coarse = self.correlate(whole(&a, oa), whole(&b, ob), (w, h))?;
-        let confirmed = self.resolve_alias(&a, oa, &b, ob, &coarse, (w, h))?;
+        let pair = OnCanvas {
+            a: &a,
+            oa,
+            b: &b,
+            ob,
+        };
+        let confirmed = self.resolve_alias(pair, &coarse, (w, h))?;
         let unconfirmed = confirmed.is_none();
         let peak = match confirmed {
             Some(fine) => Peak {

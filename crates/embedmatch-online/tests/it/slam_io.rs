@@ -6,7 +6,8 @@ use embedmatch_core::geom::Point;
 use embedmatch_online::slam::tum::{aligned_poses, format_tum, parse_tum, TumOdometry};
 use embedmatch_online::slam::{
     geojson::geojson, read_tum, write_geojson, write_tum, EmbedMatchSlam, FixOutcome,
-    GeoJsonOptions, LocalAlign, LocalAlignError, Motion, SlamConfig, SlamError, TumPose,
+    GeoJsonOptions, ImagePoint, LocalAlign, LocalAlignError, Motion, SlamConfig, SlamError,
+    TumPose,
 };
 use std::cell::RefCell;
 
@@ -358,7 +359,20 @@ fn fly_scripted(
     sequence: bool,
     fix_for: impl Fn(usize, Point) -> Fix,
 ) -> (Vec<f64>, Vec<FixOutcome>) {
-    let truth = |i: usize| Point::new(20.0 * i as f64, 0.0);
+    let pts = scripted_points(steps, sequence, fix_for);
+    let errors = pts
+        .iter()
+        .map(|p| p.estimate.distance(truth(p.index)))
+        .collect();
+    (errors, pts.into_iter().map(|p| p.fix).collect())
+}
+
+/// The image points of [`fly_scripted`]'s flight.
+fn scripted_points(
+    steps: Vec<Result<Motion, LocalAlignError>>,
+    sequence: bool,
+    fix_for: impl Fn(usize, Point) -> Fix,
+) -> Vec<ImagePoint> {
     let matcher = |&i: &usize, _: Prior| -> Result<Fix, AlignError> { Ok(fix_for(i, truth(i))) };
     let mut cfg = SlamConfig::new(Point::new(0.0, 0.0), 5.0);
     if !sequence {
@@ -369,12 +383,12 @@ fn fly_scripted(
     for i in 0..n {
         slam.push(i).unwrap();
     }
-    let pts = slam.into_points();
-    let errors = pts
-        .iter()
-        .map(|p| p.estimate.distance(truth(p.index)))
-        .collect();
-    (errors, pts.into_iter().map(|p| p.fix).collect())
+    slam.into_points()
+}
+
+/// Where the scripted flights are at image point `i`: 20 m a step east.
+fn truth(i: usize) -> Point {
+    Point::new(20.0 * i as f64, 0.0)
 }
 
 /// Odometry for `points` image points east at 20 m a step, σ 0.3 m, with one
@@ -424,19 +438,7 @@ fn scatter(i: usize) -> Point {
 #[test]
 fn a_30_m_odometry_jump_that_changes_the_step_length_is_refused_as_lost() {
     let right = |i: usize, truth: Point| fix_with_margin(truth + scatter(i), true, 0.08);
-    let steps = odometry(20, Some((8, Jump::Sideways)));
-    let truth = |i: usize| Point::new(20.0 * i as f64, 0.0);
-    let matcher = |&i: &usize, _: Prior| -> Result<Fix, AlignError> { Ok(right(i, truth(i))) };
-    let mut slam = EmbedMatchSlam::new(
-        SlamConfig::new(Point::default(), 5.0),
-        Scripted(steps),
-        matcher,
-    )
-    .unwrap();
-    for i in 0..20 {
-        slam.push(i).unwrap();
-    }
-    let pts = slam.into_points();
+    let pts = scripted_points(odometry(20, Some((8, Jump::Sideways))), true, right);
     let lost = pts[8].odometry_lost.as_deref().unwrap_or("");
     assert!(
         lost.contains("where the recent ones were 20.0 m"),
@@ -456,16 +458,7 @@ fn a_30_m_odometry_jump_that_changes_the_step_length_is_refused_as_lost() {
 #[test]
 fn right_steps_after_a_wrong_one_are_not_refused_against_it() {
     let unsure = |i: usize, truth: Point| fix_with_margin(truth + scatter(i), false, 0.0);
-    let steps = odometry(20, Some((8, Jump::Reversed)));
-    let truth = |i: usize| Point::new(20.0 * i as f64, 0.0);
-    let matcher = |&i: &usize, _: Prior| -> Result<Fix, AlignError> { Ok(unsure(i, truth(i))) };
-    let mut cfg = SlamConfig::new(Point::default(), 5.0);
-    cfg.sequence = None;
-    let mut slam = EmbedMatchSlam::new(cfg, Scripted(steps), matcher).unwrap();
-    for i in 0..20 {
-        slam.push(i).unwrap();
-    }
-    let pts = slam.into_points();
+    let pts = scripted_points(odometry(20, Some((8, Jump::Reversed))), false, unsure);
     assert!(pts[8].odometry_lost.is_none(), "{:?}", pts[8].odometry_lost);
     // The first right step after it differs from it by 35 m: refused as lost
     // (the wrong step is assumed again), then the steps agree with each other.
