@@ -338,8 +338,9 @@ fn measures_steps_beyond_the_coarse_limit_confirmed_on_common_ground() {
     let mut rng = StdRng::seed_from_u64(12);
     let mut pc = PhaseCorrelation::default();
     let frame_m = side as f64 * gsd;
-    let (mut worst, mut n) = (0.0f64, 0);
-    for k in 0..12 {
+    let steps = 12;
+    let mut worst = 0.0f64;
+    for k in 0..steps {
         let along = rng.random_range(0.42..0.47) * frame_m;
         let across = rng.random_range(-0.05..0.05) * frame_m;
         let delta = match k % 4 {
@@ -369,9 +370,8 @@ fn measures_steps_beyond_the_coarse_limit_confirmed_on_common_ground() {
             m.delta
         );
         worst = worst.max(e);
-        n += 1;
     }
-    println!("{n} steps of 42–47 % of the frame: worst error {worst:.3} m");
+    println!("{steps} steps of 42–47 % of the frame: worst error {worst:.3} m");
 }
 
 #[test]
