@@ -30,7 +30,15 @@ pub enum LocalAlignError {
     #[error("frames overlap too little: {share:.0} % of the correlation window is imaged in both (need {need:.0} %)")]
     TooLittleOverlap { share: f64, need: f64 },
     #[error("no clear correlation peak (peak-to-sidelobe ratio {psr:.1}, need {need:.1})")]
-    Ambiguous { psr: f64, need: f64 },
+    Ambiguous {
+        psr: f64,
+        need: f64,
+        /// The motion the weak peak measures, where it is strong enough to be a
+        /// candidate and was measured on enough common ground: too uncertain on
+        /// its own, but a loop may take it where it agrees closely with the
+        /// motion before it (a steady flight changes its step little).
+        weak: Option<Motion>,
+    },
     #[error("correlation peak at {shift_px:.0} px is beyond the {max_px:.0} px a reliable shift may have")]
     ShiftTooLarge { shift_px: f64, max_px: f64 },
     #[error("invalid local-align setting: {0}")]

@@ -39,6 +39,11 @@ pub const DEFAULT_PEAK_SIGMA_PX: f64 = 1.0;
 /// the surface are refused: below this, wrong peaks on textureless or
 /// non-overlapping pairs were common in our measurements (tests/slam_phase.rs).
 pub const DEFAULT_MIN_PSR: f64 = 10.0;
+/// A peak below [`DEFAULT_MIN_PSR`] but at least this strong is reported with its
+/// motion as a weak candidate ([`LocalAlignError::Ambiguous`]). On the held-out
+/// procedural flights the refused peaks had PSR 5.1–10; 6 keeps the weakest,
+/// which are noise-level peaks, out.
+pub const DEFAULT_MIN_WEAK_PSR: f64 = 6.0;
 /// A shift beyond this fraction of the frame side that the second pass could not
 /// confirm on the frames' common ground is refused: the coarse peak alone is
 /// not trusted that far. Confirmed shifts are bounded by the overlap instead.
@@ -63,6 +68,9 @@ pub const SIGMA_PSR_PX: f64 = 2.0;
 pub struct PhaseCorrelationConfig {
     pub peak_sigma_px: f64,
     pub min_psr: f64,
+    /// Peaks between this and `min_psr` are refused with their motion attached
+    /// as a weak candidate; below it, without.
+    pub min_weak_psr: f64,
     pub max_shift_fraction: f64,
     pub mask_feather_px: usize,
     pub min_overlap: f64,
@@ -74,6 +82,7 @@ impl Default for PhaseCorrelationConfig {
         Self {
             peak_sigma_px: DEFAULT_PEAK_SIGMA_PX,
             min_psr: DEFAULT_MIN_PSR,
+            min_weak_psr: DEFAULT_MIN_WEAK_PSR,
             max_shift_fraction: DEFAULT_MAX_SHIFT_FRACTION,
             mask_feather_px: DEFAULT_MASK_FEATHER_PX,
             min_overlap: DEFAULT_MIN_OVERLAP,
@@ -90,6 +99,9 @@ impl PhaseCorrelationConfig {
         }
         if !(self.min_psr.is_finite() && self.min_psr >= 0.0) {
             return bad("minimum PSR must be a non-negative number");
+        }
+        if !(self.min_weak_psr.is_finite() && self.min_weak_psr >= 0.0) {
+            return bad("minimum weak-candidate PSR must be a non-negative number");
         }
         if !(self.max_shift_fraction > 0.0 && self.max_shift_fraction <= 0.5) {
             return bad("maximum shift must be a fraction of the frame in (0, 0.5]");
@@ -400,28 +412,45 @@ impl PhaseCorrelation {
         if unconfirmed && shift_px > max_px {
             return Err(LocalAlignError::ShiftTooLarge { shift_px, max_px });
         }
+        let share = overlap_share(&a, oa, &b, ob, sx.round() as i64, sy.round() as i64);
+        // Express the shift between the frame centres rather than the canvases.
+        let ca = [oa.0 as f64 + a.centre[0], oa.1 as f64 + a.centre[1]];
+        let cb = [ob.0 as f64 + b.centre[0], ob.1 as f64 + b.centre[1]];
+        let shift = PeakShift {
+            dx_px: sx - (cb[0] - ca[0]),
+            dy_px: sy - (cb[1] - ca[1]),
+            psr: peak.psr,
+            gsd_m: gsd,
+        };
+        let enough_ground = share >= self.config.min_overlap;
         if peak.psr < self.config.min_psr {
+            let candidate = enough_ground && peak.psr >= self.config.min_weak_psr;
             return Err(LocalAlignError::Ambiguous {
                 psr: peak.psr,
                 need: self.config.min_psr,
+                weak: candidate.then(|| shift.motion()),
             });
         }
-        let share = overlap_share(&a, oa, &b, ob, sx.round() as i64, sy.round() as i64);
-        if share < self.config.min_overlap {
+        if !enough_ground {
             return Err(LocalAlignError::TooLittleOverlap {
                 share: 100.0 * share,
                 need: 100.0 * self.config.min_overlap,
             });
         }
-        // Express the shift between the frame centres rather than the canvases.
-        let ca = [oa.0 as f64 + a.centre[0], oa.1 as f64 + a.centre[1]];
-        let cb = [ob.0 as f64 + b.centre[0], ob.1 as f64 + b.centre[1]];
-        Ok(PeakShift {
-            dx_px: sx - (cb[0] - ca[0]),
-            dy_px: sy - (cb[1] - ca[1]),
-            psr: peak.psr,
-            gsd_m: gsd,
-        })
+        Ok(shift)
+    }
+}
+
+impl PeakShift {
+    /// The camera's motion this shift measures, with its σ.
+    pub fn motion(&self) -> Motion {
+        // Content moving right (east) in the image means the camera moved west;
+        // content moving down (south) means it moved north.
+        Motion {
+            delta: Point::new(-self.dx_px * self.gsd_m, self.dy_px * self.gsd_m),
+            sigma_m: sigma_px(self.psr) * self.gsd_m,
+            quality: self.psr,
+        }
     }
 }
 
@@ -438,13 +467,7 @@ impl<F: RectifiedFrame + ?Sized> LocalAlign<F> for PhaseCorrelation {
             current.rectified(),
             current.camera_px(),
         )?;
-        // Content moving right (east) in the image means the camera moved west;
-        // content moving down (south) means it moved north.
-        Ok(Motion {
-            delta: Point::new(-s.dx_px * s.gsd_m, s.dy_px * s.gsd_m),
-            sigma_m: sigma_px(s.psr) * s.gsd_m,
-            quality: s.psr,
-        })
+        Ok(s.motion())
     }
 }
 

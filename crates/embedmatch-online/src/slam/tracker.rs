@@ -55,6 +55,18 @@ pub const MOTION_GATE_FLOOR_M: f64 = 3.0;
 /// ones after it look wrong.
 pub const MOTION_GATE_LENGTH_CHANGE: f64 = 0.3;
 pub const MOTION_GATE_LENGTH_STEPS: usize = 5;
+/// A weak correlation peak (below the PSR bar, [`LocalAlignError::Ambiguous`]) is
+/// taken as the step only where it differs from the previous good step by at
+/// most this share of that step's length plus [`WEAK_STEP_GATE_FLOOR_M`] (0.8: a
+/// turn of about 47° at the same speed) and passes the motion gates. Weak peaks
+/// are right where the ground changes under a turn and wrong over featureless
+/// or repeated ground: on a tuning flight (scene 61, seed 21) two of four were
+/// within 0.8 m of the truth on turns of 22° and 33°, where repeating the
+/// previous step is 7–11 m off, and the two wrong ones were a 52 m step and a
+/// reversal, which the gate refuses. A wrong peak inside the gate is at most the
+/// gate off, so the step's σ is at least a third of it.
+pub const WEAK_STEP_GATE_SHARE: f64 = 0.8;
+pub const WEAK_STEP_GATE_FLOOR_M: f64 = 2.0;
 /// When LocalAlign fails, the loop assumes the previous motion again with this
 /// σ as a share of its length (we know the drone moved, not exactly how).
 pub const LOST_SIGMA_FRACTION: f64 = 0.5;
@@ -346,7 +358,13 @@ where
                                 None => (m, None),
                             }
                         }
-                        Err(e) if e.is_transient() => (self.dead_reckoning(), Some(e.to_string())),
+                        Err(e) if e.is_transient() => match self.steady_weak_step(&e) {
+                            Some(m) => {
+                                self.last_measured = Some(m);
+                                (m, None)
+                            }
+                            None => (self.dead_reckoning(), Some(e.to_string())),
+                        },
                         Err(source) => return Err(SlamError::LocalAlign { index, source }),
                     };
                     (
@@ -542,6 +560,31 @@ where
             format!(
                 "step of {length:.1} m where the recent ones were {typical:.1} m (its length may differ by at most {allowed:.1} m)"
             )
+        })
+    }
+
+    /// The weak peak's step of a failed LocalAlign, where it is within
+    /// [`WEAK_STEP_GATE_SHARE`] of the previous good step and passes the motion
+    /// gates; its σ is at least a third of that gate, since a wrong peak may
+    /// lie anywhere inside it.
+    fn steady_weak_step(&self, e: &LocalAlignError) -> Option<Motion> {
+        let LocalAlignError::Ambiguous { weak: Some(w), .. } = e else {
+            return None;
+        };
+        if !self.config.gate_odometry {
+            return None;
+        }
+        let last = self.last_motion?;
+        let allowed = WEAK_STEP_GATE_SHARE * last.delta.norm() + WEAK_STEP_GATE_FLOOR_M;
+        if !(w.delta.is_finite() && (w.delta - last.delta).norm() <= allowed) {
+            return None;
+        }
+        if self.implausible(w).is_some() {
+            return None;
+        }
+        Some(Motion {
+            sigma_m: w.sigma_m.max(allowed / 3.0),
+            ..*w
         })
     }
 

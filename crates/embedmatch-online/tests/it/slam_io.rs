@@ -135,6 +135,7 @@ fn the_loop_accepts_confident_fixes_and_otherwise_carries_odometry() {
         Err(LocalAlignError::Ambiguous {
             psr: 2.0,
             need: 10.0,
+            weak: None,
         }),
         step(10.0, 1.0),
         step(10.0, 1.0),
@@ -561,4 +562,61 @@ fn unconfident_fixes_that_agree_with_the_prediction_and_each_other_are_accepted(
         "odometry alone: max {:.2} m",
         max(&without)
     );
+}
+
+/// Odometry east at 20 m a step whose step at point 8 is a weak correlation
+/// peak (below the PSR bar) measuring `weak`.
+fn odometry_with_weak_step(weak: Option<Point>) -> Vec<Result<Motion, LocalAlignError>> {
+    let mut steps = odometry(20, None);
+    steps[7] = Err(LocalAlignError::Ambiguous {
+        psr: 8.0,
+        need: 10.0,
+        weak: weak.map(|delta| Motion {
+            delta,
+            sigma_m: 0.3,
+            quality: 8.0,
+        }),
+    });
+    steps
+}
+
+#[test]
+fn a_weak_peak_that_agrees_with_the_previous_step_is_the_step_and_others_are_lost() {
+    let unsure = |i: usize, truth: Point| fix_with_margin(truth + scatter(i), false, 0.0);
+    // A turn of 33° at 20 m: 11 m from the previous step, inside the 18 m gate
+    // (0.8 of the step plus 2 m). Dead reckoning would repeat the previous step
+    // and be 11 m off.
+    let turn = Point::new(16.8, 10.9);
+    let pts = scripted_points(odometry_with_weak_step(Some(turn)), false, unsure);
+    assert!(pts[8].odometry_lost.is_none(), "{:?}", pts[8].odometry_lost);
+    let used = pts[8].motion.expect("a motion at point 8");
+    assert!(used.delta.distance(turn) < 1e-9, "{:?}", used.delta);
+    // Its σ admits that a wrong peak may lie anywhere in the gate.
+    assert!(
+        (used.sigma_m - 18.0 / 3.0).abs() < 1e-9,
+        "σ {:.3} m",
+        used.sigma_m
+    );
+    for (weak, why) in [
+        (Some(Point::new(-15.0, 0.0)), "a reversal"),
+        (
+            Some(Point::new(10.0, 17.3)),
+            "a 60° turn, 20 m from the previous step",
+        ),
+        (None, "no candidate"),
+    ] {
+        let pts = scripted_points(odometry_with_weak_step(weak), false, unsure);
+        let lost = pts[8].odometry_lost.as_deref().unwrap_or("");
+        assert!(
+            lost.contains("no clear correlation peak"),
+            "{why}: {lost:?}"
+        );
+        // The previous step is assumed instead.
+        let used = pts[8].motion.expect("a motion at point 8");
+        assert!(
+            used.delta.distance(Point::new(20.0, 0.0)) < 1e-9,
+            "{why}: {:?}",
+            used.delta
+        );
+    }
 }

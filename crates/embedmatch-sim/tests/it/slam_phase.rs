@@ -389,7 +389,11 @@ fn refuses_featureless_mismatched_and_non_overlapping_pairs() {
     let (a, b) = (flat(&mut rng), flat(&mut rng));
     let mut pc = PhaseCorrelation::default();
     let err = pc.relative_motion(&a, &b).unwrap_err();
-    assert!(matches!(err, LocalAlignError::Ambiguous { .. }), "{err}");
+    // Two frames of independent noise: no peak strong enough to be a candidate.
+    assert!(
+        matches!(err, LocalAlignError::Ambiguous { weak: None, .. }),
+        "{err:?}"
+    );
 
     let tex = Texture::new(2);
     let p = Photometry {
