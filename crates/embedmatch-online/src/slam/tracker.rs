@@ -67,6 +67,12 @@ pub const MOTION_GATE_LENGTH_STEPS: usize = 5;
 /// gate off, so the step's σ is at least a third of it.
 pub const WEAK_STEP_GATE_SHARE: f64 = 0.8;
 pub const WEAK_STEP_GATE_FLOOR_M: f64 = 2.0;
+/// A measured step that turns back by more than 90° from the previous good one
+/// passes the gates (a drone may turn back) but keeps the σ of a lost step: a
+/// wrong correlation peak over repeated ground most often measures the step
+/// reversed, 40 m from the truth on a 20 m step, and with its own σ (a few
+/// decimetres) the next search disk would not reach the truth.
+pub const DOUBTED_TURN_COS: f64 = 0.0;
 /// When LocalAlign fails, the loop assumes the previous motion again with this
 /// σ as a share of its length (we know the drone moved, not exactly how).
 pub const LOST_SIGMA_FRACTION: f64 = 0.5;
@@ -355,7 +361,7 @@ where
                             self.last_measured = Some(m);
                             match verdict {
                                 Some(why) => (self.dead_reckoning(), Some(why)),
-                                None => (m, None),
+                                None => (self.doubted_if_turned_back(m), None),
                             }
                         }
                         Err(e) if e.is_transient() => match self.steady_weak_step(&e) {
@@ -586,6 +592,23 @@ where
             sigma_m: w.sigma_m.max(allowed / 3.0),
             ..*w
         })
+    }
+
+    /// `m`, with the σ of a lost step where it turns back from the previous
+    /// good step by more than [`DOUBTED_TURN_COS`] allows.
+    fn doubted_if_turned_back(&self, m: Motion) -> Motion {
+        let Some(last) = self.last_motion.filter(|_| self.config.gate_odometry) else {
+            return m;
+        };
+        let (a, b) = (m.delta.norm(), last.delta.norm());
+        let cos = (m.delta.x * last.delta.x + m.delta.y * last.delta.y) / (a * b);
+        if !(a > 0.0 && b > 0.0 && cos < DOUBTED_TURN_COS) {
+            return m;
+        }
+        Motion {
+            sigma_m: m.sigma_m.max(LOST_SIGMA_FRACTION * a),
+            ..m
+        }
     }
 
     /// The motion assumed when LocalAlign fails: the last good one again, with a σ

@@ -394,13 +394,13 @@ fn truth(i: usize) -> Point {
 
 /// Odometry for `points` image points east at 20 m a step, σ 0.3 m, with one
 /// wrong step at `jump_at` that puts dead reckoning 30 m off: `Turned`, a step of
-/// 22 m turned by 91° (its length and its change, 30 m, are what a right-angle
+/// 22 m turned by 89° (its length and its change, 30 m, are what a right-angle
 /// turn gives, so no gate on the motion can see it), or `Sideways`, 30 m north
 /// added to the step (its length jumps from 20 to 36 m).
 fn odometry(points: usize, jump_at: Option<(usize, Jump)>) -> Vec<Result<Motion, LocalAlignError>> {
     let turned = Point::new(
-        22.0 * 91f64.to_radians().cos(),
-        22.0 * 91f64.to_radians().sin(),
+        22.0 * 89f64.to_radians().cos(),
+        22.0 * 89f64.to_radians().sin(),
     );
     (1..points)
         .map(|i| {
@@ -619,4 +619,43 @@ fn a_weak_peak_that_agrees_with_the_previous_step_is_the_step_and_others_are_los
             used.delta
         );
     }
+}
+
+/// East at 20 m a step, with the step at point 8 measured as `at8` (σ 0.3 m).
+fn odometry_with_step_8(at8: Point) -> Vec<Result<Motion, LocalAlignError>> {
+    let mut steps = odometry(20, None);
+    steps[7] = Ok(Motion {
+        delta: at8,
+        sigma_m: 0.3,
+        quality: 1.0,
+    });
+    steps
+}
+
+#[test]
+fn a_step_that_turns_back_keeps_the_sigma_of_a_lost_step() {
+    let right = |i: usize, truth: Point| fix_with_margin(truth + scatter(i), true, 0.08);
+    // A wrong peak that measures the 20 m step reversed: 40 m from the truth.
+    let pts = scripted_points(odometry_with_step_8(Point::new(-20.0, 0.0)), false, right);
+    let errors: Vec<f64> = pts
+        .iter()
+        .map(|p| p.estimate.distance(truth(p.index)))
+        .collect();
+    println!("errors after a reversed step: {:.1?}", &errors[8..]);
+    assert!(pts[8].odometry_lost.is_none(), "{:?}", pts[8].odometry_lost);
+    // With its own σ (0.3 m) the fixes, 40 m from the prediction, are outside
+    // the innovation gate: measured, the loop then stays 39.9 m off to the end
+    // (sequence rule off). With a lost step's σ the fix at point 8 is fused.
+    let back = (8..errors.len()).find(|&i| errors[i] < 1.0);
+    assert!(back.is_some_and(|i| i <= 9), "back within 1 m at {back:?}");
+    let used = pts[8].motion.expect("a motion at point 8");
+    assert!(
+        (used.sigma_m - 10.0).abs() < 1e-9,
+        "σ {:.2} m",
+        used.sigma_m
+    );
+    // A turn of 60° keeps its own σ.
+    let pts = scripted_points(odometry_with_step_8(Point::new(10.0, 17.3)), false, right);
+    let used = pts[8].motion.expect("a motion at point 8");
+    assert!((used.sigma_m - 0.3).abs() < 1e-9, "σ {:.2} m", used.sigma_m);
 }
