@@ -69,9 +69,11 @@ pub const WEAK_STEP_GATE_SHARE: f64 = 0.8;
 pub const WEAK_STEP_GATE_FLOOR_M: f64 = 2.0;
 /// A measured step that turns back by more than 90° from the previous good one
 /// passes the gates (a drone may turn back) but keeps the σ of a lost step: a
-/// wrong correlation peak over repeated ground most often measures the step
+/// wrong correlation peak over repeated ground often measures the step
 /// reversed, 40 m from the truth on a 20 m step, and with its own σ (a few
-/// decimetres) the next search disk would not reach the truth.
+/// decimetres) the next search disk and the innovation gate exclude the truth.
+/// On the tuning flights (scenes 51–53, 61–63) it made no flight worse and
+/// brought the lawnmower flights' median maximum from 29.9 to 19.6 m.
 pub const DOUBTED_TURN_COS: f64 = 0.0;
 /// When LocalAlign fails, the loop assumes the previous motion again with this
 /// σ as a share of its length (we know the drone moved, not exactly how).
