@@ -412,6 +412,14 @@ impl PhaseCorrelation {
         if unconfirmed && shift_px > max_px {
             return Err(LocalAlignError::ShiftTooLarge { shift_px, max_px });
         }
+        let ambiguous = |weak| LocalAlignError::Ambiguous {
+            psr: peak.psr,
+            need: self.config.min_psr,
+            weak,
+        };
+        if peak.psr < self.config.min_weak_psr.min(self.config.min_psr) {
+            return Err(ambiguous(None));
+        }
         let share = overlap_share(&a, oa, &b, ob, sx.round() as i64, sy.round() as i64);
         // Express the shift between the frame centres rather than the canvases.
         let ca = [oa.0 as f64 + a.centre[0], oa.1 as f64 + a.centre[1]];
@@ -424,12 +432,9 @@ impl PhaseCorrelation {
         };
         let enough_ground = share >= self.config.min_overlap;
         if peak.psr < self.config.min_psr {
-            let candidate = enough_ground && peak.psr >= self.config.min_weak_psr;
-            return Err(LocalAlignError::Ambiguous {
-                psr: peak.psr,
-                need: self.config.min_psr,
-                weak: candidate.then(|| shift.motion()),
-            });
+            // Between the weak bar and the PSR bar: a candidate where the
+            // frames share enough ground.
+            return Err(ambiguous(enough_ground.then(|| shift.motion())));
         }
         if !enough_ground {
             return Err(LocalAlignError::TooLittleOverlap {

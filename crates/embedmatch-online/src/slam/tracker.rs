@@ -542,9 +542,7 @@ where
         }
         let last = self.last_motion?;
         let differs = |reference: &Motion| {
-            let change = (m.delta - reference.delta).norm();
-            let allowed = MOTION_GATE_STEPS * reference.delta.norm() + MOTION_GATE_FLOOR_M;
-            (change > allowed).then_some((change, allowed))
+            changed_beyond(m, reference, MOTION_GATE_STEPS, MOTION_GATE_FLOOR_M)
         };
         // A step that agrees with the last measured one passes even where it
         // differs from the last one used: when a wrong step slipped through,
@@ -584,7 +582,9 @@ where
         }
         let last = self.last_motion?;
         let allowed = WEAK_STEP_GATE_SHARE * last.delta.norm() + WEAK_STEP_GATE_FLOOR_M;
-        if !(w.delta.is_finite() && (w.delta - last.delta).norm() <= allowed) {
+        if !w.delta.is_finite()
+            || changed_beyond(w, &last, WEAK_STEP_GATE_SHARE, WEAK_STEP_GATE_FLOOR_M).is_some()
+        {
             return None;
         }
         if self.implausible(w).is_some() {
@@ -629,4 +629,13 @@ where
             },
         }
     }
+}
+
+/// Where step `m` differs from `reference` by more than `share` of the
+/// reference's length plus `floor_m`: the change and what was allowed (the
+/// direction gate and the weak-peak gate, with their own bounds).
+fn changed_beyond(m: &Motion, reference: &Motion, share: f64, floor_m: f64) -> Option<(f64, f64)> {
+    let change = (m.delta - reference.delta).norm();
+    let allowed = share * reference.delta.norm() + floor_m;
+    (change > allowed).then_some((change, allowed))
 }
