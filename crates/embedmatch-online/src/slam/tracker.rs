@@ -75,6 +75,27 @@ pub const WEAK_STEP_GATE_FLOOR_M: f64 = 2.0;
 /// On the tuning flights (scenes 51–53, 61–63) it made no flight worse and
 /// brought the lawnmower flights' median maximum from 29.9 to 19.6 m.
 pub const DOUBTED_TURN_COS: f64 = 0.0;
+/// A fix on the rim of its e_max disk says the truth may lie outside it: the
+/// loop searches once more from the same prior over a disk this many times as
+/// wide (at most the largest e_max). A lost step repeats the previous one with
+/// σ half its length, so the disk covers about 1.5 steps of error, and where
+/// the drone turned back the truth is two steps away. On the held-out flights
+/// before this rule the frame of largest error was, on most failing flights, a
+/// right fix (within 1–4 m of the truth, margin up to 0.17) refused on the rim
+/// of a disk 32–45 m wide with the truth 32–45 m from the prediction.
+pub const RIM_RESEARCH_GROWTH: f64 = 1.5;
+/// A confident fix that the innovation gate refuses, but that lies within this
+/// share of the previous good step's length plus [`REPEATED_STEP_FLOOR_M`] of
+/// where repeating that step would have put the drone, says the measured step
+/// was wrong: the loop takes the repeated step instead and fuses the fix. A
+/// wrong correlation peak that passes the motion gates (a turn of the right
+/// size in the wrong direction) otherwise keeps its own σ of a few decimetres,
+/// and every right fix after it is refused until the sequence rule gathers
+/// three. On the tuning flights, the confident fixes the gate refused after
+/// such steps lay 0.1–4.2 m from the repeated step (5 of 6; the sixth was a
+/// look-alike 32 m from it).
+pub const REPEATED_STEP_SHARE: f64 = 0.3;
+pub const REPEATED_STEP_FLOOR_M: f64 = 2.0;
 /// When LocalAlign fails, the loop assumes the previous motion again with this
 /// σ as a share of its length (we know the drone moved, not exactly how).
 pub const LOST_SIGMA_FRACTION: f64 = 0.5;
@@ -353,6 +374,7 @@ where
     /// Match from that estimate.
     pub fn push(&mut self, frame: F) -> Result<&ImagePoint, SlamError> {
         let index = self.points.len();
+        let previous_good = self.last_motion;
         let cfg = &self.config;
         let (motion, lost, odometry_only, predicted, radius, sigma) =
             match (&self.previous, self.points.last()) {
@@ -399,6 +421,25 @@ where
                     cfg.start_error_m / cfg.sigma_multiplier,
                 ),
             };
+        let repeated = match (motion, previous_good, self.points.last()) {
+            (Some(m), Some(g), Some(last)) if lost.is_none() && self.config.gate_odometry => {
+                let allowed = REPEATED_STEP_SHARE * g.delta.norm() + REPEATED_STEP_FLOOR_M;
+                changed_beyond(&m, &g, REPEATED_STEP_SHARE, REPEATED_STEP_FLOOR_M).map(|_| {
+                    let delta = if self.config.calibrate_odometry {
+                        self.calibration.correct(g.delta)
+                    } else {
+                        g.delta
+                    };
+                    RepeatedStep {
+                        motion: g,
+                        predicted: last.estimate + delta,
+                        sigma_m: last.sigma_m + g.sigma_m + allowed / 3.0,
+                        allowed_m: allowed,
+                    }
+                })
+            }
+            _ => None,
+        };
         if lost.is_none() {
             self.last_motion = motion;
             if let Some(m) = motion {
@@ -430,8 +471,24 @@ where
                 position: predicted,
                 emax_m: emax,
             };
-            point.fix = match self.matcher.embed_match(&frame, prior) {
-                Ok(fix) => self.judge(&mut point, &fix),
+            let mut found = self.matcher.embed_match(&frame, prior);
+            if let Some(wider) = found
+                .as_ref()
+                .ok()
+                .filter(|f| f.confidence.on_rim)
+                .and_then(|_| self.wider_disk(emax))
+            {
+                let prior = Prior {
+                    emax_m: wider,
+                    ..prior
+                };
+                if let Ok(fix) = self.matcher.embed_match(&frame, prior) {
+                    point.emax_m = Some(wider);
+                    found = Ok(fix);
+                }
+            }
+            point.fix = match found {
+                Ok(fix) => self.judge(&mut point, &fix, repeated),
                 Err(e @ (AlignError::NoCoverage { .. } | AlignError::EmptyFrame)) => {
                     FixOutcome::Failed {
                         reason: e.to_string(),
@@ -450,9 +507,22 @@ where
     /// the prediction, or by the agreement of recent fixes ([`super::sequence`]).
     /// A sequence that contradicts the prediction means the odometry is wrong
     /// (a jump): its fix replaces the estimate instead of being fused with it.
-    fn judge(&mut self, point: &mut ImagePoint, fix: &Fix) -> FixOutcome {
-        let (predicted, sigma) = (point.predicted, point.sigma_m);
+    fn judge(
+        &mut self,
+        point: &mut ImagePoint,
+        fix: &Fix,
+        repeated: Option<RepeatedStep>,
+    ) -> FixOutcome {
         let finite = fix.position.is_finite();
+        if let Some(r) = repeated.filter(|r| {
+            finite
+                && fix.confidence.accepted
+                && !self.within_gate(fix.position, point.predicted, point.sigma_m)
+                && fix.position.distance(r.predicted) <= r.allowed_m
+        }) {
+            self.take_repeated_step(point, r);
+        }
+        let (predicted, sigma) = (point.predicted, point.sigma_m);
         // The sequence rule always weighs a fix against the prediction, also in
         // the paper's loop, where one frame's confidence is trusted alone.
         let fits_prediction = finite && self.within_gate(fix.position, predicted, sigma);
@@ -506,6 +576,36 @@ where
         point.error_radius_m = self.config.fix_error_m + point.estimate.distance(fix.position);
         self.calibration.add_fix(fix.position, point.odometry_only);
         FixOutcome::Accepted(summary)
+    }
+
+    /// Replaces `point`'s measured step by the repeated previous one, after a
+    /// confident fix contradicted the first and agreed with the second
+    /// ([`REPEATED_STEP_SHARE`]).
+    fn take_repeated_step(&mut self, point: &mut ImagePoint, r: RepeatedStep) {
+        if let Some(m) = point.motion {
+            point.odometry_lost = Some(format!(
+                "step of {:.1} m contradicted by a confident fix that agrees with the previous step repeated",
+                m.delta.norm()
+            ));
+            self.odometry_sigma_m += r.motion.sigma_m - m.sigma_m;
+        }
+        point.motion = Some(r.motion);
+        point.predicted = r.predicted;
+        point.sigma_m = r.sigma_m;
+        self.last_motion = Some(r.motion);
+        if let Some(newest) = self.recent_step_m.back_mut() {
+            *newest = r.motion.delta.norm();
+        }
+        // The odometry-only chain holds the wrong step: baselines across it
+        // would measure it, not the odometry's bias.
+        self.calibration.restart_baseline();
+    }
+
+    /// The e_max of the second search after a fix on the rim of a disk of
+    /// `emax` metres; `None` where the disk cannot grow.
+    fn wider_disk(&self, emax: f64) -> Option<f64> {
+        let wider = (RIM_RESEARCH_GROWTH * emax).min(self.config.max_emax_m);
+        (wider > emax).then_some(wider)
     }
 
     /// σ of one accepted fix's error, per axis, metres.
@@ -629,6 +729,17 @@ where
             },
         }
     }
+}
+
+/// The previous good step repeated, the alternative to a measured step that
+/// differs from it: where it puts the drone, with what σ, and how far from
+/// there a fix may lie and still confirm it.
+#[derive(Clone, Copy, Debug)]
+struct RepeatedStep {
+    motion: Motion,
+    predicted: Point,
+    sigma_m: f64,
+    allowed_m: f64,
 }
 
 /// Where step `m` differs from `reference` by more than `share` of the

@@ -480,7 +480,10 @@ fn right_steps_after_a_wrong_one_are_not_refused_against_it() {
 
 #[test]
 fn confident_fixes_that_agree_recover_a_30_m_odometry_jump() {
-    let right = |i: usize, truth: Point| fix_with_margin(truth + scatter(i), true, 0.08);
+    // The frame at the jump refuses its own fix, so the repeated-step rule
+    // (the test below) cannot see the jump there; the confident fixes after it
+    // are not where the wrong step repeated would be either.
+    let right = |i: usize, truth: Point| fix_with_margin(truth + scatter(i), i != 8, 0.08);
     let (with, outcomes) = fly_scripted(odometry(20, Some((8, Jump::Turned))), true, right);
     let (without, _) = fly_scripted(odometry(20, Some((8, Jump::Turned))), false, right);
     // Before the jump both loops hold the truth; the jump puts both 30 m off.
@@ -491,14 +494,14 @@ fn confident_fixes_that_agree_recover_a_30_m_odometry_jump() {
         without[7]
     );
     assert!(with[8] > 25.0, "{}", with[8]);
-    // Three agreeing confident fixes (points 8, 9, 10) overrule the prediction.
+    // Three agreeing confident fixes (points 9, 10, 11) overrule the prediction.
     assert!(
-        with[10] < 1.0,
-        "with the sequence rule: {:.1} m at point 10",
-        with[10]
+        with[11] < 1.0,
+        "with the sequence rule: {:.1} m at point 11",
+        with[11]
     );
-    assert!(matches!(&outcomes[10], FixOutcome::Accepted(s) if s.by_sequence));
-    assert!(with[10..].iter().all(|&e| e < 1.0), "{with:?}");
+    assert!(matches!(&outcomes[11], FixOutcome::Accepted(s) if s.by_sequence));
+    assert!(with[11..].iter().all(|&e| e < 1.0), "{with:?}");
     // One frame's confidence alone: the innovation gate refuses the right fixes
     // until the prediction's σ has grown past the jump.
     assert!(
@@ -658,4 +661,87 @@ fn a_step_that_turns_back_keeps_the_sigma_of_a_lost_step() {
     let pts = scripted_points(odometry_with_step_8(Point::new(10.0, 17.3)), false, right);
     let used = pts[8].motion.expect("a motion at point 8");
     assert!((used.sigma_m - 0.3).abs() < 1e-9, "σ {:.2} m", used.sigma_m);
+}
+
+/// A matcher that sees only its disk: the truth (with a little scatter) where it
+/// lies inside the prior's disk off the rim, else the best place it can reach,
+/// on the rim towards the truth, refused as such.
+fn disk_bound_fix(i: usize, truth: Point, prior: Prior) -> Fix {
+    let to_truth = truth - prior.position;
+    let reach = prior.emax_m - 2.0;
+    if to_truth.norm() <= reach {
+        return fix_with_margin(truth + scatter(i), true, 0.08);
+    }
+    let mut fix = fix_with_margin(
+        prior.position + to_truth * (prior.emax_m / to_truth.norm()),
+        false,
+        0.08,
+    );
+    fix.confidence.on_rim = true;
+    fix.confidence.eligible = false;
+    fix.confidence.refused = vec![Refusal::OnRim];
+    fix
+}
+
+#[test]
+fn a_fix_on_the_rim_is_searched_again_over_a_wider_disk() {
+    // A wrong peak measures step 8 reversed: the prediction is 40 m west of the
+    // truth, and the step's σ (10 m, a lost step's) gives a disk of about 32 m.
+    let steps = odometry_with_step_8(Point::new(-20.0, 0.0));
+    let matcher = |&i: &usize, prior: Prior| -> Result<Fix, AlignError> {
+        Ok(disk_bound_fix(i, truth(i), prior))
+    };
+    let mut cfg = SlamConfig::new(Point::new(0.0, 0.0), 5.0);
+    cfg.sequence = None;
+    let n = steps.len() + 1;
+    let mut slam = EmbedMatchSlam::new(cfg, Scripted(steps), matcher).unwrap();
+    for i in 0..n {
+        slam.push(i).unwrap();
+    }
+    let pts = slam.into_points();
+    let p8 = &pts[8];
+    let emax = p8.emax_m.expect("Embed Match ran at point 8");
+    let error = p8.estimate.distance(truth(8));
+    println!("point 8: e_max {emax:.1} m, error {error:.2} m");
+    // The first disk (about 32 m) ends short of the truth; the second, 1.5
+    // times as wide, holds it, and the fix is fused at once.
+    assert!(emax > 45.0, "e_max {emax:.1} m");
+    assert!(p8.fix.is_accepted(), "{:?}", p8.fix);
+    assert!(error < 1.0, "error at point 8: {error:.2} m");
+}
+
+#[test]
+fn a_confident_fix_where_the_previous_step_repeated_would_be_overrules_a_wrong_step() {
+    // Step 8 is a wrong peak of the right length turned by 89°: it passes every
+    // motion gate and puts the prediction 30 m off with a σ of decimetres.
+    let right = |i: usize, truth: Point| fix_with_margin(truth + scatter(i), true, 0.08);
+    let pts = scripted_points(odometry(20, Some((8, Jump::Turned))), false, right);
+    let error = pts[8].estimate.distance(truth(8));
+    println!("point 8: error {error:.2} m, {:?}", pts[8].odometry_lost);
+    assert!(error < 1.0, "error at point 8: {error:.2} m");
+    let lost = pts[8].odometry_lost.as_deref().unwrap_or("");
+    assert!(lost.contains("contradicted by a confident fix"), "{lost:?}");
+    let used = pts[8].motion.expect("a motion at point 8");
+    assert!(
+        used.delta.distance(Point::new(20.0, 0.0)) < 1e-9,
+        "{:?}",
+        used.delta
+    );
+    assert!(pts[9..]
+        .iter()
+        .all(|p| p.estimate.distance(truth(p.index)) < 1.0));
+    // A confident fix that is neither near the prediction nor near the
+    // repeated step is refused, and the measured step stands: here a copy of
+    // the place 30 m south of the truth at point 8.
+    let copy = |i: usize, truth: Point| {
+        let off = if i == 8 {
+            Point::new(0.0, -30.0)
+        } else {
+            Point::default()
+        };
+        fix_with_margin(truth + off + scatter(i), true, 0.08)
+    };
+    let pts = scripted_points(odometry(20, Some((8, Jump::Turned))), false, copy);
+    assert!(!pts[8].fix.is_accepted(), "{:?}", pts[8].fix);
+    assert!(pts[8].odometry_lost.is_none(), "{:?}", pts[8].odometry_lost);
 }
