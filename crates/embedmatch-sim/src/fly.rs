@@ -252,6 +252,7 @@ fn run_loop(
         config.calibrate_odometry = false;
         config.gate_odometry = false;
         config.sequence = None;
+        config.widen_on_rim = false;
     }
     let odometry = WithPoseError {
         inner: PhaseCorrelation::default(),

@@ -90,12 +90,14 @@ impl FlightReport {
 /// Header of [`flight_csv`].
 pub const FLIGHT_CSV_HEADER: &str = "index,distance_m,true_x,true_y,vo_x,vo_y,em_x,em_y,\
 vo_error_m,em_error_m,status,score,margin,z,emax_m,error_radius_m,accepted,fix_x,fix_y,fix_error_m,\
-sigma_m,confident,odometry_lost";
+sigma_m,confident,odometry_lost,votes,refused";
 
 /// One line per image point (CSV with the header above). `confident`: the
 /// frame's own rule accepted the fix (1/0, empty without a fix);
 /// `odometry_lost`: why LocalAlign's step was not used (commas replaced), empty
-/// where it was.
+/// where it was; `votes`: the share of windows that voted for the fix;
+/// `refused`: why the frame's own rule refused it (reasons joined by `;`). A
+/// fix that is confident and still rejected was too far from the prediction.
 pub fn flight_csv(
     truth: &[Point],
     points: &[ImagePoint],
@@ -121,7 +123,7 @@ pub fn flight_csv(
         };
         let _ = writeln!(
             s,
-            "{i},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{status},{},{},{},{},{:.3},{},{},{},{},{:.3},{},{}",
+            "{i},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{status},{},{},{},{},{:.3},{},{},{},{},{:.3},{},{},{},{}",
             report.vo.distance_m[i],
             t.x,
             t.y,
@@ -144,6 +146,11 @@ pub fn flight_csv(
             summary.map_or(String::new(), |f| u8::from(f.confident).to_string()),
             p.odometry_lost
                 .as_deref()
+                .unwrap_or_default()
+                .replace([',', '\n', '\r'], ";"),
+            opt(summary.and_then(|f| f.votes)),
+            summary
+                .map(|f| f.refused.join("; "))
                 .unwrap_or_default()
                 .replace([',', '\n', '\r'], ";"),
         );

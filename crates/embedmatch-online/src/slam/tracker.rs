@@ -128,6 +128,14 @@ pub struct SlamConfig {
     /// frame's confidence alone decides (the paper).
     #[serde(default)]
     pub sequence: Option<SequenceRule>,
+    /// Search once more over a wider disk when a fix lies on the rim of its
+    /// e_max disk ([`RIM_RESEARCH_GROWTH`]); off in the paper's loop.
+    #[serde(default = "yes")]
+    pub widen_on_rim: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl SlamConfig {
@@ -144,6 +152,7 @@ impl SlamConfig {
             calibrate_odometry: true,
             gate_odometry: true,
             sequence: Some(SequenceRule::default()),
+            widen_on_rim: true,
         }
     }
 
@@ -223,6 +232,12 @@ pub struct FixSummary {
     /// refuse it as too far from the prediction).
     #[serde(default)]
     pub confident: bool,
+    /// Share of the windows that voted for the fix, where counted.
+    #[serde(default)]
+    pub votes: Option<f64>,
+    /// Why the frame's own rule refused the fix, one reason each.
+    #[serde(default)]
+    pub refused: Vec<String>,
 }
 
 impl FixSummary {
@@ -237,6 +252,13 @@ impl FixSummary {
             agreeing,
             by_sequence: false,
             confident: fix.confidence.accepted,
+            votes: fix.confidence.votes,
+            refused: fix
+                .confidence
+                .refused
+                .iter()
+                .map(|r| r.to_string())
+                .collect(),
         }
     }
 }
@@ -604,6 +626,9 @@ where
     /// The e_max of the second search after a fix on the rim of a disk of
     /// `emax` metres; `None` where the disk cannot grow.
     fn wider_disk(&self, emax: f64) -> Option<f64> {
+        if !self.config.widen_on_rim {
+            return None;
+        }
         let wider = (RIM_RESEARCH_GROWTH * emax).min(self.config.max_emax_m);
         (wider > emax).then_some(wider)
     }
