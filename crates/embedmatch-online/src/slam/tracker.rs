@@ -614,12 +614,13 @@ where
         point.motion = Some(r.motion);
         point.predicted = r.predicted;
         point.sigma_m = r.sigma_m;
-        self.last_motion = Some(r.motion);
-        if let Some(newest) = self.recent_step_m.back_mut() {
-            *newest = r.motion.delta.norm();
-        }
-        // The odometry-only chain holds the wrong step: baselines across it
-        // would measure it, not the odometry's bias.
+        // The motion gates keep the measured step as their reference: they
+        // also steer dead reckoning for the odometry-only chain, which no fix
+        // may touch (it is the baseline the loop is measured against). The
+        // right step after the wrong one passes them as a turn does (the
+        // direction gate allows twice the step). The odometry-only chain holds
+        // the wrong step: baselines across it would measure it, not the
+        // odometry's bias.
         self.calibration.restart_baseline();
     }
 
