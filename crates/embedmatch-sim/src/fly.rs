@@ -225,7 +225,7 @@ pub fn fly(spec: &FlySpec, progress: &mut dyn FnMut(Progress)) -> Result<FlightO
 }
 
 /// Flies the poses through the EmbedMatch loop; returns its image points and the
-/// stage timings of every fix.
+/// stage timings of every search (two where a fix on the rim was searched again).
 fn run_loop(
     world: &SimWorld,
     spec: &FlySpec,

@@ -62,7 +62,8 @@ pub struct AlignerMatcher<'a> {
     aligner: &'a Aligner,
     lens: Lens,
     method: Method,
-    /// Stage timings of every fix, in order.
+    /// Stage timings of every search, in order (a frame searched again over a
+    /// wider disk, its fix on the rim of the first, has two).
     pub timings: Vec<StageTimings>,
     pub fatal: Option<OnlineError>,
 }

@@ -29,7 +29,9 @@ pub struct FlightSummary {
     pub accepted_by_sequence: usize,
     pub rejected_fixes: usize,
     pub failed_fixes: usize,
-    /// Image points where LocalAlign failed and the previous motion was reused.
+    /// Image points whose measured step was not used: LocalAlign failed or a
+    /// gate refused it (the previous motion was reused), or a confident fix
+    /// contradicted it.
     pub odometry_lost: usize,
     /// Accepted fixes farther than `wrong_fix_m` from the truth.
     pub wrong_accepted_fixes: usize,
@@ -96,7 +98,7 @@ sigma_m,confident,odometry_lost,votes,refused";
 /// frame's own rule accepted the fix (1/0, empty without a fix);
 /// `odometry_lost`: why LocalAlign's step was not used (commas replaced), empty
 /// where it was; `votes`: the share of windows that voted for the fix;
-/// `refused`: why the frame's own rule refused it (reasons joined by `;`). A
+/// `refused`: why the frame's own rule refused it (reasons joined by `; `). A
 /// fix that is confident and still rejected was too far from the prediction.
 pub fn flight_csv(
     truth: &[Point],

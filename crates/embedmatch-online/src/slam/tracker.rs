@@ -85,7 +85,7 @@ pub const DOUBTED_TURN_COS: f64 = 0.0;
 /// of a disk 32–45 m wide with the truth 32–45 m from the prediction.
 pub const RIM_RESEARCH_GROWTH: f64 = 1.5;
 /// A confident fix that the innovation gate refuses, but that lies within this
-/// share of the previous good step's length plus [`REPEATED_STEP_FLOOR_M`] of
+/// share of the previous good step's length (the motion gates' reference) plus [`REPEATED_STEP_FLOOR_M`] of
 /// where repeating that step would have put the drone, says the measured step
 /// was wrong: the loop takes the repeated step instead and fuses the fix. A
 /// wrong correlation peak that passes the motion gates (a turn of the right
@@ -129,7 +129,8 @@ pub struct SlamConfig {
     #[serde(default)]
     pub sequence: Option<SequenceRule>,
     /// Search once more over a wider disk when a fix lies on the rim of its
-    /// e_max disk ([`RIM_RESEARCH_GROWTH`]); off in the paper's loop.
+    /// e_max disk ([`RIM_RESEARCH_GROWTH`]); off in the paper's loop. A config
+    /// written before this setting existed reads it as on, the loop's default.
     #[serde(default = "yes")]
     pub widen_on_rim: bool,
 }
@@ -295,7 +296,10 @@ pub struct ImagePoint {
     pub index: usize,
     /// Dead reckoning from the start, never corrected: odometry alone.
     pub odometry_only: Point,
-    /// The previous estimate moved by this step's motion: the prior of Embed Match.
+    /// The previous estimate moved by this step's motion: the prior of Embed
+    /// Match, except where a confident fix replaced the measured step by the
+    /// repeated previous one ([`REPEATED_STEP_SHARE`]): then the prediction of
+    /// that step (Embed Match searched around the measured one).
     pub predicted: Point,
     /// The globally aligned position.
     pub estimate: Point,
@@ -308,7 +312,9 @@ pub struct ImagePoint {
     pub emax_m: Option<f64>,
     /// This step's motion; `None` at the first point.
     pub motion: Option<Motion>,
-    /// Why LocalAlign failed here, if it did (the previous motion was reused).
+    /// Why the measured step was not used, if it was not: LocalAlign failed or
+    /// a gate refused the step (the previous motion was reused), or a
+    /// confident fix contradicted it ([`REPEATED_STEP_SHARE`]).
     pub odometry_lost: Option<String>,
     pub fix: FixOutcome,
 }
@@ -444,21 +450,30 @@ where
                 ),
             };
         let repeated = match (motion, previous_good, self.points.last()) {
-            (Some(m), Some(g), Some(last)) if lost.is_none() && self.config.gate_odometry => {
-                let allowed = REPEATED_STEP_SHARE * g.delta.norm() + REPEATED_STEP_FLOOR_M;
-                changed_beyond(&m, &g, REPEATED_STEP_SHARE, REPEATED_STEP_FLOOR_M).map(|_| {
-                    let delta = if self.config.calibrate_odometry {
-                        self.calibration.correct(g.delta)
-                    } else {
-                        g.delta
-                    };
-                    RepeatedStep {
-                        motion: g,
-                        predicted: last.estimate + delta,
-                        sigma_m: last.sigma_m + g.sigma_m + allowed / 3.0,
-                        allowed_m: allowed,
-                    }
-                })
+            // Only where fixes are fused: without the innovation gate no
+            // confident fix is refused for disagreeing with the step.
+            (Some(m), Some(g), Some(last))
+                if lost.is_none() && cfg.gate_odometry && cfg.fix_sigma_m.is_some() =>
+            {
+                changed_beyond(&m, &g, REPEATED_STEP_SHARE, REPEATED_STEP_FLOOR_M).map(
+                    |(_, allowed)| {
+                        let delta = if cfg.calibrate_odometry {
+                            self.calibration.correct(g.delta)
+                        } else {
+                            g.delta
+                        };
+                        let motion = Motion {
+                            sigma_m: g.sigma_m + allowed / 3.0,
+                            ..g
+                        };
+                        RepeatedStep {
+                            motion,
+                            predicted: last.estimate + delta,
+                            sigma_m: last.sigma_m + motion.sigma_m,
+                            allowed_m: allowed,
+                        }
+                    },
+                )
             }
             _ => None,
         };
@@ -504,9 +519,18 @@ where
                     emax_m: wider,
                     ..prior
                 };
-                if let Ok(fix) = self.matcher.embed_match(&frame, prior) {
-                    point.emax_m = Some(wider);
-                    found = Ok(fix);
+                match self.matcher.embed_match(&frame, prior) {
+                    Ok(mut fix) => {
+                        // The point's cost is both searches'.
+                        if let Ok(first) = &found {
+                            fix.evaluations += first.evaluations + first.confidence_evaluations;
+                        }
+                        point.emax_m = Some(wider);
+                        found = Ok(fix);
+                    }
+                    // The wider disk leaves the map: the first fix stands.
+                    Err(AlignError::NoCoverage { .. } | AlignError::EmptyFrame) => {}
+                    Err(source) => return Err(SlamError::Align { index, source }),
                 }
             }
             point.fix = match found {
@@ -529,6 +553,8 @@ where
     /// the prediction, or by the agreement of recent fixes ([`super::sequence`]).
     /// A sequence that contradicts the prediction means the odometry is wrong
     /// (a jump): its fix replaces the estimate instead of being fused with it.
+    /// A confident fix that contradicts the measured step but agrees with the
+    /// previous one repeated (`repeated`) first replaces the step.
     fn judge(
         &mut self,
         point: &mut ImagePoint,
@@ -543,6 +569,11 @@ where
                 && fix.position.distance(r.predicted) <= r.allowed_m
         }) {
             self.take_repeated_step(point, r);
+            // Its σ is at least a third of `allowed_m`, so the gate (4σ) holds it.
+            debug_assert!(
+                !point.sigma_m.is_finite()
+                    || self.within_gate(fix.position, point.predicted, point.sigma_m)
+            );
         }
         let (predicted, sigma) = (point.predicted, point.sigma_m);
         // The sequence rule always weighs a fix against the prediction, also in
@@ -609,7 +640,10 @@ where
                 "step of {:.1} m contradicted by a confident fix that agrees with the previous step repeated",
                 m.delta.norm()
             ));
-            self.odometry_sigma_m += r.motion.sigma_m - m.sigma_m;
+            // The odometry-only chain keeps the measured step, now known to
+            // be this far off: fixes on either side of it are not compared
+            // by the sequence rule.
+            self.odometry_sigma_m += (m.delta - r.motion.delta).norm();
         }
         point.motion = Some(r.motion);
         point.predicted = r.predicted;
@@ -617,10 +651,11 @@ where
         // The motion gates keep the measured step as their reference: they
         // also steer dead reckoning for the odometry-only chain, which no fix
         // may touch (it is the baseline the loop is measured against). The
-        // right step after the wrong one passes them as a turn does (the
-        // direction gate allows twice the step). The odometry-only chain holds
-        // the wrong step: baselines across it would measure it, not the
-        // odometry's bias.
+        // right step after the wrong one usually passes them as a turn does
+        // (the direction gate allows twice the step); where it does not, it is
+        // lost, the refuted step is assumed again with a lost step's σ, and
+        // the next fix corrects it. The odometry-only chain holds the wrong
+        // step: baselines across it would measure it, not the odometry's bias.
         self.calibration.restart_baseline();
     }
 

@@ -657,8 +657,10 @@ fn a_step_that_turns_back_keeps_the_sigma_of_a_lost_step() {
         "σ {:.2} m",
         used.sigma_m
     );
-    // A turn of 60° keeps its own σ.
-    let pts = scripted_points(odometry_with_step_8(Point::new(10.0, 17.3)), false, right);
+    // A turn of 60° keeps its own σ (with fixes that no frame accepts, so
+    // that none can contradict the step).
+    let unsure = |i: usize, truth: Point| fix_with_margin(truth + scatter(i), false, 0.08);
+    let pts = scripted_points(odometry_with_step_8(Point::new(10.0, 17.3)), false, unsure);
     let used = pts[8].motion.expect("a motion at point 8");
     assert!((used.sigma_m - 0.3).abs() < 1e-9, "σ {:.2} m", used.sigma_m);
 }
@@ -687,19 +689,31 @@ fn disk_bound_fix(i: usize, truth: Point, prior: Prior) -> Fix {
 fn a_fix_on_the_rim_is_searched_again_over_a_wider_disk() {
     // A wrong peak measures step 8 reversed: the prediction is 40 m west of the
     // truth, and the step's σ (10 m, a lost step's) gives a disk of about 32 m.
-    let steps = odometry_with_step_8(Point::new(-20.0, 0.0));
-    let matcher = |&i: &usize, prior: Prior| -> Result<Fix, AlignError> {
-        Ok(disk_bound_fix(i, truth(i), prior))
+    let fly = |widen_on_rim: bool| {
+        let steps = odometry_with_step_8(Point::new(-20.0, 0.0));
+        let matcher = |&i: &usize, prior: Prior| -> Result<Fix, AlignError> {
+            Ok(disk_bound_fix(i, truth(i), prior))
+        };
+        let mut cfg = SlamConfig::new(Point::new(0.0, 0.0), 5.0);
+        cfg.sequence = None;
+        cfg.widen_on_rim = widen_on_rim;
+        let n = steps.len() + 1;
+        let mut slam = EmbedMatchSlam::new(cfg, Scripted(steps), matcher).unwrap();
+        for i in 0..n {
+            slam.push(i).unwrap();
+        }
+        slam.into_points()
     };
-    let mut cfg = SlamConfig::new(Point::new(0.0, 0.0), 5.0);
-    cfg.sequence = None;
-    let n = steps.len() + 1;
-    let mut slam = EmbedMatchSlam::new(cfg, Scripted(steps), matcher).unwrap();
-    for i in 0..n {
-        slam.push(i).unwrap();
-    }
-    let pts = slam.into_points();
+    let without = fly(false);
+    let off = without[8].estimate.distance(truth(8));
+    assert!(
+        off > 30.0,
+        "without the second search: {off:.1} m at point 8"
+    );
+    let pts = fly(true);
     let p8 = &pts[8];
+    // The turned-back step was kept (with a lost step's σ), not replaced.
+    assert!(p8.odometry_lost.is_none(), "{:?}", p8.odometry_lost);
     let emax = p8.emax_m.expect("Embed Match ran at point 8");
     let error = p8.estimate.distance(truth(8));
     println!("point 8: e_max {emax:.1} m, error {error:.2} m");
@@ -730,6 +744,9 @@ fn a_confident_fix_where_the_previous_step_repeated_would_be_overrules_a_wrong_s
     assert!(pts[9..]
         .iter()
         .all(|p| p.estimate.distance(truth(p.index)) < 1.0));
+    // No fix steers the odometry-only chain: it keeps the wrong step.
+    let wrong = pts[19].odometry_only.distance(truth(19));
+    assert!(wrong > 25.0, "odometry alone ends {wrong:.1} m off");
     // A confident fix that is neither near the prediction nor near the
     // repeated step is refused, and the measured step stands: here a copy of
     // the place 30 m south of the truth at point 8.
