@@ -342,6 +342,11 @@ pub struct EmbedMatchSlam<F, L, M> {
     matcher: M,
     previous: Option<F>,
     last_motion: Option<Motion>,
+    /// The last step the estimate moved by: `last_motion`, except after a
+    /// confident fix replaced a measured step by the repeated previous one
+    /// ([`REPEATED_STEP_SHARE`]). The next step's alternative repeats this
+    /// one; the gates keep `last_motion`, which also steers odometry alone.
+    estimate_motion: Option<Motion>,
     /// The last step LocalAlign measured, whether the gates passed it or not.
     last_measured: Option<Motion>,
     /// Lengths of the last good steps, newest last (the length gate's reference).
@@ -366,6 +371,7 @@ where
             matcher,
             previous: None,
             last_motion: None,
+            estimate_motion: None,
             last_measured: None,
             recent_step_m: std::collections::VecDeque::new(),
             points: Vec::new(),
@@ -402,7 +408,7 @@ where
     /// Match from that estimate.
     pub fn push(&mut self, frame: F) -> Result<&ImagePoint, SlamError> {
         let index = self.points.len();
-        let previous_good = self.last_motion;
+        let previous_good = self.estimate_motion;
         let cfg = &self.config;
         let (motion, lost, odometry_only, predicted, radius, sigma) =
             match (&self.previous, self.points.last()) {
@@ -478,6 +484,7 @@ where
             _ => None,
         };
         if lost.is_none() {
+            self.estimate_motion = motion;
             self.last_motion = motion;
             if let Some(m) = motion {
                 if self.recent_step_m.len() == MOTION_GATE_LENGTH_STEPS {
@@ -646,6 +653,7 @@ where
             self.odometry_sigma_m += (m.delta - r.motion.delta).norm();
         }
         point.motion = Some(r.motion);
+        self.estimate_motion = Some(r.motion);
         point.predicted = r.predicted;
         point.sigma_m = r.sigma_m;
         // The motion gates keep the measured step as their reference: they
