@@ -435,12 +435,7 @@ where
                         Some(motion),
                         lost,
                         last.odometry_only + motion.delta,
-                        last.estimate
-                            + if cfg.calibrate_odometry {
-                                self.calibration.correct(motion.delta)
-                            } else {
-                                motion.delta
-                            },
+                        last.estimate + self.corrected(motion.delta),
                         last.error_radius_m + cfg.sigma_multiplier * motion.sigma_m,
                         // Odometry errors are correlated step to step: added linearly.
                         last.sigma_m + motion.sigma_m,
@@ -463,18 +458,13 @@ where
             {
                 changed_beyond(&m, &g, REPEATED_STEP_SHARE, REPEATED_STEP_FLOOR_M).map(
                     |(_, allowed)| {
-                        let delta = if cfg.calibrate_odometry {
-                            self.calibration.correct(g.delta)
-                        } else {
-                            g.delta
-                        };
                         let motion = Motion {
                             sigma_m: g.sigma_m + allowed / 3.0,
                             ..g
                         };
                         RepeatedStep {
                             motion,
-                            predicted: last.estimate + delta,
+                            predicted: last.estimate + self.corrected(g.delta),
                             sigma_m: last.sigma_m + motion.sigma_m,
                             allowed_m: allowed,
                         }
@@ -665,6 +655,16 @@ where
         // the next fix corrects it. The odometry-only chain holds the wrong
         // step: baselines across it would measure it, not the odometry's bias.
         self.calibration.restart_baseline();
+    }
+
+    /// A step's displacement with the odometry's estimated bias removed, where
+    /// the loop calibrates it.
+    fn corrected(&self, delta: Point) -> Point {
+        if self.config.calibrate_odometry {
+            self.calibration.correct(delta)
+        } else {
+            delta
+        }
     }
 
     /// The e_max of the second search after a fix on the rim of a disk of

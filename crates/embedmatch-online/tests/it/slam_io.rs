@@ -374,11 +374,21 @@ fn scripted_points(
     sequence: bool,
     fix_for: impl Fn(usize, Point) -> Fix,
 ) -> Vec<ImagePoint> {
-    let matcher = |&i: &usize, _: Prior| -> Result<Fix, AlignError> { Ok(fix_for(i, truth(i))) };
     let mut cfg = SlamConfig::new(Point::new(0.0, 0.0), 5.0);
     if !sequence {
         cfg.sequence = None;
     }
+    points_with(steps, cfg, |i, _| fix_for(i, truth(i)))
+}
+
+/// The image points of a scripted flight under `cfg`, with fixes from
+/// `fix_for(i, prior)`.
+fn points_with(
+    steps: Vec<Result<Motion, LocalAlignError>>,
+    cfg: SlamConfig,
+    fix_for: impl Fn(usize, Prior) -> Fix,
+) -> Vec<ImagePoint> {
+    let matcher = |&i: &usize, prior: Prior| -> Result<Fix, AlignError> { Ok(fix_for(i, prior)) };
     let n = steps.len() + 1;
     let mut slam = EmbedMatchSlam::new(cfg, Scripted(steps), matcher).unwrap();
     for i in 0..n {
@@ -690,19 +700,14 @@ fn a_fix_on_the_rim_is_searched_again_over_a_wider_disk() {
     // A wrong peak measures step 8 reversed: the prediction is 40 m west of the
     // truth, and the step's σ (10 m, a lost step's) gives a disk of about 32 m.
     let fly = |widen_on_rim: bool| {
-        let steps = odometry_with_step_8(Point::new(-20.0, 0.0));
-        let matcher = |&i: &usize, prior: Prior| -> Result<Fix, AlignError> {
-            Ok(disk_bound_fix(i, truth(i), prior))
-        };
         let mut cfg = SlamConfig::new(Point::new(0.0, 0.0), 5.0);
         cfg.sequence = None;
         cfg.widen_on_rim = widen_on_rim;
-        let n = steps.len() + 1;
-        let mut slam = EmbedMatchSlam::new(cfg, Scripted(steps), matcher).unwrap();
-        for i in 0..n {
-            slam.push(i).unwrap();
-        }
-        slam.into_points()
+        points_with(
+            odometry_with_step_8(Point::new(-20.0, 0.0)),
+            cfg,
+            |i, prior| disk_bound_fix(i, truth(i), prior),
+        )
     };
     let without = fly(false);
     let off = without[8].estimate.distance(truth(8));
