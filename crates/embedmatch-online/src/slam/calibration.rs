@@ -9,6 +9,14 @@
 //! over all fix pairs is `Σ conj(o)·f / Σ |o|²`. Corrected steps `a · Δ` then
 //! drift only with the odometry's random error, not its bias, so the estimate
 //! stays close between fixes over stretches the map cannot resolve.
+//!
+//! The estimate starts from the prior "no bias" and moves away from it as fix
+//! pairs come in, each weighted by what it can resolve: the posterior mean of
+//! `a` under a prior of σ [`BIAS_PRIOR_SIGMA`] around 1 and fixes of error
+//! [`FIX_SIGMA_M`] is `(Σ conj(o)·f + λ) / (Σ |o|² + λ)` with
+//! λ = [`PRIOR_WEIGHT_M2`]. One 60 m pair already removes two thirds of the
+//! bias; the flights' largest errors were in their first frames, where a bias
+//! left uncorrected until the pairs spanned 150 m had added a metre a frame.
 
 use embedmatch_core::geom::Point;
 use serde::{Deserialize, Serialize};
@@ -22,8 +30,18 @@ pub const MAX_SCALE_ERROR: f64 = 0.15;
 pub const MAX_ROTATION_DEG: f64 = 10.0;
 /// Weight kept by earlier pairs at each new one: biases drift slowly.
 pub const FORGETTING: f64 = 0.97;
-/// The correction is applied once the pairs span this much odometry, metres.
-pub const MIN_EVIDENCE_M: f64 = 150.0;
+/// σ of each component of the bias factor before any fix: a compass good to
+/// about 2° (0.035 rad) and a barometer to about 3 % of the altitude.
+pub const BIAS_PRIOR_SIGMA: f64 = 0.033;
+/// σ of one fix's error per axis, metres (the loop's fix σ).
+pub const FIX_SIGMA_M: f64 = 1.0;
+/// Weight of the prior in the units of Σ|o|² (m²): a pair over a baseline `o`
+/// measures the factor with variance 2·σ_f²/|o|² (two fixes' errors), the prior
+/// holds it at 1 with variance σ_a², so λ = 2·σ_f²/σ_a² ≈ 1800 m². Weaker
+/// priors (600, 200 m²) left as many or fewer of the 36 tuning flights within
+/// their goal (docs/RESULTS.md).
+pub const PRIOR_WEIGHT_M2: f64 =
+    2.0 * FIX_SIGMA_M * FIX_SIGMA_M / (BIAS_PRIOR_SIGMA * BIAS_PRIOR_SIGMA);
 
 /// The running estimate of the odometry's rotation and scale bias.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -31,8 +49,6 @@ pub struct OdometryCalibration {
     /// Σ conj(o)·f (real, imaginary) and Σ |o|², with forgetting.
     num: (f64, f64),
     den: f64,
-    /// Odometry metres behind the estimate (without forgetting).
-    evidence_m: f64,
     /// The last fix used as a baseline's start: (fix position, raw odometry).
     anchor: Option<(Point, Point)>,
 }
@@ -65,16 +81,14 @@ impl OdometryCalibration {
         }
         self.num = (FORGETTING * self.num.0 + re, FORGETTING * self.num.1 + im);
         self.den = FORGETTING * self.den + oo;
-        self.evidence_m += len;
     }
 
-    /// The complex factor `(re, im)` that corrects an odometry step, identity
-    /// until enough evidence is in.
+    /// The complex factor `(re, im)` that corrects an odometry step: identity
+    /// without evidence, drawn towards the pairs' least-squares factor as their
+    /// baselines add up ([`PRIOR_WEIGHT_M2`]).
     pub fn factor(&self) -> (f64, f64) {
-        if self.evidence_m < MIN_EVIDENCE_M || self.den <= 0.0 {
-            return (1.0, 0.0);
-        }
-        (self.num.0 / self.den, self.num.1 / self.den)
+        let den = self.den + PRIOR_WEIGHT_M2;
+        ((self.num.0 + PRIOR_WEIGHT_M2) / den, self.num.1 / den)
     }
 
     /// `delta` with the estimated bias removed.
@@ -123,6 +137,26 @@ mod tests {
         assert!((rot + 3.0).abs() < 0.7, "rotation {rot}°");
         let fixed = c.correct(Point::new(cs, sn));
         assert!(fixed.distance(Point::new(1.0, 0.0)) < 0.02, "{fixed:?}");
+    }
+
+    /// The flights' first frames: one pair of fixes 100 m apart under a 3°, 4 %
+    /// bias already removes most of it (the prior holds back the rest), where a
+    /// correction that waits for 150 m of pairs removed none.
+    #[test]
+    fn one_pair_of_fixes_removes_most_of_the_bias() {
+        let (s, r) = (1.04f64, 3.0f64.to_radians());
+        let mut c = OdometryCalibration::default();
+        c.add_fix(Point::new(0.0, 0.0), Point::new(0.0, 0.0));
+        let truth = Point::new(100.0, 0.0);
+        let odometry = Point::new(100.0 * s * r.cos(), 100.0 * s * r.sin());
+        c.add_fix(truth, odometry);
+        let (scale, rot) = c.bias();
+        let share = 1e4 / (1e4 + PRIOR_WEIGHT_M2);
+        assert!((0.6..0.95).contains(&share), "prior share {share}");
+        assert!((rot + 3.0 * share).abs() < 0.05, "rotation {rot}°");
+        assert!(rot < -0.6 * 3.0, "rotation {rot}° removes too little");
+        assert!(scale < 1.0 - 0.6 * 0.04 / s, "scale {scale}");
+        assert!(scale > 1.0 / s, "scale {scale} overshoots");
     }
 
     #[test]
