@@ -12,12 +12,13 @@
 //!
 //! The estimate starts from the prior "no bias" and moves away from it as fix
 //! pairs come in, each weighted by what it can resolve: the posterior mean of
-//! `a` under a prior of σ [`BIAS_PRIOR_SIGMA`] around 1 and fixes of error
-//! [`FIX_SIGMA_M`] is `(Σ conj(o)·f + λ) / (Σ |o|² + λ)` with
+//! `a` under a prior of σ [`BIAS_PRIOR_SIGMA`] around 1 and fixes of the
+//! loop's default error σ ([`DEFAULT_FIX_SIGMA_M`]) is `(Σ conj(o)·f + λ) / (Σ |o|² + λ)` with
 //! λ = [`PRIOR_WEIGHT_M2`]. One 60 m pair already removes two thirds of the
 //! bias; the flights' largest errors were in their first frames, where a bias
 //! left uncorrected until the pairs spanned 150 m had added a metre a frame.
 
+use super::tracker::DEFAULT_FIX_SIGMA_M;
 use embedmatch_core::geom::Point;
 use serde::{Deserialize, Serialize};
 
@@ -33,15 +34,14 @@ pub const FORGETTING: f64 = 0.97;
 /// σ of each component of the bias factor before any fix: a compass good to
 /// about 2° (0.035 rad) and a barometer to about 3 % of the altitude.
 pub const BIAS_PRIOR_SIGMA: f64 = 0.033;
-/// σ of one fix's error per axis, metres (the loop's fix σ).
-pub const FIX_SIGMA_M: f64 = 1.0;
 /// Weight of the prior in the units of Σ|o|² (m²): a pair over a baseline `o`
-/// measures the factor with variance 2·σ_f²/|o|² (two fixes' errors), the prior
+/// measures the factor with variance 2·σ_f²/|o|² (two fixes' errors, σ_f the
+/// loop's default fix σ [`DEFAULT_FIX_SIGMA_M`]), the prior
 /// holds it at 1 with variance σ_a², so λ = 2·σ_f²/σ_a² ≈ 1800 m². Weaker
 /// priors (600, 200 m²) left as many or fewer of the 36 tuning flights within
 /// their goal (docs/RESULTS.md).
 pub const PRIOR_WEIGHT_M2: f64 =
-    2.0 * FIX_SIGMA_M * FIX_SIGMA_M / (BIAS_PRIOR_SIGMA * BIAS_PRIOR_SIGMA);
+    2.0 * DEFAULT_FIX_SIGMA_M * DEFAULT_FIX_SIGMA_M / (BIAS_PRIOR_SIGMA * BIAS_PRIOR_SIGMA);
 
 /// The running estimate of the odometry's rotation and scale bias.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
