@@ -17,9 +17,15 @@
 //! - a second pass correlates the two frames again over the ground they share at
 //!   the coarse shift, each windowed over that same ground, which removes the
 //!   bias towards zero shift that per-frame windows cause;
-//! - the peak-to-sidelobe ratio (PSR) of the correlation surface is the match's
-//!   strength: below [`DEFAULT_MIN_PSR`] the pair is refused, and above it the
-//!   error estimate shrinks with the PSR.
+//! - the whole-frame surface only nominates: its strongest few peaks are each
+//!   correlated again on the ground the frames share at that shift, and the one
+//!   that holds best there is the step. The per-frame windows favour short
+//!   shifts, so where the frames turn or the ground repeats, a wrong short shift
+//!   can outscore the right one on the whole frames, never on common ground;
+//! - the peak-to-sidelobe ratio (PSR) is the match's strength: of the common-
+//!   ground pass where it confirms the peak (bar [`DEFAULT_MIN_CONFIRMED_PSR`]),
+//!   else of the whole-frame surface (bar [`DEFAULT_MIN_PSR`]); the error
+//!   estimate shrinks with the whole-frame PSR.
 //!
 //! Residual rotation (a heading error) is not estimated: there is no log-polar
 //! stage. A heading error of δ rad shifts a pixel at radius r by about r·δ, which
@@ -44,6 +50,24 @@ pub const DEFAULT_MIN_PSR: f64 = 10.0;
 /// procedural flights the refused peaks had PSR 5.1–10; 6 keeps the weakest,
 /// which are noise-level peaks, out.
 pub const DEFAULT_MIN_WEAK_PSR: f64 = 6.0;
+/// How many of the whole-frame surface's strongest peaks (local maxima at least
+/// the PSR exclusion apart) are correlated again on common ground. On the 36
+/// tuning flights (scenes 51–53, 61–63; 3 600 pairs) the highest peak was more
+/// than 2 m wrong on 99 pairs; among the four highest, the one with the strongest
+/// common-ground PSR was right on 37 of them, and no right step was lost.
+pub const DEFAULT_CANDIDATES: usize = 4;
+/// A peak the common-ground pass confirms is the step where that pass's PSR is
+/// at least this, whatever the whole-frame PSR. On the tuning flights, right
+/// steps chosen that way had common-ground PSR 15–230 (all but 7 of 3 538 at 20
+/// or more), wrong ones 5–35 (59 of 62 below 20); of the pairs whose whole-frame
+/// PSR was under [`DEFAULT_MIN_PSR`], 85 of 138 are steps of that strength, right
+/// within 2 m.
+pub const DEFAULT_MIN_CONFIRMED_PSR: f64 = 20.0;
+/// Where the highest whole-frame peak does not hold on common ground (its
+/// refinement moves or lacks ground), a lower one replaces it only with a
+/// common-ground PSR of at least this: the highest peak was right on 20 such
+/// pairs of the tuning flights, beside lower peaks confirmed at up to 26.
+pub const DEFAULT_MIN_OVERRIDE_PSR: f64 = 30.0;
 /// A shift beyond this fraction of the frame side that the second pass could not
 /// confirm on the frames' common ground is refused: the coarse peak alone is
 /// not trusted that far. Confirmed shifts are bounded by the overlap instead.
@@ -71,6 +95,14 @@ pub struct PhaseCorrelationConfig {
     /// Peaks between this and `min_psr` are refused with their motion attached
     /// as a weak candidate; below it, without.
     pub min_weak_psr: f64,
+    /// Whole-frame peaks tried on common ground (1: the highest only).
+    pub candidates: usize,
+    /// Common-ground PSR at which a confirmed peak is the step; `None`: every
+    /// peak is judged by the whole-frame PSR against `min_psr`.
+    pub min_confirmed_psr: Option<f64>,
+    /// Common-ground PSR a lower peak needs to replace a highest one that does
+    /// not hold on common ground.
+    pub min_override_psr: f64,
     pub max_shift_fraction: f64,
     pub mask_feather_px: usize,
     pub min_overlap: f64,
@@ -83,6 +115,9 @@ impl Default for PhaseCorrelationConfig {
             peak_sigma_px: DEFAULT_PEAK_SIGMA_PX,
             min_psr: DEFAULT_MIN_PSR,
             min_weak_psr: DEFAULT_MIN_WEAK_PSR,
+            candidates: DEFAULT_CANDIDATES,
+            min_confirmed_psr: Some(DEFAULT_MIN_CONFIRMED_PSR),
+            min_override_psr: DEFAULT_MIN_OVERRIDE_PSR,
             max_shift_fraction: DEFAULT_MAX_SHIFT_FRACTION,
             mask_feather_px: DEFAULT_MASK_FEATHER_PX,
             min_overlap: DEFAULT_MIN_OVERLAP,
@@ -102,6 +137,21 @@ impl PhaseCorrelationConfig {
         }
         if !(self.min_weak_psr.is_finite() && self.min_weak_psr >= 0.0) {
             return bad("minimum weak-candidate PSR must be a non-negative number");
+        }
+        if !(1..=MAX_CANDIDATES).contains(&self.candidates) {
+            return bad(&format!(
+                "candidate peaks must be 1 to {MAX_CANDIDATES}, not {}",
+                self.candidates
+            ));
+        }
+        if !self
+            .min_confirmed_psr
+            .is_none_or(|p| p.is_finite() && p >= 0.0)
+        {
+            return bad("minimum confirmed PSR must be a non-negative number");
+        }
+        if !(self.min_override_psr.is_finite() && self.min_override_psr >= 0.0) {
+            return bad("minimum override PSR must be a non-negative number");
         }
         if !(self.max_shift_fraction > 0.0 && self.max_shift_fraction <= 0.5) {
             return bad("maximum shift must be a fraction of the frame in (0, 0.5]");
@@ -123,7 +173,11 @@ pub struct PeakShift {
     /// Shift of the second frame's content relative to the first (x right, y down).
     pub dx_px: f64,
     pub dy_px: f64,
+    /// Whole-frame PSR of the surface's highest peak: the error model's input.
     pub psr: f64,
+    /// The PSR the match was judged by: the common-ground pass's where it
+    /// confirmed the peak, else `psr`.
+    pub strength: f64,
     /// Metres per pixel at which the shift was measured.
     pub gsd_m: f64,
 }
@@ -137,6 +191,9 @@ pub struct PhaseCorrelation {
     plans: Vec<Fft2d>,
 }
 
+/// Most whole-frame peaks a configuration may try: each costs up to nine
+/// common-ground correlations.
+pub const MAX_CANDIDATES: usize = 16;
 /// 2-D plans kept between calls.
 const PLAN_CACHE: usize = 6;
 /// Common ground smaller than this (pixels per side) is not refined on.
@@ -226,6 +283,17 @@ impl PhaseCorrelation {
         b: Placed,
         (w, h): (usize, usize),
     ) -> Result<Peak, LocalAlignError> {
+        let (peak, _) = self.correlation_surface(a, b, (w, h))?;
+        Ok(peak)
+    }
+
+    /// [`Self::correlate`], keeping the surface (`w × h`, row-major).
+    fn correlation_surface(
+        &mut self,
+        a: Placed,
+        b: Placed,
+        (w, h): (usize, usize),
+    ) -> Result<(Peak, Vec<f32>), LocalAlignError> {
         let mut fa = windowed(a.frame, a.rect, a.offset, w, h)?;
         let mut fb = windowed(b.frame, b.rect, b.offset, w, h)?;
         let sigma = self.config.peak_sigma_px;
@@ -235,7 +303,7 @@ impl PhaseCorrelation {
         cross_power(&mut fa, &fb, w, h, sigma);
         fft.inverse(&mut fa);
         let surface: Vec<f32> = fa.iter().map(|c| c.re).collect();
-        Ok(find_peak(&surface, w, h, sigma))
+        Ok((find_peak(&surface, w, h, sigma), surface))
     }
 
     /// The second pass: both frames cropped to the ground they share at the
@@ -329,6 +397,48 @@ impl PhaseCorrelation {
         Ok(best)
     }
 
+    /// Of the whole-frame surface's strongest peaks ([`DEFAULT_CANDIDATES`]),
+    /// the one that holds best on common ground ([`Self::resolve_alias`]): the
+    /// strongest common-ground PSR, where the highest peak itself does not hold
+    /// only at [`DEFAULT_MIN_OVERRIDE_PSR`] or more. `None` where no candidate
+    /// holds.
+    fn best_candidate(
+        &mut self,
+        pair: OnCanvas<'_>,
+        top: &Peak,
+        surface: &[f32],
+        (w, h): (usize, usize),
+    ) -> Result<Option<Peak>, LocalAlignError> {
+        let top_fine = self.resolve_alias(pair, top, (w, h))?;
+        let mut best = top_fine.as_ref().map(|p| (p.dx, p.dy, p.psr));
+        let bar = top_fine
+            .as_ref()
+            .map_or(self.config.min_override_psr, |p| p.psr);
+        let excl = exclusion_px(self.config.peak_sigma_px);
+        let others = local_maxima(surface, w, h, excl, self.config.candidates);
+        for (x, y) in others.into_iter().skip(1) {
+            let wrap = |p: usize, n: usize| {
+                if p > n / 2 {
+                    p as f64 - n as f64
+                } else {
+                    p as f64
+                }
+            };
+            let candidate = Peak {
+                dx: wrap(x, w),
+                dy: wrap(y, h),
+                psr: top.psr,
+            };
+            if let Some(fine) = self.resolve_alias(pair, &candidate, (w, h))? {
+                let beats = best.map_or(fine.psr >= bar, |(_, _, psr)| fine.psr > psr.max(bar));
+                if beats {
+                    best = Some((fine.dx, fine.dy, fine.psr));
+                }
+            }
+        }
+        Ok(best.map(|(dx, dy, psr)| Peak { dx, dy, psr }))
+    }
+
     fn plan(&mut self, w: usize, h: usize) -> &mut Fft2d {
         if let Some(i) = self
             .plans
@@ -390,15 +500,21 @@ impl PhaseCorrelation {
             rect: Rect::whole(frame),
             offset,
         };
-        let coarse = self.correlate(whole(&a, oa), whole(&b, ob), (w, h))?;
+        let (coarse, surface) = self.correlation_surface(whole(&a, oa), whole(&b, ob), (w, h))?;
         let pair = OnCanvas {
             a: &a,
             oa,
             b: &b,
             ob,
         };
-        let confirmed = self.resolve_alias(pair, &coarse, (w, h))?;
+        let confirmed = self.best_candidate(pair, &coarse, &surface, (w, h))?;
         let unconfirmed = confirmed.is_none();
+        // `strength`: the PSR the bars judge; the error model keeps the
+        // whole-frame PSR it was fitted on.
+        let (strength, bar) = match (&confirmed, self.config.min_confirmed_psr) {
+            (Some(fine), Some(bar)) => (fine.psr, bar),
+            _ => (coarse.psr, self.config.min_psr),
+        };
         let peak = match confirmed {
             Some(fine) => Peak {
                 psr: coarse.psr,
@@ -413,11 +529,19 @@ impl PhaseCorrelation {
             return Err(LocalAlignError::ShiftTooLarge { shift_px, max_px });
         }
         let ambiguous = |weak| LocalAlignError::Ambiguous {
-            psr: peak.psr,
-            need: self.config.min_psr,
+            psr: strength,
+            need: bar,
             weak,
         };
-        if peak.psr < self.config.min_weak_psr.min(self.config.min_psr) {
+        // The weak bar keeps its ratio to the bar: common-ground PSRs run
+        // higher than whole-frame ones (two frames of independent noise can
+        // confirm one of several candidates at 6).
+        let weak_bar = if self.config.min_psr > 0.0 {
+            self.config.min_weak_psr * bar / self.config.min_psr
+        } else {
+            self.config.min_weak_psr
+        };
+        if strength < weak_bar.min(bar) {
             return Err(ambiguous(None));
         }
         let share = overlap_share(&a, oa, &b, ob, sx.round() as i64, sy.round() as i64);
@@ -428,10 +552,11 @@ impl PhaseCorrelation {
             dx_px: sx - (cb[0] - ca[0]),
             dy_px: sy - (cb[1] - ca[1]),
             psr: peak.psr,
+            strength,
             gsd_m: gsd,
         };
         let enough_ground = share >= self.config.min_overlap;
-        if peak.psr < self.config.min_psr {
+        if strength < bar {
             // Between the weak bar and the PSR bar: a candidate where the
             // frames share enough ground.
             return Err(ambiguous(enough_ground.then(|| shift.motion())));
@@ -454,7 +579,7 @@ impl PeakShift {
         Motion {
             delta: Point::new(-self.dx_px * self.gsd_m, self.dy_px * self.gsd_m),
             sigma_m: sigma_px(self.psr) * self.gsd_m,
-            quality: self.psr,
+            quality: self.strength,
         }
     }
 }
@@ -673,6 +798,7 @@ fn cross_power(a: &mut [Complex32], b: &[Complex32], w: usize, h: usize, sigma_p
     }
 }
 
+#[derive(Clone, Copy)]
 struct Peak {
     dx: f64,
     dy: f64,
@@ -700,7 +826,7 @@ fn find_peak(s: &[f32], w: usize, h: usize, sigma_px: f64) -> Peak {
         }
     };
     // Sidelobe statistics: everything farther than a few peak widths from the peak.
-    let excl = (4.0 * sigma_px).ceil().max(3.0) as i64;
+    let excl = exclusion_px(sigma_px) as i64;
     let (mut sum, mut sum2, mut n) = (0.0f64, 0.0f64, 0usize);
     for y in 0..h as i64 {
         let dy = (y - yi).rem_euclid(h as i64);
@@ -733,6 +859,52 @@ fn find_peak(s: &[f32], w: usize, h: usize, sigma_px: f64) -> Peak {
         dy: wrap(py, h) + fy,
         psr,
     }
+}
+
+/// Half-width (pixels) of the square around a peak that its sidelobes, and
+/// other candidate peaks, lie outside: a few peak widths.
+fn exclusion_px(sigma_px: f64) -> usize {
+    (4.0 * sigma_px).ceil().max(3.0) as usize
+}
+
+/// Pixel positions of the `k` highest local maxima (each at least its 8
+/// neighbours, on the circular surface) of which no two lie within `excl`
+/// pixels of each other in both axes, highest first.
+fn local_maxima(s: &[f32], w: usize, h: usize, excl: usize, k: usize) -> Vec<(usize, usize)> {
+    let at =
+        |x: i64, y: i64| s[(y.rem_euclid(h as i64) as usize) * w + x.rem_euclid(w as i64) as usize];
+    let mut maxima: Vec<(f32, usize, usize)> = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            let v = s[y * w + x];
+            let (xi, yi) = (x as i64, y as i64);
+            let is_max = (-1..=1)
+                .flat_map(|dy| (-1..=1).map(move |dx| (dx, dy)))
+                .filter(|&d| d != (0, 0))
+                .all(|(dx, dy)| v >= at(xi + dx, yi + dy));
+            if is_max && v.is_finite() {
+                maxima.push((v, x, y));
+            }
+        }
+    }
+    maxima.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let apart = |a: usize, b: usize, n: usize| {
+        let d = a.abs_diff(b);
+        d.min(n - d) > excl
+    };
+    let mut taken: Vec<(usize, usize)> = Vec::new();
+    for (_, x, y) in maxima {
+        if taken.len() == k {
+            break;
+        }
+        if taken
+            .iter()
+            .all(|&(tx, ty)| apart(x, tx, w) || apart(y, ty, h))
+        {
+            taken.push((x, y));
+        }
+    }
+    taken
 }
 
 /// Offset of the maximum of a peak sampled at −1, 0, +1: exact for a Gaussian
@@ -790,4 +962,72 @@ fn overlap_share(
         }
     }
     both as f64 / count_a.min(count_b).max(1) as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 32 × 32 surface with Gaussian bumps of the given heights at the given
+    /// pixels.
+    fn bumps(at: &[(usize, usize, f32)]) -> Vec<f32> {
+        let n = 32;
+        let mut s = vec![0.0f32; n * n];
+        for &(bx, by, height) in at {
+            for y in 0..n {
+                for x in 0..n {
+                    let dx = (x as f32 - bx as f32)
+                        .abs()
+                        .min(n as f32 - (x as f32 - bx as f32).abs());
+                    let dy = (y as f32 - by as f32)
+                        .abs()
+                        .min(n as f32 - (y as f32 - by as f32).abs());
+                    s[y * n + x] += height * (-(dx * dx + dy * dy) / 2.0).exp();
+                }
+            }
+        }
+        s
+    }
+
+    #[test]
+    fn local_maxima_are_the_highest_separate_peaks_in_order() {
+        // A shoulder beside the highest bump is not a peak of its own; a bump
+        // across the wrap-around edge is one peak, not two.
+        let s = bumps(&[
+            (10, 10, 5.0),
+            (12, 10, 1.0),
+            (20, 25, 3.0),
+            (31, 0, 4.0),
+            (0, 16, 2.0),
+        ]);
+        let found = local_maxima(&s, 32, 32, 3, 3);
+        assert_eq!(found, vec![(10, 10), (31, 0), (20, 25)]);
+        assert_eq!(local_maxima(&s, 32, 32, 3, 1), vec![(10, 10)]);
+        assert_eq!(local_maxima(&s, 32, 32, 3, 10).len(), 4);
+    }
+
+    #[test]
+    fn a_configuration_outside_its_range_is_refused() {
+        for bad in [
+            PhaseCorrelationConfig {
+                candidates: 0,
+                ..Default::default()
+            },
+            PhaseCorrelationConfig {
+                candidates: MAX_CANDIDATES + 1,
+                ..Default::default()
+            },
+            PhaseCorrelationConfig {
+                min_confirmed_psr: Some(f64::NAN),
+                ..Default::default()
+            },
+            PhaseCorrelationConfig {
+                min_override_psr: -1.0,
+                ..Default::default()
+            },
+        ] {
+            assert!(PhaseCorrelation::new(bad.clone()).is_err(), "{bad:?}");
+        }
+        assert!(PhaseCorrelation::new(PhaseCorrelationConfig::default()).is_ok());
+    }
 }

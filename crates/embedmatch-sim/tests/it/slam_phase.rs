@@ -374,6 +374,74 @@ fn measures_steps_beyond_the_coarse_limit_confirmed_on_common_ground() {
     println!("{steps} steps of 42–47 % of the frame: worst error {worst:.3} m");
 }
 
+/// Steps of 36–44 % of the frame over rows of fields 6 m apart, with
+/// rectification masks of up to ±45° (a turn): the per-frame windows weaken the
+/// true peak on the whole frames, and a copy of the rows nearer zero shift can
+/// outscore it there; on the ground the frames share at each shift only the
+/// true one holds. Measured against the correlation before the common-ground
+/// choice (`candidates: 1`, every peak judged by its whole-frame PSR) on the
+/// same pairs: 0 wrong and 3 refused of 24, against 6 wrong and 1 refused.
+#[test]
+fn confirms_long_steps_over_repeated_rows_on_common_ground() {
+    let (side, gsd) = (256u32, 0.25);
+    let frame_m = side as f64 * gsd;
+    let pairs = 24;
+    let mut tex = Texture::new(31);
+    for w in &mut tex.waves {
+        w.2 = w.2.map(|a| a * 0.5);
+    }
+    let f = std::f64::consts::TAU / 6.0;
+    tex.waves.push(([f, 0.0], 0.0, [9.0, 7.0, 5.0]));
+    let count = |pc: &mut PhaseCorrelation| {
+        let mut rng = StdRng::seed_from_u64(31);
+        let (mut wrong, mut refused) = (0usize, 0usize);
+        for _ in 0..pairs {
+            let sign = if rng.random() { 1.0 } else { -1.0 };
+            let delta = Point::new(
+                sign * rng.random_range(0.36..0.44) * frame_m,
+                rng.random_range(-0.05..0.05) * frame_m,
+            );
+            let p = Photometry {
+                gain: rng.random_range(0.8..1.2),
+                offset: rng.random_range(-15.0..15.0),
+                noise: 4.0,
+            };
+            let start = Point::new(
+                rng.random_range(-300.0..300.0),
+                rng.random_range(-300.0..300.0),
+            );
+            let ra = Some(rng.random_range(-45.0..45.0));
+            let rb = Some(rng.random_range(-45.0..45.0));
+            let a = render(&tex, start, side, gsd, p, ra, &mut rng);
+            let b = render(&tex, start + delta, side, gsd, p, rb, &mut rng);
+            match pc.relative_motion(&a, &b) {
+                Ok(m) if m.delta.distance(delta) > 1.0 => wrong += 1,
+                Ok(_) => {}
+                Err(_) => refused += 1,
+            }
+        }
+        (wrong, refused)
+    };
+    let chosen = count(&mut PhaseCorrelation::default());
+    let whole_frame = count(
+        &mut PhaseCorrelation::new(PhaseCorrelationConfig {
+            candidates: 1,
+            min_confirmed_psr: None,
+            ..Default::default()
+        })
+        .unwrap(),
+    );
+    println!(
+        "{pairs} long steps over rows: wrong / refused {} / {} chosen on common ground, \
+         {} / {} by the whole-frame peak",
+        chosen.0, chosen.1, whole_frame.0, whole_frame.1
+    );
+    assert_eq!(chosen.0, 0, "wrong steps: {chosen:?}");
+    assert!(chosen.1 <= 6, "refused: {chosen:?}");
+    // The pairs provoke the failure the choice removes.
+    assert!(whole_frame.0 >= 3, "{whole_frame:?}");
+}
+
 #[test]
 fn refuses_featureless_mismatched_and_non_overlapping_pairs() {
     let mut rng = StdRng::seed_from_u64(4);
