@@ -57,16 +57,18 @@ pub const DEFAULT_MIN_WEAK_PSR: f64 = 6.0;
 /// common-ground PSR was right on 37 of them, and no right step was lost.
 pub const DEFAULT_CANDIDATES: usize = 4;
 /// A peak the common-ground pass confirms is the step where that pass's PSR is
-/// at least this, whatever the whole-frame PSR. On the tuning flights, right
-/// steps chosen that way had common-ground PSR 15–230 (all but 7 of 3 538 at 20
-/// or more), wrong ones 5–35 (59 of 62 below 20); of the pairs whose whole-frame
-/// PSR was under [`DEFAULT_MIN_PSR`], 85 of 138 are steps of that strength, right
-/// within 2 m.
+/// at least this, whatever the whole-frame PSR. On the tuning flights the
+/// confirmed steps within 2 m of the truth had common-ground PSR 15–1 500 (6 of
+/// 3 516 below 20), the wrong ones 5–34 (41 of 44 below 20); of the pairs whose
+/// whole-frame PSR was under [`DEFAULT_MIN_PSR`], 85 of 138 are steps of that
+/// strength, all within 2 m.
 pub const DEFAULT_MIN_CONFIRMED_PSR: f64 = 20.0;
 /// Where the highest whole-frame peak does not hold on common ground (its
 /// refinement moves or lacks ground), a lower one replaces it only with a
-/// common-ground PSR of at least this: the highest peak was right on 20 such
-/// pairs of the tuning flights, beside lower peaks confirmed at up to 26.
+/// common-ground PSR of at least this. On the tuning flights the highest peak
+/// did not hold on 54 pairs: on 24 it was right, beside wrong lower peaks
+/// confirmed at 6–27; on 30 it was wrong, and on 12 of those a lower peak within
+/// 2 m of the truth was confirmed at 42–109.
 pub const DEFAULT_MIN_OVERRIDE_PSR: f64 = 30.0;
 /// A shift beyond this fraction of the frame side that the second pass could not
 /// confirm on the frames' common ground is refused: the coarse peak alone is

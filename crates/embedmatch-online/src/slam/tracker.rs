@@ -38,7 +38,17 @@ pub const DEFAULT_MIN_EMAX_M: f64 = 32.0;
 /// a fix is more likely wrong than right, and the scan's cost keeps growing.
 pub const DEFAULT_MAX_EMAX_M: f64 = 80.0;
 /// A fused fix farther from the prediction than this many combined σ is refused.
-pub const INNOVATION_GATE_SIGMAS: f64 = 4.0;
+/// The prediction's σ adds the steps' σ linearly, an upper bound for errors
+/// that are correlated from step to step, so right fixes lie well inside it:
+/// over 162 flights (the tuning and held-out sets of docs/RESULTS.md) 10 096
+/// fused fixes within 5 m of the truth had a median of 0.27 and 14 beyond 3
+/// combined σ, half of them the first right fix after a look-alike was fused.
+/// The look-alike places 20–41 m off that the loop fused lay at 2.9–4.0σ. At
+/// 3σ instead of 4σ, with a doubted step's σ raised to keep a reversal inside
+/// the gate ([`DOUBTED_SIGMA_FRACTION`]), 8 of 180 flights improved (41.5 →
+/// 13.6 m at most), none got worse, and the wrong fixes fused on the 144
+/// held-out ones fell from 21 to 12.
+pub const INNOVATION_GATE_SIGMAS: f64 = 3.0;
 /// A measured step may differ from the previous one by at most this many times
 /// the previous step's length plus [`MOTION_GATE_FLOOR_M`] (a reversal at
 /// constant speed differs by twice the step).
@@ -68,13 +78,18 @@ pub const MOTION_GATE_LENGTH_STEPS: usize = 5;
 pub const WEAK_STEP_GATE_SHARE: f64 = 0.8;
 pub const WEAK_STEP_GATE_FLOOR_M: f64 = 2.0;
 /// A measured step that turns back by more than 90° from the previous good one
-/// passes the gates (a drone may turn back) but keeps the σ of a lost step: a
+/// passes the gates (a drone may turn back) but gets the σ of a doubted step
+/// ([`DOUBTED_SIGMA_FRACTION`]; before the 3σ gate, a lost step's): a
 /// wrong correlation peak over repeated ground often measures the step
 /// reversed, 40 m from the truth on a 20 m step, and with its own σ (a few
 /// decimetres) the next search disk and the innovation gate exclude the truth.
 /// On the tuning flights (scenes 51–53, 61–63) it made no flight worse and
 /// brought the lawnmower flights' median maximum from 29.9 to 19.6 m.
 pub const DOUBTED_TURN_COS: f64 = 0.0;
+/// σ of a doubted step ([`DOUBTED_TURN_COS`]) as a share of its length: a step
+/// measured reversed where the drone went on lies two steps from the truth,
+/// which this σ keeps inside the innovation gate.
+pub const DOUBTED_SIGMA_FRACTION: f64 = 2.0 / INNOVATION_GATE_SIGMAS;
 /// A fix on the rim of its e_max disk says the truth may lie outside it: the
 /// loop searches once more from the same prior over a disk this many times as
 /// wide (at most the largest e_max). A lost step repeats the previous one with
@@ -566,7 +581,7 @@ where
                 && fix.position.distance(r.predicted) <= r.allowed_m
         }) {
             self.take_repeated_step(point, r);
-            // Its σ is at least a third of `allowed_m`, so the gate (4σ) holds it.
+            // Its σ is at least a third of `allowed_m`, so the gate (3σ) holds it.
             debug_assert!(
                 !point.sigma_m.is_finite()
                     || self.within_gate(fix.position, point.predicted, point.sigma_m)
@@ -765,7 +780,7 @@ where
         })
     }
 
-    /// `m`, with the σ of a lost step where it turns back from the previous
+    /// `m`, with the σ of a doubted step where it turns back from the previous
     /// good step by more than [`DOUBTED_TURN_COS`] allows.
     fn doubted_if_turned_back(&self, m: Motion) -> Motion {
         let Some(last) = self.last_motion.filter(|_| self.config.gate_odometry) else {
@@ -777,7 +792,7 @@ where
             return m;
         }
         Motion {
-            sigma_m: m.sigma_m.max(LOST_SIGMA_FRACTION * a),
+            sigma_m: m.sigma_m.max(DOUBTED_SIGMA_FRACTION * a),
             ..m
         }
     }

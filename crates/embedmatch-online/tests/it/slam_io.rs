@@ -3,6 +3,7 @@
 
 use embedmatch_core::align::{AlignError, Confidence, Fix, Prior, Refusal};
 use embedmatch_core::geom::Point;
+use embedmatch_online::slam::tracker::DOUBTED_SIGMA_FRACTION;
 use embedmatch_online::slam::tum::{aligned_poses, format_tum, parse_tum, TumOdometry};
 use embedmatch_online::slam::{
     geojson::geojson, read_tum, write_geojson, write_tum, EmbedMatchSlam, FixOutcome,
@@ -646,7 +647,7 @@ fn odometry_with_step_8(at8: Point) -> Vec<Result<Motion, LocalAlignError>> {
 }
 
 #[test]
-fn a_step_that_turns_back_keeps_the_sigma_of_a_lost_step() {
+fn a_step_that_turns_back_keeps_the_sigma_of_a_doubted_step() {
     let right = |i: usize, truth: Point| fix_with_margin(truth + scatter(i), true, 0.08);
     // A wrong peak that measures the 20 m step reversed: 40 m from the truth.
     let pts = scripted_points(odometry_with_step_8(Point::new(-20.0, 0.0)), false, right);
@@ -658,12 +659,13 @@ fn a_step_that_turns_back_keeps_the_sigma_of_a_lost_step() {
     assert!(pts[8].odometry_lost.is_none(), "{:?}", pts[8].odometry_lost);
     // With its own σ (0.3 m) the fixes, 40 m from the prediction, are outside
     // the innovation gate: measured, the loop then stays 39.9 m off to the end
-    // (sequence rule off). With a lost step's σ the fix at point 8 is fused.
+    // (sequence rule off). With a doubted step's σ, two thirds of its length,
+    // two steps of error are inside the 3σ gate and the fix at point 8 is fused.
     let back = (8..errors.len()).find(|&i| errors[i] < 1.0);
     assert!(back.is_some_and(|i| i <= 9), "back within 1 m at {back:?}");
     let used = pts[8].motion.expect("a motion at point 8");
     assert!(
-        (used.sigma_m - 10.0).abs() < 1e-9,
+        (used.sigma_m - 20.0 * DOUBTED_SIGMA_FRACTION).abs() < 1e-9,
         "σ {:.2} m",
         used.sigma_m
     );
@@ -697,14 +699,18 @@ fn disk_bound_fix(i: usize, truth: Point, prior: Prior) -> Fix {
 
 #[test]
 fn a_fix_on_the_rim_is_searched_again_over_a_wider_disk() {
-    // A wrong peak measures step 8 reversed: the prediction is 40 m west of the
-    // truth, and the step's σ (10 m, a lost step's) gives a disk of about 32 m.
+    // A wrong peak measures step 8 as 14 m back west: the prediction is 34 m
+    // west of the truth, and the doubted step's σ (9.3 m) gives a disk of 32 m
+    // that ends short of it. The fixes replace the estimate here (no fusion):
+    // a fused fix is held by the 3σ innovation gate to about the first disk's
+    // radius, so one found past it is followed only through the sequence rule.
     let fly = |widen_on_rim: bool| {
         let mut cfg = SlamConfig::new(Point::new(0.0, 0.0), 5.0);
         cfg.sequence = None;
+        cfg.fix_sigma_m = None;
         cfg.widen_on_rim = widen_on_rim;
         points_with(
-            odometry_with_step_8(Point::new(-20.0, 0.0)),
+            odometry_with_step_8(Point::new(-14.0, 0.0)),
             cfg,
             |i, prior| disk_bound_fix(i, truth(i), prior),
         )
@@ -717,13 +723,13 @@ fn a_fix_on_the_rim_is_searched_again_over_a_wider_disk() {
     );
     let pts = fly(true);
     let p8 = &pts[8];
-    // The turned-back step was kept (with a lost step's σ), not replaced.
+    // The turned-back step was kept (with a doubted step's σ), not replaced.
     assert!(p8.odometry_lost.is_none(), "{:?}", p8.odometry_lost);
     let emax = p8.emax_m.expect("Embed Match ran at point 8");
     let error = p8.estimate.distance(truth(8));
     println!("point 8: e_max {emax:.1} m, error {error:.2} m");
-    // The first disk (about 32 m) ends short of the truth; the second, 1.5
-    // times as wide, holds it, and the fix is fused at once.
+    // The first disk (32 m) ends short of the truth; the second, 1.5 times as
+    // wide, holds it.
     assert!(emax > 45.0, "e_max {emax:.1} m");
     assert!(p8.fix.is_accepted(), "{:?}", p8.fix);
     assert!(error < 1.0, "error at point 8: {error:.2} m");
