@@ -21,7 +21,7 @@
 //!   correlated again on the ground the frames share at that shift, and the one
 //!   that holds best there is the step. The per-frame windows favour short
 //!   shifts, so where the frames turn or the ground repeats, a wrong short shift
-//!   can outscore the right one on the whole frames, never on common ground;
+//!   can outscore the right one on the whole frames, rarely on common ground;
 //! - the peak-to-sidelobe ratio (PSR) is the match's strength: of the common-
 //!   ground pass where it confirms the peak (bar [`DEFAULT_MIN_CONFIRMED_PSR`]),
 //!   else of the whole-frame surface (bar [`DEFAULT_MIN_PSR`]); the error
@@ -41,20 +41,24 @@ use rustfft::FftPlanner;
 /// Width (standard deviation, pixels) of the Gaussian the correlation peak is
 /// shaped into. One pixel keeps the peak sharp yet sampled by its neighbours.
 pub const DEFAULT_PEAK_SIGMA_PX: f64 = 1.0;
-/// Pairs whose correlation peak stands fewer standard deviations above the rest of
-/// the surface are refused: below this, wrong peaks on textureless or
-/// non-overlapping pairs were common in our measurements (tests/slam_phase.rs).
+/// Pairs whose whole-frame correlation peak stands fewer standard deviations
+/// above the rest of the surface are refused (a peak the common-ground pass
+/// confirms is judged by [`DEFAULT_MIN_CONFIRMED_PSR`] instead): below this,
+/// wrong peaks on textureless or non-overlapping pairs were common in our
+/// measurements (tests/slam_phase.rs).
 pub const DEFAULT_MIN_PSR: f64 = 10.0;
-/// A peak below [`DEFAULT_MIN_PSR`] but at least this strong is reported with its
-/// motion as a weak candidate ([`LocalAlignError::Ambiguous`]). On the held-out
+/// A whole-frame peak below [`DEFAULT_MIN_PSR`] but at least this strong (a
+/// confirmed one: the same share of its own bar) is reported with its motion as
+/// a weak candidate ([`LocalAlignError::Ambiguous`]). On the held-out
 /// procedural flights the refused peaks had PSR 5.1–10; 6 keeps the weakest,
 /// which are noise-level peaks, out.
 pub const DEFAULT_MIN_WEAK_PSR: f64 = 6.0;
-/// How many of the whole-frame surface's strongest peaks (local maxima at least
-/// the PSR exclusion apart) are correlated again on common ground. On the 36
-/// tuning flights (scenes 51–53, 61–63; 3 600 pairs) the highest peak was more
-/// than 2 m wrong on 99 pairs; among the four highest, the one with the strongest
-/// common-ground PSR was right on 37 of them, and no right step was lost.
+/// How many of the whole-frame surface's strongest peaks (local maxima more
+/// than the PSR exclusion apart) are correlated again on common ground. On the
+/// 36 tuning flights (scenes 51–53, 61–63; 3 600 pairs) the highest peak was
+/// more than 2 m wrong on 99 pairs; among the four highest, the one with the
+/// strongest common-ground PSR was right on 37 of them, and no right step
+/// became wrong.
 pub const DEFAULT_CANDIDATES: usize = 4;
 /// A peak the common-ground pass confirms is the step where that pass's PSR is
 /// at least this, whatever the whole-frame PSR. On the tuning flights the
@@ -94,8 +98,9 @@ pub const SIGMA_PSR_PX: f64 = 2.0;
 pub struct PhaseCorrelationConfig {
     pub peak_sigma_px: f64,
     pub min_psr: f64,
-    /// Peaks between this and `min_psr` are refused with their motion attached
-    /// as a weak candidate; below it, without.
+    /// Whole-frame peaks between this and `min_psr` are refused with their
+    /// motion attached as a weak candidate, below it without; a confirmed peak's
+    /// weak bar is the same share of `min_confirmed_psr`.
     pub min_weak_psr: f64,
     /// Whole-frame peaks tried on common ground (1: the highest only).
     pub candidates: usize,
@@ -399,11 +404,10 @@ impl PhaseCorrelation {
         Ok(best)
     }
 
-    /// Of the whole-frame surface's strongest peaks ([`DEFAULT_CANDIDATES`]),
-    /// the one that holds best on common ground ([`Self::resolve_alias`]): the
-    /// strongest common-ground PSR, where the highest peak itself does not hold
-    /// only at [`DEFAULT_MIN_OVERRIDE_PSR`] or more. `None` where no candidate
-    /// holds.
+    /// Of the whole-frame surface's `candidates` strongest peaks, the one that
+    /// holds best on common ground ([`Self::resolve_alias`]): the strongest
+    /// common-ground PSR, where the highest peak itself does not hold only at
+    /// `min_override_psr` or more. `None` where no candidate holds.
     fn best_candidate(
         &mut self,
         pair: OnCanvas<'_>,
@@ -412,8 +416,13 @@ impl PhaseCorrelation {
         (w, h): (usize, usize),
     ) -> Result<Option<Peak>, LocalAlignError> {
         let top_fine = self.resolve_alias(pair, top, (w, h))?;
+        if self.config.candidates == 1 {
+            return Ok(top_fine);
+        }
         let mut best = top_fine.as_ref().map(|p| (p.dx, p.dy, p.psr));
-        let bar = top_fine
+        // What a lower peak must reach: the highest one's common-ground PSR,
+        // or the override bar where the highest does not hold.
+        let floor = top_fine
             .as_ref()
             .map_or(self.config.min_override_psr, |p| p.psr);
         let excl = exclusion_px(self.config.peak_sigma_px);
@@ -432,7 +441,7 @@ impl PhaseCorrelation {
                 psr: top.psr,
             };
             if let Some(fine) = self.resolve_alias(pair, &candidate, (w, h))? {
-                let beats = best.map_or(fine.psr >= bar, |(_, _, psr)| fine.psr > psr.max(bar));
+                let beats = best.map_or(fine.psr >= floor, |(_, _, psr)| fine.psr > psr);
                 if beats {
                     best = Some((fine.dx, fine.dy, fine.psr));
                 }
@@ -538,10 +547,11 @@ impl PhaseCorrelation {
         // The weak bar keeps its ratio to the bar: common-ground PSRs run
         // higher than whole-frame ones (two frames of independent noise can
         // confirm one of several candidates at 6).
+        // With no whole-frame bar there is no share to keep: no weak range.
         let weak_bar = if self.config.min_psr > 0.0 {
             self.config.min_weak_psr * bar / self.config.min_psr
         } else {
-            self.config.min_weak_psr
+            bar
         };
         if strength < weak_bar.min(bar) {
             return Err(ambiguous(None));

@@ -40,14 +40,18 @@ pub const DEFAULT_MAX_EMAX_M: f64 = 80.0;
 /// A fused fix farther from the prediction than this many combined σ is refused.
 /// The prediction's σ adds the steps' σ linearly, an upper bound for errors
 /// that are correlated from step to step, so right fixes lie well inside it:
-/// over 162 flights (the tuning and held-out sets of docs/RESULTS.md) 10 096
+/// over 162 flights (the tuning sets and the held-out sets up to scenes
+/// 131–133 of docs/RESULTS.md, with the 4σ gate) 10 096
 /// fused fixes within 5 m of the truth had a median of 0.27 and 14 beyond 3
 /// combined σ, half of them the first right fix after a look-alike was fused.
 /// The look-alike places 20–41 m off that the loop fused lay at 2.9–4.0σ. At
 /// 3σ instead of 4σ, with a doubted step's σ raised to keep a reversal inside
 /// the gate ([`DOUBTED_SIGMA_FRACTION`]), 8 of 180 flights improved (41.5 →
 /// 13.6 m at most), none got worse, and the wrong fixes fused on the 144
-/// held-out ones fell from 21 to 12.
+/// held-out ones fell from 21 to 12. The e_max disk's radius is also about 3σ,
+/// so a fused fix that the second search of a fix on the rim finds past it
+/// ([`RIM_RESEARCH_GROWTH`]) is refused by the gate and followed only through
+/// the sequence rule.
 pub const INNOVATION_GATE_SIGMAS: f64 = 3.0;
 /// A measured step may differ from the previous one by at most this many times
 /// the previous step's length plus [`MOTION_GATE_FLOOR_M`] (a reversal at
@@ -84,7 +88,8 @@ pub const WEAK_STEP_GATE_FLOOR_M: f64 = 2.0;
 /// reversed, 40 m from the truth on a 20 m step, and with its own σ (a few
 /// decimetres) the next search disk and the innovation gate exclude the truth.
 /// On the tuning flights (scenes 51–53, 61–63) it made no flight worse and
-/// brought the lawnmower flights' median maximum from 29.9 to 19.6 m.
+/// brought the lawnmower flights' median maximum from 29.9 to 19.6 m (measured
+/// with that σ, half the step, and the 4σ gate of the time).
 pub const DOUBTED_TURN_COS: f64 = 0.0;
 /// σ of a doubted step ([`DOUBTED_TURN_COS`]) as a share of its length: a step
 /// measured reversed where the drone went on lies two steps from the truth,
@@ -474,7 +479,7 @@ where
                 changed_beyond(&m, &g, REPEATED_STEP_SHARE, REPEATED_STEP_FLOOR_M).map(
                     |(_, allowed)| {
                         let motion = Motion {
-                            sigma_m: g.sigma_m + allowed / 3.0,
+                            sigma_m: g.sigma_m + allowed / INNOVATION_GATE_SIGMAS,
                             ..g
                         };
                         RepeatedStep {
