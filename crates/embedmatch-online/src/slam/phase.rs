@@ -883,17 +883,21 @@ fn exclusion_px(sigma_px: f64) -> usize {
 /// neighbours, on the circular surface) of which no two lie within `excl`
 /// pixels of each other in both axes, highest first.
 fn local_maxima(s: &[f32], w: usize, h: usize, excl: usize, k: usize) -> Vec<(usize, usize)> {
-    let at =
-        |x: i64, y: i64| s[(y.rem_euclid(h as i64) as usize) * w + x.rem_euclid(w as i64) as usize];
+    // The neighbours' rows and columns, wrapped once per row and column rather
+    // than per sample: the scan visits every pixel of the canvas.
+    let before = |i: usize, n: usize| if i == 0 { n - 1 } else { i - 1 };
+    let after = |i: usize, n: usize| if i + 1 == n { 0 } else { i + 1 };
     let mut maxima: Vec<(f32, usize, usize)> = Vec::new();
     for y in 0..h {
+        let rows = [before(y, h) * w, y * w, after(y, h) * w];
         for x in 0..w {
             let v = s[y * w + x];
-            let (xi, yi) = (x as i64, y as i64);
-            let is_max = (-1..=1)
-                .flat_map(|dy| (-1..=1).map(move |dx| (dx, dy)))
-                .filter(|&d| d != (0, 0))
-                .all(|(dx, dy)| v >= at(xi + dx, yi + dy));
+            let cols = [before(x, w), x, after(x, w)];
+            let is_max = rows.iter().enumerate().all(|(r, &row)| {
+                cols.iter()
+                    .enumerate()
+                    .all(|(c, &col)| (r == 1 && c == 1) || v >= s[row + col])
+            });
             if is_max && v.is_finite() {
                 maxima.push((v, x, y));
             }
