@@ -419,35 +419,25 @@ impl PhaseCorrelation {
         if self.config.candidates == 1 {
             return Ok(top_fine);
         }
-        let mut best = top_fine.as_ref().map(|p| (p.dx, p.dy, p.psr));
+        let mut best = top_fine;
         // What a lower peak must reach: the highest one's common-ground PSR,
         // or the override bar where the highest does not hold.
-        let floor = top_fine
-            .as_ref()
-            .map_or(self.config.min_override_psr, |p| p.psr);
+        let floor = top_fine.map_or(self.config.min_override_psr, |p| p.psr);
         let excl = exclusion_px(self.config.peak_sigma_px);
         let others = local_maxima(surface, w, h, excl, self.config.candidates);
         for (x, y) in others.into_iter().skip(1) {
-            let wrap = |p: usize, n: usize| {
-                if p > n / 2 {
-                    p as f64 - n as f64
-                } else {
-                    p as f64
-                }
-            };
             let candidate = Peak {
-                dx: wrap(x, w),
-                dy: wrap(y, h),
+                dx: signed_px(x, w),
+                dy: signed_px(y, h),
                 psr: top.psr,
             };
             if let Some(fine) = self.resolve_alias(pair, &candidate, (w, h))? {
-                let beats = best.map_or(fine.psr >= floor, |(_, _, psr)| fine.psr > psr);
-                if beats {
-                    best = Some((fine.dx, fine.dy, fine.psr));
+                if best.map_or(fine.psr >= floor, |b| fine.psr > b.psr) {
+                    best = Some(fine);
                 }
             }
         }
-        Ok(best.map(|(dx, dy, psr)| Peak { dx, dy, psr }))
+        Ok(best)
     }
 
     fn plan(&mut self, w: usize, h: usize) -> &mut Fft2d {
@@ -830,13 +820,6 @@ fn find_peak(s: &[f32], w: usize, h: usize, sigma_px: f64) -> Peak {
     let (xi, yi) = (px as i64, py as i64);
     let fx = subpixel(at(xi - 1, yi), vmax, at(xi + 1, yi));
     let fy = subpixel(at(xi, yi - 1), vmax, at(xi, yi + 1));
-    let wrap = |p: usize, n: usize| {
-        if p > n / 2 {
-            p as f64 - n as f64
-        } else {
-            p as f64
-        }
-    };
     // Sidelobe statistics: everything farther than a few peak widths from the peak.
     let excl = exclusion_px(sigma_px) as i64;
     let (mut sum, mut sum2, mut n) = (0.0f64, 0.0f64, 0usize);
@@ -867,9 +850,19 @@ fn find_peak(s: &[f32], w: usize, h: usize, sigma_px: f64) -> Peak {
         0.0
     };
     Peak {
-        dx: wrap(px, w) + fx,
-        dy: wrap(py, h) + fy,
+        dx: signed_px(px, w) + fx,
+        dy: signed_px(py, h) + fy,
         psr,
+    }
+}
+
+/// Pixel `p` of a circular axis of `n` pixels as a shift: past the middle it
+/// is the negative shift it aliases.
+fn signed_px(p: usize, n: usize) -> f64 {
+    if p > n / 2 {
+        p as f64 - n as f64
+    } else {
+        p as f64
     }
 }
 

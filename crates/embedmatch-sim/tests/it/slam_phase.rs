@@ -326,6 +326,21 @@ impl RectifiedFrame for OffCentre {
     }
 }
 
+/// The photometry (one for both frames) and the first frame's position of a
+/// long-step pair, drawn in that order.
+fn long_step_pair(rng: &mut StdRng) -> (Photometry, Point) {
+    let p = Photometry {
+        gain: rng.random_range(0.8..1.2),
+        offset: rng.random_range(-15.0..15.0),
+        noise: 4.0,
+    };
+    let start = Point::new(
+        rng.random_range(-300.0..300.0),
+        rng.random_range(-300.0..300.0),
+    );
+    (p, start)
+}
+
 /// Steps beyond the coarse peak's limit (40 % of the frame side), confirmed by
 /// the second pass on common ground: before, each was refused as too large,
 /// and a step past half the canvas peaked at its alias (the step minus the
@@ -349,15 +364,7 @@ fn measures_steps_beyond_the_coarse_limit_confirmed_on_common_ground() {
             2 => Point::new(across, along),
             _ => Point::new(across, -along),
         };
-        let p = Photometry {
-            gain: rng.random_range(0.8..1.2),
-            offset: rng.random_range(-15.0..15.0),
-            noise: 4.0,
-        };
-        let start = Point::new(
-            rng.random_range(-300.0..300.0),
-            rng.random_range(-300.0..300.0),
-        );
+        let (p, start) = long_step_pair(&mut rng);
         let a = render(&tex, start, side, gsd, p, None, &mut rng);
         let b = render(&tex, start + delta, side, gsd, p, None, &mut rng);
         let m = pc
@@ -401,15 +408,7 @@ fn confirms_long_steps_over_repeated_rows_on_common_ground() {
                 sign * rng.random_range(0.36..0.44) * frame_m,
                 rng.random_range(-0.05..0.05) * frame_m,
             );
-            let p = Photometry {
-                gain: rng.random_range(0.8..1.2),
-                offset: rng.random_range(-15.0..15.0),
-                noise: 4.0,
-            };
-            let start = Point::new(
-                rng.random_range(-300.0..300.0),
-                rng.random_range(-300.0..300.0),
-            );
+            let (p, start) = long_step_pair(&mut rng);
             let ra = Some(rng.random_range(-45.0..45.0));
             let rb = Some(rng.random_range(-45.0..45.0));
             let a = render(&tex, start, side, gsd, p, ra, &mut rng);
