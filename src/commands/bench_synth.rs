@@ -1,7 +1,7 @@
 //! `embedmatch bench-synth`: the optimisers' robustness on synthetic fields.
 
 use anyhow::Context;
-use embedmatch_core::align::Method;
+use embedmatch_core::align::{LearningRate, Method};
 use embedmatch_sim::robustness::{self, RobustnessConfig, RobustnessReport};
 use embedmatch_sim::FrameNoise;
 
@@ -58,10 +58,12 @@ pub struct Args {
     /// Include every trial's outcome in the JSON (calibration of the confidence).
     #[arg(long, requires = "json")]
     records: bool,
-    /// The paper optimiser's first step as a share of the frame width; 0: the
-    /// fixed learning rate of 400 m² per unit of gradient instead.
-    #[arg(long, default_value_t = embedmatch_core::align::paper::DEFAULT_FIRST_STEP_FRACTION)]
-    paper_first_step: f64,
+    /// How the paper optimiser sets its learning rate: `contrast:ALPHA` (α·h² over
+    /// the MEA contrast of the e_max disk), `first-step:SHARE` (the first step
+    /// this share of the frame width long) or `fixed:RATE` (m² per unit of
+    /// gradient).
+    #[arg(long, default_value = "contrast:1.25", value_parser = parse_rate)]
+    paper_rate: LearningRate,
     /// One JSON object instead of the table.
     #[arg(long)]
     json: bool,
@@ -103,7 +105,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             a.method
         },
         keep_records: a.records,
-        paper_first_step_fraction: (a.paper_first_step > 0.0).then_some(a.paper_first_step),
+        paper_rate: a.paper_rate,
     };
     if let Some(f) = &field {
         let g = f.grid();
@@ -158,4 +160,22 @@ fn print_table(r: &RobustnessReport) -> anyhow::Result<()> {
         )?;
     }
     Ok(())
+}
+
+/// `contrast:ALPHA`, `first-step:SHARE` or `fixed:RATE`, each a positive number.
+fn parse_rate(text: &str) -> Result<LearningRate, String> {
+    let (kind, value) = text.split_once(':').ok_or_else(|| {
+        format!("{text:?}: expected contrast:ALPHA, first-step:SHARE or fixed:RATE")
+    })?;
+    let v: f64 = value
+        .parse()
+        .ok()
+        .filter(|v: &f64| v.is_finite() && *v > 0.0)
+        .ok_or_else(|| format!("{value:?}: not a positive number"))?;
+    match kind {
+        "contrast" => Ok(LearningRate::Contrast(v)),
+        "first-step" => Ok(LearningRate::FirstStep(v)),
+        "fixed" => Ok(LearningRate::Fixed(v)),
+        _ => Err(format!("{kind:?}: expected contrast, first-step or fixed")),
+    }
 }

@@ -2,7 +2,7 @@
 //! known truth, aligned from priors at a set distance, scored per method.
 
 use super::{FrameNoise, FrameSynth, RandomField, SynthError};
-use embedmatch_core::align::{self, AlignConfig, Method, Prior};
+use embedmatch_core::align::{self, AlignConfig, LearningRate, Method, PaperConfig, Prior};
 use embedmatch_core::field::{EmbeddingField, Grid};
 use embedmatch_core::geom::Point;
 use embedmatch_core::mea::{square_layout, Mea};
@@ -37,9 +37,8 @@ pub struct RobustnessConfig {
     pub methods: Vec<Method>,
     /// Keep every trial's outcome in the report (for calibration and plots).
     pub keep_records: bool,
-    /// The paper optimiser's first step as a share of the frame width; `None`:
-    /// its fixed learning rate ([`embedmatch_core::align::PaperConfig`]).
-    pub paper_first_step_fraction: Option<f64>,
+    /// How the paper optimiser sets its learning rate.
+    pub paper_rate: LearningRate,
 }
 
 impl Default for RobustnessConfig {
@@ -64,9 +63,7 @@ impl Default for RobustnessConfig {
             outside_share: 0.0,
             methods: vec![Method::Paper, Method::Adam, Method::Search, Method::Global],
             keep_records: false,
-            paper_first_step_fraction: Some(
-                embedmatch_core::align::paper::DEFAULT_FIRST_STEP_FRACTION,
-            ),
+            paper_rate: PaperConfig::default().rate,
         }
     }
 }
@@ -290,7 +287,7 @@ pub fn run(
     }
     let mut config = AlignConfig::default();
     config.paper.frame_width_m = cfg.frame_m;
-    config.paper.first_step_fraction = cfg.paper_first_step_fraction;
+    config.paper.rate = cfg.paper_rate;
     let methods = cfg
         .methods
         .iter()

@@ -17,7 +17,7 @@ mod search;
 pub use adam::AdamConfig;
 pub use confidence::{AcceptRule, Confidence, Refusal};
 pub use global::GlobalConfig;
-pub use paper::PaperConfig;
+pub use paper::{LearningRate, PaperConfig};
 pub use search::SearchConfig;
 
 use crate::geom::{coordinate_text, Point};

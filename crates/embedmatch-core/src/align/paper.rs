@@ -5,11 +5,18 @@
 //!
 //! The paper gives no learning rate we can reuse: a rate in m² per unit of
 //! gradient depends on the MEA surface's contrast, which changes with the field,
-//! the embedder and the season. So the first step's length is set instead, as a
-//! share of the frame width ([`PaperConfig::first_step_fraction`]): the rate is
-//! that length over the first gradient's magnitude, and is then halved as the
-//! paper does. `first_step_fraction: None` keeps a fixed rate
-//! ([`PaperConfig::learning_rate`]).
+//! the embedder and the season. So the rate is set from the surface itself
+//! ([`LearningRate::Contrast`]): near a peak of contrast `c` and width `w`, the
+//! gradient is about `c·d/w²` at a distance `d`, so a rate of `α·h²/c` (h the
+//! difference step, which is of the order of `w`) moves a share of the way to
+//! the peak that does not depend on the contrast, nor on where in the basin
+//! the prior lies. The contrast is the MEA at the prior and on two rings of the
+//! e_max disk, their maximum less their mean. The rate is then halved as the
+//! paper does. Setting the first step's length instead
+//! ([`LearningRate::FirstStep`], the rate is that length over the first
+//! gradient) depends on the first gradient, which is small where the prior
+//! lies in the basin's flat tail and large on its flank, and a fixed rate
+//! ([`LearningRate::Fixed`]) depends on the contrast.
 
 use super::confidence::best_of;
 use super::{local_fix, AcceptRule, AlignError, Fix, Prior, TraceStep};
@@ -27,20 +34,45 @@ pub const DEFAULT_FRAME_WIDTH_M: f64 = 64.0;
 /// can reuse (it depends on the embedder's MEA contrast); this one measured best of
 /// {100, 200, 400, 800, 1600} on the default synthetic fields (README).
 pub const DEFAULT_LEARNING_RATE: f64 = 400.0;
-/// The first step's length as a share of the frame width (the normalised step).
+/// The first step's length as a share of the frame width, for
+/// [`LearningRate::FirstStep`]: the best of 5–30 % on field seeds 1–5.
 pub const DEFAULT_FIRST_STEP_FRACTION: f64 = 0.05;
+/// α of [`LearningRate::Contrast`]: rate = α·h²/contrast. Chosen on field seeds
+/// 1–5 (`bench-synth --method paper`, 200 frames, at 20° and 60°: 100 % within
+/// 1 m at 1.25, 99.5–100 % at 1.5, 96.5–100 % at 1.75 and 93.5–100 % at 3; at
+/// 1.0 seed 2 fell to 94.5 %, at 0.5 the steps are too short to reach the peak
+/// in ten iterations).
+pub const DEFAULT_CONTRAST_ALPHA: f64 = 1.25;
+/// MEA samples on each of the two rings (at half e_max and at e_max) that
+/// measure the surface's contrast for [`LearningRate::Contrast`].
+pub const CONTRAST_RING_SAMPLES: usize = 8;
+
+/// How the paper optimiser's learning rate is set (module docs).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LearningRate {
+    /// m² per unit of MEA gradient, as the paper has it.
+    Fixed(f64),
+    /// The first step is this share of the frame width long.
+    FirstStep(f64),
+    /// α·h²/contrast, the contrast measured on the e_max disk.
+    Contrast(f64),
+}
+
+impl LearningRate {
+    fn is_valid(&self) -> bool {
+        let (Self::Fixed(v) | Self::FirstStep(v) | Self::Contrast(v)) = *self;
+        v.is_finite() && v > 0.0
+    }
+}
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct PaperConfig {
     pub iterations: usize,
     pub step_fraction: f64,
     pub frame_width_m: f64,
-    /// Fixed rate, m² per unit of MEA gradient: used when
-    /// `first_step_fraction` is `None`, or when the first gradient is zero.
-    pub learning_rate: f64,
-    /// The first step is this share of the frame width long, whatever the
-    /// surface's contrast: the rate is set from the first gradient.
-    pub first_step_fraction: Option<f64>,
+    /// How the rate is set; where the surface gives no contrast or gradient to
+    /// set it from, [`DEFAULT_LEARNING_RATE`] (the step is then zero anyway).
+    pub rate: LearningRate,
 }
 
 impl Default for PaperConfig {
@@ -49,8 +81,7 @@ impl Default for PaperConfig {
             iterations: PAPER_ITERATIONS,
             step_fraction: PAPER_STEP_FRACTION,
             frame_width_m: DEFAULT_FRAME_WIDTH_M,
-            learning_rate: DEFAULT_LEARNING_RATE,
-            first_step_fraction: Some(DEFAULT_FIRST_STEP_FRACTION),
+            rate: LearningRate::Contrast(DEFAULT_CONTRAST_ALPHA),
         }
     }
 }
@@ -58,14 +89,9 @@ impl Default for PaperConfig {
 impl PaperConfig {
     fn validate(&self) -> Result<(), AlignError> {
         let ok = |v: f64| v.is_finite() && v > 0.0;
-        if !(ok(self.step_fraction)
-            && ok(self.frame_width_m)
-            && ok(self.learning_rate)
-            && self.first_step_fraction.is_none_or(ok))
-        {
+        if !(ok(self.step_fraction) && ok(self.frame_width_m) && self.rate.is_valid()) {
             return Err(AlignError::InvalidConfig(
-                "paper: step fraction, frame width, learning rate and first step must be positive"
-                    .into(),
+                "paper: step fraction, frame width and learning rate must be positive".into(),
             ));
         }
         Ok(())
@@ -92,17 +118,22 @@ pub(super) fn align(
     }];
     let mut p = start;
     let mut last = s0.score;
-    let mut lr = cfg.learning_rate;
+    let mut lr = match cfg.rate {
+        LearningRate::Fixed(rate) => rate,
+        LearningRate::Contrast(alpha) => match disk_contrast(mea, prior, s0.score) {
+            Some(c) => alpha * h * h / c,
+            None => DEFAULT_LEARNING_RATE,
+        },
+        LearningRate::FirstStep(_) => DEFAULT_LEARNING_RATE,
+    };
     for k in 0..cfg.iterations {
         let Some(g) = difference_gradient(mea, p, h) else {
             break;
         };
-        if k == 0 {
+        if let (0, LearningRate::FirstStep(f)) = (k, cfg.rate) {
             let norm = g.norm();
-            if let Some(f) = cfg.first_step_fraction {
-                if norm > 0.0 && norm.is_finite() {
-                    lr = f * cfg.frame_width_m / norm;
-                }
+            if norm > 0.0 && norm.is_finite() {
+                lr = f * cfg.frame_width_m / norm;
             }
         }
         let next = p + g * lr;
@@ -138,6 +169,28 @@ pub(super) fn align(
     ))
 }
 
+/// The MEA surface's contrast on the e_max disk: the maximum less the mean of
+/// the MEA at the prior (`at_prior`) and on rings at half e_max and at e_max
+/// (the second turned half a sample against the first). `None` where the
+/// samples show no contrast.
+fn disk_contrast(mea: &Mea, prior: Prior, at_prior: f64) -> Option<f64> {
+    let mut scores = vec![at_prior];
+    let n = CONTRAST_RING_SAMPLES;
+    for (ring, radius) in [0.5, 1.0].into_iter().enumerate() {
+        for j in 0..n {
+            let t = std::f64::consts::TAU * (j as f64 + 0.5 * ring as f64) / n as f64;
+            let p = prior.position + Point::new(t.cos(), t.sin()) * (radius * prior.emax_m);
+            if let Some(s) = mea.score(p) {
+                scores.push(s.score);
+            }
+        }
+    }
+    let mean = scores.iter().sum::<f64>() / scores.len() as f64;
+    let max = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let contrast = max - mean;
+    (contrast > 0.0 && contrast.is_finite()).then_some(contrast)
+}
+
 /// Symmetric difference quotient of MEA at `p`; a component whose samples fall
 /// outside coverage is taken one-sided, or as zero when neither side exists.
 fn difference_gradient(mea: &Mea, p: Point, h: f64) -> Option<Point> {
@@ -156,5 +209,30 @@ fn difference_gradient(mea: &Mea, p: Point, h: f64) -> Option<Point> {
     match (gx, gy) {
         (None, None) => None,
         (gx, gy) => Some(Point::new(gx.unwrap_or(0.0), gy.unwrap_or(0.0))),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rates_that_are_not_positive_numbers_are_refused() {
+        for rate in [
+            LearningRate::Contrast(0.0),
+            LearningRate::FirstStep(-0.05),
+            LearningRate::Fixed(f64::NAN),
+            LearningRate::Contrast(f64::INFINITY),
+        ] {
+            let cfg = PaperConfig {
+                rate,
+                ..PaperConfig::default()
+            };
+            assert!(
+                matches!(cfg.validate(), Err(AlignError::InvalidConfig(_))),
+                "{rate:?}"
+            );
+        }
+        assert!(PaperConfig::default().validate().is_ok());
     }
 }

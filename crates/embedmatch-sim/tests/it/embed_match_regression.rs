@@ -2,7 +2,7 @@
 //! the paper's Fig. 4 experiment, the optimisers' success rates, global search and
 //! the rejection of wrong priors.
 
-use embedmatch_core::align::Method;
+use embedmatch_core::align::{LearningRate, Method, PaperConfig};
 use embedmatch_core::field::Grid;
 use embedmatch_core::geom::Point;
 use embedmatch_core::mea::{square_layout, Mea};
@@ -134,7 +134,35 @@ fn global_finds_the_truth_on_a_500m_field_without_a_prior() {
     assert_eq!(g.accepted, 6, "{g:?}");
 }
 
-/// The paper's optimiser with its normalised first step, on field seeds drawn
+/// Success within 1 m of the paper's optimiser under `rate` on field `seed`.
+fn paper_within_1m(seed: u64, noise_deg: f64, rate: LearningRate) -> f64 {
+    let cfg = RobustnessConfig {
+        trials: 100,
+        seed,
+        noise: FrameNoise {
+            noise_deg,
+            ..RobustnessConfig::default().noise
+        },
+        methods: vec![Method::Paper],
+        paper_rate: rate,
+        ..Default::default()
+    };
+    robustness::run(&cfg, None).unwrap().methods[0].success_rate_1m
+}
+
+/// A field seed on which a first step of 5 % of the frame overshoots: the rate
+/// set from the first gradient depends on where in the basin the prior lies,
+/// the rate set from the disk's contrast does not.
+#[test]
+fn the_rate_from_the_contrast_holds_where_the_first_step_rate_overshoots() {
+    let first_step = paper_within_1m(713_170, 20.0, LearningRate::FirstStep(0.05));
+    let contrast = paper_within_1m(713_170, 20.0, PaperConfig::default().rate);
+    println!("field seed 713170, 20°: first step {first_step:.2}, contrast {contrast:.2}");
+    assert!(first_step < 0.9, "first step: {first_step:.2}");
+    assert!(contrast >= 0.97, "contrast: {contrast:.2}");
+}
+
+/// The paper's optimiser with its normalised step, on field seeds drawn
 /// here at random (printed, so a failure can be rerun), at the benchmark's
 /// default noise (60°) and at 20°, where a fixed learning rate overshoots the
 /// steeper surfaces (seeds 1–15 at 20°: 64–96 % within 1 m with the fixed rate).
@@ -145,26 +173,15 @@ fn the_normalised_paper_step_succeeds_on_random_field_seeds() {
         .collect();
     for &seed in &seeds {
         for noise_deg in [20.0, 60.0] {
-            let cfg = RobustnessConfig {
-                trials: 100,
-                seed,
-                noise: FrameNoise {
-                    noise_deg,
-                    ..RobustnessConfig::default().noise
-                },
-                methods: vec![Method::Paper],
-                ..Default::default()
-            };
-            let report = robustness::run(&cfg, None).unwrap();
-            let m = &report.methods[0];
+            let within = paper_within_1m(seed, noise_deg, PaperConfig::default().rate);
             println!(
                 "field seed {seed}, noise {noise_deg}°: {:.1} % within 1 m",
-                100.0 * m.success_rate_1m
+                100.0 * within
             );
             assert!(
-                m.success_rate_1m >= 0.9,
+                within >= 0.95,
                 "field seed {seed}, noise {noise_deg}°: {:.1} % within 1 m",
-                100.0 * m.success_rate_1m
+                100.0 * within
             );
         }
     }
