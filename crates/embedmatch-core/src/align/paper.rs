@@ -38,10 +38,11 @@ pub const DEFAULT_LEARNING_RATE: f64 = 400.0;
 /// [`LearningRate::FirstStep`]: the best of 5–30 % on field seeds 1–5.
 pub const DEFAULT_FIRST_STEP_FRACTION: f64 = 0.05;
 /// α of [`LearningRate::Contrast`]: rate = α·h²/contrast. Chosen on field seeds
-/// 1–5 (`bench-synth --method paper`, 200 frames, at 20° and 60°: 100 % within
-/// 1 m at 1.25, 99.5–100 % at 1.5, 96.5–100 % at 1.75 and 93.5–100 % at 3; at
-/// 1.0 seed 2 fell to 94.5 %, at 0.5 the steps are too short to reach the peak
-/// in ten iterations).
+/// 1–5 (`bench-synth --method paper`, 200 frames, 20° and 60°; within 1 m:
+/// 99.5–100 % at 1.25 and 100 % at 1.5, 96–99.5 % at 2, 93–97.5 % at 3, where
+/// steps overshoot; 94–100 % at 1.0, and none at 0.5, where ten steps are too
+/// short to reach the peak). On 31 field seeds not used to choose: 100 % on
+/// every one at both noises (docs/RESULTS.md).
 pub const DEFAULT_CONTRAST_ALPHA: f64 = 1.25;
 /// MEA samples on each of the two rings (at half e_max and at e_max) that
 /// measure the surface's contrast for [`LearningRate::Contrast`].
