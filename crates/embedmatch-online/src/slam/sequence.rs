@@ -12,8 +12,9 @@
 //!
 //! Agreeing fixes are accepted in two cases, and only these:
 //! - they also agree with the loop's prediction (odometry since the last
-//!   accepted fix): the sequence then only adds evidence the frame's own bars
-//!   could not give, and the fix is fused as any other;
+//!   accepted fix), within a tighter gate than a confident fix's: the
+//!   sequence then only adds evidence the frame's own bars could not give, and
+//!   the fix is fused as any other;
 //! - they contradict the prediction, and each of them is one the frame's
 //!   confidence accepts: the odometry jumped, and the fix replaces the estimate.
 //!
@@ -47,6 +48,15 @@ pub const DEFAULT_GATE_SIGMAS: f64 = 3.0;
 /// compared: across a step the odometry lost, its σ makes the gate so wide that
 /// agreement says nothing.
 pub const DEFAULT_MAX_BETWEEN_SIGMA_M: f64 = 3.0;
+/// A run of fixes that the frames refuse is fused only when the newest lies
+/// within this many combined σ of the loop's prediction (the loop's own
+/// innovation gate is 3σ). On 180 procedural flights (docs/RESULTS.md) the 225
+/// fixes within 5 m of the truth that the rule accepted lay at most 1.43σ from
+/// the prediction (median 0.42σ, 95th percentile 1.04σ); the one it accepted
+/// far off, a look-alike 21 m away over a flight's repeated fields that three
+/// frames in a row scored alike, lay at 2.92σ, and the loop then fused a second
+/// look-alike 30 m off from it.
+pub const DEFAULT_PREDICTION_GATE_SIGMAS: f64 = 2.0;
 
 /// When a run of fixes that agree is accepted although one frame's confidence
 /// refuses each of them.
@@ -57,6 +67,14 @@ pub struct SequenceRule {
     pub min_margin: f64,
     pub gate_sigmas: f64,
     pub max_between_sigma_m: f64,
+    /// How near the prediction, in combined σ, a run the frames refuse must
+    /// lie to be fused ([`DEFAULT_PREDICTION_GATE_SIGMAS`]).
+    #[serde(default = "default_prediction_gate_sigmas")]
+    pub prediction_gate_sigmas: f64,
+}
+
+fn default_prediction_gate_sigmas() -> f64 {
+    DEFAULT_PREDICTION_GATE_SIGMAS
 }
 
 impl Default for SequenceRule {
@@ -67,6 +85,7 @@ impl Default for SequenceRule {
             min_margin: DEFAULT_MIN_MARGIN,
             gate_sigmas: DEFAULT_GATE_SIGMAS,
             max_between_sigma_m: DEFAULT_MAX_BETWEEN_SIGMA_M,
+            prediction_gate_sigmas: DEFAULT_PREDICTION_GATE_SIGMAS,
         }
     }
 }
@@ -87,6 +106,11 @@ impl SequenceRule {
         }
         if !(self.max_between_sigma_m.is_finite() && self.max_between_sigma_m > 0.0) {
             return Err("sequence rule: the odometry σ between fixes must be positive".into());
+        }
+        if !(self.prediction_gate_sigmas.is_finite() && self.prediction_gate_sigmas > 0.0) {
+            return Err(
+                "sequence rule: the gate on the prediction must be a positive number of σ".into(),
+            );
         }
         Ok(())
     }

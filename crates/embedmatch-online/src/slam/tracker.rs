@@ -121,6 +121,17 @@ pub const REPEATED_STEP_FLOOR_M: f64 = 2.0;
 pub const LOST_SIGMA_FRACTION: f64 = 0.5;
 /// σ (metres) of a step when LocalAlign fails and no earlier motion is known.
 pub const LOST_SIGMA_FLOOR_M: f64 = 1.0;
+/// A lost step goes on turning as the last two good steps turned, where they
+/// turned by at most this many degrees: a drone on a curve keeps its turn rate
+/// for a step, and a corner (a lawnmower's turns 45–90° in one step) is followed
+/// by a straight line. LocalAlign loses steps mostly where the path turns and
+/// the ground changes under it. On the tuning flights (scenes 51–53 and 61–63,
+/// the true steps around each step the loop lost) repeating the previous step
+/// was more than 5 m off on 5 of 13 lost steps on curves, extrapolating the turn
+/// on 2 (at a bound of 30–60°: the same; 15–25°: 3); on the 41 lost steps of the
+/// lawnmower flights both were exact, and a bound of 45° or more put 2 of them
+/// 15 m off after a corner.
+pub const LOST_TURN_MAX_DEG: f64 = 30.0;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SlamConfig {
@@ -362,6 +373,10 @@ pub struct EmbedMatchSlam<F, L, M> {
     matcher: M,
     previous: Option<F>,
     last_motion: Option<Motion>,
+    /// The good step before `last_motion`: how the path was turning.
+    motion_before_last: Option<Motion>,
+    /// Steps lost in a row since `last_motion` ([`LOST_TURN_MAX_DEG`]).
+    lost_in_a_row: usize,
     /// The last step the estimate moved by: `last_motion`, except after a
     /// confident fix replaced a measured step by the repeated previous one
     /// ([`REPEATED_STEP_SHARE`]). The next step's alternative repeats this
@@ -391,6 +406,8 @@ where
             matcher,
             previous: None,
             last_motion: None,
+            motion_before_last: None,
+            lost_in_a_row: 0,
             estimate_motion: None,
             last_measured: None,
             recent_step_m: std::collections::VecDeque::new(),
@@ -495,13 +512,17 @@ where
         };
         if lost.is_none() {
             self.estimate_motion = motion;
+            self.motion_before_last = self.last_motion;
             self.last_motion = motion;
+            self.lost_in_a_row = 0;
             if let Some(m) = motion {
                 if self.recent_step_m.len() == MOTION_GATE_LENGTH_STEPS {
                     self.recent_step_m.pop_front();
                 }
                 self.recent_step_m.push_back(m.delta.norm());
             }
+        } else {
+            self.lost_in_a_row += 1;
         }
         if let Some(m) = motion {
             self.odometry_sigma_m += m.sigma_m;
@@ -616,7 +637,16 @@ where
         let by_frame = confident && finite && self.consistent(fix.position, predicted, sigma);
         let by_sequence = agreement.is_some_and(|(rule, a)| {
             if fits_prediction {
+                // Fixes the frames refuse add evidence only near the prediction:
+                // a look-alike that several frames in a row score alike lies
+                // farther off than right fixes do.
                 a.all >= rule.agree
+                    && self.within_sigmas(
+                        fix.position,
+                        predicted,
+                        sigma,
+                        rule.prediction_gate_sigmas,
+                    )
             } else {
                 confident && a.confident >= rule.agree
             }
@@ -716,8 +746,13 @@ where
     /// Whether `fix` lies within [`INNOVATION_GATE_SIGMAS`] of the combined σ of
     /// the prediction (`sigma`) and of a fix.
     fn within_gate(&self, fix: Point, predicted: Point, sigma: f64) -> bool {
+        self.within_sigmas(fix, predicted, sigma, INNOVATION_GATE_SIGMAS)
+    }
+
+    /// Whether `fix` lies within `gate` combined σ of the prediction.
+    fn within_sigmas(&self, fix: Point, predicted: Point, sigma: f64, gate: f64) -> bool {
         let sf = self.fix_sigma();
-        fix.distance(predicted) <= INNOVATION_GATE_SIGMAS * (sigma * sigma + sf * sf).sqrt()
+        fix.distance(predicted) <= gate * (sigma * sigma + sf * sf).sqrt()
     }
 
     /// Why a measured step cannot be the drone's: it differs from the previous
@@ -802,12 +837,13 @@ where
         }
     }
 
-    /// The motion assumed when LocalAlign fails: the last good one again, with a σ
-    /// that admits we do not know it.
+    /// The motion assumed when LocalAlign fails: the last good one again, turning
+    /// on as the path turned ([`LOST_TURN_MAX_DEG`]), with a σ that admits we do
+    /// not know it.
     fn dead_reckoning(&self) -> Motion {
         match self.last_motion {
             Some(m) => Motion {
-                delta: m.delta,
+                delta: self.turned_on(m.delta),
                 sigma_m: (LOST_SIGMA_FRACTION * m.delta.norm()).max(LOST_SIGMA_FLOOR_M) + m.sigma_m,
                 quality: 0.0,
             },
@@ -818,6 +854,35 @@ where
             },
         }
     }
+
+    /// The last good step `last`, turned on as the two good steps before this
+    /// point turned, once for each step lost since ([`LOST_TURN_MAX_DEG`]);
+    /// `last` unchanged where they turned more, or without the odometry gates
+    /// (the paper's loop repeats the step).
+    fn turned_on(&self, last: Point) -> Point {
+        let Some(before) = self
+            .motion_before_last
+            .filter(|_| self.config.gate_odometry)
+        else {
+            return last;
+        };
+        let before = before.delta;
+        if !(last.norm() > 0.0 && before.norm() > 0.0) {
+            return last;
+        }
+        let turn =
+            (before.x * last.y - before.y * last.x).atan2(before.x * last.x + before.y * last.y);
+        if turn.abs() > LOST_TURN_MAX_DEG.to_radians() {
+            return last;
+        }
+        rotated(last, turn * (self.lost_in_a_row + 1) as f64)
+    }
+}
+
+/// `v` turned by `radians` (counter-clockwise: east towards north).
+fn rotated(v: Point, radians: f64) -> Point {
+    let (s, c) = radians.sin_cos();
+    Point::new(c * v.x - s * v.y, s * v.x + c * v.y)
 }
 
 /// The previous good step repeated, the alternative to a measured step that

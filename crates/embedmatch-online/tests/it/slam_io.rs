@@ -7,8 +7,8 @@ use embedmatch_online::slam::tracker::DOUBTED_SIGMA_FRACTION;
 use embedmatch_online::slam::tum::{aligned_poses, format_tum, parse_tum, TumOdometry};
 use embedmatch_online::slam::{
     geojson::geojson, read_tum, write_geojson, write_tum, EmbedMatchSlam, FixOutcome,
-    GeoJsonOptions, ImagePoint, LocalAlign, LocalAlignError, Motion, SlamConfig, SlamError,
-    TumPose,
+    GeoJsonOptions, ImagePoint, LocalAlign, LocalAlignError, Motion, SequenceRule, SlamConfig,
+    SlamError, TumPose,
 };
 use std::cell::RefCell;
 
@@ -576,6 +576,109 @@ fn unconfident_fixes_that_agree_with_the_prediction_and_each_other_are_accepted(
         "odometry alone: max {:.2} m",
         max(&without)
     );
+}
+
+/// 20 m steps at the given headings (degrees, counter-clockwise from east),
+/// the steps at `lost` lost by LocalAlign; no fix is ever a candidate. Returns
+/// each point's error.
+fn dead_reckoned_errors(headings: &[f64], lost: &[usize]) -> Vec<f64> {
+    let steps: Vec<Point> = headings
+        .iter()
+        .map(|h| Point::new(20.0 * h.to_radians().cos(), 20.0 * h.to_radians().sin()))
+        .collect();
+    let odometry = steps
+        .iter()
+        .enumerate()
+        .map(|(k, &delta)| {
+            if lost.contains(&(k + 1)) {
+                Err(LocalAlignError::Ambiguous {
+                    psr: 6.0,
+                    need: 10.0,
+                    weak: None,
+                })
+            } else {
+                Ok(Motion {
+                    delta,
+                    sigma_m: 0.3,
+                    quality: 1.0,
+                })
+            }
+        })
+        .collect();
+    let none = |_: usize, prior: Prior| fix_with_margin(prior.position, false, 0.0);
+    let pts = points_with(odometry, SlamConfig::new(Point::new(0.0, 0.0), 5.0), none);
+    let mut truth = Point::new(0.0, 0.0);
+    pts.iter()
+        .map(|p| {
+            if p.index > 0 {
+                truth = truth + steps[p.index - 1];
+            }
+            p.estimate.distance(truth)
+        })
+        .collect()
+}
+
+#[test]
+fn a_lost_step_on_a_curve_goes_on_turning() {
+    // A curve of 15° a step; steps 6 and 7 lost. Repeating step 5 would put
+    // point 6 2·20·sin 7.5° = 5.2 m off, point 7 15.5 m.
+    let curve: Vec<f64> = (0..10).map(|k| 15.0 * k as f64).collect();
+    let errors = dead_reckoned_errors(&curve, &[6, 7]);
+    assert!(errors[6] < 1e-6 && errors[7] < 1e-6, "{errors:?}");
+}
+
+#[test]
+fn a_lost_step_after_a_corner_repeats_the_straight_line() {
+    // East, then a right-angle corner to the south and a lost step: the turn
+    // (90°) is no curve to go on with.
+    let corner = [0.0, 0.0, 0.0, 0.0, -90.0, -90.0, -90.0];
+    let errors = dead_reckoned_errors(&corner, &[6]);
+    assert!(errors[6] < 1e-6, "{errors:?}");
+}
+
+/// A run of three fixes the frames refuse, `sigmas` combined σ north of the
+/// prediction (exact odometry, so the prediction is the truth), at points 5–7;
+/// every other fix has no second mode and is no candidate. Returns the outcomes
+/// under `gate`, the sequence rule's gate on the prediction.
+fn refused_run_at(sigmas: f64, gate: f64) -> Vec<FixOutcome> {
+    let none = |_: usize, prior: Prior| fix_with_margin(prior.position, false, 0.0);
+    let cfg = || SlamConfig::new(Point::new(0.0, 0.0), 5.0);
+    // The prediction's σ at each point, where no fix is accepted.
+    let sigma: Vec<f64> = points_with(odometry(12, None), cfg(), none)
+        .iter()
+        .map(|p| p.sigma_m)
+        .collect();
+    let run = |i: usize, prior: Prior| {
+        if (5..=7).contains(&i) {
+            let combined = (sigma[i] * sigma[i] + 1.0).sqrt();
+            fix_with_margin(truth(i) + Point::new(0.0, sigmas * combined), false, 0.06)
+        } else {
+            none(i, prior)
+        }
+    };
+    let mut c = cfg();
+    c.sequence.as_mut().unwrap().prediction_gate_sigmas = gate;
+    points_with(odometry(12, None), c, run)
+        .into_iter()
+        .map(|p| p.fix)
+        .collect()
+}
+
+#[test]
+fn a_run_the_frames_refuse_is_fused_only_near_the_prediction() {
+    let default_gate = SequenceRule::default().prediction_gate_sigmas;
+    let accepted =
+        |o: &[FixOutcome]| -> Vec<usize> { (0..o.len()).filter(|&i| o[i].is_accepted()).collect() };
+    // 2.5 combined σ off: inside the loop's 3σ gate, where a look-alike that
+    // three frames scored alike lay on the flights; refused.
+    assert_eq!(
+        accepted(&refused_run_at(2.5, default_gate)),
+        Vec::<usize>::new()
+    );
+    // The same run under a 3σ gate on the prediction is fused at its third fix.
+    assert_eq!(accepted(&refused_run_at(2.5, 3.0)), vec![7]);
+    // 1.5σ off, as far as right fixes the rule accepted on the flights lay: fused.
+    assert_eq!(accepted(&refused_run_at(1.5, default_gate)), vec![7]);
 }
 
 /// Odometry east at 20 m a step whose step at point 8 is a weak correlation
