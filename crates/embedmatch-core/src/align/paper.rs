@@ -30,9 +30,11 @@ pub const PAPER_STEP_FRACTION: f64 = 0.1;
 /// Frame width assumed when the caller does not give one: the synthetic default
 /// (a 512 px frame at 0.125 m/px).
 pub const DEFAULT_FRAME_WIDTH_M: f64 = 64.0;
-/// Initial learning rate, m² per unit of MEA gradient. The paper gives no value we
-/// can reuse (it depends on the embedder's MEA contrast); this one measured best of
-/// {100, 200, 400, 800, 1600} on the default synthetic fields (README).
+/// A fixed rate, m² per unit of MEA gradient, for [`LearningRate::Fixed`]: the
+/// paper gives no value we can reuse (it depends on the embedder's MEA
+/// contrast); this one measured best of {100, 200, 400, 800, 1600} on field
+/// seed 1. Also the rate where a first gradient is zero (the step is then zero
+/// anyway).
 pub const DEFAULT_LEARNING_RATE: f64 = 400.0;
 /// The first step's length as a share of the frame width, for
 /// [`LearningRate::FirstStep`]: the best of 5–30 % on field seeds 1–5.
@@ -41,11 +43,15 @@ pub const DEFAULT_FIRST_STEP_FRACTION: f64 = 0.05;
 /// 1–5 (`bench-synth --method paper`, 200 frames, 20° and 60°; within 1 m:
 /// 99.5–100 % at 1.25 and 100 % at 1.5, 96–99.5 % at 2, 93–97.5 % at 3, where
 /// steps overshoot; 94–100 % at 1.0, and none at 0.5, where ten steps are too
-/// short to reach the peak). On 31 field seeds not used to choose: 100 % on
+/// short to reach the peak). On 30 field seeds drawn at random after the
+/// choice, and on seed 713170 (where the first-step rate had failed): 100 % on
 /// every one at both noises (docs/RESULTS.md).
 pub const DEFAULT_CONTRAST_ALPHA: f64 = 1.25;
 /// MEA samples on each of the two rings (at half e_max and at e_max) that
-/// measure the surface's contrast for [`LearningRate::Contrast`].
+/// measure the surface's contrast for [`LearningRate::Contrast`]. Where fewer
+/// than this many of the two rings' samples lie on the field (a prior near its
+/// edge), the contrast is not measured and the first step is set instead
+/// ([`DEFAULT_FIRST_STEP_FRACTION`]).
 pub const CONTRAST_RING_SAMPLES: usize = 8;
 
 /// How the paper optimiser's learning rate is set (module docs).
@@ -71,8 +77,8 @@ pub struct PaperConfig {
     pub iterations: usize,
     pub step_fraction: f64,
     pub frame_width_m: f64,
-    /// How the rate is set; where the surface gives no contrast or gradient to
-    /// set it from, [`DEFAULT_LEARNING_RATE`] (the step is then zero anyway).
+    /// How the rate is set ([`LearningRate`], [`CONTRAST_RING_SAMPLES`] for
+    /// where the contrast cannot be measured).
     pub rate: LearningRate,
 }
 
@@ -119,19 +125,17 @@ pub(super) fn align(
     }];
     let mut p = start;
     let mut last = s0.score;
-    let mut lr = match cfg.rate {
+    let rate = resolved_rate(cfg.rate, mea, prior, s0.score, h);
+    let mut lr = match rate {
         LearningRate::Fixed(rate) => rate,
-        LearningRate::Contrast(alpha) => match disk_contrast(mea, prior, s0.score) {
-            Some(c) => alpha * h * h / c,
-            None => DEFAULT_LEARNING_RATE,
-        },
-        LearningRate::FirstStep(_) => DEFAULT_LEARNING_RATE,
+        // Set from the first gradient below.
+        _ => DEFAULT_LEARNING_RATE,
     };
     for k in 0..cfg.iterations {
         let Some(g) = difference_gradient(mea, p, h) else {
             break;
         };
-        if let (0, LearningRate::FirstStep(f)) = (k, cfg.rate) {
+        if let (0, LearningRate::FirstStep(f)) = (k, rate) {
             let norm = g.norm();
             if norm > 0.0 && norm.is_finite() {
                 lr = f * cfg.frame_width_m / norm;
@@ -170,10 +174,30 @@ pub(super) fn align(
     ))
 }
 
+/// `rate` with the contrast measured: a contrast rate becomes the fixed rate
+/// α·h²/contrast, or a first step of [`DEFAULT_FIRST_STEP_FRACTION`] where the
+/// disk's contrast cannot be measured.
+fn resolved_rate(
+    rate: LearningRate,
+    mea: &Mea,
+    prior: Prior,
+    at_prior: f64,
+    h: f64,
+) -> LearningRate {
+    match rate {
+        LearningRate::Contrast(alpha) => match disk_contrast(mea, prior, at_prior) {
+            Some(c) => LearningRate::Fixed(alpha * h * h / c),
+            None => LearningRate::FirstStep(DEFAULT_FIRST_STEP_FRACTION),
+        },
+        other => other,
+    }
+}
+
 /// The MEA surface's contrast on the e_max disk: the maximum less the mean of
 /// the MEA at the prior (`at_prior`) and on rings at half e_max and at e_max
-/// (the second turned half a sample against the first). `None` where the
-/// samples show no contrast.
+/// (the second turned half a sample against the first). `None` where fewer
+/// than [`CONTRAST_RING_SAMPLES`] ring samples lie on the field, or the samples
+/// show no contrast.
 fn disk_contrast(mea: &Mea, prior: Prior, at_prior: f64) -> Option<f64> {
     let mut scores = vec![at_prior];
     let n = CONTRAST_RING_SAMPLES;
@@ -185,6 +209,9 @@ fn disk_contrast(mea: &Mea, prior: Prior, at_prior: f64) -> Option<f64> {
                 scores.push(s.score);
             }
         }
+    }
+    if scores.len() < 1 + n {
+        return None;
     }
     let mean = scores.iter().sum::<f64>() / scores.len() as f64;
     let max = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);

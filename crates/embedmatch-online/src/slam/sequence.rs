@@ -68,7 +68,8 @@ pub struct SequenceRule {
     pub gate_sigmas: f64,
     pub max_between_sigma_m: f64,
     /// How near the prediction, in combined σ, a run the frames refuse must
-    /// lie to be fused ([`DEFAULT_PREDICTION_GATE_SIGMAS`]).
+    /// lie to be fused ([`DEFAULT_PREDICTION_GATE_SIGMAS`]). The loop's own
+    /// innovation gate (3σ) still applies: a wider value acts as 3σ.
     #[serde(default = "default_prediction_gate_sigmas")]
     pub prediction_gate_sigmas: f64,
 }
@@ -198,6 +199,19 @@ impl FixSequence {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn a_rule_written_before_the_prediction_gate_reads_it_as_the_default() {
+        let old = r#"{"window":6,"agree":3,"min_margin":0.04,"gate_sigmas":3.0,"max_between_sigma_m":3.0}"#;
+        let rule: SequenceRule = serde_json::from_str(old).unwrap();
+        assert_eq!(rule, SequenceRule::default());
+        let bad = SequenceRule {
+            prediction_gate_sigmas: f64::NAN,
+            ..SequenceRule::default()
+        };
+        assert!(bad.validate().is_err());
+    }
+
     use super::*;
 
     #[test]

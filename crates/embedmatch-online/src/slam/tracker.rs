@@ -97,8 +97,8 @@ pub const DOUBTED_TURN_COS: f64 = 0.0;
 pub const DOUBTED_SIGMA_FRACTION: f64 = 2.0 / INNOVATION_GATE_SIGMAS;
 /// A fix on the rim of its e_max disk says the truth may lie outside it: the
 /// loop searches once more from the same prior over a disk this many times as
-/// wide (at most the largest e_max). A lost step repeats the previous one with
-/// σ half its length, so the disk covers about 1.5 steps of error, and where
+/// wide (at most the largest e_max). A lost step assumes the previous one again
+/// (turning on along a curve, [`LOST_TURN_MAX_DEG`]) with σ half its length, so the disk covers about 1.5 steps of error, and where
 /// the drone turned back the truth is two steps away. On the held-out flights
 /// before this rule the frame of largest error was, on most failing flights, a
 /// right fix (within 1–4 m of the truth, margin up to 0.17) refused on the rim
@@ -116,8 +116,9 @@ pub const RIM_RESEARCH_GROWTH: f64 = 1.5;
 /// look-alike 32 m from it).
 pub const REPEATED_STEP_SHARE: f64 = 0.3;
 pub const REPEATED_STEP_FLOOR_M: f64 = 2.0;
-/// When LocalAlign fails, the loop assumes the previous motion again with this
-/// σ as a share of its length (we know the drone moved, not exactly how).
+/// When LocalAlign fails, the loop assumes the previous motion again (turning
+/// on along a curve, [`LOST_TURN_MAX_DEG`]) with this σ as a share of its
+/// length (we know the drone moved, not exactly how).
 pub const LOST_SIGMA_FRACTION: f64 = 0.5;
 /// σ (metres) of a step when LocalAlign fails and no earlier motion is known.
 pub const LOST_SIGMA_FLOOR_M: f64 = 1.0;
@@ -132,6 +133,10 @@ pub const LOST_SIGMA_FLOOR_M: f64 = 1.0;
 /// lawnmower flights both were exact, and a bound of 45° or more put 2 of them
 /// 15 m off after a corner.
 pub const LOST_TURN_MAX_DEG: f64 = 30.0;
+/// A run of lost steps goes on turning for at most this many steps (at most
+/// 90° in all): a curve does not go on for ever, and past a right angle the
+/// turn says nothing of where the drone went.
+pub const LOST_TURN_MAX_STEPS: usize = 3;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SlamConfig {
@@ -373,8 +378,9 @@ pub struct EmbedMatchSlam<F, L, M> {
     matcher: M,
     previous: Option<F>,
     last_motion: Option<Motion>,
-    /// The good step before `last_motion`: how the path was turning.
-    motion_before_last: Option<Motion>,
+    /// The good step before `last_motion` and the steps from it to
+    /// `last_motion` (1 when none was lost between): how the path was turning.
+    motion_before_last: Option<(Motion, usize)>,
     /// Steps lost in a row since `last_motion` ([`LOST_TURN_MAX_DEG`]).
     lost_in_a_row: usize,
     /// The last step the estimate moved by: `last_motion`, except after a
@@ -512,7 +518,7 @@ where
         };
         if lost.is_none() {
             self.estimate_motion = motion;
-            self.motion_before_last = self.last_motion;
+            self.motion_before_last = self.last_motion.map(|m| (m, self.lost_in_a_row + 1));
             self.last_motion = motion;
             self.lost_in_a_row = 0;
             if let Some(m) = motion {
@@ -701,9 +707,11 @@ where
         // may touch (it is the baseline the loop is measured against). The
         // right step after the wrong one usually passes them as a turn does
         // (the direction gate allows twice the step); where it does not, it is
-        // lost, the refuted step is assumed again with a lost step's σ, and
-        // the next fix corrects it. The odometry-only chain holds the wrong
-        // step: baselines across it would measure it, not the odometry's bias.
+        // lost, the refuted step is assumed again with a lost step's σ (not
+        // turned on: the turn into it was wrong), and the next fix corrects
+        // it. The odometry-only chain holds the wrong step: baselines across
+        // it would measure it, not the odometry's bias.
+        self.motion_before_last = None;
         self.calibration.restart_baseline();
     }
 
@@ -856,11 +864,12 @@ where
     }
 
     /// The last good step `last`, turned on as the two good steps before this
-    /// point turned, once for each step lost since ([`LOST_TURN_MAX_DEG`]);
-    /// `last` unchanged where they turned more, or without the odometry gates
-    /// (the paper's loop repeats the step).
+    /// point turned, once for each step lost since and at most
+    /// [`LOST_TURN_MAX_STEPS`] times ([`LOST_TURN_MAX_DEG`]); `last` unchanged
+    /// where they turned more, or without the odometry gates (the paper's loop
+    /// repeats the step).
     fn turned_on(&self, last: Point) -> Point {
-        let Some(before) = self
+        let Some((before, steps)) = self
             .motion_before_last
             .filter(|_| self.config.gate_odometry)
         else {
@@ -870,12 +879,15 @@ where
         if !(last.norm() > 0.0 && before.norm() > 0.0) {
             return last;
         }
-        let turn =
-            (before.x * last.y - before.y * last.x).atan2(before.x * last.x + before.y * last.y);
-        if turn.abs() > LOST_TURN_MAX_DEG.to_radians() {
+        // The turn of one step, where steps were lost between the two.
+        let turn = (before.x * last.y - before.y * last.x)
+            .atan2(before.x * last.x + before.y * last.y)
+            / steps as f64;
+        if !(turn.abs() <= LOST_TURN_MAX_DEG.to_radians()) {
             return last;
         }
-        rotated(last, turn * (self.lost_in_a_row + 1) as f64)
+        let carried = (self.lost_in_a_row + 1).min(LOST_TURN_MAX_STEPS);
+        rotated(last, turn * carried as f64)
     }
 }
 

@@ -3,7 +3,7 @@
 
 use embedmatch_core::align::{AlignError, Confidence, Fix, Prior, Refusal};
 use embedmatch_core::geom::Point;
-use embedmatch_online::slam::tracker::DOUBTED_SIGMA_FRACTION;
+use embedmatch_online::slam::tracker::{DEFAULT_FIX_SIGMA_M, DOUBTED_SIGMA_FRACTION};
 use embedmatch_online::slam::tum::{aligned_poses, format_tum, parse_tum, TumOdometry};
 use embedmatch_online::slam::{
     geojson::geojson, read_tum, write_geojson, write_tum, EmbedMatchSlam, FixOutcome,
@@ -582,6 +582,11 @@ fn unconfident_fixes_that_agree_with_the_prediction_and_each_other_are_accepted(
 /// the steps at `lost` lost by LocalAlign; no fix is ever a candidate. Returns
 /// each point's error.
 fn dead_reckoned_errors(headings: &[f64], lost: &[usize]) -> Vec<f64> {
+    dead_reckoned_errors_with(headings, lost, SlamConfig::new(Point::new(0.0, 0.0), 5.0))
+}
+
+/// [`dead_reckoned_errors`] under `cfg`.
+fn dead_reckoned_errors_with(headings: &[f64], lost: &[usize], cfg: SlamConfig) -> Vec<f64> {
     let steps: Vec<Point> = headings
         .iter()
         .map(|h| Point::new(20.0 * h.to_radians().cos(), 20.0 * h.to_radians().sin()))
@@ -606,7 +611,7 @@ fn dead_reckoned_errors(headings: &[f64], lost: &[usize]) -> Vec<f64> {
         })
         .collect();
     let none = |_: usize, prior: Prior| fix_with_margin(prior.position, false, 0.0);
-    let pts = points_with(odometry, SlamConfig::new(Point::new(0.0, 0.0), 5.0), none);
+    let pts = points_with(odometry, cfg, none);
     let mut truth = Point::new(0.0, 0.0);
     pts.iter()
         .map(|p| {
@@ -625,6 +630,17 @@ fn a_lost_step_on_a_curve_goes_on_turning() {
     let curve: Vec<f64> = (0..10).map(|k| 15.0 * k as f64).collect();
     let errors = dead_reckoned_errors(&curve, &[6, 7]);
     assert!(errors[6] < 1e-6 && errors[7] < 1e-6, "{errors:?}");
+    // After lost steps 3 and 4, the turn between steps 2 and 5 (45°) is three
+    // steps' turn: steps 6 and 7 lost again go on at 15° a step (read as one
+    // step's turn, 45° would pass no bound and the step would be repeated).
+    let errors = dead_reckoned_errors(&curve, &[3, 4, 6, 7]);
+    assert!(errors[7] - errors[5] < 1e-6, "{errors:?}");
+    // Without the odometry gates (the paper's loop) the step is repeated.
+    let mut paper = SlamConfig::new(Point::new(0.0, 0.0), 5.0);
+    paper.gate_odometry = false;
+    let errors = dead_reckoned_errors_with(&curve, &[6], paper);
+    let repeated = 2.0 * 20.0 * 7.5f64.to_radians().sin();
+    assert!((errors[6] - repeated).abs() < 1e-6, "{errors:?}");
 }
 
 #[test]
@@ -650,7 +666,7 @@ fn refused_run_at(sigmas: f64, gate: f64) -> Vec<FixOutcome> {
         .collect();
     let run = |i: usize, prior: Prior| {
         if (5..=7).contains(&i) {
-            let combined = (sigma[i] * sigma[i] + 1.0).sqrt();
+            let combined = (sigma[i] * sigma[i] + DEFAULT_FIX_SIGMA_M * DEFAULT_FIX_SIGMA_M).sqrt();
             fix_with_margin(truth(i) + Point::new(0.0, sigmas * combined), false, 0.06)
         } else {
             none(i, prior)

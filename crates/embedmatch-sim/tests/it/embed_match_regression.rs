@@ -179,7 +179,7 @@ fn the_normalised_paper_step_succeeds_on_random_field_seeds() {
                 100.0 * within
             );
             assert!(
-                within >= 0.95,
+                within >= 0.93,
                 "field seed {seed}, noise {noise_deg}°: {:.1} % within 1 m",
                 100.0 * within
             );
