@@ -883,7 +883,7 @@ where
         let turn = (before.x * last.y - before.y * last.x)
             .atan2(before.x * last.x + before.y * last.y)
             / steps as f64;
-        if !(turn.abs() <= LOST_TURN_MAX_DEG.to_radians()) {
+        if turn.is_nan() || turn.abs() > LOST_TURN_MAX_DEG.to_radians() {
             return last;
         }
         let carried = (self.lost_in_a_row + 1).min(LOST_TURN_MAX_STEPS);
