@@ -1,7 +1,7 @@
 //! `embedmatch bench-synth`: the optimisers' robustness on synthetic fields.
 
 use anyhow::Context;
-use embedmatch_core::align::{LearningRate, Method};
+use embedmatch_core::align::{LearningRate, Method, PaperConfig};
 use embedmatch_sim::robustness::{self, RobustnessConfig, RobustnessReport};
 use embedmatch_sim::FrameNoise;
 
@@ -62,7 +62,7 @@ pub struct Args {
     /// the MEA contrast of the e_max disk), `first-step:SHARE` (the first step
     /// this share of the frame width long) or `fixed:RATE` (m² per unit of
     /// gradient).
-    #[arg(long, default_value = "contrast:1.25", value_parser = parse_rate)]
+    #[arg(long, default_value_t = PaperConfig::default().rate)]
     paper_rate: LearningRate,
     /// One JSON object instead of the table.
     #[arg(long)]
@@ -160,22 +160,4 @@ fn print_table(r: &RobustnessReport) -> anyhow::Result<()> {
         )?;
     }
     Ok(())
-}
-
-/// `contrast:ALPHA`, `first-step:SHARE` or `fixed:RATE`, each a positive number.
-fn parse_rate(text: &str) -> Result<LearningRate, String> {
-    let (kind, value) = text.split_once(':').ok_or_else(|| {
-        format!("{text:?}: expected contrast:ALPHA, first-step:SHARE or fixed:RATE")
-    })?;
-    let v: f64 = value
-        .parse()
-        .ok()
-        .filter(|v: &f64| v.is_finite() && *v > 0.0)
-        .ok_or_else(|| format!("{value:?}: not a positive number"))?;
-    match kind {
-        "contrast" => Ok(LearningRate::Contrast(v)),
-        "first-step" => Ok(LearningRate::FirstStep(v)),
-        "fixed" => Ok(LearningRate::Fixed(v)),
-        _ => Err(format!("{kind:?}: expected contrast, first-step or fixed")),
-    }
 }

@@ -72,6 +72,39 @@ impl LearningRate {
     }
 }
 
+/// `contrast:ALPHA`, `first-step:SHARE` or `fixed:RATE`, as `FromStr` reads it.
+impl std::fmt::Display for LearningRate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Contrast(v) => write!(f, "contrast:{v}"),
+            Self::FirstStep(v) => write!(f, "first-step:{v}"),
+            Self::Fixed(v) => write!(f, "fixed:{v}"),
+        }
+    }
+}
+
+/// `contrast:ALPHA`, `first-step:SHARE` or `fixed:RATE`, each a positive number.
+impl std::str::FromStr for LearningRate {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, String> {
+        let (kind, value) = text.split_once(':').ok_or_else(|| {
+            format!("{text:?}: expected contrast:ALPHA, first-step:SHARE or fixed:RATE")
+        })?;
+        let v: f64 = value
+            .parse()
+            .ok()
+            .filter(|v: &f64| v.is_finite() && *v > 0.0)
+            .ok_or_else(|| format!("{value:?}: not a positive number"))?;
+        match kind {
+            "contrast" => Ok(Self::Contrast(v)),
+            "first-step" => Ok(Self::FirstStep(v)),
+            "fixed" => Ok(Self::Fixed(v)),
+            _ => Err(format!("{kind:?}: expected contrast, first-step or fixed")),
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct PaperConfig {
     pub iterations: usize,
@@ -204,7 +237,7 @@ fn disk_contrast(mea: &Mea, prior: Prior, at_prior: f64) -> Option<f64> {
     for (ring, radius) in [0.5, 1.0].into_iter().enumerate() {
         for j in 0..n {
             let t = std::f64::consts::TAU * (j as f64 + 0.5 * ring as f64) / n as f64;
-            let p = prior.position + Point::new(t.cos(), t.sin()) * (radius * prior.emax_m);
+            let p = prior.position + Point::from_angle(t) * (radius * prior.emax_m);
             if let Some(s) = mea.score(p) {
                 scores.push(s.score);
             }
@@ -262,5 +295,19 @@ mod tests {
             );
         }
         assert!(PaperConfig::default().validate().is_ok());
+    }
+
+    #[test]
+    fn rates_read_back_as_they_are_written() {
+        for rate in [
+            LearningRate::Contrast(DEFAULT_CONTRAST_ALPHA),
+            LearningRate::FirstStep(DEFAULT_FIRST_STEP_FRACTION),
+            LearningRate::Fixed(DEFAULT_LEARNING_RATE),
+        ] {
+            assert_eq!(rate.to_string().parse::<LearningRate>(), Ok(rate));
+        }
+        for bad in ["contrast", "contrast:-1", "contrast:nan", "steep:1"] {
+            assert!(bad.parse::<LearningRate>().is_err(), "{bad}");
+        }
     }
 }

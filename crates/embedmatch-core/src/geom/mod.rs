@@ -42,6 +42,12 @@ impl Point {
         Self::new(-self.y, self.x)
     }
 
+    /// The vector turned by `radians` from the x axis towards the y axis.
+    pub fn rotated(self, radians: f64) -> Self {
+        let (s, c) = radians.sin_cos();
+        Self::new(c * self.x - s * self.y, s * self.x + c * self.y)
+    }
+
     pub fn norm(self) -> f64 {
         self.x.hypot(self.y)
     }

@@ -199,6 +199,7 @@ impl FixSequence {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
 
     #[test]
     fn a_rule_written_before_the_prediction_gate_reads_it_as_the_default() {
@@ -211,8 +212,6 @@ mod tests {
         };
         assert!(bad.validate().is_err());
     }
-
-    use super::*;
 
     #[test]
     fn agreement_counts_only_recent_fixes_within_the_gate() {

@@ -98,8 +98,9 @@ pub const DOUBTED_SIGMA_FRACTION: f64 = 2.0 / INNOVATION_GATE_SIGMAS;
 /// A fix on the rim of its e_max disk says the truth may lie outside it: the
 /// loop searches once more from the same prior over a disk this many times as
 /// wide (at most the largest e_max). A lost step assumes the previous one again
-/// (turning on along a curve, [`LOST_TURN_MAX_DEG`]) with σ half its length, so the disk covers about 1.5 steps of error, and where
-/// the drone turned back the truth is two steps away. On the held-out flights
+/// (turning on along a curve, [`LOST_TURN_MAX_DEG`]) with σ half its length, so
+/// the disk covers about 1.5 steps of error, and where the drone turned back
+/// the truth is two steps away. On the held-out flights
 /// before this rule the frame of largest error was, on most failing flights, a
 /// right fix (within 1–4 m of the truth, margin up to 0.17) refused on the rim
 /// of a disk 32–45 m wide with the truth 32–45 m from the prediction.
@@ -887,14 +888,8 @@ where
             return last;
         }
         let carried = (self.lost_in_a_row + 1).min(LOST_TURN_MAX_STEPS);
-        rotated(last, turn * carried as f64)
+        last.rotated(turn * carried as f64)
     }
-}
-
-/// `v` turned by `radians` (counter-clockwise: east towards north).
-fn rotated(v: Point, radians: f64) -> Point {
-    let (s, c) = radians.sin_cos();
-    Point::new(c * v.x - s * v.y, s * v.x + c * v.y)
 }
 
 /// The previous good step repeated, the alternative to a measured step that

@@ -223,8 +223,7 @@ impl<F: HasTumPose + ?Sized> LocalAlign<F> for TumOdometry {
             ));
         }
         let d = current.tum_pose().position() - previous.tum_pose().position();
-        let (s, c) = self.rotation_rad.sin_cos();
-        let delta = Point::new(c * d.x - s * d.y, s * d.x + c * d.y) * self.scale;
+        let delta = d.rotated(self.rotation_rad) * self.scale;
         Ok(Motion {
             delta,
             sigma_m: (self.sigma_fraction * delta.norm()).max(self.sigma_floor_m),
