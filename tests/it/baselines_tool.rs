@@ -47,13 +47,11 @@ fn the_baselines_pass_their_self_test() {
 }
 
 #[test]
+// One attribute for both needs: two `ignore`s on one test are refused where
+// neither is met.
 #[cfg_attr(
-    not(has_cv2),
-    ignore = "needs python3 with OpenCV (tools/ci-setup.sh installs opencv-python-headless)"
-)]
-#[cfg_attr(
-    not(has_peers),
-    ignore = "needs the learned peers' environment (tools/setup-peers.sh makes cache/peers-venv)"
+    not(all(has_cv2, has_peers)),
+    ignore = "needs python3 with OpenCV (tools/ci-setup.sh) and the learned peers' environment (tools/setup-peers.sh makes cache/peers-venv)"
 )]
 fn the_learned_peers_pass_the_baselines_self_test() {
     // Run from the classical baselines' Python, which hands the peers to

@@ -259,13 +259,11 @@ fn gps_week_ms(unix_usec: u64) -> (u64, u64) {
 }
 
 #[test]
+// One attribute for both needs: two `ignore`s on one test are refused where
+// neither is met.
 #[cfg_attr(
-    not(has_effnet_weights),
-    ignore = "needs cache/models/efficientnet-lite0.safetensors (tools/fetch-weights.sh)"
-)]
-#[cfg_attr(
-    not(has_pymavlink),
-    ignore = "needs pymavlink in cache/venv (tools/setup-mavlink.sh)"
+    not(all(has_effnet_weights, has_pymavlink)),
+    ignore = "needs cache/models/efficientnet-lite0.safetensors (tools/fetch-weights.sh) and pymavlink in cache/venv (tools/setup-mavlink.sh)"
 )]
 fn fixes_reach_pymavlink_as_gps_input_with_the_vehicles_pose() {
     let (fx, dir, region) = summer_region();
@@ -428,13 +426,11 @@ fn float(v: &Value) -> f64 {
 }
 
 #[test]
+// One attribute for both needs: two `ignore`s on one test are refused where
+// neither is met.
 #[cfg_attr(
-    not(has_effnet_weights),
-    ignore = "needs cache/models/efficientnet-lite0.safetensors (tools/fetch-weights.sh)"
-)]
-#[cfg_attr(
-    not(has_pymavlink),
-    ignore = "needs pymavlink in cache/venv (tools/setup-mavlink.sh)"
+    not(all(has_effnet_weights, has_pymavlink)),
+    ignore = "needs cache/models/efficientnet-lite0.safetensors (tools/fetch-weights.sh) and pymavlink in cache/venv (tools/setup-mavlink.sh)"
 )]
 fn odometry_reaches_pymavlink_in_local_ned_with_the_fix_sigma() {
     let (fx, dir, region) = summer_region();

@@ -70,6 +70,14 @@ impl LocalAlignError {
 /// odometry in tests.
 pub trait LocalAlign<F: ?Sized> {
     fn relative_motion(&mut self, previous: &F, current: &F) -> Result<Motion, LocalAlignError>;
+
+    /// The longest step (metres) this method measures between frames like
+    /// `frame`, where it knows one. A loop that has no earlier step to assume
+    /// when the first one is lost knows no more than that the drone moved less
+    /// than about this far. `None` by default.
+    fn reach_m(&self, _frame: &F) -> Option<f64> {
+        None
+    }
 }
 
 /// A LocalAlign whose frames were rectified with a pose that is itself uncertain:
@@ -88,6 +96,10 @@ impl<F: ?Sized, L: LocalAlign<F>> LocalAlign<F> for WithPoseError<L> {
         let mut m = self.inner.relative_motion(previous, current)?;
         m.sigma_m += self.relative_sigma * m.delta.norm();
         Ok(m)
+    }
+
+    fn reach_m(&self, frame: &F) -> Option<f64> {
+        self.inner.reach_m(frame)
     }
 }
 

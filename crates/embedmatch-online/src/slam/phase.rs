@@ -601,6 +601,15 @@ impl<F: RectifiedFrame + ?Sized> LocalAlign<F> for PhaseCorrelation {
         )?;
         Ok(s.motion())
     }
+
+    /// The shift an unconfirmed peak may have: `max_shift_fraction` of the
+    /// frame's shorter side.
+    fn reach_m(&self, frame: &F) -> Option<f64> {
+        let img = frame.rectified();
+        let side = img.rgb.width().min(img.rgb.height()) as f64;
+        let reach = self.config.max_shift_fraction * side * img.gsd_m;
+        (reach.is_finite() && reach > 0.0).then_some(reach)
+    }
 }
 
 fn check_frame(
@@ -1038,5 +1047,21 @@ mod tests {
             assert!(PhaseCorrelation::new(bad.clone()).is_err(), "{bad:?}");
         }
         assert!(PhaseCorrelation::new(PhaseCorrelationConfig::default()).is_ok());
+    }
+
+    #[test]
+    fn the_reach_is_the_unconfirmed_shift_limit_on_the_shorter_side() {
+        let frame = |w, h, gsd_m| NorthUpImage {
+            rgb: image::RgbImage::new(w, h),
+            gsd_m,
+            valid: None,
+        };
+        let pc = PhaseCorrelation::default();
+        let reach = |f: &NorthUpImage| LocalAlign::<NorthUpImage>::reach_m(&pc, f);
+        // 40 % of 384 px at 0.25 m a pixel.
+        let r = reach(&frame(512, 384, 0.25)).unwrap();
+        assert!((r - 38.4).abs() < 1e-9, "{r}");
+        assert_eq!(reach(&frame(512, 384, f64::NAN)), None);
+        assert_eq!(reach(&frame(0, 384, 0.25)), None);
     }
 }

@@ -462,7 +462,7 @@ where
                             let verdict = self.implausible(&m);
                             self.last_measured = Some(m);
                             match verdict {
-                                Some(why) => (self.dead_reckoning(), Some(why)),
+                                Some(why) => (self.dead_reckoning(&frame), Some(why)),
                                 None => (self.doubted_if_turned_back(m), None),
                             }
                         }
@@ -471,7 +471,7 @@ where
                                 self.last_measured = Some(m);
                                 (m, None)
                             }
-                            None => (self.dead_reckoning(), Some(e.to_string())),
+                            None => (self.dead_reckoning(&frame), Some(e.to_string())),
                         },
                         Err(source) => return Err(SlamError::LocalAlign { index, source }),
                     };
@@ -848,8 +848,9 @@ where
 
     /// The motion assumed when LocalAlign fails: the last good one again, turning
     /// on as the path turned ([`LOST_TURN_MAX_DEG`]), with a σ that admits we do
-    /// not know it.
-    fn dead_reckoning(&self) -> Motion {
+    /// not know it; before any good step, no motion with the σ of a step
+    /// anywhere within LocalAlign's reach ([`LocalAlign::reach_m`]).
+    fn dead_reckoning(&self, frame: &F) -> Motion {
         match self.last_motion {
             Some(m) => Motion {
                 delta: self.turned_on(m.delta),
@@ -858,7 +859,10 @@ where
             },
             None => Motion {
                 delta: Point::default(),
-                sigma_m: LOST_SIGMA_FLOOR_M,
+                sigma_m: self
+                    .local
+                    .reach_m(frame)
+                    .map_or(LOST_SIGMA_FLOOR_M, |r| (r / 2.0).max(LOST_SIGMA_FLOOR_M)),
                 quality: 0.0,
             },
         }

@@ -892,3 +892,60 @@ fn a_confident_fix_where_the_previous_step_repeated_would_be_overrules_a_wrong_s
     assert!(!pts[8].fix.is_accepted(), "{:?}", pts[8].fix);
     assert!(pts[8].odometry_lost.is_none(), "{:?}", pts[8].odometry_lost);
 }
+
+/// Odometry whose first step is lost, and that says how far it could have
+/// measured one.
+struct FirstLost {
+    steps: Vec<Result<Motion, LocalAlignError>>,
+    reach_m: Option<f64>,
+}
+
+impl LocalAlign<usize> for FirstLost {
+    fn relative_motion(&mut self, _: &usize, _: &usize) -> Result<Motion, LocalAlignError> {
+        self.steps.remove(0)
+    }
+
+    fn reach_m(&self, _: &usize) -> Option<f64> {
+        self.reach_m
+    }
+}
+
+/// A flight east, 20 m a step, whose first step is lost; confident fixes at
+/// the truth from the second point on. The first lost step's σ and each
+/// point's error.
+fn first_step_lost(reach_m: Option<f64>) -> (f64, Vec<f64>) {
+    let mut steps = vec![Err(LocalAlignError::Ambiguous {
+        psr: 2.0,
+        need: 10.0,
+        weak: None,
+    })];
+    steps.extend((0..6).map(|_| step(20.0, 0.3)));
+    let odo = FirstLost { steps, reach_m };
+    let mut cfg = SlamConfig::new(Point::new(0.0, 0.0), 1.0);
+    cfg.sequence = None;
+    let matcher = |&i: &usize, _: Prior| -> Result<Fix, AlignError> { Ok(fix_at(truth(i), i > 0)) };
+    let mut slam = EmbedMatchSlam::new(cfg, odo, matcher).unwrap();
+    for i in 0..8 {
+        slam.push(i).unwrap();
+    }
+    let pts = slam.into_points();
+    let sigma = pts[1].motion.unwrap().sigma_m;
+    let errors = pts
+        .iter()
+        .map(|p| p.estimate.distance(truth(p.index)))
+        .collect();
+    (sigma, errors)
+}
+
+#[test]
+fn a_first_step_lost_gets_the_sigma_of_any_step_within_reach() {
+    // No reach known: no motion with a σ of 1 m, and the right fixes 20 m
+    // away are refused by the gate while the odometry carries the error.
+    let (sigma, errors) = first_step_lost(None);
+    assert_eq!(sigma, 1.0);
+    assert!(errors[1..].iter().all(|&e| e > 19.0), "{errors:?}");
+    // A 25 m reach: σ 12.5 m, and the fix at the lost point itself is fused.
+    let (sigma, errors) = first_step_lost(Some(25.0));
+    assert_eq!(sigma, 12.5);
+    assert!(errors[1..].iter().all(|&e| e < 1.0), "{errors:?}");
+}
