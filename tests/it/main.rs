@@ -21,6 +21,7 @@ mod eval_suite;
 mod field;
 mod field_corruption;
 mod field_region;
+mod flight_table_tool;
 mod fuzz_replay;
 mod hostile;
 mod layers;
