@@ -134,6 +134,12 @@ impl Default for PhaseCorrelationConfig {
 }
 
 impl PhaseCorrelationConfig {
+    /// The longest shift (pixels) an unconfirmed peak may have between frames
+    /// of `width` × `height` pixels.
+    fn max_shift_px(&self, width: usize, height: usize) -> f64 {
+        self.max_shift_fraction * width.min(height) as f64
+    }
+
     pub fn validate(&self) -> Result<(), LocalAlignError> {
         let bad = |s: &str| Err(LocalAlignError::InvalidConfig(s.to_string()));
         if !(self.peak_sigma_px.is_finite() && self.peak_sigma_px >= 0.0) {
@@ -524,7 +530,7 @@ impl PhaseCorrelation {
             None => coarse,
         };
         let (sx, sy) = (peak.dx, peak.dy);
-        let max_px = self.config.max_shift_fraction * a.width.min(a.height) as f64;
+        let max_px = self.config.max_shift_px(a.width, a.height);
         let shift_px = sx.hypot(sy);
         if unconfirmed && shift_px > max_px {
             return Err(LocalAlignError::ShiftTooLarge { shift_px, max_px });
@@ -606,8 +612,8 @@ impl<F: RectifiedFrame + ?Sized> LocalAlign<F> for PhaseCorrelation {
     /// frame's shorter side.
     fn reach_m(&self, frame: &F) -> Option<f64> {
         let img = frame.rectified();
-        let side = img.rgb.width().min(img.rgb.height()) as f64;
-        let reach = self.config.max_shift_fraction * side * img.gsd_m;
+        let (w, h) = img.rgb.dimensions();
+        let reach = self.config.max_shift_px(w as usize, h as usize) * img.gsd_m;
         (reach.is_finite() && reach > 0.0).then_some(reach)
     }
 }
