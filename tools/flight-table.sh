@@ -7,8 +7,8 @@
 #
 #   tools/flight-table.sh [OUT_DIR]        # default: cache/flight-table
 #
-# Environment: FLIGHT_SCENES (scene seeds, default "161 162 163", the newest
-# held-out set), FLIGHT_SEEDS (flight seeds, "121 122 123"), FLIGHT_PATHS
+# Environment: FLIGHT_SCENES (scene seeds, default "181 182 183", the newest
+# held-out set), FLIGHT_SEEDS (flight seeds, "141 142 143"), FLIGHT_PATHS
 # ("smooth lawnmower"), FLIGHT_SIZE_M (scene side, 1200), FLIGHT_LENGTH_KM (2),
 # FLIGHT_SPACING_M (20), FLIGHT_ARGS (more `embedmatch fly` options, e.g.
 # "--accept-rule rule.json" or "--single-frame"), BIN_DIR (prebuilt binaries to
@@ -23,8 +23,8 @@ set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 OUT="${1:-$ROOT/cache/flight-table}"
-SCENES="${FLIGHT_SCENES:-161 162 163}"
-SEEDS="${FLIGHT_SEEDS:-121 122 123}"
+SCENES="${FLIGHT_SCENES:-181 182 183}"
+SEEDS="${FLIGHT_SEEDS:-141 142 143}"
 PATHS="${FLIGHT_PATHS:-smooth lawnmower}"
 SIZE_M="${FLIGHT_SIZE_M:-1200}"
 LENGTH_KM="${FLIGHT_LENGTH_KM:-2}"
@@ -110,13 +110,13 @@ for path in paths.split():
             total[path] = total.get(path, 0) + 1
             rows.append(
                 f"| {s} | {f} | {path} | {j['vo_max_error_m']:.1f} m | {j['em_max_error_m']:.1f} m "
-                f"| {j['em_final_error_m']:.1f} m | {j['accepted_fixes']} ({j['accepted_by_sequence']}) "
+                f"| {j['em_final_error_m']:.1f} m | {j['accepted_fixes']} ({j['accepted_by_sequence']} / {j.get('accepted_by_stack', 0)}) "
                 f"| {j['wrong_accepted_fixes']} | {j['odometry_lost']} | {'yes' if ok else 'no'} |"
             )
 lines = [
     f"Scenes {scenes}, flight seeds {seeds}" + (f", `fly {extra}`" if extra else "") + ":",
     "",
-    "| scene | flight | path | odometry alone: max | max | final | accepted (by sequence) | wrong accepted | odometry lost | within goal |",
+    "| scene | flight | path | odometry alone: max | max | final | accepted (by sequence / by stack) | wrong accepted | odometry lost | within goal |",
     "|---|---|---|---|---|---|---|---|---|---|",
     *rows,
     "",

@@ -50,7 +50,8 @@ pub struct Args {
     #[arg(long)]
     pub paper_loop: bool,
     /// Accept on this frame's confidence alone: no fix is accepted because the
-    /// recent fixes agree with it after odometry (for comparison).
+    /// recent fixes agree with it after odometry, nor on the mean of the recent
+    /// frames' surfaces (for comparison).
     #[arg(long)]
     pub single_frame: bool,
     /// Output directory: flight.csv, summary.json, track.geojson, TUM trajectories.

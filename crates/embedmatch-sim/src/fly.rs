@@ -64,7 +64,9 @@ pub struct FlySpec {
     /// no plausibility gate on odometry steps (for comparison).
     pub paper_loop: bool,
     /// Also accept fixes on the agreement of recent ones after odometry
-    /// (`embedmatch_online::slam::sequence`); off in the paper's loop.
+    /// (`embedmatch_online::slam::sequence`) and on the mean of the recent
+    /// frames' surfaces (`embedmatch_online::slam::stack`); off in the paper's
+    /// loop.
     pub sequence: bool,
     /// Output directory: flight.csv, summary.json, track.geojson, TUM trajectories.
     pub out: PathBuf,
@@ -246,12 +248,14 @@ fn run_loop(
     };
     if !spec.sequence {
         config.sequence = None;
+        config.stack = None;
     }
     if spec.paper_loop {
         config.fix_sigma_m = None;
         config.calibrate_odometry = false;
         config.gate_odometry = false;
         config.sequence = None;
+        config.stack = None;
         config.widen_on_rim = false;
     }
     let odometry = WithPoseError {

@@ -13,12 +13,14 @@ mod global;
 pub mod paper;
 pub mod scale;
 mod search;
+mod surface;
 
 pub use adam::AdamConfig;
 pub use confidence::{AcceptRule, Confidence, Refusal};
 pub use global::GlobalConfig;
 pub use paper::{LearningRate, PaperConfig};
 pub use search::SearchConfig;
+pub use surface::Surface;
 
 use crate::geom::{coordinate_text, Point};
 use crate::mea::Mea;
@@ -92,6 +94,11 @@ pub struct Fix {
     pub confidence_evaluations: usize,
     pub trace: Vec<TraceStep>,
     pub confidence: Confidence,
+    /// The MEA surface of the e_max disk, where the method scanned it
+    /// (`search`): what the SLAM loop lays over the surfaces of the frames
+    /// before it. Not written out: it is read again only in memory.
+    #[serde(skip)]
+    pub surface: Option<Surface>,
 }
 
 impl Fix {
@@ -110,7 +117,13 @@ impl Fix {
             confidence_evaluations: 0,
             trace,
             confidence,
+            surface: None,
         }
+    }
+
+    /// The same fix, keeping the surface it was judged on.
+    pub(crate) fn with_surface(self, surface: Option<Surface>) -> Fix {
+        Fix { surface, ..self }
     }
 }
 
@@ -251,6 +264,7 @@ pub(crate) fn local_fix(
         confidence_evaluations: mea.evaluations() - before,
         trace,
         confidence,
+        surface: None,
     }
 }
 

@@ -5,7 +5,7 @@
 
 use super::confidence::best_of;
 use super::consensus::scan_with_windows;
-use super::{lattice_disk, scan, AcceptRule, AlignError, Fix, Prior, TraceStep};
+use super::{lattice_disk, scan, AcceptRule, AlignError, Fix, Prior, Surface, TraceStep};
 use crate::geom::Point;
 use crate::mea::Mea;
 
@@ -75,12 +75,15 @@ pub(super) fn align(
         Some(prior),
         rule,
     );
+    let grid = mea.field().grid();
+    let surface = Surface::from_samples(&samples, grid.cell_m, grid.window_m);
     Ok(Fix::reusing_scan(
         (position, score),
         mea.evaluations() - before,
         trace,
         confidence,
-    ))
+    )
+    .with_surface(surface))
 }
 
 /// Sub-cell refinement around a lattice maximum: a separable parabola through the

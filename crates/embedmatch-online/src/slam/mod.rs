@@ -12,6 +12,8 @@
 //! - [`tum`], [`geojson`]: trajectory I/O for an external SLAM and for GIS.
 //! - [`sequence`]: temporal evidence, fixes that agree with each other after
 //!   odometry.
+//! - [`stack`]: temporal evidence, the mean of recent frames' MEA surfaces laid
+//!   over each other by the odometry.
 //! - [`metrics`]: global error along a trajectory against the truth.
 //! - [`report`]: a flight's per-point CSV and its summary.
 
@@ -24,6 +26,7 @@ pub mod metrics;
 pub mod phase;
 pub mod report;
 pub mod sequence;
+pub mod stack;
 pub mod tracker;
 pub mod tum;
 
@@ -34,6 +37,7 @@ pub use metrics::{ErrorBin, TrajectoryErrors};
 pub use phase::{PhaseCorrelation, PhaseCorrelationConfig};
 pub use report::{write_flight_csv, FlightReport, FlightSummary};
 pub use sequence::SequenceRule;
+pub use stack::StackRule;
 pub use tracker::{
     EmbedMatchSlam, EmbedMatcher, FixOutcome, FixSummary, ImagePoint, SlamConfig, SlamError,
 };

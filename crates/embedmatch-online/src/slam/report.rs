@@ -27,6 +27,9 @@ pub struct FlightSummary {
     /// Of the accepted fixes, those taken on the agreement of recent fixes
     /// rather than on their frame's own confidence.
     pub accepted_by_sequence: usize,
+    /// Of the accepted fixes, those taken on the mean of recent frames'
+    /// surfaces rather than on their frame's own confidence.
+    pub accepted_by_stack: usize,
     pub rejected_fixes: usize,
     pub failed_fixes: usize,
     /// Image points whose measured step was not used: LocalAlign failed or a
@@ -79,6 +82,7 @@ impl FlightReport {
             em_growth_m_per_km: em.growth_m_per_km(),
             accepted_fixes: count(|f| matches!(f, FixOutcome::Accepted(_))),
             accepted_by_sequence: count(|f| matches!(f, FixOutcome::Accepted(s) if s.by_sequence)),
+            accepted_by_stack: count(|f| matches!(f, FixOutcome::Accepted(s) if s.by_stack)),
             rejected_fixes: count(|f| matches!(f, FixOutcome::Rejected(_))),
             failed_fixes: count(|f| matches!(f, FixOutcome::Failed { .. })),
             odometry_lost: points.iter().filter(|p| p.odometry_lost.is_some()).count(),
@@ -92,7 +96,7 @@ impl FlightReport {
 /// Header of [`flight_csv`].
 pub const FLIGHT_CSV_HEADER: &str = "index,distance_m,true_x,true_y,vo_x,vo_y,em_x,em_y,\
 vo_error_m,em_error_m,status,score,margin,z,emax_m,error_radius_m,accepted,fix_x,fix_y,fix_error_m,\
-sigma_m,confident,odometry_lost,votes,refused";
+sigma_m,confident,odometry_lost,votes,refused,stack_frames,stack_margin,stack_z,stack_x,stack_y,by_stack";
 
 /// One line per image point (CSV with the header above). `confident`: the
 /// frame's own rule accepted the fix (1/0, empty without a fix);
@@ -100,6 +104,8 @@ sigma_m,confident,odometry_lost,votes,refused";
 /// where it was; `votes`: the share of windows that voted for the fix;
 /// `refused`: why the frame's own rule refused it (reasons joined by `; `). A
 /// fix that is confident and still rejected was too far from the prediction.
+/// `stack_*`: the mean of the recent surfaces ([`super::stack`]): how many were
+/// laid, its peak's margin, z and position; `by_stack`: accepted on it.
 pub fn flight_csv(
     truth: &[Point],
     points: &[ImagePoint],
@@ -123,9 +129,10 @@ pub fn flight_csv(
             FixOutcome::Failed { .. } => ("failed", None),
             FixOutcome::Skipped => ("skipped", None),
         };
+        let stacked = summary.and_then(|f| f.stacked.as_ref());
         let _ = writeln!(
             s,
-            "{i},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{status},{},{},{},{},{:.3},{},{},{},{},{:.3},{},{},{},{}",
+            "{i},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{status},{},{},{},{},{:.3},{},{},{},{},{:.3},{},{},{},{},{},{},{},{},{},{}",
             report.vo.distance_m[i],
             t.x,
             t.y,
@@ -155,6 +162,12 @@ pub fn flight_csv(
                 .map(|f| f.refused.join("; "))
                 .unwrap_or_default()
                 .replace([',', '\n', '\r'], ";"),
+            stacked.map_or(String::new(), |k| k.frames.to_string()),
+            opt(stacked.map(|k| k.margin)),
+            opt(stacked.map(|k| k.z)),
+            opt(stacked.map(|k| k.position.x)),
+            opt(stacked.map(|k| k.position.y)),
+            summary.map_or(String::new(), |f| u8::from(f.by_stack).to_string()),
         );
     }
     Ok(s)

@@ -12,6 +12,7 @@
 use super::calibration::OdometryCalibration;
 use super::local::{LocalAlign, LocalAlignError, Motion};
 use super::sequence::{FixSequence, SequenceRule};
+use super::stack::{StackRule, StackedPeak, SurfaceStack};
 use embedmatch_core::align::{AlignError, Fix, Prior};
 use embedmatch_core::geom::Point;
 use serde::{Deserialize, Serialize};
@@ -170,10 +171,20 @@ pub struct SlamConfig {
     /// written before this setting existed reads it as on, the loop's default.
     #[serde(default = "yes")]
     pub widen_on_rim: bool,
+    /// Also accept a fix the frame's rule refuses where the mean of the recent
+    /// frames' surfaces, laid over each other by the odometry, has a clear
+    /// peak at it ([`super::stack`]). A config written before this setting
+    /// existed reads it as on, the loop's default.
+    #[serde(default = "default_stack")]
+    pub stack: Option<StackRule>,
 }
 
 fn yes() -> bool {
     true
+}
+
+fn default_stack() -> Option<StackRule> {
+    Some(StackRule::default())
 }
 
 impl SlamConfig {
@@ -191,6 +202,7 @@ impl SlamConfig {
             gate_odometry: true,
             sequence: Some(SequenceRule::default()),
             widen_on_rim: true,
+            stack: default_stack(),
         }
     }
 
@@ -225,6 +237,9 @@ impl SlamConfig {
             return bad("match_every must be at least 1");
         }
         if let Some(rule) = &self.sequence {
+            rule.validate().map_err(SlamError::InvalidConfig)?;
+        }
+        if let Some(rule) = &self.stack {
             rule.validate().map_err(SlamError::InvalidConfig)?;
         }
         Ok(())
@@ -276,6 +291,13 @@ pub struct FixSummary {
     /// Why the frame's own rule refused the fix, one reason each.
     #[serde(default)]
     pub refused: Vec<String>,
+    /// The peak of the mean of the recent surfaces ([`super::stack`]), where
+    /// earlier surfaces could be laid over this one.
+    #[serde(default)]
+    pub stacked: Option<StackedPeak>,
+    /// Accepted on that mean surface's peak, not on this frame's confidence.
+    #[serde(default)]
+    pub by_stack: bool,
 }
 
 impl FixSummary {
@@ -297,6 +319,8 @@ impl FixSummary {
                 .iter()
                 .map(|r| r.to_string())
                 .collect(),
+            stacked: None,
+            by_stack: false,
         }
     }
 }
@@ -398,6 +422,11 @@ pub struct EmbedMatchSlam<F, L, M> {
     sequence: FixSequence,
     /// Σ of the odometry steps' σ so far (how far dead reckoning may have drifted).
     odometry_sigma_m: f64,
+    stack: SurfaceStack,
+    /// Σ of the steps the estimate was moved by (bias-corrected, a repeated
+    /// step where one replaced the measured one), up to the last point: the
+    /// difference between two points is the odometry between them.
+    chain: Point,
 }
 
 impl<F, L, M> EmbedMatchSlam<F, L, M>
@@ -422,6 +451,8 @@ where
             calibration: OdometryCalibration::default(),
             sequence: FixSequence::default(),
             odometry_sigma_m: 0.0,
+            stack: SurfaceStack::default(),
+            chain: Point::default(),
         })
     }
 
@@ -579,7 +610,7 @@ where
                 }
             }
             point.fix = match found {
-                Ok(fix) => self.judge(&mut point, &fix, repeated),
+                Ok(fix) => self.judge(&mut point, &fix, repeated, prior),
                 Err(e @ (AlignError::NoCoverage { .. } | AlignError::EmptyFrame)) => {
                     FixOutcome::Failed {
                         reason: e.to_string(),
@@ -588,6 +619,7 @@ where
                 Err(source) => return Err(SlamError::Align { index, source }),
             };
         }
+        self.chain = self.chain_at(&point);
         self.previous = Some(frame);
         self.points.push(point);
         Ok(&self.points[index])
@@ -605,6 +637,7 @@ where
         point: &mut ImagePoint,
         fix: &Fix,
         repeated: Option<RepeatedStep>,
+        scanned: Prior,
     ) -> FixOutcome {
         let finite = fix.position.is_finite();
         if let Some(r) = repeated.filter(|r| {
@@ -640,8 +673,34 @@ where
             )),
             _ => None,
         };
+        let stacked = match (self.config.stack, &fix.surface) {
+            (Some(rule), Some(surface)) if finite => self
+                .stack
+                .add(
+                    &rule,
+                    rule.frames * self.config.match_every,
+                    point.index,
+                    self.chain_at(point),
+                    self.odometry_sigma_m,
+                    surface.clone(),
+                    scanned,
+                )
+                .map(|peak| (rule, peak)),
+            _ => None,
+        };
         let mut summary = FixSummary::of(fix, agreement.map(|(_, a)| a.all));
+        summary.stacked = stacked.as_ref().map(|(_, p)| p.clone());
         let by_frame = confident && finite && self.consistent(fix.position, predicted, sigma);
+        // The mean surface vouches for the hill; the fix must lie on it, and
+        // near the prediction: laid by the odometry, the surfaces say nothing
+        // of where the odometry itself went wrong.
+        let by_stack = !by_frame
+            && fits_prediction
+            && stacked.as_ref().is_some_and(|(rule, p)| {
+                p.accepted
+                    && sigma >= rule.min_prediction_sigma_m
+                    && p.position.distance(fix.position) <= rule.max_offset_m
+            });
         let by_sequence = agreement.is_some_and(|(rule, a)| {
             if fits_prediction {
                 // Fixes the frames refuse add evidence only near the prediction:
@@ -658,13 +717,18 @@ where
                 confident && a.confident >= rule.agree
             }
         });
-        if !(by_frame || by_sequence) {
+        if !(by_frame || by_sequence || by_stack) {
             return FixOutcome::Rejected(summary);
         }
-        summary.by_sequence = !by_frame;
+        summary.by_stack = by_stack;
+        summary.by_sequence = !(by_frame || by_stack);
         // Accepted against the prediction: the odometry jumped.
         let jumped = !(by_frame || fits_prediction);
-        match self.config.fix_sigma_m {
+        let fused_sigma = match &stacked {
+            Some((rule, _)) if by_stack => self.config.fix_sigma_m.map(|_| rule.fix_sigma_m),
+            _ => self.config.fix_sigma_m,
+        };
+        match fused_sigma {
             Some(sf) if !jumped => {
                 let (vp, vf) = (sigma * sigma, sf * sf);
                 let gain = vp / (vp + vf);
@@ -714,6 +778,14 @@ where
         // it would measure it, not the odometry's bias.
         self.motion_before_last = None;
         self.calibration.restart_baseline();
+    }
+
+    /// Where the chain of steps ([`Self::chain`]) stands at `point`, whose
+    /// prediction is the last estimate moved by its step.
+    fn chain_at(&self, point: &ImagePoint) -> Point {
+        self.points.last().map_or(self.chain, |last| {
+            self.chain + (point.predicted - last.estimate)
+        })
     }
 
     /// A step's displacement with the odometry's estimated bias removed, where

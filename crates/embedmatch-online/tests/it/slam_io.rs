@@ -1,7 +1,7 @@
 //! Trajectory I/O (TUM, GeoJSON) and the loop's bookkeeping with scripted
 //! odometry and fixes.
 
-use embedmatch_core::align::{AlignError, Confidence, Fix, Prior, Refusal};
+use embedmatch_core::align::{AlignError, Confidence, Fix, Prior, Refusal, Surface};
 use embedmatch_core::geom::Point;
 use embedmatch_online::slam::tracker::{DEFAULT_FIX_SIGMA_M, DOUBTED_SIGMA_FRACTION};
 use embedmatch_online::slam::tum::{aligned_poses, format_tum, parse_tum, TumOdometry};
@@ -109,6 +109,7 @@ fn fix_at(p: Point, accepted: bool) -> Fix {
                 }]
             },
         },
+        surface: None,
     }
 }
 
@@ -948,4 +949,100 @@ fn a_first_step_lost_gets_the_sigma_of_any_step_within_reach() {
     let (sigma, errors) = first_step_lost(Some(25.0));
     assert_eq!(sigma, 12.5);
     assert!(errors[1..].iter().all(|&e| e < 1.0), "{errors:?}");
+}
+
+/// A scanned surface on the 4 m lattice inside the prior's disk: 0.3 plus a
+/// Gaussian hill of each `(centre, height)`.
+fn surface_around(prior: Prior, hills: &[(Point, f64)]) -> Surface {
+    let c = prior.position;
+    let r = (prior.emax_m / 4.0).ceil() as i64 + 1;
+    let (c0, r0) = ((c.x / 4.0).round() as i64, (c.y / 4.0).round() as i64);
+    let mut samples = Vec::new();
+    for row in r0 - r..=r0 + r {
+        for col in c0 - r..=c0 + r {
+            let p = Point::new(4.0 * col as f64, 4.0 * row as f64);
+            if p.distance(c) <= prior.emax_m {
+                let v = 0.3
+                    + hills
+                        .iter()
+                        .map(|&(h, a)| a * (-(p.distance(h).powi(2)) / 32.0).exp())
+                        .sum::<f64>();
+                samples.push((p, v));
+            }
+        }
+    }
+    Surface::from_samples(&samples, 4.0, 8.0).unwrap()
+}
+
+/// Where a frame's wrong hill lies: somewhere else around the truth each time.
+fn elsewhere(i: usize) -> Point {
+    let a = 2.4 * i as f64;
+    Point::new(18.0 * a.cos(), 18.0 * a.sin())
+}
+
+/// A flight east with 2 % too long odometry steps (σ 1.5 m, as the simulated
+/// compass and barometer bound a 20 m step) and every frame's fix
+/// refused by its own rule (margin 0.01: no sequence candidate either), each
+/// frame's surface carrying the `hills(i, truth)`; the fix lies on the
+/// highest.
+fn stacked_flight(
+    stack: bool,
+    hills: impl Fn(usize, Point) -> Vec<(Point, f64)>,
+) -> Vec<ImagePoint> {
+    let steps = (1..20).map(|_| step(20.4, 1.5)).collect();
+    let mut cfg = SlamConfig::new(Point::new(0.0, 0.0), 5.0);
+    if !stack {
+        cfg.stack = None;
+    }
+    points_with(steps, cfg, |i, prior| {
+        let hills = hills(i, truth(i));
+        let best = hills
+            .iter()
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .map_or(prior.position, |h| h.0);
+        let mut fix = fix_with_margin(best, false, 0.01);
+        fix.surface = Some(surface_around(prior, &hills));
+        fix
+    })
+}
+
+#[test]
+fn surfaces_laid_over_each_other_vouch_for_fixes_each_frame_refuses() {
+    // Another season: the right hill rises only 0.1 and a look-alike elsewhere
+    // in each frame almost as high (0.09), so every frame's rule refuses.
+    let hills = |i: usize, t: Point| vec![(t, 0.1), (t + elsewhere(i), 0.09)];
+    let with = stacked_flight(true, hills);
+    let without = stacked_flight(false, hills);
+    let max = |pts: &[ImagePoint]| {
+        pts.iter()
+            .map(|p| p.estimate.distance(truth(p.index)))
+            .fold(0.0, f64::max)
+    };
+    assert!(without.iter().all(|p| !p.fix.is_accepted()));
+    assert!(
+        max(&without) > 7.0,
+        "odometry alone: max {:.2} m",
+        max(&without)
+    );
+    let by_stack = with
+        .iter()
+        .filter(|p| p.fix.summary().is_some_and(|s| s.by_stack))
+        .count();
+    // Taken only once the prediction's σ has grown to 6 m: every few frames.
+    assert!(by_stack >= 4, "{by_stack} fixes accepted on the stack");
+    assert!(max(&with) < 2.0, "with the stack: max {:.2} m", max(&with));
+}
+
+#[test]
+fn a_look_alike_seen_in_every_frame_is_not_taken_on_the_stack() {
+    // Repeated texture: a copy of the place 20 m north in every frame, scoring
+    // as the truth does and chosen by every frame's maximum. The mean surface
+    // keeps both hills, so its margin stays nil.
+    let copies = |_: usize, t: Point| vec![(t + Point::new(0.0, 20.0), 0.1), (t, 0.1)];
+    let pts = stacked_flight(true, copies);
+    assert!(pts.iter().all(|p| !p.fix.is_accepted()), "{:?}", pts.last());
+    assert!(pts
+        .iter()
+        .filter_map(|p| p.fix.summary().and_then(|s| s.stacked.as_ref()))
+        .all(|k| k.margin < 0.01 && !k.accepted));
 }
