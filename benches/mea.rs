@@ -4,11 +4,12 @@
 //! `cargo bench --bench mea`
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use embedmatch_core::align::{align, AcceptRule, AlignConfig, Confidence, Method, Prior};
+use embedmatch_core::align::{align, AcceptRule, AlignConfig, Confidence, Method, Prior, Surface};
 use embedmatch_core::field::{Grid, InMemoryField};
 use embedmatch_core::geom::Point;
 use embedmatch_core::mea::{square_layout, Mea, WindowSet};
 use embedmatch_online::slam::sequence::{FixSequence, SequenceRule};
+use embedmatch_online::slam::stack::{StackRule, SurfaceStack};
 use embedmatch_sim::{FrameNoise, FrameSynth, RandomField};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
@@ -64,7 +65,9 @@ fn bench(c: &mut Criterion) {
 /// What judging a fix costs beside finding it: the search with and without the
 /// window votes the acceptance rule reads, the single-frame rule itself
 /// ([`Confidence::assess`] on the search's surface samples), and the loop's
-/// sequence rule ([`FixSequence::add`] over a full window).
+/// sequence rule ([`FixSequence::add`] over a full window), and laying the
+/// three earlier surfaces over the current one ([`SurfaceStack::add`], with
+/// the surface built from the scan as the search builds it).
 fn bench_rules(c: &mut Criterion) {
     let (field, frame, truth) = setup();
     // The loop's smallest e_max.
@@ -106,6 +109,30 @@ fn bench_rules(c: &mut Criterion) {
                 16.0,
                 4.0,
                 &rule,
+            )
+        })
+    });
+    c.bench_function("rule/surface_from_scan", |b| {
+        b.iter(|| Surface::from_samples(black_box(&samples), 4.0, 16.0))
+    });
+    let surface = Surface::from_samples(&samples, 4.0, 16.0).unwrap();
+    let stack_rule = StackRule::default();
+    c.bench_function("rule/stack_add", |b| {
+        let mut stack = SurfaceStack::default();
+        let mut index = 0usize;
+        b.iter(|| {
+            index += 1;
+            // The same surface each frame, the chain moving 0.4 m a frame: the
+            // laid surfaces cover most of the current one, as in flight.
+            let chain = Point::new(0.4 * index as f64, 0.0);
+            stack.add(
+                &stack_rule,
+                stack_rule.frames,
+                index,
+                chain,
+                0.0,
+                surface.clone(),
+                prior,
             )
         })
     });
