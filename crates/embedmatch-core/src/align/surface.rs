@@ -36,11 +36,15 @@ impl Surface {
         let min = |f: fn(&Point) -> f64| samples.iter().map(|(p, _)| f(p)).fold(f64::MAX, f64::min);
         let max = |f: fn(&Point) -> f64| samples.iter().map(|(p, _)| f(p)).fold(f64::MIN, f64::max);
         let origin = Point::new(min(|p| p.x), min(|p| p.y));
-        let cols = ((max(|p| p.x) - origin.x) / cell_m).round() as usize + 1;
-        let rows = ((max(|p| p.y) - origin.y) / cell_m).round() as usize + 1;
-        if cols.checked_mul(rows).is_none_or(|n| n > MAX_NODES) {
+        let (cols, rows) = (
+            ((max(|p| p.x) - origin.x) / cell_m).round() + 1.0,
+            ((max(|p| p.y) - origin.y) / cell_m).round() + 1.0,
+        );
+        // In f64 first: positions far apart would overflow the node count.
+        if cols * rows > MAX_NODES as f64 {
             return None;
         }
+        let (cols, rows) = (cols as usize, rows as usize);
         let mut values = vec![f32::NAN; cols * rows];
         for &(p, v) in samples {
             let (fc, fr) = ((p.x - origin.x) / cell_m, (p.y - origin.y) / cell_m);
@@ -155,6 +159,29 @@ mod tests {
         // Outside the scan, and between a scanned node and an unscanned one.
         assert_eq!(s.at(Point::new(113.0, 200.0)), None);
         assert_eq!(s.at(Point::new(f64::NAN, 200.0)), None);
+    }
+
+    /// The rim of a scanned disk: between a scanned node and one outside the
+    /// disk there is no value, on a node itself there is.
+    #[test]
+    fn a_disk_reads_nothing_past_its_rim() {
+        let disk: Vec<(Point, f64)> = plane(3)
+            .into_iter()
+            .filter(|(p, _)| p.distance(Point::new(100.0, 200.0)) <= 12.0)
+            .collect();
+        let s = Surface::from_samples(&disk, 4.0, 8.0).unwrap();
+        // (112, 200) is on the rim; (112, 204) lies outside the disk.
+        assert!(s.at(Point::new(112.0, 200.0)).is_some());
+        assert_eq!(s.at(Point::new(112.0, 202.0)), None);
+        assert_eq!(s.at(Point::new(110.0, 206.0)), None);
+        assert!(s.at(Point::new(106.0, 202.0)).is_some());
+        assert!(disk.len() < 49 && s.samples().count() == disk.len());
+    }
+
+    #[test]
+    fn positions_too_far_apart_are_refused() {
+        let far = [(Point::new(0.0, 0.0), 0.1), (Point::new(4e20, 4e20), 0.1)];
+        assert!(Surface::from_samples(&far, 4.0, 8.0).is_none());
     }
 
     #[test]

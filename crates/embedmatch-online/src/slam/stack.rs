@@ -32,14 +32,18 @@ pub const DEFAULT_MIN_FRAMES: usize = 3;
 /// anywhere.
 /// A good step's σ is about 1.5 m on the simulated flights (compass and
 /// barometer error bounds on a 20 m step), so the three frames before are
-/// laid, and none across a lost step.
+/// laid, and none across a lost step. The bar is on σ, not on frames: where
+/// Embed Match runs only on every n-th image point (`match_every`), fewer
+/// earlier surfaces pass it (at n ≥ 3 one, too few for [`DEFAULT_MIN_FRAMES`]).
 pub const DEFAULT_MAX_BETWEEN_SIGMA_M: f64 = 6.0;
 /// Bars on the mean surface: its margin over the best node outside the
 /// exclusion radius and its z-score. Chosen on the 36 tuning flights (scenes
 /// 51–53 and 61–63, docs/RESULTS.md), where of the fixes on the peak of a mean
 /// of three or four surfaces the wrong ones (more than 5 m off) had margins of
 /// at most 0.031, and none of the 65 fixes their frames refused that clear
-/// 0.04 and z 2.5 was more than 5 m off (50 within 2 m).
+/// 0.04 and z 2.5 was more than 5 m off (50 within 2 m; a run that logged the
+/// mean surface without acting on it). Acting on them at any prediction σ
+/// changed the flights, and one of the 192 it then took was 5.3 m off.
 pub const DEFAULT_MIN_MARGIN: f64 = 0.04;
 pub const DEFAULT_MIN_Z: f64 = 2.5;
 /// The current frame's fix must lie this close to the mean surface's peak
@@ -62,13 +66,10 @@ pub const DEFAULT_FIX_SIGMA_M: f64 = 2.0;
 /// for several frames the same fixes are worth more than they cost.
 pub const DEFAULT_MIN_PREDICTION_SIGMA_M: f64 = 6.0;
 
-fn default_min_prediction_sigma_m() -> f64 {
-    DEFAULT_MIN_PREDICTION_SIGMA_M
-}
-
 /// When the mean of recent surfaces vouches for a fix the frame's own rule
 /// refuses.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct StackRule {
     pub frames: usize,
     pub min_frames: usize,
@@ -79,7 +80,6 @@ pub struct StackRule {
     pub fix_sigma_m: f64,
     /// Only a prediction at least this uncertain (σ, metres) takes a fix on
     /// the mean surface's word ([`DEFAULT_MIN_PREDICTION_SIGMA_M`]).
-    #[serde(default = "default_min_prediction_sigma_m")]
     pub min_prediction_sigma_m: f64,
 }
 
@@ -118,6 +118,9 @@ impl StackRule {
         }
         if !(self.min_margin.is_finite() && self.min_z.is_finite()) {
             return Err("stack rule: the margin and z bars must be numbers".into());
+        }
+        if !(self.min_prediction_sigma_m.is_finite() && self.min_prediction_sigma_m >= 0.0) {
+            return Err("stack rule: the prediction's σ bar must be a non-negative number".into());
         }
         Ok(())
     }

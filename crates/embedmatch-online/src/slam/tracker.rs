@@ -585,6 +585,8 @@ where
                 emax_m: emax,
             };
             let mut found = self.matcher.embed_match(&frame, prior);
+            // The disk the kept fix was searched over (its surface's rim).
+            let mut scanned = prior;
             if let Some(wider) = found
                 .as_ref()
                 .ok()
@@ -602,6 +604,7 @@ where
                             fix.evaluations += first.evaluations + first.confidence_evaluations;
                         }
                         point.emax_m = Some(wider);
+                        scanned = prior;
                         found = Ok(fix);
                     }
                     // The wider disk leaves the map: the first fix stands.
@@ -610,7 +613,7 @@ where
                 }
             }
             point.fix = match found {
-                Ok(fix) => self.judge(&mut point, &fix, repeated, prior),
+                Ok(fix) => self.judge(&mut point, &fix, repeated, scanned),
                 Err(e @ (AlignError::NoCoverage { .. } | AlignError::EmptyFrame)) => {
                     FixOutcome::Failed {
                         reason: e.to_string(),
@@ -678,7 +681,7 @@ where
                 .stack
                 .add(
                     &rule,
-                    rule.frames * self.config.match_every,
+                    rule.frames.saturating_mul(self.config.match_every),
                     point.index,
                     self.chain_at(point),
                     self.odometry_sigma_m,
@@ -724,11 +727,12 @@ where
         summary.by_sequence = !(by_frame || by_stack);
         // Accepted against the prediction: the odometry jumped.
         let jumped = !(by_frame || fits_prediction);
-        let fused_sigma = match &stacked {
-            Some((rule, _)) if by_stack => self.config.fix_sigma_m.map(|_| rule.fix_sigma_m),
-            _ => self.config.fix_sigma_m,
+        // A fix taken on the mean surface is less exact than a confident one.
+        let fix_sigma = match &stacked {
+            Some((rule, _)) if by_stack => rule.fix_sigma_m,
+            _ => self.fix_sigma(),
         };
-        match fused_sigma {
+        match self.config.fix_sigma_m.map(|_| fix_sigma) {
             Some(sf) if !jumped => {
                 let (vp, vf) = (sigma * sigma, sf * sf);
                 let gain = vp / (vp + vf);
@@ -737,11 +741,13 @@ where
             }
             _ => {
                 if jumped {
-                    // Baselines across the jump measure it, not the odometry's bias.
+                    // Baselines across the jump measure it, not the odometry's bias,
+                    // and surfaces laid across it land where the jump put them.
                     self.calibration.restart_baseline();
+                    self.stack = SurfaceStack::default();
                 }
                 point.estimate = fix.position;
-                point.sigma_m = self.fix_sigma();
+                point.sigma_m = fix_sigma;
             }
         }
         point.error_radius_m = self.config.fix_error_m + point.estimate.distance(fix.position);

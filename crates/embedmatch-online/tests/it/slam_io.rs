@@ -1038,11 +1038,21 @@ fn a_look_alike_seen_in_every_frame_is_not_taken_on_the_stack() {
     // Repeated texture: a copy of the place 20 m north in every frame, scoring
     // as the truth does and chosen by every frame's maximum. The mean surface
     // keeps both hills, so its margin stays nil.
-    let copies = |_: usize, t: Point| vec![(t + Point::new(0.0, 20.0), 0.1), (t, 0.1)];
+    // The copy comes last, so each frame's fix lies on it.
+    let copies = |_: usize, t: Point| vec![(t, 0.1), (t + Point::new(0.0, 20.0), 0.1)];
     let pts = stacked_flight(true, copies);
-    assert!(pts.iter().all(|p| !p.fix.is_accepted()), "{:?}", pts.last());
     assert!(pts
         .iter()
+        .all(|p| p.fix.summary().is_some_and(|s| s.position.y == 20.0)));
+    assert!(pts.iter().all(|p| !p.fix.is_accepted()), "{:?}", pts.last());
+    let stacked: Vec<_> = pts
+        .iter()
         .filter_map(|p| p.fix.summary().and_then(|s| s.stacked.as_ref()))
-        .all(|k| k.margin < 0.01 && !k.accepted));
+        .collect();
+    assert!(
+        stacked.len() >= 15,
+        "{} points laid surfaces",
+        stacked.len()
+    );
+    assert!(stacked.iter().all(|k| k.margin < 0.01 && !k.accepted));
 }
