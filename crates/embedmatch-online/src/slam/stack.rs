@@ -125,6 +125,15 @@ impl StackRule {
         Ok(())
     }
 
+    /// Whether the mean surface's `peak` vouches for a fix at `fix` made from a
+    /// prediction of σ `prediction_sigma_m`: the mean is clear, the fix lies
+    /// on its hill, and the prediction has drifted enough to need it.
+    pub fn vouches_for(&self, peak: &StackedPeak, fix: Point, prediction_sigma_m: f64) -> bool {
+        peak.accepted
+            && prediction_sigma_m >= self.min_prediction_sigma_m
+            && peak.position.distance(fix) <= self.max_offset_m
+    }
+
     /// The bars the mean surface is judged by, as a frame's rule.
     fn accept_rule(&self) -> AcceptRule {
         AcceptRule {

@@ -613,7 +613,7 @@ where
                 }
             }
             point.fix = match found {
-                Ok(fix) => self.judge(&mut point, &fix, repeated, scanned),
+                Ok(fix) => self.judge(&mut point, fix, repeated, scanned),
                 Err(e @ (AlignError::NoCoverage { .. } | AlignError::EmptyFrame)) => {
                     FixOutcome::Failed {
                         reason: e.to_string(),
@@ -638,7 +638,7 @@ where
     fn judge(
         &mut self,
         point: &mut ImagePoint,
-        fix: &Fix,
+        mut fix: Fix,
         repeated: Option<RepeatedStep>,
         scanned: Prior,
     ) -> FixOutcome {
@@ -662,7 +662,7 @@ where
         let fits_prediction = finite && self.within_gate(fix.position, predicted, sigma);
         let confident = fix.confidence.accepted;
         let agreement = match self.config.sequence {
-            Some(rule) if rule.is_candidate(fix) => Some((
+            Some(rule) if rule.is_candidate(&fix) => Some((
                 rule,
                 self.sequence.add(
                     &rule,
@@ -676,7 +676,8 @@ where
             )),
             _ => None,
         };
-        let stacked = match (self.config.stack, &fix.surface) {
+        // The surface moves into the stack: the fix is not read for it again.
+        let stacked = match (self.config.stack, fix.surface.take()) {
             (Some(rule), Some(surface)) if finite => self
                 .stack
                 .add(
@@ -685,13 +686,13 @@ where
                     point.index,
                     self.chain_at(point),
                     self.odometry_sigma_m,
-                    surface.clone(),
+                    surface,
                     scanned,
                 )
                 .map(|peak| (rule, peak)),
             _ => None,
         };
-        let mut summary = FixSummary::of(fix, agreement.map(|(_, a)| a.all));
+        let mut summary = FixSummary::of(&fix, agreement.map(|(_, a)| a.all));
         summary.stacked = stacked.as_ref().map(|(_, p)| p.clone());
         let by_frame = confident && finite && self.consistent(fix.position, predicted, sigma);
         // The mean surface vouches for the hill; the fix must lie on it, and
@@ -699,11 +700,9 @@ where
         // of where the odometry itself went wrong.
         let by_stack = !by_frame
             && fits_prediction
-            && stacked.as_ref().is_some_and(|(rule, p)| {
-                p.accepted
-                    && sigma >= rule.min_prediction_sigma_m
-                    && p.position.distance(fix.position) <= rule.max_offset_m
-            });
+            && stacked
+                .as_ref()
+                .is_some_and(|(rule, p)| rule.vouches_for(p, fix.position, sigma));
         let by_sequence = agreement.is_some_and(|(rule, a)| {
             if fits_prediction {
                 // Fixes the frames refuse add evidence only near the prediction:
